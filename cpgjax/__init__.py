@@ -1,0 +1,21 @@
+"""cpgjax: spiking central pattern generators in JAX.
+
+Public API (small on purpose):
+
+* neurons and networks: :func:`make_params`, :class:`LIFParams`, :class:`Network`, :class:`NetworkBuilder`
+* inputs: :class:`Inputs`, :class:`RateSchedule`
+* simulation: :class:`Simulator`, :func:`simulate`, :class:`SimResult`
+* the CPG: :class:`CPGConfig`, :func:`build_cpg`, :class:`CPG`, and :mod:`cpgjax.analysis`
+* NEST interchange: :mod:`cpgjax.interop`
+"""
+from .cpg import CPG, CPGConfig, build_cpg
+from .engine import SimResult, Simulator, simulate
+from .inputs import Inputs, RateSchedule
+from .network import Network, NetworkBuilder
+from .neuron import NEST_DEFAULTS, LIFParams, make_params
+
+__all__ = [
+    "CPG", "CPGConfig", "build_cpg", "SimResult", "Simulator", "simulate", "Inputs", "RateSchedule",
+    "Network", "NetworkBuilder", "NEST_DEFAULTS", "LIFParams", "make_params",
+]
+__version__ = "0.1.0"

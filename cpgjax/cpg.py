@@ -1,0 +1,275 @@
+"""The spiking CPG of Aljalbout et al.: neural phase generator (NPG), pattern forming networks (PFN) with
+their inhibiting networks (IN), and the motor pool.
+
+Every weight (pA) and delay (ms) is a field of :class:`CPGConfig`; defaults are the authors' values
+(their public NEST code, summarised in DESIGN.md section 1) except where noted. Topology, per module k
+of ``n_phases`` (``n_k = duration_k // 35 - 1`` interneurons):
+
+* NPG module: H, interneurons I_1..I_n ("intermediate T neurons" in the paper), a final T, and Q.
+  H and each I_j: autapse ``w_autapse``; each excites Q_k (``w_chain_to_q``).
+  Chain H -> I_1 -> ... -> I_n -> T: ``w_chain`` with delay ``d_chain``; each chain neuron inhibits its
+  predecessor (``w_chain_back``). T_k inhibits Q_k, H_k and the I_k (``w_t_inhibit``), excites H_{k+1}
+  (``w_t_next``) and inhibits IN_k (``w_t_to_in``). Q_k inhibits H, I and T of every other module
+  (``w_q_inhibit``).
+* Tonic drive: ``w_tonic`` onto every H, I and T (not Q); a regular spike train (the authors') or Poisson,
+  with a :class:`~cpgjax.inputs.RateSchedule`. A starter spike (``t_start``, ``w_start``) into H_0.
+* PFN_k / IN_k: one-to-one PFN->IN ``w_pfn_to_in``, IN autapse ``w_in_autapse``, IN->PFN ``w_in_to_pfn``.
+  PFN_k is split into ``n_k + 1`` sub-populations; sub-population j is driven all-to-all by chain neuron
+  j (H, I_1, ..., I_n) with weights U(``w_drive``); inside each sub-population inhibition with fixed
+  in-degree ``pfn_indegree`` (capped at 10% of all-to-all when the sub-population is small? no: the
+  authors' 800, autapses and multapses allowed) and weights U(``w_pfn_inhib``).
+* Motor pool: all-to-all PFN -> motor, a fraction ``motor_inh_fraction`` of PFN neurons inhibitory with
+  U(``w_motor_inh``), the rest U(``w_motor_exc``). These are the weights ReSuMe learns.
+
+Default vs the authors' preset (:meth:`CPGConfig.authors`): the authors' code ran NEST-default PFN
+neurons (the paper's random Table-1 parameters were never applied) with drive weights U(50, 1100); then
+only ~69% of PFN neurons fire. The default here uses the paper's random PFN parameters and scales each
+PFN neuron's drive weights by its distance to threshold and capacitance (``drive_scaling="rheobase"``),
+so that >= 90% fire exactly once per cycle; see ``docs`` in the README and the tests for the figures.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .inputs import Inputs, RateSchedule
+from .network import Network, NetworkBuilder
+from .neuron import NEST_DEFAULTS, make_params
+
+#: The paper's Table 1 ranges for PFN neurons (uniform), NEST names.
+PFN_PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "I_e": (0.0, 150.0),
+    "E_L": (-90.0, -70.0),
+    "C_m": (100.0, 300.0),
+    "tau_m": (9.0, 30.0),
+    "V_th": (-50.0, -30.0),
+    "V_reset": (-90.0, -60.0),
+}
+
+
+@dataclass(frozen=True)
+class CPGConfig:
+    """Everything that defines a CPG instance. Times in ms, weights in pA, rates in Hz."""
+
+    phase_durations: tuple[float, ...] = (200.0, 300.0, 200.0, 300.0)  # authors' demo
+    chain_link_ms: float = 35.0  # n_k = duration // chain_link_ms - 1 interneurons (authors)
+    pfn_size: int = 500  # PFN (and IN) neurons per phase (authors: 500)
+    n_joints: int = 8  # ALLBOT VR408: 8 servos
+    neurons_per_joint: int = 25  # paper: 25 motor neurons per joint
+    seed: int = 0
+    pfn_params: str = "paper"  # "paper": random Table-1 parameters; "nest": NEST defaults (authors' code)
+    resolution: float = 0.1
+    # --- NPG (authors' values) ---
+    w_autapse: float = 1100.0
+    w_chain_to_q: float = 2000.0
+    w_chain: float = 250.0
+    d_chain: float = 20.0
+    w_chain_back: float = -2500.0
+    w_t_inhibit: float = -4000.0
+    w_t_next: float = 20000.0
+    w_t_to_in: float = -8000.0
+    w_q_inhibit: float = -2000.0
+    delay: float = 1.0  # every other delay (NEST default)
+    # --- drive (authors' values) ---
+    w_tonic: float = 100.0
+    tonic: RateSchedule = field(default_factory=lambda: RateSchedule.constant(250.0))
+    tonic_kind: str = "regular"  # or "poisson"
+    tonic_stop: float = np.inf  # ms; the tonic input is cut from this time on
+    t_start: float = 5.0
+    w_start: float = 1800.0
+    stop_time: float = np.inf  # ms; a stop input (strong inhibition of every NPG neuron) from this time
+    w_stop: float = -20000.0
+    # --- PFN / IN ---
+    w_pfn_to_in: float = 2000.0
+    w_in_autapse: float = 2000.0
+    w_in_to_pfn: float = -4000.0
+    w_drive: tuple[float, float] = (50.0, 1100.0)  # authors: U(50, 1100)
+    drive_scaling: str = "rheobase"  # "none" (authors) or "rheobase": scale by (V_th-E_L)/15 * C_m/250
+    pfn_indegree: int = 800
+    w_pfn_inhib: tuple[float, float] = (-3.0, -1.0)
+    # --- motor pool ---
+    motor_inh_fraction: float = 0.2
+    w_motor_inh: tuple[float, float] = (-25.0, -1.0)  # paper: U(-25, -1); the authors' code U(-50, -1)
+    w_motor_exc: tuple[float, float] = (1.0, 5.0)
+
+    def __post_init__(self):
+        d = np.asarray(self.phase_durations, np.float64)
+        if d.ndim != 1 or d.size < 2:
+            raise ValueError(f"CPGConfig.phase_durations {self.phase_durations}: at least 2 phases are needed")
+        if (~np.isfinite(d)).any() or (d < 2 * self.chain_link_ms).any():
+            raise ValueError(f"CPGConfig.phase_durations {self.phase_durations}: each must be >= "
+                             f"{2 * self.chain_link_ms} ms (two chain links)")
+        if self.pfn_params not in ("paper", "nest"):
+            raise ValueError(f"CPGConfig.pfn_params = {self.pfn_params!r}; expected 'paper' or 'nest'")
+        if self.tonic_kind not in ("regular", "poisson"):
+            raise ValueError(f"CPGConfig.tonic_kind = {self.tonic_kind!r}; expected 'regular' or 'poisson'")
+        if self.drive_scaling not in ("none", "rheobase"):
+            raise ValueError(f"CPGConfig.drive_scaling = {self.drive_scaling!r}; expected 'none' or 'rheobase'")
+        if self.pfn_size < 0 or self.n_joints < 0 or self.neurons_per_joint < 0:
+            raise ValueError("CPGConfig: pfn_size, n_joints and neurons_per_joint must be >= 0")
+        if not 0 <= self.motor_inh_fraction <= 1:
+            raise ValueError(f"CPGConfig.motor_inh_fraction = {self.motor_inh_fraction} must be in [0, 1]")
+
+    @property
+    def n_phases(self) -> int:
+        return len(self.phase_durations)
+
+    @property
+    def n_motor(self) -> int:
+        return self.n_joints * self.neurons_per_joint
+
+    def n_interneurons(self, k: int) -> int:
+        return max(int(self.phase_durations[k] // self.chain_link_ms) - 1, 1)
+
+    def replace(self, **kw) -> "CPGConfig":
+        return dataclasses.replace(self, **kw)
+
+    @classmethod
+    def authors(cls, **kw) -> "CPGConfig":
+        """The authors' NEST code as it actually ran: NEST-default PFN neurons, U(50, 1100) drive,
+        U(-50, -1) inhibitory motor weights, a 24-neuron motor pool."""
+        base = dict(pfn_params="nest", drive_scaling="none", w_motor_inh=(-50.0, -1.0), n_joints=1,
+                    neurons_per_joint=24)
+        base.update(kw)
+        return cls(**base)
+
+    @classmethod
+    def npg_only(cls, **kw) -> "CPGConfig":
+        """Only the rhythm generator (no PFN, IN or motor pool): fast to simulate."""
+        base = dict(pfn_size=0, n_joints=0)
+        base.update(kw)
+        return cls(**base)
+
+
+@dataclass
+class CPG:
+    """A built CPG: the network, its inputs for a given run length, and named index ranges.
+
+    ``net.populations`` holds, per module k: ``H{k}``, ``I{k}`` (interneurons), ``T{k}``, ``Q{k}``,
+    ``npg{k}`` (all four), ``chain{k}`` (H, I..., T in chain order), ``pfn{k}``, ``pfn{k}.{j}`` (sub-
+    population driven by chain neuron j), ``in{k}``; and ``npg``, ``pfn``, ``in``, ``motor``, ``joint{j}``.
+    ``pfn_inhibitory``: bool ``(n_pfn_total,)`` which PFN neurons project inhibitory onto the motor pool.
+    ``motor_pre``: global indices of the PFN neurons in the order of the motor weight matrix rows.
+    """
+
+    config: CPGConfig
+    net: Network
+    pfn_inhibitory: np.ndarray
+    motor_weights: np.ndarray  # (n_pfn_total, n_motor) the initial PFN->motor weights (also inside net)
+
+    def indices(self, name: str) -> np.ndarray:
+        return self.net.indices(name)
+
+    def inputs(self, t_sim: float, *, tonic: RateSchedule | None = None, key=None) -> Inputs:
+        """Tonic drive, starter spike and optional stop input for a run of ``t_sim`` ms."""
+        cfg = self.config
+        h = cfg.resolution
+        sched = tonic or cfg.tonic
+        inp = Inputs()
+        driven = np.concatenate([self.indices(f"chain{k}") for k in range(cfg.n_phases)])
+        if np.isfinite(cfg.tonic_stop):
+            ts, rs = list(sched.times), list(sched.rates)
+            keep = [i for i, t in enumerate(ts) if t < cfg.tonic_stop]
+            sched = RateSchedule(tuple(ts[i] for i in keep) + (float(cfg.tonic_stop),),
+                                 tuple(rs[i] for i in keep) + (0.0,))
+        if cfg.tonic_kind == "regular":
+            inp.add_regular(sched, t_sim, driven, cfg.w_tonic, cfg.delay, h)
+        else:
+            inp.add_poisson(sched, driven, cfg.w_tonic, cfg.delay, h)
+        inp.add_spike_generator([cfg.t_start], self.indices("H0"), cfg.w_start, cfg.delay, h)
+        if np.isfinite(cfg.stop_time) and cfg.stop_time < t_sim:
+            h_ = cfg.resolution
+            times = np.arange(np.ceil(cfg.stop_time / h_), round(t_sim / h_), round(2.0 / h_)) * h_
+            inp.add_spike_generator(times, self.indices("npg"), cfg.w_stop, cfg.delay, h)
+        return inp
+
+
+def drive_scale(gap_mv, c_m, tau_m, i_e):
+    """Factor on a PFN neuron's drive weights relative to a NEST-default neuron (15 mV gap, 250 pF,
+    10 ms, no bias): the charge needed to reach threshold, less what the bias current provides."""
+    need = gap_mv - i_e * tau_m / c_m  # mV still missing at rest after the bias current
+    ref = 15.0
+    return np.clip(need / ref, 0.05, None) * (c_m / 250.0)
+
+
+def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
+    if cfg.pfn_params == "nest" or n == 0:
+        return make_params(n)
+    draw = {k: rng.uniform(lo, hi, n) for k, (lo, hi) in PFN_PARAM_RANGES.items()}
+    # Table 1 allows V_reset above V_th's lower range only below threshold: NEST requires V_reset < V_th.
+    draw["V_reset"] = np.minimum(draw["V_reset"], draw["V_th"] - 1.0)
+    draw["V_m"] = draw["E_L"].copy()
+    return make_params(n, **draw)
+
+
+def build_cpg(cfg: CPGConfig = CPGConfig()) -> CPG:
+    """Build the CPG network of ``cfg`` (deterministic in ``cfg.seed``)."""
+    rng = np.random.default_rng(cfg.seed)
+    b = NetworkBuilder(cfg.resolution)
+    K = cfg.n_phases
+    mods = []
+    for k in range(K):
+        n_i = cfg.n_interneurons(k)
+        H = b.add(f"H{k}", make_params(1))
+        I = b.add(f"I{k}", make_params(n_i))
+        T = b.add(f"T{k}", make_params(1))
+        Q = b.add(f"Q{k}", make_params(1))
+        mods.append((H, I, T, Q))
+    pfn_params = [_pfn_params(cfg, cfg.pfn_size, rng) for _ in range(K)]
+    pfns = [b.add(f"pfn{k}", pfn_params[k]) for k in range(K)]
+    ins = [b.add(f"in{k}", make_params(cfg.pfn_size)) for k in range(K)]
+    motor = b.add("motor", make_params(cfg.n_motor))
+    d, dc = cfg.delay, cfg.d_chain
+    for k, (H, I, T, Q) in enumerate(mods):
+        chain = np.concatenate([H, I, T])
+        persistent = np.concatenate([H, I])
+        b.populations[f"chain{k}"] = (int(H[0]), int(T[0]) + 1)
+        b.populations[f"npg{k}"] = (int(H[0]), int(Q[0]) + 1)
+        b.connect(persistent, persistent, cfg.w_autapse, d)
+        b.connect(persistent, Q, cfg.w_chain_to_q, d)
+        b.connect(chain[:-1], chain[1:], cfg.w_chain, dc)
+        b.connect(chain[1:], chain[:-1], cfg.w_chain_back, d)
+        b.connect(T, np.concatenate([Q, persistent]), cfg.w_t_inhibit, d)
+        b.connect(T, mods[(k + 1) % K][0], cfg.w_t_next, d)
+        others = np.concatenate([np.concatenate([m[0], m[1], m[2]]) for j, m in enumerate(mods) if j != k])
+        b.connect(Q, others, cfg.w_q_inhibit, d)
+        if cfg.pfn_size:
+            P, IN = pfns[k], ins[k]
+            b.connect(P, IN, cfg.w_pfn_to_in, d)
+            b.connect(IN, IN, cfg.w_in_autapse, d)
+            b.connect(IN, P, cfg.w_in_to_pfn, d)
+            b.connect(T, IN, cfg.w_t_to_in, d)
+            subs = np.array_split(P, persistent.size)
+            for j, (drv, sub) in enumerate(zip(persistent, subs)):
+                a0 = int(sub[0])
+                b.populations[f"pfn{k}.{j}"] = (a0, a0 + sub.size)
+                w = rng.uniform(*cfg.w_drive, sub.size)
+                if cfg.drive_scaling == "rheobase":
+                    local = sub - int(P[0])
+                    pp = pfn_params[k]
+                    w = w * drive_scale(pp.V_th[local] - pp.E_L[local], pp.C_m[local], pp.tau_m[local], pp.I_e[local])
+                b.connect(np.full(sub.size, drv), sub, w, d)
+                pre = rng.integers(0, sub.size, (sub.size, cfg.pfn_indegree))
+                wi = rng.uniform(*cfg.w_pfn_inhib, (sub.size, cfg.pfn_indegree))
+                b.connect(sub[pre], np.repeat(sub, cfg.pfn_indegree).reshape(sub.size, -1), wi, d)
+    K0 = int(mods[0][0][0])
+    b.populations["npg"] = (K0, int(mods[-1][3][0]) + 1)
+    if cfg.pfn_size:
+        b.populations["pfn"] = (int(pfns[0][0]), int(pfns[-1][-1]) + 1)
+        b.populations["in"] = (int(ins[0][0]), int(ins[-1][-1]) + 1)
+    b.populations["motor"] = (int(motor[0]), int(motor[0]) + motor.size) if motor.size else (b._n, b._n)
+    for j in range(cfg.n_joints):
+        a0 = int(motor[0]) + j * cfg.neurons_per_joint if motor.size else b._n
+        b.populations[f"joint{j}"] = (a0, a0 + cfg.neurons_per_joint)
+    all_pfn = np.concatenate(pfns) if pfns else np.zeros(0, np.int64)
+    n_pfn = all_pfn.size
+    inh = np.zeros(n_pfn, bool)
+    inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
+    W = np.where(inh[:, None], rng.uniform(*cfg.w_motor_inh, (n_pfn, cfg.n_motor)),
+                 rng.uniform(*cfg.w_motor_exc, (n_pfn, cfg.n_motor)))
+    if n_pfn and cfg.n_motor:
+        b.all_to_all(all_pfn, motor, W, d)
+    net = b.build()
+    return CPG(cfg, net, inh, W)

@@ -1,0 +1,598 @@
+"""The fixed-step simulation engine: event-driven synaptic delivery into a ring buffer, ``lax.scan`` in chunks.
+
+Time axis convention: time-major everywhere (``(T, ...)``), step ``n`` covers ``(n h, (n+1) h]`` and a
+spike emitted in step ``n`` carries NEST's stamp ``(n+1) h``.
+
+Connection storage (no ``(time x synapses)`` array is ever built):
+
+* synapses with the same ``(pre, post, delay, channel)`` are merged (their weights summed, float64);
+* sources (neurons, then spike generators) are grouped into buckets by out-degree (powers of two); a
+  bucket holds padded rows ``(N_b + 1, D_b)`` of flat ring-buffer offsets ``delay * C + column`` and
+  weights; the extra last row is all padding;
+* per step and bucket, the indices of the (at most ``K_b``) sources that spiked are found with
+  ``nonzero(size=K_b)``, their rows gathered and scatter-added into the flat ring ``(R * C,)`` where
+  ``R = max delay + 1`` and ``C = 2N (+N) + 1`` columns (excitatory, inhibitory, current, one trash
+  column for padding). The work per step is ``sum_b K_b * D_b``, independent of the synapse count.
+* If more than ``K_b`` sources of a bucket spike in one step the chunk is re-run from its saved start
+  state with ``K_b`` doubled: results are always exact; ``K`` only trades speed.
+
+Exactness: in float64 mode the update is NEST's arithmetic (``neuron.lif_step``); merged multapses and
+scatter order change the summation order of simultaneous arrivals (differences ~1e-16 relative).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from .inputs import Inputs
+from .network import Network
+from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators
+
+_POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
+
+
+class Bucket(NamedTuple):
+    src: jnp.ndarray  # (N_b,) int32 source indices (neurons then generators)
+    off: jnp.ndarray  # (N_b + 1, D_b) int32 flat offsets delay * C + column
+    w: jnp.ndarray  # (N_b + 1, D_b) weights (pA), padding 0
+
+
+class DeviceNet(NamedTuple):
+    prop: tuple  # Propagators, device arrays (N,)
+    E_L: jnp.ndarray  # (N,)
+    buckets: tuple  # of Bucket
+    pois_off: jnp.ndarray  # (P,) int32
+    pois_w: jnp.ndarray  # (P,)
+    pois_gen: jnp.ndarray  # (P,) int32
+    dc_col: jnp.ndarray  # (Q,) int32 current-channel column (+ delay 1 step)
+    dc_gen: jnp.ndarray  # (Q,) int32
+    rec_spikes: jnp.ndarray  # (n_rs,) int32
+    rec_v: jnp.ndarray  # (n_rv,) int32
+
+
+class Carry(NamedTuple):
+    lif: LIFState
+    ring: jnp.ndarray  # (R * C,) pending arrivals; slot r holds steps t with t % R == r
+    rows: jnp.ndarray  # (m, C) arrivals of the coming window, read at the end of the previous one
+    t: jnp.ndarray  # () int32 global step index
+    maxcount: jnp.ndarray  # (n_buckets,) int32 most sources of a bucket spiking in one step, this chunk
+    key: jnp.ndarray  # PRNG key (Poisson drives)
+
+
+@dataclass(frozen=True)
+class Static:
+    block: int  # m: steps per window, <= the smallest neuron->neuron delay
+    n: int
+    n_gen: int
+    ring_rows: int
+    cols: int
+    has_current: bool
+    K: tuple  # per bucket: most active blocks handled per step
+    bucket_rows: tuple  # blocks per bucket
+    bucket_slices: tuple  # per bucket: (lo, hi, B) contiguous internal neuron range and block size, or None (generators: gather)
+    resolution: float
+    n_pois_gen: int
+    n_dc_gen: int
+    record_all_spikes: bool
+
+
+@dataclass
+class SimResult:
+    """Spike events (NEST spike-recorder layout) and membrane traces.
+
+    senders: int ``(E,)`` neuron indices; times: float ``(E,)`` ms (the step's stamp ``(n+1) h``), sorted by
+    time then sender. v: ``(T, n_v)`` membrane potential (mV) after each step, time-major; v_times ``(T,)``
+    stamps; v_ids ``(n_v,)`` neuron indices.
+    """
+
+    senders: np.ndarray
+    times: np.ndarray
+    v: np.ndarray
+    v_times: np.ndarray
+    v_ids: np.ndarray
+    t_sim: float
+    n_neurons: int
+    resolution: float
+    populations: dict
+
+    def of(self, population_or_idx) -> tuple[np.ndarray, np.ndarray]:
+        """(senders, times) restricted to a population name or an index array."""
+        if isinstance(population_or_idx, str):
+            a, b = self.populations[population_or_idx]
+            m = (self.senders >= a) & (self.senders < b)
+        else:
+            m = np.isin(self.senders, np.asarray(population_or_idx))
+        return self.senders[m], self.times[m]
+
+    def counts(self) -> np.ndarray:
+        """Spike count per neuron ``(N,)``."""
+        return np.bincount(self.senders, minlength=self.n_neurons)
+
+
+def stamp_ms(stamps, resolution: float) -> np.ndarray:
+    """Step stamps -> ms exactly as NEST's ``Time::get_ms`` forms them (tics of 1 us times ms_per_tic = 0.001)."""
+    return (np.asarray(stamps, np.int64) * int(round(resolution * 1000))) * 0.001
+
+
+def _merge(pre, post, w, d, n_cols_offset: int, *, n_src: int, want_degree: bool = False):
+    """Merge synapses with equal (pre, post, delay, channel).
+
+    Returns pre, col, w, d (col includes the channel offset) and the merged out-degree per source ``(n_src,)``.
+    """
+    inh = w <= 0
+    col = post.astype(np.int64) + np.where(inh, n_cols_offset, 0)
+    if pre.size == 0:
+        return pre, col, w, d, np.zeros(n_src, np.int64)
+    key = (pre.astype(np.int64) * (col.max() + 1) + col) * (int(d.max()) + 1) + d
+    uniq, inv = np.unique(key, return_inverse=True)
+    wsum = np.zeros(uniq.size, np.float64)
+    np.add.at(wsum, inv, w)
+    first = np.zeros(uniq.size, np.int64)
+    first[inv[::-1]] = np.arange(inv.size)[::-1]
+    pre_m = pre[first]
+    return pre_m, col[first], wsum, d[first], np.bincount(pre_m, minlength=n_src)
+
+
+_BLOCK_ELEMS = 64
+
+
+_MAX_BLOCK = 20  # steps per window at most
+
+
+def _default_k(rows: int, width: int, m: int) -> int:
+    """Initial number of active (step, block) pairs a bucket handles per window (doubled on overflow)."""
+    return int(min(rows, max(2, (m * 1024) // max(width, 1))))
+
+
+def _compact(on, K: int):
+    """Indices of the first ``K`` True entries of the bool vector ``on`` ``(n,)``; ``n`` where there are fewer.
+
+    An inclusive prefix sum (associative scan: O(n log n), unlike ``jnp.nonzero``'s cumsum, which XLA's CPU
+    backend lowers to an O(n^2) reduce-window) and a binary search for each rank."""
+    n = on.shape[0]
+    if K <= 8:  # a few argmax passes are cheaper than a prefix sum
+        out = []
+        for _ in range(K):
+            i = jnp.argmax(on)
+            hit = on[i]
+            out.append(jnp.where(hit, i, n))
+            on = on.at[i].set(False)
+        return jnp.stack(out).astype(jnp.int32)
+    c = lax.associative_scan(jnp.add, on.astype(jnp.int32))
+    return jnp.searchsorted(c, jnp.arange(1, K + 1, dtype=jnp.int32), side="left", method="scan_unrolled")
+
+
+class Simulator:
+    """Compiles a network and its inputs, then advances them in chunks (state kept between ``run`` calls).
+
+    Args:
+      net: the network.
+      inputs: external inputs (or None).
+      record_spikes: "all", None, or population names / an index array.
+      record_v: None, population names or neuron indices whose V_m is traced each step.
+      x64: float64 mode (NEST arithmetic); float32 otherwise.
+      key: PRNG key, required when ``inputs`` has Poisson drives.
+      chunk_steps: steps per compiled ``lax.scan`` call.
+    """
+
+    def __init__(self, net: Network, inputs: Inputs | None = None, *, record_spikes="all", record_v=None,
+                 x64: bool = False, key=None, chunk_steps: int = 1000, k_override: dict | None = None,
+                 block: int | None = None):
+        net.validate()
+        self.net = net
+        self.inputs = inputs or Inputs()
+        self.x64 = bool(x64)
+        self.chunk_steps = int(chunk_steps)
+        if self.inputs.poisson and key is None:
+            raise ValueError("Poisson drives need an explicit PRNG key: pass key=jax.random.key(seed)")
+        with jax.enable_x64(self.x64):
+            self._build(record_spikes, record_v, key, k_override or {}, block)
+
+    # ------------------------------------------------------------------ compile
+    def _idx(self, spec) -> np.ndarray:
+        if spec is None:
+            return np.zeros(0, np.int32)
+        if isinstance(spec, str):
+            spec = [spec]
+        if len(spec) and isinstance(spec[0], str):
+            return np.concatenate([self.net.indices(p) for p in spec]).astype(np.int32)
+        idx = np.asarray(spec, np.int32)
+        if ((idx < 0) | (idx >= self.net.n)).any():
+            raise ValueError(f"record index out of range [0, {self.net.n})")
+        return idx
+
+    def _build(self, record_spikes, record_v, key, k_override, block):
+        net, inp = self.net, self.inputs
+        n, h = net.n, net.resolution
+        dtype = jnp.float64 if self.x64 else jnp.float32
+        self.dtype = dtype
+        gens = inp.spike_generators
+        for i, g in enumerate(gens):
+            if g.targets.size and ((g.targets < 0) | (g.targets >= n)).any():
+                j = int(np.argmax((g.targets < 0) | (g.targets >= n)))
+                raise ValueError(f"spike generator {i}: target[{j}] = {g.targets[j]} out of range [0, {n})")
+        # Internal numbering: neurons sorted by out-degree class, so that each bucket's sources are one
+        # contiguous range (a static slice instead of an XLA gather, which is slow on CPU). ``perm[i]`` is
+        # the user's index of internal neuron i; ``inv`` maps the user's indices to internal ones.
+        _, _, _, _, deg_ext = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
+                                     net.delay.astype(np.int64), n, n_src=n, want_degree=True)
+        cls_ext = np.where(deg_ext > 0, np.ceil(np.log2(np.maximum(deg_ext, 1))).astype(int), 10**6)
+        perm = np.argsort(cls_ext, kind="stable")
+        inv = np.empty(n, np.int64)
+        inv[perm] = np.arange(n)
+        self.perm, self.inv = perm, inv
+        g_pre = [np.full(g.targets.shape, n + i, np.int64) for i, g in enumerate(gens)]
+        pre = np.concatenate([inv[net.pre]] + g_pre)
+        post = np.concatenate([inv[net.post]] + [inv[g.targets] for g in gens]).astype(np.int64)
+        w = np.concatenate([net.weight] + [g.weights for g in gens])
+        d = np.concatenate([net.delay] + [g.delays for g in gens]).astype(np.int64)
+        has_current = False  # DC enters the current input directly (see _chunk_xs), not through the ring
+        n_src = n + len(gens)
+        pre, col, w, d, deg = _merge(pre, post, w, d, n, n_src=n_src, want_degree=True)
+        nn = pre < n
+        m = int(min(_MAX_BLOCK, d[nn].min(initial=_MAX_BLOCK))) if block is None else int(block)
+        if nn.any() and m > d[nn].min():
+            raise ValueError(f"block = {m} steps exceeds the smallest neuron->neuron delay {d[nn].min()} steps")
+        m = max(m, 1)
+        max_d = int(d.max(initial=1))
+        R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
+        C = 2 * n + 1
+        trash = C - 1
+        order = np.lexsort((col, d, pre))
+        pre, col, w, d = pre[order], col[order], w[order], d[order]
+        starts = np.concatenate([[0], np.cumsum(deg)])
+        classes = np.where(deg > 0, np.ceil(np.log2(np.maximum(deg, 1))).astype(int), -1)
+        buckets, Ks, rows, slices = [], [], [], []
+        self.bucket_info = []
+        dummy_src = n_src  # index of an always-zero entry appended to the source activity vector
+        groups = []
+        for c in sorted(set(classes[:n][classes[:n] >= 0].tolist())):
+            groups.append((c, np.nonzero(classes[:n] == c)[0], True))
+        for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
+            groups.append((c, n + np.nonzero(classes[n:] == c)[0], False))
+        for c, srcs, contiguous in groups:
+            D = int(deg[srcs].max())
+            B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
+            nblk = -(-srcs.size // B)
+            src_pad = np.full(nblk * B, dummy_src, np.int64)
+            src_pad[: srcs.size] = srcs
+            off = np.full((nblk + 1, B, D), trash, np.int64)
+            ww = np.zeros((nblk + 1, B, D), np.float64)
+            for r, s_ in enumerate(srcs):
+                a_, b_ = starts[s_], starts[s_ + 1]
+                off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
+                ww[r // B, r % B, : b_ - a_] = w[a_:b_]
+            K = int(k_override.get(c, _default_k(m * nblk, B * D, m)))
+            if contiguous:
+                assert (np.diff(srcs) == 1).all()
+                slices.append((int(srcs[0]), int(srcs[-1]) + 1, B))
+                src_arr = jnp.zeros(0, jnp.int32)
+            else:
+                slices.append(None)
+                src_arr = jnp.asarray(src_pad, jnp.int32)
+            buckets.append(Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
+                                  jnp.asarray(ww.reshape(nblk + 1, B * D), dtype)))
+            Ks.append(K)
+            rows.append(int(nblk))
+            self.bucket_info.append({"class": c, "sources": int(srcs.size), "degree": D, "block": B,
+                                     "blocks": int(nblk), "K": K, "generators": not contiguous})
+        pois_off, pois_w, pois_gen = [], [], []
+        for i, p in enumerate(inp.poisson):
+            if ((p.targets < 0) | (p.targets >= n)).any():
+                raise ValueError(f"poisson drive {i}: target out of range [0, {n})")
+            if p.delays.size and (p.delays != p.delays[0]).any():
+                raise ValueError(f"poisson drive {i}: all its connections must share one delay")
+            c = inv[p.targets] + np.where(p.weights <= 0, n, 0)
+            pois_off.append(c)
+            pois_w.append(p.weights)
+            pois_gen.append(np.full(p.targets.shape, i))
+        dc_col, dc_gen = [], []
+        for i, dc in enumerate(inp.dc):
+            if ((dc.targets < 0) | (dc.targets >= n)).any():
+                raise ValueError(f"dc input {i}: target out of range [0, {n})")
+            dc_col.append(inv[dc.targets])
+            dc_gen.append(np.full(dc.targets.shape, i))
+        cat = lambda xs, dt: jnp.asarray(np.concatenate(xs) if xs else np.zeros(0), dt)  # noqa: E731
+        rec_all = isinstance(record_spikes, str) and record_spikes == "all"
+        rec_s = np.arange(n, dtype=np.int32) if rec_all else self._idx(record_spikes)
+        self.rec_spike_ids = perm[rec_s] if rec_all else rec_s  # user ids, in the order recorded
+        rec_s_int = rec_s if rec_all else inv[rec_s]
+        self.rec_v_ids = self._idx(record_v)
+        iparams = type(net.params)(*[np.asarray(f)[perm] for f in net.params])
+        self._iparams = iparams
+        prop = propagators(iparams, h)
+        self.dev = DeviceNet(
+            prop=cast_propagators(prop, dtype),
+            E_L=jnp.asarray(iparams.E_L, dtype),
+            buckets=tuple(buckets),
+            pois_off=cat(pois_off, jnp.int32),
+            pois_w=cat(pois_w, dtype),
+            pois_gen=cat(pois_gen, jnp.int32),
+            dc_col=cat(dc_col, jnp.int32),
+            dc_gen=cat(dc_gen, jnp.int32),
+            rec_spikes=jnp.asarray(rec_s_int, jnp.int32),
+            rec_v=jnp.asarray(inv[self.rec_v_ids], jnp.int32),
+        )
+        self.static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, has_current=has_current, K=tuple(Ks),
+                             bucket_rows=tuple(rows), bucket_slices=tuple(slices), resolution=h, n_pois_gen=len(inp.poisson),
+                             n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
+        self.memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(self.dev))
+                                + R * C * np.dtype(dtype).itemsize)
+        # generator events sorted by emission step (stamp - 1); stamps <= 0 are never emitted (NEST).
+        ev_step, ev_gen = [], []
+        for i, g in enumerate(gens):
+            s = g.stamps[g.stamps >= 1]
+            ev_step.append(s - 1)
+            ev_gen.append(np.full(s.shape, i))
+        self._ev_step = np.concatenate(ev_step).astype(np.int64) if ev_step else np.zeros(0, np.int64)
+        self._ev_gen = np.concatenate(ev_gen).astype(np.int64) if ev_gen else np.zeros(0, np.int64)
+        o = np.argsort(self._ev_step, kind="stable")
+        self._ev_step, self._ev_gen = self._ev_step[o], self._ev_gen[o]
+        key = jax.random.key(0) if key is None else key
+        self.carry = Carry(
+            lif=lif_init(iparams, dtype),
+            ring=jnp.zeros(R * C, dtype),
+            rows=jnp.zeros((m, C), dtype),
+            t=jnp.asarray(0, jnp.int32),
+            maxcount=jnp.zeros(len(buckets), jnp.int32),
+            key=key,
+        )
+        self._fns: dict = {}
+        self.retries = 0
+        self._primed = False
+        self._ragged = False  # a run ended inside a window: the state is past its end
+
+    # ------------------------------------------------------------------ per-chunk host inputs
+    def _gen_raster(self, t0: int, L: int) -> np.ndarray:
+        """Spike-generator events emitted in steps ``t0 .. t0+L-1``: counts ``(L, G)``."""
+        gen = np.zeros((L, self.static.n_gen), np.float64)
+        a, b = np.searchsorted(self._ev_step, [t0, t0 + L])
+        np.add.at(gen, (self._ev_step[a:b] - t0, self._ev_gen[a:b]), 1.0)
+        return gen
+
+    def _chunk_xs(self, t0: int, L: int):
+        """Per-window inputs of steps ``t0 .. t0+L-1`` (``L`` a multiple of ``m``), each ``(L/m, m, ...)``.
+
+        Generator events are those of the *next* window. Poisson rates and DC amplitudes are given for the
+        step in which the input arrives: a drive of delay ``d`` arriving in step ``n`` was emitted in step
+        ``n - d`` at the rate in force then (none before step ``d``); DC arrives with a delay of one step.
+        """
+        st, h, m = self.static, self.static.resolution, self.static.block
+        gen = self._gen_raster(t0 + m, L)
+        n_arr = np.arange(t0, t0 + L)
+        cols = []
+        for p in self.inputs.poisson:
+            dly = int(p.delays[0]) if p.delays.size else 1
+            emit = n_arr - dly
+            r = p.schedule.per_step(L, h, t0 - dly)
+            cols.append(np.where(emit >= 0, r, 0.0))
+        pois = np.stack(cols, 1) if cols else np.zeros((L, 0))
+        t_emit = (n_arr - 1) * h
+        dc = np.stack([np.where((n_arr >= 1) & (t_emit >= c.start) & (t_emit < c.stop), c.amplitude, 0.0)
+                       for c in self.inputs.dc], 1) if st.n_dc_gen else np.zeros((L, 0))
+        sh = lambda x: jnp.asarray(x.reshape((L // m, m) + x.shape[1:]), self.dtype)  # noqa: E731
+        return (sh(gen), sh(pois), sh(dc))
+
+    # ------------------------------------------------------------------ compiled chunk
+    def _fn(self, L: int, static: Static):
+        k = (L, static)
+        if k not in self._fns:
+            self._fns[k] = jax.jit(_make_chunk(static))
+        return self._fns[k]
+
+    def _prime(self):
+        m = self.static.block
+        gen0 = jnp.asarray(self._gen_raster(0, m), self.dtype)
+        while True:
+            carry = jax.jit(_make_prime(self.static))(self.dev, self.carry, gen0)
+            break
+        self.carry = carry
+        self._primed = True
+
+    def run(self, t_ms: float) -> SimResult:
+        """Advance by ``t_ms`` (a whole number of steps) and return what was recorded in that span.
+
+        The engine advances in windows of ``m`` steps; a span that is not a multiple of ``m`` is simulated
+        to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
+        """
+        h, m = self.static.resolution, self.static.block
+        n_steps = int(round(t_ms / h))
+        if n_steps < 0 or abs(n_steps * h - t_ms) > 1e-6 * max(1.0, t_ms):
+            raise ValueError(f"t_sim = {t_ms} ms must be a non-negative multiple of the resolution {h} ms")
+        if self._ragged:
+            raise RuntimeError("the previous run ended inside a window of "
+                               f"{m} steps; continue only from runs that are multiples of {m * h} ms")
+        t_start = int(self.carry.t)
+        total = -(-n_steps // m) * m
+        chunk = max(m, (self.chunk_steps // m) * m)
+        sp_steps, sp_ids, vs = [], [], []
+        with jax.enable_x64(self.x64):
+            if not self._primed:
+                self._prime()
+            done = 0
+            while done < total:
+                L = min(chunk, total - done)
+                xs = self._chunk_xs(t_start + done, L)
+                while True:
+                    start = self.carry._replace(maxcount=jnp.zeros_like(self.carry.maxcount))
+                    carry, (spk, v) = self._fn(L, self.static)(self.dev, start, xs)
+                    mc = np.asarray(carry.maxcount)
+                    over = mc > np.asarray(self.static.K)
+                    if not over.any():
+                        break
+                    self.retries += 1
+                    K = tuple(int(min(m * r, max(2 * k, c)))
+                              for k, c, r in zip(self.static.K, mc, self.static.bucket_rows))
+                    self.static = dataclasses.replace(self.static, K=K)
+                    for bi, kk in zip(self.bucket_info, K):
+                        bi["K"] = kk
+                self.carry = carry
+                spk = np.asarray(spk)
+                keep = min(L, n_steps - done)
+                tt, ii = np.nonzero(spk[:keep])
+                sp_steps.append(tt + t_start + done)
+                sp_ids.append(self.rec_spike_ids[ii])
+                if self.rec_v_ids.size:
+                    vs.append(np.asarray(v)[:keep])
+                done += L
+        self._ragged = total != n_steps
+        steps = np.concatenate(sp_steps) if sp_steps else np.zeros(0, np.int64)
+        ids = np.concatenate(sp_ids) if sp_ids else np.zeros(0, np.int64)
+        o = np.lexsort((ids, steps))
+        v = np.concatenate(vs) if vs else np.zeros((n_steps, 0))
+        return SimResult(
+            senders=ids[o].astype(np.int64),
+            times=stamp_ms(steps[o] + 1, h),
+            v=v,
+            v_times=stamp_ms(np.arange(t_start, t_start + n_steps) + 1, h),
+            v_ids=self.rec_v_ids.copy(),
+            t_sim=t_ms,
+            n_neurons=self.net.n,
+            resolution=h,
+            populations=dict(self.net.populations),
+        )
+
+
+def _deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static):
+    """Scatter-add the rows of the active blocks of one bucket into the ring.
+
+    ``act``: ``(m, nblk, B)`` source activity (spike multiplicity) for steps ``first_step + j``; a spike of
+    step ``first_step + j`` over delay ``d`` lands in slot ``(first_step + j + d) % R``. Returns
+    ``(ring, number of active (step, block) pairs)``.
+    """
+    R, C = st.ring_rows, st.cols
+    RC = R * C
+    m, _, B = act.shape
+    dtype = ring.dtype
+    flat = act.reshape(m * nblk, B)
+    on = jnp.any(flat > 0, axis=1)
+    cnt = jnp.sum(on, dtype=jnp.int32)
+
+    def go(ring):
+        sel = _compact(on, K)  # (K,), m * nblk for padding
+        pad = sel >= m * nblk
+        j = jnp.where(pad, 0, sel // nblk)
+        blk = jnp.where(pad, nblk, sel % nblk)
+        a = jnp.concatenate([flat, jnp.zeros((1, B), dtype)])[jnp.where(pad, m * nblk, sel)]  # (K, B)
+        width = b.off.shape[1]
+        val = b.w[blk] * jnp.repeat(a, width // B, axis=1)
+        base = ((first_step + j) % R) * C
+        off = base[:, None] + b.off[blk]
+        off = jnp.where(off >= RC, off - RC, off)
+        return ring.at[off.ravel()].add(val.ravel(), mode="promise_in_bounds")
+
+    return lax.cond(cnt > 0, go, lambda r: r, ring), cnt
+
+
+def _bucket_act(mult, b: Bucket, nblk: int, sl, dtype):
+    """``mult`` ``(m, n_src + 1)`` -> ``(m, nblk, B)`` activity of a bucket's sources (a slice or a gather)."""
+    m = mult.shape[0]
+    if sl is None:
+        return mult[:, b.src].reshape(m, nblk, -1)
+    lo, hi, blk = sl
+    act = mult[:, lo:hi]
+    if nblk * blk > hi - lo:
+        act = jnp.concatenate([act, jnp.zeros((m, nblk * blk - (hi - lo)), dtype)], axis=1)
+    return act.reshape(m, nblk, blk)
+
+
+def _deliver_generators(ring, gen, dev: DeviceNet, st: Static, first_step, counts):
+    """Deliver spike-generator events emitted in steps ``first_step + j`` (``gen``: ``(m, G)`` counts)."""
+    if not st.n_gen:
+        return ring
+    dtype = ring.dtype
+    m = gen.shape[0]
+    mult = jnp.concatenate([jnp.zeros((m, st.n), dtype), gen, jnp.zeros((m, 1), dtype)], axis=1)
+    for i, (b, K, nblk, sl) in enumerate(zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices)):
+        if sl is None:
+            ring, c = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, first_step, st)
+            counts[i] = c
+    return ring
+
+
+def _make_prime(st: Static):
+    """Before the first window: deliver the first window's generator spikes, read its rows."""
+    m, R, C = st.block, st.ring_rows, st.cols
+
+    def prime(dev: DeviceNet, carry: Carry, gen0):
+        counts = [jnp.int32(0)] * len(st.K)
+        ring = _deliver_generators(carry.ring, gen0, dev, st, carry.t, counts)
+        rows = lax.dynamic_slice(ring, ((carry.t % R) * C,), (m * C,)).reshape(m, C)
+        return carry._replace(ring=ring, rows=rows)
+
+    return prime
+
+
+def _make_chunk(st: Static):
+    """A chunk: ``lax.scan`` over windows of ``m = st.block`` steps (``m`` <= the smallest neuron->neuron delay).
+
+    No spike emitted inside a window reaches a neuron inside the same window, so the window's arrivals are
+    read up front (``rows``, carried from the previous window), its ``m`` LIF steps run in an inner scan,
+    and then all its spikes are delivered at once; spike-generator events are delivered one window ahead.
+    The ring only ever sees a chain of writes followed by one read per window, so XLA updates it in place.
+    """
+    N, R, C, m = st.n, st.ring_rows, st.cols, st.block
+    h = st.resolution
+
+    def chunk(dev: DeviceNet, carry: Carry, xs):
+        dtype = carry.ring.dtype
+
+        def inner(c, x):
+            lif, key = c
+            row, pois_rate, dc_amp, t = x
+            w_ex, w_in = row[:N], row[N: 2 * N]
+            i0 = row[2 * N: 3 * N] if st.has_current else jnp.zeros((N,), dtype)
+            if st.n_pois_gen:
+                lam = pois_rate[dev.pois_gen] * (h / 1000.0)
+                u = jax.random.uniform(jax.random.fold_in(key, t), lam.shape, dtype)
+                term = jnp.exp(-lam)
+                cdf = term
+                count = jnp.zeros_like(lam)
+                for k in range(1, _POISSON_TERMS):
+                    count = count + (u > cdf)
+                    term = term * lam / k
+                    cdf = cdf + term
+                extra = jnp.zeros((2 * N,), dtype).at[dev.pois_off].add(count * dev.pois_w)
+                w_ex, w_in = w_ex + extra[:N], w_in + extra[N:]
+            if st.n_dc_gen:
+                i0 = i0 + jnp.zeros((N,), dtype).at[dev.dc_col].add(dc_amp[dev.dc_gen])
+            lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
+            rec_s = spiked if st.record_all_spikes else spiked[dev.rec_spikes]
+            rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
+            return (lif, key), (spiked, rec_s, rec_v)
+
+        def window(carry: Carry, x):
+            gen_next, pois_rate, dc_amp = x  # (m, G) events of the NEXT window; (m, Gp), (m, Gd) this window
+            lif, ring, rows, t, maxc, key = carry
+            ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
+            (lif, key), (spiked, rec_s, rec_v) = lax.scan(
+                inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)))
+            counts = [jnp.int32(0)] * len(st.K)
+            mult = jnp.concatenate([spiked.astype(dtype), jnp.zeros((m, st.n_gen + 1), dtype)], axis=1)
+            for i, (b, K, nblk, sl) in enumerate(zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices)):
+                if sl is not None:
+                    ring, counts[i] = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, t, st)
+            ring = _deliver_generators(ring, gen_next, dev, st, t + m, counts)
+            if counts:
+                maxc = jnp.maximum(maxc, jnp.stack(counts))
+            rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
+            return Carry(lif, ring, rows, t + m, maxc, key), (rec_s, rec_v)
+
+        carry, (rec_s, rec_v) = lax.scan(window, carry, xs)
+        L = rec_s.shape[0] * m
+        return carry, (rec_s.reshape((L,) + rec_s.shape[2:]), rec_v.reshape((L,) + rec_v.shape[2:]))
+
+    return chunk
+
+
+def simulate(net: Network, inputs: Inputs | None, t_sim: float, **kwargs) -> SimResult:
+    """Build a :class:`Simulator` and run it for ``t_sim`` ms. Keyword arguments as for ``Simulator``."""
+    return Simulator(net, inputs, **kwargs).run(t_sim)

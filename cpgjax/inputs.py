@@ -1,0 +1,147 @@
+"""External inputs: spike generators, regular (tonic) drives with rate schedules, Poisson drives, DC.
+
+All inputs are host-side descriptions; :mod:`cpgjax.engine` turns them into per-chunk arrays.
+Times are in ms on the simulation grid. A spike generator's spike at time ``t`` carries NEST's stamp
+``t / h`` and behaves like a neuron spike emitted in step ``t/h - 1``: over a delay of ``d`` steps it
+enters the target's ``dI`` in step ``t/h - 1 + d``. As in NEST, spike times ``<= 0`` are never emitted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .network import delay_to_steps
+
+
+def times_to_stamps(times_ms, resolution: float, *, round_offgrid: bool = False, where: str = "spike_times"):
+    """Spike times (ms) -> integer stamps (steps). Off-grid times are an error unless ``round_offgrid``."""
+    t = np.atleast_1d(np.asarray(times_ms, dtype=np.float64))
+    if t.size == 0:
+        return np.zeros(0, np.int64)
+    if (~np.isfinite(t)).any():
+        i = int(np.argmax(~np.isfinite(t)))
+        raise ValueError(f"{where}[{i}] = {t[i]} is not a finite time")
+    if (np.diff(t) < 0).any():
+        i = int(np.argmax(np.diff(t) < 0)) + 1
+        raise ValueError(f"{where}[{i}] = {t[i]} ms: spike times must be sorted in non-descending order")
+    s = t / resolution
+    r = np.rint(s)
+    if not round_offgrid:
+        off = np.abs(s - r) > 1e-6 * np.maximum(1.0, np.abs(s))
+        if off.any():
+            i = int(np.argmax(off))
+            raise ValueError(
+                f"{where}[{i}] = {t[i]} ms is not on the {resolution} ms grid (pass round_offgrid=True to round)"
+            )
+    return r.astype(np.int64)
+
+
+@dataclass
+class RateSchedule:
+    """Piecewise-constant rate (Hz): ``rates[i]`` holds from ``times[i]`` ms (``times[0]`` must be 0)."""
+
+    times: tuple[float, ...] = (0.0,)
+    rates: tuple[float, ...] = (250.0,)
+
+    def __post_init__(self):
+        t = np.asarray(self.times, np.float64)
+        r = np.asarray(self.rates, np.float64)
+        if t.shape != r.shape or t.ndim != 1 or t.size == 0:
+            raise ValueError(f"RateSchedule: times {self.times} and rates {self.rates} must be equal-length lists")
+        if t[0] != 0 or (np.diff(t) <= 0).any():
+            raise ValueError(f"RateSchedule.times {self.times} must start at 0 and increase strictly")
+        if (~np.isfinite(r)).any() or (r < 0).any():
+            raise ValueError(f"RateSchedule.rates {self.rates} must be finite and >= 0 Hz")
+
+    @classmethod
+    def constant(cls, rate: float) -> "RateSchedule":
+        return cls((0.0,), (float(rate),))
+
+    def per_step(self, n_steps: int, resolution: float, start_step: int = 0) -> np.ndarray:
+        """Rate (Hz) in force during each step ``start_step .. start_step + n_steps - 1``, float64 ``(n_steps,)``."""
+        t = (np.arange(start_step, start_step + n_steps) + 0.5) * resolution
+        i = np.searchsorted(np.asarray(self.times), t, side="right") - 1
+        return np.asarray(self.rates, np.float64)[i]
+
+
+def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float) -> np.ndarray:
+    """Regular spike train whose instantaneous rate follows ``schedule``: a phase accumulator.
+
+    The phase grows by ``rate * h`` per step; a spike is stamped at the end of each step in which it
+    crosses an integer. At a constant rate ``f`` this gives spikes at ``1/f, 2/f, ...`` (rounded up to
+    the grid); a rate change acts from the next step on, also in the middle of an inter-spike interval.
+    Returns spike times in ms (on the grid), float64.
+    """
+    n = int(round(t_sim / resolution))
+    rate = schedule.per_step(n, resolution)
+    if (rate * resolution / 1000.0 > 1.0).any():
+        raise ValueError(f"regular drive rate {rate.max()} Hz exceeds one spike per step (1/{resolution} ms)")
+    phase = np.cumsum(rate * resolution / 1000.0)
+    count = np.floor(phase + 1e-9)
+    stamps = np.nonzero(np.diff(np.concatenate([[0.0], count])) > 0)[0] + 1
+    return stamps * resolution
+
+
+@dataclass
+class SpikeGenerator:
+    """NEST ``spike_generator``: spike stamps (steps), connected to ``targets`` with weights and delays."""
+
+    stamps: np.ndarray  # int64 (n_spikes,), each >= 1
+    targets: np.ndarray  # int32 (n_conn,)
+    weights: np.ndarray  # float64 (n_conn,)
+    delays: np.ndarray  # int32 steps (n_conn,)
+
+
+@dataclass
+class PoissonDrive:
+    """NEST ``poisson_generator``: an independent Poisson count per target and step, with a rate schedule."""
+
+    schedule: RateSchedule
+    targets: np.ndarray  # int32 (n_conn,)
+    weights: np.ndarray  # float64 (n_conn,)
+    delays: np.ndarray  # int32 steps (n_conn,)
+
+
+@dataclass
+class DCInput:
+    """Constant current ``amplitude`` pA into ``targets`` arriving from step ``start/h`` to ``stop/h`` (delay 1 step)."""
+
+    amplitude: float
+    targets: np.ndarray
+    start: float = 0.0
+    stop: float = np.inf
+
+
+@dataclass
+class Inputs:
+    """All external inputs of a run."""
+
+    spike_generators: list[SpikeGenerator] = field(default_factory=list)
+    poisson: list[PoissonDrive] = field(default_factory=list)
+    dc: list[DCInput] = field(default_factory=list)
+
+    def add_spike_generator(self, times_ms, targets, weight, delay_ms, resolution: float, *,
+                            round_offgrid: bool = False) -> None:
+        targets = np.atleast_1d(np.asarray(targets, np.int32))
+        w = np.broadcast_to(np.asarray(weight, np.float64), targets.shape).copy()
+        d = delay_to_steps(np.broadcast_to(np.asarray(delay_ms, np.float64), targets.shape), resolution,
+                           where="spike generator delay")
+        self.spike_generators.append(
+            SpikeGenerator(times_to_stamps(times_ms, resolution, round_offgrid=round_offgrid), targets, w, d)
+        )
+
+    def add_regular(self, schedule: RateSchedule, t_sim: float, targets, weight, delay_ms, resolution: float) -> None:
+        """A regular drive (one generator) following ``schedule`` for ``t_sim`` ms."""
+        self.add_spike_generator(regular_spike_times(schedule, t_sim, resolution), targets, weight, delay_ms,
+                                 resolution)
+
+    def add_poisson(self, schedule: RateSchedule, targets, weight, delay_ms, resolution: float) -> None:
+        targets = np.atleast_1d(np.asarray(targets, np.int32))
+        w = np.broadcast_to(np.asarray(weight, np.float64), targets.shape).copy()
+        d = delay_to_steps(np.broadcast_to(np.asarray(delay_ms, np.float64), targets.shape), resolution,
+                           where="poisson delay")
+        self.poisson.append(PoissonDrive(schedule, targets, w, d))
+
+    def add_dc(self, amplitude: float, targets, start: float = 0.0, stop: float = np.inf) -> None:
+        self.dc.append(DCInput(float(amplitude), np.atleast_1d(np.asarray(targets, np.int32)), start, stop))
