@@ -16,16 +16,17 @@ of ``n_phases`` (``n_k = duration_k // 35 - 1`` interneurons):
 * PFN_k / IN_k: one-to-one PFN->IN ``w_pfn_to_in``, IN autapse ``w_in_autapse``, IN->PFN ``w_in_to_pfn``.
   PFN_k is split into ``n_k + 1`` sub-populations; sub-population j is driven all-to-all by chain neuron
   j (H, I_1, ..., I_n) with weights U(``w_drive``); inside each sub-population inhibition with fixed
-  in-degree ``pfn_indegree`` (capped at 10% of all-to-all when the sub-population is small? no: the
-  authors' 800, autapses and multapses allowed) and weights U(``w_pfn_inhib``).
+  in-degree ``pfn_indegree`` (the authors' 800; autapses and multapses allowed) and weights U(``w_pfn_inhib``).
 * Motor pool: all-to-all PFN -> motor, a fraction ``motor_inh_fraction`` of PFN neurons inhibitory with
   U(``w_motor_inh``), the rest U(``w_motor_exc``). These are the weights ReSuMe learns.
 
 Default vs the authors' preset (:meth:`CPGConfig.authors`): the authors' code ran NEST-default PFN
-neurons (the paper's random Table-1 parameters were never applied) with drive weights U(50, 1100); then
-only ~69% of PFN neurons fire. The default here uses the paper's random PFN parameters and scales each
-PFN neuron's drive weights by its distance to threshold and capacitance (``drive_scaling="rheobase"``),
-so that >= 90% fire exactly once per cycle; see ``docs`` in the README and the tests for the figures.
+neurons (the paper's random Table-1 parameters were never applied) with drive weights U(50, 1100) and a
+PFN<->IN loop of +2000/-4000 pA; then only ~66% of PFN neurons fire (those driven below ~370 pA never do).
+The default uses the paper's random PFN parameters, drive weights U(400, 1100) scaled per neuron by the
+charge it needs to reach threshold (``drive_scaling="rheobase"``, see :func:`drive_scale`), the IN veto
+scaled alike, and a +-8000 pA PFN<->IN loop: ~99% of PFN neurons then fire exactly once per cycle and none
+more than once (measured figures in the README and pinned by tests/test_cpg.py).
 """
 from __future__ import annotations
 
@@ -82,10 +83,13 @@ class CPGConfig:
     stop_time: float = np.inf  # ms; a stop input (strong inhibition of every NPG neuron) from this time
     w_stop: float = -20000.0
     # --- PFN / IN ---
-    w_pfn_to_in: float = 2000.0
+    # authors: PFN->IN +2000 and IN->PFN -4000. That veto arrives ~3 ms after a PFN spike, too late for a
+    # strongly driven PFN neuron when T's +20000 pA makes H burst at its refractory limit (2-3% then fire
+    # twice per cycle). +-8000 makes the IN fire within ~0.5 ms: 100% of PFN neurons fire at most once.
+    w_pfn_to_in: float = 8000.0
     w_in_autapse: float = 2000.0
-    w_in_to_pfn: float = -4000.0
-    w_drive: tuple[float, float] = (50.0, 1100.0)  # authors: U(50, 1100)
+    w_in_to_pfn: float = -8000.0
+    w_drive: tuple[float, float] = (400.0, 1100.0)  # authors: U(50, 1100); below ~370 pA a neuron never fires
     drive_scaling: str = "rheobase"  # "none" (authors) or "rheobase": scale by (V_th-E_L)/15 * C_m/250
     pfn_indegree: int = 800
     w_pfn_inhib: tuple[float, float] = (-3.0, -1.0)
@@ -130,8 +134,8 @@ class CPGConfig:
     def authors(cls, **kw) -> "CPGConfig":
         """The authors' NEST code as it actually ran: NEST-default PFN neurons, U(50, 1100) drive,
         U(-50, -1) inhibitory motor weights, a 24-neuron motor pool."""
-        base = dict(pfn_params="nest", drive_scaling="none", w_motor_inh=(-50.0, -1.0), n_joints=1,
-                    neurons_per_joint=24)
+        base = dict(pfn_params="nest", drive_scaling="none", w_drive=(50.0, 1100.0), w_pfn_to_in=2000.0,
+                    w_in_to_pfn=-4000.0, w_motor_inh=(-50.0, -1.0), n_joints=1, neurons_per_joint=24)
         base.update(kw)
         return cls(**base)
 
@@ -239,7 +243,11 @@ def build_cpg(cfg: CPGConfig = CPGConfig()) -> CPG:
             P, IN = pfns[k], ins[k]
             b.connect(P, IN, cfg.w_pfn_to_in, d)
             b.connect(IN, IN, cfg.w_in_autapse, d)
-            b.connect(IN, P, cfg.w_in_to_pfn, d)
+            w_in_pfn = np.full(P.size, cfg.w_in_to_pfn)
+            if cfg.drive_scaling == "rheobase":  # keep the IN's veto in proportion to the drive it must stop
+                pp = pfn_params[k]
+                w_in_pfn = w_in_pfn * np.maximum(1.0, drive_scale(pp.V_th - pp.E_L, pp.C_m, pp.tau_m, pp.I_e))
+            b.connect(IN, P, w_in_pfn, d)
             b.connect(T, IN, cfg.w_t_to_in, d)
             subs = np.array_split(P, persistent.size)
             for j, (drv, sub) in enumerate(zip(persistent, subs)):

@@ -36,6 +36,8 @@ from .inputs import Inputs
 from .network import Network
 from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators
 
+_CHUNK_FNS: dict = {}
+_PRIME_FNS: dict = {}
 _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
 
 
@@ -345,7 +347,6 @@ class Simulator:
             maxcount=jnp.zeros(len(buckets), jnp.int32),
             key=key,
         )
-        self._fns: dict = {}
         self.retries = 0
         self._primed = False
         self._ragged = False  # a run ended inside a window: the state is past its end
@@ -384,17 +385,16 @@ class Simulator:
     # ------------------------------------------------------------------ compiled chunk
     def _fn(self, L: int, static: Static):
         k = (L, static)
-        if k not in self._fns:
-            self._fns[k] = jax.jit(_make_chunk(static))
-        return self._fns[k]
+        if k not in _CHUNK_FNS:  # shared by simulators of the same static shape: one compilation each
+            _CHUNK_FNS[k] = jax.jit(_make_chunk(static))
+        return _CHUNK_FNS[k]
 
     def _prime(self):
         m = self.static.block
         gen0 = jnp.asarray(self._gen_raster(0, m), self.dtype)
-        while True:
-            carry = jax.jit(_make_prime(self.static))(self.dev, self.carry, gen0)
-            break
-        self.carry = carry
+        if self.static not in _PRIME_FNS:
+            _PRIME_FNS[self.static] = jax.jit(_make_prime(self.static))
+        self.carry = _PRIME_FNS[self.static](self.dev, self.carry, gen0)
         self._primed = True
 
     def run(self, t_ms: float) -> SimResult:

@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+
+def random_network(seed: int, n: int):
+    """A random NEST-shaped network: the paper's PFN parameter ranges mixed with NEST defaults, both weight
+    signs, delays 0.1-3 ms, autapses and multapses, three spike generators."""
+    rng = np.random.default_rng(seed)
+    pfn = rng.random(n) < 0.5
+    neurons = {
+        "C_m": np.where(pfn, rng.uniform(100, 300, n), 250.0),
+        "E_L": np.where(pfn, rng.uniform(-90, -70, n), -70.0),
+        "tau_m": np.where(pfn, rng.uniform(9, 30, n), 10.0),
+        "V_th": np.where(pfn, rng.uniform(-50, -30, n), -55.0),
+        "I_e": np.where(pfn, rng.uniform(0, 150, n), 0.0),
+        "t_ref": rng.choice([0.5, 1.0, 2.0], n),
+        "tau_syn_ex": rng.choice([2.0, 0.5, 3.0], n),
+        "tau_syn_in": rng.choice([2.0, 1.0, 5.0], n),
+    }
+    neurons["V_reset"] = np.minimum(np.where(pfn, rng.uniform(-90, -60, n), -70.0), neurons["V_th"] - 1)
+    neurons["V_m"] = neurons["E_L"] + rng.uniform(0, 10, n)
+    s = int(n * rng.uniform(3, 10))
+    pre, post = rng.integers(0, n, s), rng.integers(0, n, s)
+    pre[:3], post[:3] = np.arange(3) % n, np.arange(3) % n  # autapses
+    pre[3:5], post[3:5] = 1 % n, 2 % n  # a multapse
+    conns = {"pre": pre, "post": post, "weight": rng.uniform(-400, 700, s),
+             "delay": rng.integers(1, 31, s) * 0.1}
+    g = 3
+    m = int(n * 1.5)
+    gens = {"spike_times": [np.unique(rng.integers(1, 10000, 150)) * 0.1 for _ in range(g)],
+            "source": rng.integers(0, g, m), "target": rng.integers(0, n, m),
+            "weight": rng.uniform(300, 1500, m), "delay": rng.integers(1, 31, m) * 0.1}
+    return neurons, conns, gens
+
+
+@pytest.fixture(scope="session")
+def nest_available():
+    return pytest.importorskip("nest")

@@ -1,0 +1,59 @@
+"""Malformed input gives a clear ValueError naming the field and the first bad entry."""
+import numpy as np
+import pytest
+
+from cpgjax import interop
+
+N = {"C_m": np.full(3, 250.0), "tau_m": np.full(3, 10.0)}
+C = {"pre": np.array([0, 1]), "post": np.array([1, 2]), "weight": np.array([100.0, -50.0]),
+     "delay": np.array([1.0, 0.5])}
+
+
+def run(neurons=N, conns=C, gens=None, **kw):
+    return interop.simulate(neurons, conns, gens, 10.0, **kw)
+
+
+def test_valid_input_runs():
+    out = run()
+    assert set(out) >= {"senders", "times"}
+
+
+@pytest.mark.parametrize("neurons, match", [
+    ({"C_m": np.array([250.0, 0.0, 250.0])}, r"C_m'\]\[1\] = 0.0 must be > 0"),
+    ({"tau_m": np.array([10.0, 10.0, np.nan])}, r"tau_m'\]\[2\] = nan is not a finite number"),
+    ({"tau_syn_ex": np.array([-1.0, 2.0, 2.0])}, r"tau_syn_ex'\]\[0\] = -1.0 must be > 0"),
+    ({"C_m": np.full(3, 250.0), "tau_m": np.full(2, 10.0)}, r"unequal length"),
+    ({"V_thresh": np.zeros(3)}, r"unknown field"),
+    ({"V_reset": np.array([-70.0, -50.0, -70.0])}, r"V_reset'\]\[1\] = -50.0 must be below V_th"),
+])
+def test_bad_neurons(neurons, match):
+    with pytest.raises(ValueError, match=match):
+        run(neurons=neurons)
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("post", np.array([1, 3]), r"post'\]\[1\] = 3 is out of range \[0, 3\)"),
+    ("pre", np.array([-1, 0]), r"pre'\]\[0\] = -1 is out of range"),
+    ("delay", np.array([1.0, 0.05]), r"delay'\]\[1\] = 0.05 ms is not a multiple"),
+    ("delay", np.array([0.0, 1.0]), r"delay'\]\[0\] = 0.0 ms is below one step"),
+    ("weight", np.array([np.nan, 1.0]), r"weight'\]\[0\] = nan is not finite"),
+    ("weight", np.array([1.0, 2.0, 3.0]), r"unequal length"),
+])
+def test_bad_connections(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        run(conns=dict(C, **{field: value}))
+
+
+def test_offgrid_spike_time_is_an_error_unless_rounding():
+    g = {"spike_times": [np.array([1.0, 2.05])], "source": np.array([0]), "target": np.array([0]),
+         "weight": np.array([500.0]), "delay": np.array([1.0])}
+    with pytest.raises(ValueError, match=r"spike_times'\]\[0\]\[1\] = 2.05 ms is not on the 0.1 ms grid"):
+        run(gens=g)
+    run(gens=g, round_offgrid=True)
+
+
+def test_generator_source_out_of_range():
+    g = {"spike_times": [np.array([1.0])], "source": np.array([1]), "target": np.array([0]),
+         "weight": np.array([500.0]), "delay": np.array([1.0])}
+    with pytest.raises(ValueError, match=r"source'\]\[0\] = 1 is out of range \[0, 1\)"):
+        run(gens=g)

@@ -1,0 +1,102 @@
+"""cpgjax against the real NEST simulator (``pip install nest-simulator``; the ``test`` extra)."""
+import numpy as np
+import pytest
+
+from cpgjax import CPGConfig, build_cpg, interop
+from cpgjax.engine import Simulator
+
+from conftest import random_network
+
+pytest.importorskip("nest")
+
+SEEDS = list(range(20))
+F32_REPORT = []
+
+
+def _same(a, b):
+    return np.array_equal(a["senders"], b["senders"]) and np.array_equal(a["times"], b["times"])
+
+
+def _shift_stats(a, b):
+    """Fraction of NEST's spikes reproduced at the same step, and the largest shift (steps) of a spike
+    matched to the nearest one of the same neuron."""
+    same, worst = 0, 0
+    for s in np.unique(b["senders"]):
+        tb = b["times"][b["senders"] == s]
+        ta = a["times"][a["senders"] == s]
+        same += np.isin(np.round(tb, 4), np.round(ta, 4)).sum()
+        if ta.size and tb.size:
+            d = np.abs(tb[:, None] - ta[None, :]).min(1)
+            worst = max(worst, int(round(d.max() / 0.1)))
+        elif ta.size != tb.size:
+            worst = max(worst, 10**6)
+    return same / max(len(b["times"]), 1), worst, len(a["times"]) - len(b["times"])
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_random_network_identical_to_nest(seed):
+    n = 5 + (seed * 37) % 56  # 5 .. 60 neurons
+    neurons, conns, gens = random_network(seed, n)
+    rv = list(range(min(n, 4)))
+    ref = interop.simulate_nest(neurons, conns, gens, 1000.0, record_v=rv)
+    got = interop.simulate(neurons, conns, gens, 1000.0, x64=True, record_v=rv)
+    assert len(ref["times"]) > 50, "the network should be active"
+    assert _same(got, ref), f"seed {seed}: float64 spike trains differ from NEST"
+    # NEST's multimeter reports steps 1 .. T-1; compare on common stamps
+    common, ia, ib = np.intersect1d(np.round(got["V_times"], 4), np.round(ref["V_times"], 4), return_indices=True)
+    assert common.size >= 9990
+    assert np.abs(got["V_m"][ia] - ref["V_m"][ib]).max() < 1e-9
+    f32 = interop.simulate(neurons, conns, gens, 1000.0, x64=False)
+    frac, worst, dcount = _shift_stats(f32, ref)
+    F32_REPORT.append((seed, n, len(ref["times"]), frac, worst, dcount, _same(f32, ref)))
+
+
+def test_float32_agreement_report():
+    """Print the float32 agreement measured by the test above (identical networks, largest shift)."""
+    if not F32_REPORT:
+        pytest.skip("run together with test_random_network_identical_to_nest")
+    ident = sum(r[6] for r in F32_REPORT)
+    print(f"\nfloat32 vs NEST: {ident}/{len(F32_REPORT)} networks identical; "
+          f"spikes at the same step {min(r[3] for r in F32_REPORT):.4f} (worst network); "
+          f"largest shift {max(r[4] for r in F32_REPORT)} steps")
+    for r in F32_REPORT:
+        print("  seed %2d n=%2d spikes=%5d same-step=%.4f max-shift=%d count-diff=%d identical=%s" % r)
+    assert ident >= len(F32_REPORT) // 2
+
+
+def test_default_cpg_identical_to_nest():
+    """The default CPG (4 phases, 4234 neurons, ~2 M synapses) exported with to_nest, 2 s."""
+    cpg = build_cpg(CPGConfig())
+    inp = cpg.inputs(2000.0)
+    ref = interop.run_in_nest(cpg.net, inp, 2000.0)
+    res = Simulator(cpg.net, inp, x64=True).run(2000.0)
+    got = {"senders": res.senders + 1, "times": res.times}
+    assert len(ref["times"]) > 50_000
+    assert _same(got, ref)
+
+
+def test_wrong_propagator_fails_comparison(monkeypatch):
+    """Negative control: a slightly wrong P31 must break the agreement."""
+    import cpgjax.engine as engine
+    from cpgjax import neuron
+
+    neurons, conns, gens = random_network(3, 40)
+    ref = interop.simulate_nest(neurons, conns, gens, 1000.0)
+    real = neuron.propagators
+
+    def wrong(params, h):
+        p = real(params, h)
+        return p._replace(P31_ex=p.P31_ex * 1.01)
+
+    monkeypatch.setattr(engine, "propagators", wrong)
+    got = interop.simulate(neurons, conns, gens, 1000.0, x64=True)
+    assert not _same(got, ref)
+
+
+def test_delay_off_by_one_fails_comparison():
+    """Negative control: every delay one step longer must break the agreement."""
+    neurons, conns, gens = random_network(5, 40)
+    ref = interop.simulate_nest(neurons, conns, gens, 1000.0)
+    bad = dict(conns, delay=conns["delay"] + 0.1)
+    got = interop.simulate(neurons, bad, gens, 1000.0, x64=True)
+    assert not _same(got, ref)
