@@ -149,8 +149,14 @@ _BLOCK_ELEMS = 64
 _MAX_BLOCK = 20  # steps per window at most
 
 
+_DENSE_ELEMS = 50_000  # a bucket whose whole window is at most this many entries is scattered densely
+
+
 def _default_k(rows: int, width: int, m: int) -> int:
-    """Initial number of active (step, block) pairs a bucket handles per window (doubled on overflow)."""
+    """Initial number of active (step, block) pairs a bucket handles per window (doubled on overflow);
+    ``rows`` (all of them, no compaction) for buckets small enough to scatter densely."""
+    if rows * width <= _DENSE_ELEMS:
+        return int(rows)
     return int(min(rows, max(2, (m * 1024) // max(width, 1))))
 
 
@@ -477,7 +483,8 @@ def _deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static):
     cnt = jnp.sum(on, dtype=jnp.int32)
 
     def go(ring):
-        sel = _compact(on, K)  # (K,), m * nblk for padding
+        # dense (every (step, block) pair, no compaction) when the bucket was sized for all of them
+        sel = jnp.arange(m * nblk, dtype=jnp.int32) if K >= m * nblk else _compact(on, K)
         pad = sel >= m * nblk
         j = jnp.where(pad, 0, sel // nblk)
         blk = jnp.where(pad, nblk, sel % nblk)
@@ -565,7 +572,7 @@ def _make_chunk(st: Static):
             if st.n_dc_gen:
                 i0 = i0 + jnp.zeros((N,), dtype).at[dev.dc_col].add(dc_amp[dev.dc_gen])
             lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
-            rec_s = spiked if st.record_all_spikes else spiked[dev.rec_spikes]
+            rec_s = jnp.zeros((0,), bool) if st.record_all_spikes else spiked[dev.rec_spikes]
             rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
             return (lif, key), (spiked, rec_s, rec_v)
 
@@ -574,13 +581,15 @@ def _make_chunk(st: Static):
             lif, ring, rows, t, maxc, key = carry
             ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
             (lif, key), (spiked, rec_s, rec_v) = lax.scan(
-                inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)))
+                inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)), unroll=True)
             counts = [jnp.int32(0)] * len(st.K)
             mult = jnp.concatenate([spiked.astype(dtype), jnp.zeros((m, st.n_gen + 1), dtype)], axis=1)
             for i, (b, K, nblk, sl) in enumerate(zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices)):
                 if sl is not None:
                     ring, counts[i] = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, t, st)
             ring = _deliver_generators(ring, gen_next, dev, st, t + m, counts)
+            if st.record_all_spikes:
+                rec_s = spiked
             if counts:
                 maxc = jnp.maximum(maxc, jnp.stack(counts))
             rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)

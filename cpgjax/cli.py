@@ -1,0 +1,67 @@
+"""The ``cpgjax`` command.
+
+    cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
+
+simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25 motor
+neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+
+def _run(a) -> int:
+    from . import analysis
+    from .cpg import CPGConfig, build_cpg
+    from .engine import Simulator
+    from .inputs import RateSchedule
+    from .plots import raster
+
+    if a.t_sim <= 0:
+        print(f"cpgjax run: --t-sim must be > 0 ms (got {a.t_sim})", file=sys.stderr)
+        return 2
+    if not 0 < a.rate <= 10000:
+        print(f"cpgjax run: --rate must be in (0, 10000] Hz (got {a.rate})", file=sys.stderr)
+        return 2
+    cfg = CPGConfig.authors() if a.preset == "authors" else CPGConfig()
+    cfg = cfg.replace(seed=a.seed)
+    t0 = time.perf_counter()
+    cpg = build_cpg(cfg)
+    sim = Simulator(cpg.net, cpg.inputs(a.t_sim, tonic=RateSchedule.constant(a.rate)), x64=a.x64)
+    res = sim.run(a.t_sim)
+    wall = time.perf_counter() - t0
+    os.makedirs(a.out, exist_ok=True)
+    summ = analysis.summary(res, cpg)
+    summ.update(preset=a.preset, t_sim_ms=a.t_sim, tonic_rate_hz=a.rate, neurons=cpg.net.n,
+                synapses=cpg.net.n_synapses, spikes=int(res.senders.size), wall_s_incl_compile=wall,
+                float64=bool(a.x64))
+    with open(os.path.join(a.out, "summary.json"), "w") as f:
+        json.dump(summ, f, indent=2)
+    raster(res, cpg, os.path.join(a.out, "raster.png"))
+    print(json.dumps(summ, indent=2))
+    print(f"wrote {os.path.join(a.out, 'raster.png')} and {os.path.join(a.out, 'summary.json')}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="cpgjax", description="Spiking CPGs in JAX")
+    sub = ap.add_subparsers(dest="cmd")
+    r = sub.add_parser("run", help="simulate a CPG and write a raster plot and a summary")
+    r.add_argument("--preset", choices=["default", "authors"], default="default")
+    r.add_argument("--t-sim", type=float, default=3000.0, help="simulated time in ms (default 3000)")
+    r.add_argument("--rate", type=float, default=250.0, help="tonic drive rate in Hz (default 250)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
+    r.add_argument("--out", default="cpgjax-out", help="output folder (default ./cpgjax-out)")
+    a = ap.parse_args(argv)
+    if a.cmd is None:  # the main job on built-in defaults
+        a = ap.parse_args(["run"] + (argv or []))
+    return _run(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,140 @@
+"""Behaviour of the CPG (DESIGN.md section 1 and the Foundation issue, point 6)."""
+import numpy as np
+import pytest
+
+from cpgjax import CPGConfig, RateSchedule, Simulator, build_cpg
+from cpgjax import analysis as A
+
+CONFIGS = {"2-phase": (300.0, 300.0), "4-phase": (200.0, 300.0, 200.0, 300.0)}
+
+
+def run(cfg, t_sim, tonic=None, x64=False):
+    cpg = build_cpg(cfg)
+    res = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), x64=x64).run(t_sim)
+    return cpg, res
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_phases_in_order_one_at_a_time_for_20_cycles(name):
+    durations = CONFIGS[name]
+    cfg = CPGConfig.npg_only(phase_durations=durations)
+    t_sim = 23 * sum(durations) + 500
+    cpg, res = run(cfg, t_sim)
+    iv = A.phase_intervals(res, cpg)
+    p = A.periods(res, cpg)
+    print(f"\n{name}: {len(p)} cycles, period {p.mean():.1f} +- {p.std():.1f} ms, "
+          f"phase lengths {[round(float(np.mean(i[:, 1] - i[:, 0])), 1) for i in iv]}, "
+          f"max overlap {A.max_overlap(iv):.1f} ms")
+    assert len(p) >= 20
+    assert A.in_order(iv)
+    assert A.max_overlap(iv) <= 5.0
+    assert abs(p[-5:].mean() - p[:5].mean()) / p.mean() < 0.02  # drift
+    assert p.std() / p.mean() < 0.02
+    assert abs(p.mean() - sum(durations)) / sum(durations) < 0.10  # at 250 Hz
+
+
+def test_period_falls_monotonically_with_tonic_rate():
+    cfg = CPGConfig.npg_only()
+    curve = {}
+    for rate in (200, 250, 300, 333, 400, 500, 600):
+        cpg, res = run(cfg, 6000.0, RateSchedule.constant(rate))
+        curve[rate] = float(np.median(A.periods(res, cpg)))
+    lowest = None
+    for rate in (100, 125, 150, 175, 185, 200):
+        cpg, res = run(cfg, 4000.0, RateSchedule.constant(rate))
+        if len(A.periods(res, cpg)) >= 2:
+            lowest = rate
+            break
+    print("\nperiod (ms) vs tonic rate (Hz):", {k: round(v, 1) for k, v in curve.items()},
+          "| lowest oscillating rate tried:", lowest)
+    vals = [curve[r] for r in sorted(curve)]
+    assert all(a > b for a, b in zip(vals, vals[1:]))
+    assert 1100 < curve[200] < 1230 and 680 < curve[500] < 760  # NEST 3.10: 1163 and 719 ms
+    assert lowest is not None and lowest >= 150  # NEST: no oscillation at 150-175 Hz
+
+
+def test_rate_change_mid_phase_changes_that_phase():
+    cfg = CPGConfig.npg_only()
+    cpg, base = run(cfg, 3000.0)
+    iv = A.phase_intervals(base, cpg)[1]  # phase 1 (300 ms)
+    lo, hi = iv[1]  # its second occurrence
+    t_switch = float(np.round((lo + 0.5 * (hi - lo)) / 0.1) * 0.1)
+    _, fast = run(cfg, 3000.0, RateSchedule.constant(500.0))
+    fast_len = float(np.mean(np.diff(A.phase_intervals(fast, cpg)[1], axis=1)))
+    _, sw = run(cfg, 3000.0, RateSchedule((0.0, t_switch), (250.0, 500.0)))
+    iv_sw = A.phase_intervals(sw, cpg)[1]
+    k = int(np.argmin(np.abs(iv_sw[:, 0] - lo)))
+    new_len = float(iv_sw[k, 1] - iv_sw[k, 0])
+    base_len = float(hi - lo)
+    print(f"\nphase 1: {base_len:.1f} ms at 250 Hz, {fast_len:.1f} ms at 500 Hz, "
+          f"{new_len:.1f} ms with a switch at {t_switch:.1f} ms (mid-phase)")
+    assert iv_sw[k, 0] == pytest.approx(lo, abs=0.05)  # same onset: the switch came after it
+    assert fast_len + 5 < new_len < base_len - 5
+
+
+@pytest.fixture(scope="module")
+def default_run():
+    return run(CPGConfig(), 4500.0)
+
+
+def test_pfn_fires_once_per_cycle_and_spreads(default_run):
+    cpg, res = default_run
+    c = A.pfn_counts_per_cycle(res, cpg)
+    spread = A.pfn_spread(res, cpg)
+    once, at_most = float(np.mean(c == 1)), float(np.mean(c <= 1))
+    print(f"\ndefault CPG: {c.shape[0]} cycles, PFN exactly once {once:.4f}, at most once {at_most:.4f}, "
+          f"silent {np.mean(c == 0):.4f}, largest tenth {spread:.3f}")
+    assert c.shape[0] >= 3
+    assert at_most >= 0.99 and once >= 0.90
+    assert spread <= 0.30
+
+
+def test_authors_preset_behaviour():
+    """The authors' values, as their NEST code ran: a clean 1000 ms cycle but only ~2/3 of the PFN fires."""
+    cpg, res = run(CPGConfig.authors(), 3500.0)
+    s = A.summary(res, cpg)
+    print("\nauthors' preset:", {k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()})
+    assert abs(s["period_mean_ms"] - 1000.3) < 10
+    assert 0.60 < s["pfn_exactly_once"] < 0.75
+    assert s["pfn_at_most_once"] >= 0.99
+
+
+def test_tonic_cut_and_stop_input():
+    """Measured (the paper claims the NPG keeps oscillating without tonic input; with the authors'
+    weights it does not): after the cut the NPG falls silent within ~40 ms. A stop input ends it too."""
+    cut = 2500.0
+    cpg, res = run(CPGConfig.npg_only(tonic_stop=cut), 4000.0)
+    _, t = res.of("npg")
+    last = float(t.max())
+    print(f"\ntonic cut at {cut} ms: last NPG spike at {last:.1f} ms ({last - cut:.1f} ms later)")
+    assert (t < cut).sum() > 100
+    assert 0 < last - cut < 100
+    stop = 2500.0
+    cpg, res = run(CPGConfig.npg_only(stop_time=stop), 4000.0)
+    _, t = res.of("npg")
+    assert (t < stop).sum() > 100 and (t > stop + 20).sum() == 0
+
+
+def test_populations_are_named_and_cover_the_network():
+    cpg = build_cpg(CPGConfig(pfn_size=40))
+    pops = cpg.net.populations
+    cfg = cpg.config
+    assert cpg.net.n == sum(pops[f"npg{k}"][1] - pops[f"npg{k}"][0] for k in range(4)) + 2 * 4 * 40 + 200
+    for k in range(4):
+        assert pops[f"I{k}"][1] - pops[f"I{k}"][0] == cfg.n_interneurons(k)
+        subs = [pops[f"pfn{k}.{j}"] for j in range(cfg.n_interneurons(k) + 1)]
+        assert subs[0][0] == pops[f"pfn{k}"][0] and subs[-1][1] == pops[f"pfn{k}"][1]
+    assert [pops[f"joint{j}"][1] - pops[f"joint{j}"][0] for j in range(8)] == [25] * 8
+    inh = cpg.pfn_inhibitory
+    assert abs(inh.mean() - 0.2) < 0.01
+    assert (cpg.motor_weights[inh] < 0).all() and (cpg.motor_weights[~inh] > 0).all()
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"phase_durations": (300.0,)}, "at least 2 phases"),
+    ({"phase_durations": (300.0, 50.0)}, "must be >= 70.0 ms"),
+    ({"pfn_params": "random"}, "pfn_params"),
+])
+def test_bad_config(kw, match):
+    with pytest.raises(ValueError, match=match):
+        CPGConfig(**kw)
