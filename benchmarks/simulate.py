@@ -31,7 +31,7 @@ def time_cpgjax(cpg, inp, t_sim, x64, repeats):
     t0 = time.perf_counter()
     res = warm.run(t_sim)
     first = time.perf_counter() - t0
-    k = {bi["class"]: bi["K"] for bi in warm.bucket_info if not bi["generators"]}
+    k = warm.capacities()
     times = []
     for _ in range(repeats):
         sim = Simulator(cpg.net, inp, x64=x64, k_override=k)

@@ -34,7 +34,7 @@ from jax import lax
 
 from .inputs import Inputs
 from .network import Network
-from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators
+from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators, ref_steps_of
 
 _CHUNK_FNS: dict = {}
 _PRIME_FNS: dict = {}
@@ -51,6 +51,7 @@ class DeviceNet(NamedTuple):
     prop: tuple  # Propagators, device arrays (N,)
     E_L: jnp.ndarray  # (N,)
     buckets: tuple  # of Bucket
+    bands: tuple  # per band: weights (length,)
     pois_off: jnp.ndarray  # (P,) int32
     pois_w: jnp.ndarray  # (P,)
     pois_gen: jnp.ndarray  # (P,) int32
@@ -64,6 +65,7 @@ class Carry(NamedTuple):
     lif: LIFState
     ring: jnp.ndarray  # (R * C,) pending arrivals; slot r holds steps t with t % R == r
     rows: jnp.ndarray  # (m, C) arrivals of the coming window, read at the end of the previous one
+    band_rings: tuple  # per band (R, length): arrivals through the band, by step slot
     t: jnp.ndarray  # () int32 global step index
     maxcount: jnp.ndarray  # (n_buckets,) int32 most sources of a bucket spiking in one step, this chunk
     key: jnp.ndarray  # PRNG key (Poisson drives)
@@ -79,6 +81,8 @@ class Static:
     has_current: bool
     K: tuple  # per bucket: most active blocks handled per step
     bucket_rows: tuple  # blocks per bucket
+    bucket_once: tuple  # per bucket: every source spikes at most once per window (compact over sources)
+    bands: tuple  # per band: (first internal source, length, delay steps, first ring column)
     bucket_slices: tuple  # per bucket: (lo, hi, B) contiguous internal neuron range and block size, or None (generators: gather)
     resolution: float
     n_pois_gen: int
@@ -144,6 +148,42 @@ def _merge(pre, post, w, d, n_cols_offset: int, *, n_src: int, want_degree: bool
 
 
 _BLOCK_ELEMS = 64
+_BAND_MIN = 256  # shortest run of one-to-one synapses delivered as a band (each band is one op per window)
+_MAX_BANDS = 16  # used only with Simulator(bands=True)
+
+
+def _find_bands(pre, col, w, d, m: int, n: int):
+    """Runs of >= _BAND_MIN synapses ``i -> c0 + (i - lo)`` (consecutive sources, consecutive columns of
+    one channel, one delay that is a multiple of m). Returns (mask of band synapses, bands) with each band
+    ``(lo, length, delay, c0, weights)`` in the user's numbering."""
+    mask = np.zeros(pre.size, bool)
+    if pre.size == 0:
+        return mask, []
+    off = col - pre
+    order = np.lexsort((pre, off, d))
+    p, o, dd, c = pre[order], off[order], d[order], col[order]
+    new = np.ones(p.size, bool)
+    new[1:] = (dd[1:] != dd[:-1]) | (o[1:] != o[:-1]) | (p[1:] != p[:-1] + 1) | ((c[1:] >= n) != (c[:-1] >= n))
+    run = np.cumsum(new) - 1
+    lengths = np.bincount(run)
+    starts = np.nonzero(new)[0]
+    bands = []
+    runs = [r for r in np.nonzero(lengths >= _BAND_MIN)[0] if dd[starts[r]] % m == 0]
+    chosen, spans = [], []
+    for r in sorted(runs, key=lambda r: -lengths[r]):  # longest first; target spans equal or disjoint
+        span = (int(c[starts[r]]), int(lengths[r]))
+        if all(span == sp or span[0] + span[1] <= sp[0] or sp[0] + sp[1] <= span[0] for sp in spans):
+            chosen.append(r)
+            spans.append(span)
+        if len(chosen) == _MAX_BANDS:
+            break
+    for r in sorted(chosen):
+        a0 = starts[r]
+        ln = int(lengths[r])
+        idx = order[a0: a0 + ln]
+        mask[idx] = True
+        bands.append((int(p[a0]), ln, int(dd[a0]), int(c[a0]), w[idx].astype(np.float64)))
+    return mask, bands
 
 
 _MAX_BLOCK = 20  # steps per window at most
@@ -189,11 +229,15 @@ class Simulator:
       x64: float64 mode (NEST arithmetic); float32 otherwise.
       key: PRNG key, required when ``inputs`` has Poisson drives.
       chunk_steps: steps per compiled ``lax.scan`` call.
+      k_override: initial bucket capacities, keyed by ``(kind, degree class)`` (see :meth:`capacities`) or by
+        degree class alone; they only trade speed (overflow re-runs a chunk with more).
+      block: steps per window (default: the smallest neuron->neuron delay, at most 20).
+      bands: deliver long one-to-one projections as slice-adds (exact; not faster on XLA:CPU here).
     """
 
     def __init__(self, net: Network, inputs: Inputs | None = None, *, record_spikes="all", record_v=None,
-                 x64: bool = False, key=None, chunk_steps: int = 1000, k_override: dict | None = None,
-                 block: int | None = None):
+                 x64: bool = False, key=None, chunk_steps: int = 5000, k_override: dict | None = None,
+                 block: int | None = None, bands: bool = False):
         net.validate()
         self.net = net
         self.inputs = inputs or Inputs()
@@ -202,7 +246,7 @@ class Simulator:
         if self.inputs.poisson and key is None:
             raise ValueError("Poisson drives need an explicit PRNG key: pass key=jax.random.key(seed)")
         with jax.enable_x64(self.x64):
-            self._build(record_spikes, record_v, key, k_override or {}, block)
+            self._build(record_spikes, record_v, key, k_override or {}, block, bands)
 
     # ------------------------------------------------------------------ compile
     def _idx(self, spec) -> np.ndarray:
@@ -217,7 +261,7 @@ class Simulator:
             raise ValueError(f"record index out of range [0, {self.net.n})")
         return idx
 
-    def _build(self, record_spikes, record_v, key, k_override, block):
+    def _build(self, record_spikes, record_v, key, k_override, block, use_bands):
         net, inp = self.net, self.inputs
         n, h = net.n, net.resolution
         dtype = jnp.float64 if self.x64 else jnp.float32
@@ -227,30 +271,55 @@ class Simulator:
             if g.targets.size and ((g.targets < 0) | (g.targets >= n)).any():
                 j = int(np.argmax((g.targets < 0) | (g.targets >= n)))
                 raise ValueError(f"spike generator {i}: target[{j}] = {g.targets[j]} out of range [0, {n})")
-        # Internal numbering: neurons sorted by out-degree class, so that each bucket's sources are one
-        # contiguous range (a static slice instead of an XLA gather, which is slow on CPU). ``perm[i]`` is
-        # the user's index of internal neuron i; ``inv`` maps the user's indices to internal ones.
-        _, _, _, _, deg_ext = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
-                                     net.delay.astype(np.int64), n, n_src=n, want_degree=True)
-        cls_ext = np.where(deg_ext > 0, np.ceil(np.log2(np.maximum(deg_ext, 1))).astype(int), 10**6)
-        perm = np.argsort(cls_ext, kind="stable")
-        inv = np.empty(n, np.int64)
-        inv[perm] = np.arange(n)
+        # Merge neuron->neuron synapses; the window size m is the smallest delay (capped).
+        epre, ecol, ew, ed, _ = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
+                                       net.delay.astype(np.int64), n, n_src=n)
+        m = int(min(_MAX_BLOCK, ed.min(initial=_MAX_BLOCK))) if block is None else int(block)
+        if ed.size and m > ed.min():
+            raise ValueError(f"block = {m} steps exceeds the smallest neuron->neuron delay {ed.min()} steps")
+        m = max(m, 1)
+        # Bands: runs of consecutive sources mapped one-to-one onto consecutive columns with one delay
+        # (a multiple of m), e.g. PFN->IN, IN->PFN, IN autapses: delivered as one 2-D slice-add per window.
+        band_mask, bands_ext = _find_bands(epre, ecol, ew, ed, m, n) if use_bands else \
+            (np.zeros(epre.size, bool), [])
+        for attempt in range(2):
+            # Internal numbering: neurons sorted by the out-degree class of their bucketed synapses, so that
+            # each bucket's sources are one contiguous range (a static slice instead of an XLA gather, which
+            # is slow on CPU). perm[i] is the user's index of internal neuron i; inv maps user -> internal.
+            deg_ext = np.bincount(epre[~band_mask], minlength=n)
+            cls_ext = np.where(deg_ext > 0, np.ceil(np.log2(np.maximum(deg_ext, 1))).astype(int), -1)
+            for _ in range(3):  # a band's source and target ranges share one class: they stay contiguous
+                for lo, ln, dd, col0, wb in bands_ext:
+                    for a0 in (lo, col0 % n):
+                        cls_ext[a0: a0 + ln] = cls_ext[a0: a0 + ln].max()
+            perm = np.argsort(np.where(cls_ext < 0, 10**6, cls_ext), kind="stable")
+            inv = np.empty(n, np.int64)
+            inv[perm] = np.arange(n)
+            bands = []
+            for lo, ln, dd, col0, wb in bands_ext:
+                chan, p0 = divmod(col0, n)
+                si, ti = inv[lo: lo + ln], inv[p0: p0 + ln]
+                if (np.diff(si) != 1).any() or (np.diff(ti) != 1).any():
+                    break
+                bands.append((int(si[0]), ln, int(dd), int(chan * n + ti[0]), wb))
+            else:
+                break
+            band_mask[:] = False  # a band would not stay contiguous: deliver everything through buckets
+            bands_ext = []
         self.perm, self.inv = perm, inv
+        cls_int = cls_ext[perm]  # bucket class of each internal neuron (-1: no bucketed synapses)
+        self.band_info = [{"sources": b_[1], "delay": b_[2]} for b_ in bands]
+        keep = ~band_mask
+        chan = ecol[keep] >= n
         g_pre = [np.full(g.targets.shape, n + i, np.int64) for i, g in enumerate(gens)]
-        pre = np.concatenate([inv[net.pre]] + g_pre)
-        post = np.concatenate([inv[net.post]] + [inv[g.targets] for g in gens]).astype(np.int64)
-        w = np.concatenate([net.weight] + [g.weights for g in gens])
-        d = np.concatenate([net.delay] + [g.delays for g in gens]).astype(np.int64)
+        pre = np.concatenate([inv[epre[keep]]] + g_pre)
+        post = np.concatenate([inv[ecol[keep] - chan * n]] + [inv[g.targets] for g in gens]).astype(np.int64)
+        w = np.concatenate([ew[keep]] + [g.weights for g in gens])
+        d = np.concatenate([ed[keep]] + [g.delays for g in gens]).astype(np.int64)
         has_current = False  # DC enters the current input directly (see _chunk_xs), not through the ring
         n_src = n + len(gens)
         pre, col, w, d, deg = _merge(pre, post, w, d, n, n_src=n_src, want_degree=True)
-        nn = pre < n
-        m = int(min(_MAX_BLOCK, d[nn].min(initial=_MAX_BLOCK))) if block is None else int(block)
-        if nn.any() and m > d[nn].min():
-            raise ValueError(f"block = {m} steps exceeds the smallest neuron->neuron delay {d[nn].min()} steps")
-        m = max(m, 1)
-        max_d = int(d.max(initial=1))
+        max_d = int(max(d.max(initial=1), max([b_[2] for b_ in bands], default=1)))
         R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
         C = 2 * n + 1
         trash = C - 1
@@ -258,7 +327,9 @@ class Simulator:
         pre, col, w, d = pre[order], col[order], w[order], d[order]
         starts = np.concatenate([[0], np.cumsum(deg)])
         classes = np.where(deg > 0, np.ceil(np.log2(np.maximum(deg, 1))).astype(int), -1)
-        buckets, Ks, rows, slices = [], [], [], []
+        classes[:n] = np.where(deg[:n] > 0, np.maximum(cls_int, classes[:n]), -1)
+        buckets, Ks, rows, slices, onces = [], [], [], [], []
+        ref_int = ref_steps_of(net.params.t_ref, h)[perm]
         self.bucket_info = []
         dummy_src = n_src  # index of an always-zero entry appended to the source activity vector
         groups = []
@@ -278,7 +349,11 @@ class Simulator:
                 a_, b_ = starts[s_], starts[s_ + 1]
                 off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
                 ww[r // B, r % B, : b_ - a_] = w[a_:b_]
-            K = int(k_override.get(c, _default_k(m * nblk, B * D, m)))
+            # a source spikes at most once per window when its refractory time is >= m - 1 steps
+            once = bool(contiguous and (ref_int[srcs] >= m - 1).all())
+            kind = "neurons" if contiguous else "generators"
+            K = int(k_override.get((kind, c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
+            onces.append(once)
             if contiguous:
                 assert (np.diff(srcs) == 1).all()
                 slices.append((int(srcs[0]), int(srcs[-1]) + 1, B))
@@ -291,7 +366,8 @@ class Simulator:
             Ks.append(K)
             rows.append(int(nblk))
             self.bucket_info.append({"class": c, "sources": int(srcs.size), "degree": D, "block": B,
-                                     "blocks": int(nblk), "K": K, "generators": not contiguous})
+                                     "blocks": int(nblk), "K": K, "generators": not contiguous,
+                                     "once_per_window": once})
         pois_off, pois_w, pois_gen = [], [], []
         for i, p in enumerate(inp.poisson):
             if ((p.targets < 0) | (p.targets >= n)).any():
@@ -321,6 +397,7 @@ class Simulator:
             prop=cast_propagators(prop, dtype),
             E_L=jnp.asarray(iparams.E_L, dtype),
             buckets=tuple(buckets),
+            bands=tuple(jnp.asarray(b_[4], dtype) for b_ in bands),
             pois_off=cat(pois_off, jnp.int32),
             pois_w=cat(pois_w, dtype),
             pois_gen=cat(pois_gen, jnp.int32),
@@ -330,7 +407,8 @@ class Simulator:
             rec_v=jnp.asarray(inv[self.rec_v_ids], jnp.int32),
         )
         self.static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, has_current=has_current, K=tuple(Ks),
-                             bucket_rows=tuple(rows), bucket_slices=tuple(slices), resolution=h, n_pois_gen=len(inp.poisson),
+                             bucket_rows=tuple(rows), bucket_slices=tuple(slices),
+                             bucket_once=tuple(onces), bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h, n_pois_gen=len(inp.poisson),
                              n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
         self.memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(self.dev))
                                 + R * C * np.dtype(dtype).itemsize)
@@ -349,6 +427,7 @@ class Simulator:
             lif=lif_init(iparams, dtype),
             ring=jnp.zeros(R * C, dtype),
             rows=jnp.zeros((m, C), dtype),
+            band_rings=tuple(jnp.zeros((R, b_[1]), dtype) for b_ in bands),
             t=jnp.asarray(0, jnp.int32),
             maxcount=jnp.zeros(len(buckets), jnp.int32),
             key=key,
@@ -356,6 +435,11 @@ class Simulator:
         self.retries = 0
         self._primed = False
         self._ragged = False  # a run ended inside a window: the state is past its end
+
+    def capacities(self) -> dict:
+        """Per-bucket capacities reached so far, as ``k_override`` for a new simulator of the same network
+        (it then compiles the same program as this one, and never needs a retry where this one did not)."""
+        return {("generators" if bi["generators"] else "neurons", bi["class"]): bi["K"] for bi in self.bucket_info}
 
     # ------------------------------------------------------------------ per-chunk host inputs
     def _gen_raster(self, t0: int, L: int) -> np.ndarray:
@@ -441,9 +525,15 @@ class Simulator:
                     for bi, kk in zip(self.bucket_info, K):
                         bi["K"] = kk
                 self.carry = carry
-                spk = np.asarray(spk)
                 keep = min(L, n_steps - done)
-                tt, ii = np.nonzero(spk[:keep])
+                spk = np.asarray(spk)[:keep]
+                if self.static.record_all_spikes:  # packed bits: unpack only the nonzero bytes (spikes are sparse)
+                    tt, bb = np.nonzero(spk)
+                    bits = np.unpackbits(spk[tt, bb][:, None], axis=1).astype(bool)  # (k, 8), MSB first
+                    r, c = np.nonzero(bits)
+                    tt, ii = tt[r], bb[r] * 8 + c
+                else:
+                    tt, ii = np.nonzero(spk)
                 sp_steps.append(tt + t_start + done)
                 sp_ids.append(self.rec_spike_ids[ii])
                 if self.rec_v_ids.size:
@@ -467,36 +557,79 @@ class Simulator:
         )
 
 
-def _deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static):
+def _tiers(K: int, n: int) -> list[int]:
+    """Capacities of the delivery branches: small ones for the common sparse windows, then ``K``."""
+    if K >= n:  # dense: one branch over everything
+        return [n]
+    return sorted({k for k in (16,) if k < K} | {K})
+
+
+def _switch_by_count(ring, cnt, tiers, make_branch):
+    """The smallest tier holding ``cnt`` items (identity when ``cnt == 0``), as nested two-way conds: the
+    work of a window follows its activity, not the bucket's worst-case capacity. (A many-way
+    ``lax.switch`` here makes XLA copy the ring.)"""
+    def level(i):
+        if i == len(tiers) - 1:
+            return make_branch(tiers[i])
+        return lambda r: lax.cond(cnt <= tiers[i], make_branch(tiers[i]), level(i + 1), r)
+    return lax.cond(cnt > 0, level(0), lambda r: r, ring)
+
+
+def _deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, once: bool = False):
     """Scatter-add the rows of the active blocks of one bucket into the ring.
 
     ``act``: ``(m, nblk, B)`` source activity (spike multiplicity) for steps ``first_step + j``; a spike of
     step ``first_step + j`` over delay ``d`` lands in slot ``(first_step + j + d) % R``. Returns
-    ``(ring, number of active (step, block) pairs)``.
+    ``(ring, number of active items)`` (blocks when ``once``, else (step, block) pairs).
     """
     R, C = st.ring_rows, st.cols
     RC = R * C
     m, _, B = act.shape
     dtype = ring.dtype
+    width = b.off.shape[1]
+    if once:  # at most one spike per source and window: compact over blocks, recover each spike's step
+        a_src = jnp.max(act, axis=0)  # (nblk, B)
+        j_src = jnp.argmax(act, axis=0).astype(jnp.int32)  # (nblk, B)
+        on = jnp.any(a_src > 0, axis=1)
+        cnt = jnp.sum(on, dtype=jnp.int32)
+        a_pad = jnp.concatenate([a_src, jnp.zeros((1, B), dtype)])
+        j_pad = jnp.concatenate([j_src, jnp.zeros((1, B), jnp.int32)])
+
+        def branch_once(k):
+            def go(ring):
+                sel = jnp.arange(nblk, dtype=jnp.int32) if k >= nblk else _compact(on, k)  # nblk = padding
+                # materialise: fused into the (k, width) gathers below, XLA recomputes the search per column
+                sel = lax.optimization_barrier(sel)
+                D = width // B
+                val = b.w[sel] * jnp.repeat(a_pad[sel], D, axis=1)
+                base = jnp.repeat(((first_step + j_pad[sel]) % R) * C, D, axis=1)
+                off = base + b.off[sel]
+                off = jnp.where(off >= RC, off - RC, off)
+                return ring.at[off.ravel()].add(val.ravel(), mode="promise_in_bounds")
+            return go
+
+        return _switch_by_count(ring, cnt, _tiers(K, nblk), branch_once), cnt
     flat = act.reshape(m * nblk, B)
     on = jnp.any(flat > 0, axis=1)
     cnt = jnp.sum(on, dtype=jnp.int32)
+    flat_pad = jnp.concatenate([flat, jnp.zeros((1, B), dtype)])
 
-    def go(ring):
-        # dense (every (step, block) pair, no compaction) when the bucket was sized for all of them
-        sel = jnp.arange(m * nblk, dtype=jnp.int32) if K >= m * nblk else _compact(on, K)
-        pad = sel >= m * nblk
-        j = jnp.where(pad, 0, sel // nblk)
-        blk = jnp.where(pad, nblk, sel % nblk)
-        a = jnp.concatenate([flat, jnp.zeros((1, B), dtype)])[jnp.where(pad, m * nblk, sel)]  # (K, B)
-        width = b.off.shape[1]
-        val = b.w[blk] * jnp.repeat(a, width // B, axis=1)
-        base = ((first_step + j) % R) * C
-        off = base[:, None] + b.off[blk]
-        off = jnp.where(off >= RC, off - RC, off)
-        return ring.at[off.ravel()].add(val.ravel(), mode="promise_in_bounds")
+    def branch(k):
+        def go(ring):
+            # dense (every (step, block) pair, no compaction) when sized for all of them
+            sel = jnp.arange(m * nblk, dtype=jnp.int32) if k >= m * nblk else _compact(on, k)
+            sel = lax.optimization_barrier(sel)  # see branch_once
+            pad = sel >= m * nblk
+            j = jnp.where(pad, 0, sel // nblk)
+            blk = jnp.where(pad, nblk, sel % nblk)
+            val = b.w[blk] * jnp.repeat(flat_pad[jnp.where(pad, m * nblk, sel)], width // B, axis=1)
+            base = ((first_step + j) % R) * C
+            off = base[:, None] + b.off[blk]
+            off = jnp.where(off >= RC, off - RC, off)
+            return ring.at[off.ravel()].add(val.ravel(), mode="promise_in_bounds")
+        return go
 
-    return lax.cond(cnt > 0, go, lambda r: r, ring), cnt
+    return _switch_by_count(ring, cnt, _tiers(K, m * nblk), branch), cnt
 
 
 def _bucket_act(mult, b: Bucket, nblk: int, sl, dtype):
@@ -578,22 +711,42 @@ def _make_chunk(st: Static):
 
         def window(carry: Carry, x):
             gen_next, pois_rate, dc_amp = x  # (m, G) events of the NEXT window; (m, Gp), (m, Gd) this window
-            lif, ring, rows, t, maxc, key = carry
+            lif, ring, rows, band_rings, t, maxc, key = carry
             ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
             (lif, key), (spiked, rec_s, rec_v) = lax.scan(
                 inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)), unroll=True)
             counts = [jnp.int32(0)] * len(st.K)
             mult = jnp.concatenate([spiked.astype(dtype), jnp.zeros((m, st.n_gen + 1), dtype)], axis=1)
-            for i, (b, K, nblk, sl) in enumerate(zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices)):
+            # Bands: the rows of steps t+d .. t+d+m-1 of a band are written by this window only, so each band
+            # has its own ring that is only ever overwritten (no read-modify-write, which makes XLA copy).
+            # The update is materialised first (barrier): fused into the update, XLA rewrites the whole ring.
+            vals = lax.optimization_barrier(tuple(mult[:, slo: slo + ln] * wb for (slo, ln, dd, c0), wb in
+                                                  zip(st.bands, dev.bands)))
+            band_rings = tuple(lax.dynamic_update_slice(br, v, ((t + dd) % R, jnp.int32(0)))
+                               for br, v, (slo, ln, dd, c0) in zip(band_rings, vals, st.bands))
+            for i, (b, K, nblk, sl, once) in enumerate(
+                    zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices, st.bucket_once)):
                 if sl is not None:
-                    ring, counts[i] = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, t, st)
+                    ring, counts[i] = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, t, st, once)
             ring = _deliver_generators(ring, gen_next, dev, st, t + m, counts)
             if st.record_all_spikes:
-                rec_s = spiked
+                rec_s = jnp.packbits(spiked, axis=1)  # (m, ceil(N/8)) uint8: 8x less to write and copy out
             if counts:
                 maxc = jnp.maximum(maxc, jnp.stack(counts))
             rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
-            return Carry(lif, ring, rows, t + m, maxc, key), (rec_s, rec_v)
+            if st.bands:
+                # One concatenate of column pieces: per-band .at[].add lowers to a (slow) scatter, and
+                # dynamic_update_slice into rows makes XLA copy rows once per band.
+                parts = {}
+                for br, (slo, ln, dd, c0) in zip(band_rings, st.bands):
+                    p = lax.dynamic_slice(br, ((t + m) % R, jnp.int32(0)), (m, ln))
+                    parts[(c0, ln)] = parts[(c0, ln)] + p if (c0, ln) in parts else p
+                pieces, at = [], 0
+                for (c0, ln) in sorted(parts):
+                    pieces += [rows[:, at:c0], rows[:, c0: c0 + ln] + parts[(c0, ln)]]
+                    at = c0 + ln
+                rows = jnp.concatenate(pieces + [rows[:, at:]], axis=1)
+            return Carry(lif, ring, rows, band_rings, t + m, maxc, key), (rec_s, rec_v)
 
         carry, (rec_s, rec_v) = lax.scan(window, carry, xs)
         L = rec_s.shape[0] * m

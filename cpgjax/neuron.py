@@ -197,10 +197,18 @@ def propagators(params: LIFParams, h: float) -> Propagators:
 
 
 def cast_propagators(prop: Propagators, dtype) -> Propagators:
-    """Device arrays of the propagators: floats in ``dtype``, the refractory counts as int32."""
-    return Propagators(
-        *[jnp.asarray(v, dtype=jnp.int32 if k == "ref_steps" else dtype) for k, v in prop._asdict().items()]
-    )
+    """Device arrays of the propagators: floats in ``dtype``, the refractory counts as int32.
+
+    A field that is the same for every neuron becomes a scalar: the update then reads 7 state arrays
+    instead of 24 arrays per step (most networks are mostly NEST-default neurons). Values are unchanged.
+    """
+    out = []
+    for k, v in prop._asdict().items():
+        v = np.asarray(v)
+        if v.size and (v == v.flat[0]).all():
+            v = v.flat[0]
+        out.append(jnp.asarray(v, dtype=jnp.int32 if k == "ref_steps" else dtype))
+    return Propagators(*out)
 
 
 class LIFState(NamedTuple):

@@ -93,3 +93,19 @@ def test_overflow_retry_is_exact():
     assert sim.retries > 0
     np.testing.assert_array_equal(res.senders, ref.senders)
     np.testing.assert_array_equal(res.times, ref.times)
+
+
+def test_bands_and_windows_do_not_change_results():
+    """Band delivery and the window size are performance choices: float64 results are identical."""
+    from cpgjax import CPGConfig, build_cpg
+
+    cpg = build_cpg(CPGConfig(pfn_size=300, n_joints=2, neurons_per_joint=5))
+    inp = cpg.inputs(600.0)
+    ref = Simulator(cpg.net, inp, x64=True, block=1).run(600.0)
+    for kw in ({"bands": True}, {"block": 5}, {}):
+        sim = Simulator(cpg.net, inp, x64=True, **kw)
+        res = sim.run(600.0)
+        if kw.get("bands"):
+            assert len(sim.band_info) >= 3  # PFN->IN, IN->PFN, IN autapses
+        np.testing.assert_array_equal(res.senders, ref.senders)
+        np.testing.assert_array_equal(res.times, ref.times)
