@@ -36,7 +36,10 @@ def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, m
             for lo, hi in ivk:
                 if lo < t_max:
                     ax.axvspan(lo, min(hi, t_max), color=colors[k], alpha=0.12, lw=0)
-        ax.set_ylabel(label)
+        ax.set_ylabel(label, fontsize=8)
+        if not m.any():
+            note = "no spikes (untrained PFN->motor weights)" if pop == "motor" else "no spikes"
+            ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.4")
     axes[-1].set_xlabel("time (ms)")
     axes[-1].set_xlim(0, t_max)
     fig.suptitle(f"cpgjax CPG: {cpg.config.n_phases} phases {list(cpg.config.phase_durations)} ms, "
