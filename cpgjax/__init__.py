@@ -7,7 +7,9 @@ Public API (small on purpose):
 * simulation: :class:`Simulator`, :func:`simulate`, :class:`SimResult`
 * the CPG: :class:`CPGConfig`, :func:`build_cpg`, :class:`CPG`, and :mod:`cpgjax.analysis`
 * NEST interchange: :mod:`cpgjax.interop`
+* spikes <-> joint angles: :class:`PopulationCode`; the robot: :mod:`cpgjax.robot`
 """
+from .coding import PopulationCode
 from .cpg import CPG, CPGConfig, build_cpg
 from .engine import SimResult, Simulator, simulate
 from .inputs import Inputs, RateSchedule
@@ -16,6 +18,6 @@ from .neuron import NEST_DEFAULTS, LIFParams, make_params
 
 __all__ = [
     "CPG", "CPGConfig", "build_cpg", "SimResult", "Simulator", "simulate", "Inputs", "RateSchedule",
-    "Network", "NetworkBuilder", "NEST_DEFAULTS", "LIFParams", "make_params",
+    "Network", "NetworkBuilder", "NEST_DEFAULTS", "LIFParams", "make_params", "PopulationCode",
 ]
 __version__ = "0.1.0"

@@ -1,0 +1,31 @@
+"""ALLBOT VR408 constants in one place (DESIGN.md section 3). Each has its source or is marked ESTIMATE.
+
+Servo order is the ALLBOT library's: hips front-left, front-right, rear-left, rear-right, then knees in
+the same leg order. Angles in degrees as the library takes them (0..180, neutral 45).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SERVO_NAMES: tuple[str, ...] = (
+    "hip_front_left", "hip_front_right", "hip_rear_left", "hip_rear_right",
+    "knee_front_left", "knee_front_right", "knee_rear_left", "knee_rear_right",
+)
+#: Velleman ALLBOT library, VR408 example sketch: every joint starts at 45 degrees.
+NEUTRAL_DEG: float = 45.0
+#: VR408 example sketch: attach(..., flipped=true) for hip FR, hip RL, knee FL, knee RL.
+FLIPPED: np.ndarray = np.array([False, True, True, False, True, False, True, False])
+#: Calibration offsets added after the flip (library `attach(..., offset)`); 0 until calibrated.
+OFFSETS_DEG: np.ndarray = np.zeros(8)
+#: Arduino Mega pins seen in a modified copy of the library (hips 24/31/36/49, knees 23/32/35/50), taken
+#: in leg order FL, FR, RL, RR (ESTIMATE of the order).
+PINS: tuple[int, ...] = (24, 31, 36, 49, 23, 32, 35, 50)
+#: Hobby servo range (degrees written).
+SERVO_RANGE_DEG: tuple[float, float] = (0.0, 180.0)
+#: 9 g class hobby servo (SG90 datasheet): about 0.1 s per 60 degrees at 4.8 V -> 600 deg/s.
+SERVO_SPEED_DEG_S: float = 600.0
+#: The library's walk-forward gait: hips within 20-80 degrees, knees within 30-80 degrees.
+HIP_RANGE_DEG: tuple[float, float] = (20.0, 80.0)
+KNEE_RANGE_DEG: tuple[float, float] = (30.0, 80.0)
+#: Servo pulse widths (us) for 0 and 180 degrees (Arduino Servo library defaults 544 / 2400).
+PULSE_US: tuple[float, float] = (544.0, 2400.0)
