@@ -29,3 +29,21 @@ HIP_RANGE_DEG: tuple[float, float] = (20.0, 80.0)
 KNEE_RANGE_DEG: tuple[float, float] = (30.0, 80.0)
 #: Servo pulse widths (us) for 0 and 180 degrees (Arduino Servo library defaults 544 / 2400).
 PULSE_US: tuple[float, float] = (544.0, 2400.0)
+
+# --- Model geometry and inertia (ESTIMATES: no dimensions or masses of the VR408 are published) ------------
+BODY_SIZE_M: tuple[float, float, float] = (0.12, 0.09, 0.025)  # plate with the Arduino Mega and battery pack
+BODY_MASS_KG: float = 0.25
+HIP_OFFSET_M: tuple[float, float] = (0.05, 0.045)  # hip axes at the plate corners (x forward, y left)
+THIGH_LENGTH_M: float = 0.045  # hip servo horn to knee servo, horizontal, pointing sideways
+SHIN_LENGTH_M: float = 0.065  # knee to foot, pointing down at neutral
+FOOT_RADIUS_M: float = 0.008
+SERVO_MASS_KG: float = 0.009  # 9 g class hobby servo (SG90)
+LINK_MASS_KG: float = 0.006
+#: Position servo: SG90 stall torque ~1.8 kg cm = 0.18 N m (datasheet); gain (ESTIMATE) such that it
+#: saturates at ~2.6 deg of error, as a hobby servo's internal controller does (1.8 tracked too softly,
+#: 8 made the fast walk fall: benchmarks/README.md).
+SERVO_TORQUE_NM: float = 0.18
+SERVO_KP_NM_RAD: float = 4.0
+JOINT_DAMPING: float = 0.01  # like the Petoi Bittle MJCF
+JOINT_ARMATURE: float = 0.002
+FOOT_FRICTION: float = 1.0  # rubber-ish feet on a table

@@ -1,0 +1,60 @@
+"""The ALLBOT VR408 MuJoCo model and open-loop gaits."""
+import os
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from cpgjax.robot import allbot, gaits  # noqa: E402
+from cpgjax.robot.model import asset_dir, load_model, mjcf_xml, scene_xml  # noqa: E402
+from cpgjax.robot.sim import gait_rollout, metrics, replay  # noqa: E402
+
+
+def test_assets_are_generated_from_the_constants():
+    with open(os.path.join(asset_dir(), "allbot_vr408.xml")) as f:
+        assert f.read() == mjcf_xml(), "run: python -m cpgjax.robot.model"
+    with open(os.path.join(asset_dir(), "scene.xml")) as f:
+        assert f.read() == scene_xml()
+
+
+def test_model_has_8_actuators_in_library_order_and_stands():
+    m = load_model()
+    assert [m.actuator(i).name for i in range(m.nu)] == list(allbot.SERVO_NAMES)
+    assert 0.3 < m.body_subtreemass[1] < 0.5
+    r = replay(np.full((250, 8), allbot.NEUTRAL_DEG), 0.02)  # 5 s at neutral
+    met = metrics(r)
+    assert not met["fell"] and abs(r.pos[-1, 2] - r.pos[50, 2]) < 0.005
+    assert met["max_roll_deg"] < 2 and met["max_pitch_deg"] < 2
+
+
+def test_walk_forward_moves_forward_without_falling():
+    met = metrics(gait_rollout("walk", 2.0, 20.0))
+    print("\nwalk-forward, 2 s period:", {k: round(v, 2) for k, v in met.items()})
+    assert met["forward_cm_20s"] >= 20 and not met["fell"] and abs(met["heading_drift_deg"]) < 15
+
+
+def test_gait_table_and_ranges():
+    t = np.arange(0, 4, 0.01)
+    c = gaits.commands(t, 2.0, "walk")
+    assert c[:, :4].min() >= 20 - 1e-9 and c[:, :4].max() <= 80 + 1e-9
+    assert c[:, 4:].min() >= 30 - 1e-9 and c[:, 4:].max() <= 80 + 1e-9
+    lifted = c[:, 4:] > 31
+    assert lifted.sum(1).max() == 1  # creep: one foot in the air at a time
+    np.testing.assert_allclose(gaits.commands(t, [(0.0, 2.0)], "walk"), c)
+    ph = gaits.phase_of(t, [(0.0, 2.0), (1.0, 1.0)])
+    assert np.abs(np.diff(ph)[np.diff(ph) > -0.5]).max() < 0.011  # continuous through the change
+    with pytest.raises(ValueError, match="unknown gait"):
+        gaits.commands(t, 2.0, "gallop")
+
+
+def test_gait_benchmark_tiny():
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import gait
+
+    out = gait.main(["--tiny"])
+    for k in ("nominal", "fast", "switch", "second_gait"):
+        assert {"forward_cm_20s", "speed_cm_s", "fell", "heading_drift_deg", "max_roll_deg", "max_pitch_deg",
+                "joint_rmse_deg"} <= set(out[k])
