@@ -1,6 +1,7 @@
 """The ``cpgjax`` command.
 
     cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
+    cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
 
 simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25 motor
 neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``.
@@ -47,6 +48,35 @@ def _run(a) -> int:
     return 0
 
 
+def _preview(a) -> int:
+    import numpy as np
+
+    from .robot import preview
+
+    if a.seconds <= 0 or a.period <= 0:
+        print("cpgjax preview: --seconds and --period must be > 0", file=sys.stderr)
+        return 2
+    if a.spikes:
+        try:
+            z = np.load(a.spikes)
+            neurons, times = z["neurons"], z["times"]
+        except (OSError, KeyError, ValueError) as e:
+            print(f"cpgjax preview: cannot read motor spikes from {a.spikes!r} (an .npz with arrays 'neurons' "
+                  f"and 'times' in ms): {e}", file=sys.stderr)
+            return 2
+        cmd = preview.commands_from_spikes(neurons, times, 1000.0 * a.seconds)
+        dt = 0.02
+    else:
+        cmd = preview.gait_commands(a.gait, a.period, a.seconds, switch_at=a.switch_at, period2_s=a.period2)
+        dt = 0.02
+    if a.interactive:
+        preview.interactive(cmd, dt)
+        return 0
+    out = preview.render(cmd, dt, a.out, name=a.name, fps=a.fps, width=a.width, height=a.height)
+    print(json.dumps({"files": out["files"], "metrics": out["metrics"]}, indent=2, default=float))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cpgjax", description="Spiking CPGs in JAX")
     sub = ap.add_subparsers(dest="cmd")
@@ -57,10 +87,23 @@ def main(argv=None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
     r.add_argument("--out", default="cpgjax-out", help="output folder (default ./cpgjax-out)")
+    p = sub.add_parser("preview", help="replay a gait (or decoded motor spikes) on the ALLBOT model; MP4, GIF, figure")
+    p.add_argument("--gait", choices=["walk", "trot"], default="walk")
+    p.add_argument("--period", type=float, default=2.0, help="gait period in s (default 2)")
+    p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
+    p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
+    p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--out", default="cpgjax-out")
+    p.add_argument("--name", default="preview")
+    p.add_argument("--fps", type=int, default=25)
+    p.add_argument("--width", type=int, default=480)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--interactive", action="store_true", help="mujoco.viewer window (needs a display)")
     a = ap.parse_args(argv)
     if a.cmd is None:  # the main job on built-in defaults
         a = ap.parse_args(["run"] + (argv or []))
-    return _run(a)
+    return _preview(a) if a.cmd == "preview" else _run(a)
 
 
 if __name__ == "__main__":

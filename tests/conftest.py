@@ -1,3 +1,7 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering in the tests (before MuJoCo is imported)
+
 import numpy as np
 import pytest
 

@@ -12,7 +12,7 @@
       <freejoint name="root"/>
       <geom name="plate" type="box" size="0.06 0.045 0.0125" mass="0.25" rgba="0.2 0.4 0.8 1"/>
       <site name="imu" pos="0 0 0" size="0.005"/>
-      <camera name="track" mode="trackcom" pos="0.35 -0.45 0.3" xyaxes="0.79 0.61 0 -0.3 0.4 0.87"/>
+      <camera name="track" mode="trackcom" pos="0.26 -0.34 0.22" xyaxes="0.79 0.61 0 -0.3 0.4 0.87"/>
     <body name="hip_front_left" pos="0.0500 0.0450 0">
       <joint name="hip_front_left" axis="0 0 -1" range="-45.0 135.0"/>
       <geom name="hip_servo_front_left" type="box" size="0.012 0.006 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>

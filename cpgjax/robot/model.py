@@ -59,7 +59,7 @@ def mjcf_xml() -> str:
       <freejoint name="root"/>
       <geom name="plate" type="box" size="{bx / 2} {by / 2} {bz / 2}" mass="{A.BODY_MASS_KG}" rgba="0.2 0.4 0.8 1"/>
       <site name="imu" pos="0 0 0" size="0.005"/>
-      <camera name="track" mode="trackcom" pos="0.35 -0.45 0.3" xyaxes="0.79 0.61 0 -0.3 0.4 0.87"/>{legs}
+      <camera name="track" mode="trackcom" pos="0.26 -0.34 0.22" xyaxes="0.79 0.61 0 -0.3 0.4 0.87"/>{legs}
     </body>
   </worldbody>
   <actuator>

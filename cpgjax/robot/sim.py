@@ -30,14 +30,15 @@ def _rpy(quat) -> np.ndarray:
     return np.degrees([roll, pitch, yaw])
 
 
-def replay(commands_deg, control_dt: float, *, model=None, rate_limit: bool = True, on_frame=None) -> Rollout:
+def replay(commands_deg, control_dt: float, *, model=None, data=None, rate_limit: bool = True,
+           on_frame=None) -> Rollout:
     """Replay servo commands ``(n_ticks, 8)`` given every ``control_dt`` s (decimated to the physics step)."""
     import mujoco
 
     from .model import load_model
 
     m = model or load_model()
-    d = mujoco.MjData(m)
+    d = data if data is not None else mujoco.MjData(m)
     sub = max(1, int(round(control_dt / m.opt.timestep)))
     rl = RateLimiter()
     jid = [m.joint(n).qposadr[0] for n in (m.actuator(i).name for i in range(m.nu))]
