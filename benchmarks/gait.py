@@ -13,7 +13,7 @@ import numpy as np
 
 from cpgjax.robot.sim import gait_rollout, metrics
 
-NOMINAL_S = 2.0  # walk-forward period at nominal speed
+NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
 
 
 def main(argv=None):
@@ -22,12 +22,12 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "gait.json"))
     a = ap.parse_args(argv)
     T = 2.0 if a.tiny else 20.0
-    switch_t = 9.0  # 4.5 nominal cycles: the middle of a cycle
+    switch_t = 5.5 * NOMINAL_S  # the middle of the sixth cycle
     runs = {
         "nominal": ("walk", NOMINAL_S, NOMINAL_S),
         "fast": ("walk", NOMINAL_S / 2, NOMINAL_S / 2),
         "switch": ("walk", [(0.0, NOMINAL_S), (switch_t, NOMINAL_S / 2)], None),
-        "second_gait": ("trot", 1.0, 1.0),
+        "second_gait": ("creep", 2.0, 2.0),
     }
     out = {}
     for name, (kind, sched, period) in runs.items():
@@ -40,6 +40,11 @@ def main(argv=None):
             out[name]["speed_before_cm_s"] = 100 * before
             out[name]["speed_first_fast_cycle_cm_s"] = 100 * after
     out["speed_ratio_fast_over_nominal"] = out["fast"]["speed_cm_s"] / out["nominal"]["speed_cm_s"]
+    if not a.tiny:  # how speed depends on the period: it saturates where the servos stop tracking
+        out["walk_period_sweep"] = {str(p): {k: v for k, v in metrics(gait_rollout("walk", p, T)).items()
+                                             if k in ("forward_cm_20s", "fell", "heading_drift_deg", "joint_rmse_deg")}
+                                    for p in (0.8, 1.0, 1.2, 1.6, 2.0, 2.4, 3.0)}
+        out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
     print(json.dumps(out, indent=2, default=float))
     if not a.tiny:
         os.makedirs(os.path.dirname(a.out), exist_ok=True)

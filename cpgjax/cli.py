@@ -88,8 +88,9 @@ def main(argv=None) -> int:
     r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
     r.add_argument("--out", default="cpgjax-out", help="output folder (default ./cpgjax-out)")
     p = sub.add_parser("preview", help="replay a gait (or decoded motor spikes) on the ALLBOT model; MP4, GIF, figure")
-    p.add_argument("--gait", choices=["walk", "trot"], default="walk")
-    p.add_argument("--period", type=float, default=2.0, help="gait period in s (default 2)")
+    p.add_argument("--gait", choices=["walk", "creep", "trot"], default="walk",
+                   help="walk: the ALLBOT library's walkforward keyframes; creep, trot: phase-table gaits")
+    p.add_argument("--period", type=float, default=1.6, help="gait period in s (default 1.6 = speedms 160)")
     p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
     p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
     p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")

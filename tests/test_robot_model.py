@@ -29,19 +29,25 @@ def test_model_has_8_actuators_in_library_order_and_stands():
 
 
 def test_walk_forward_moves_forward_without_falling():
-    met = metrics(gait_rollout("walk", 2.0, 20.0))
-    print("\nwalk-forward, 2 s period:", {k: round(v, 2) for k, v in met.items()})
+    met = metrics(gait_rollout("walk", 1.6, 20.0))
+    print("\nlibrary walkforward, 1.6 s period:", {k: round(float(v), 2) for k, v in met.items()})
     assert met["forward_cm_20s"] >= 20 and not met["fell"] and abs(met["heading_drift_deg"]) < 15
 
 
 def test_gait_table_and_ranges():
     t = np.arange(0, 4, 0.01)
-    c = gaits.commands(t, 2.0, "walk")
-    assert c[:, :4].min() >= 20 - 1e-9 and c[:, :4].max() <= 80 + 1e-9
-    assert c[:, 4:].min() >= 30 - 1e-9 and c[:, 4:].max() <= 80 + 1e-9
-    lifted = c[:, 4:] > 31
-    assert lifted.sum(1).max() == 1  # creep: one foot in the air at a time
-    np.testing.assert_allclose(gaits.commands(t, [(0.0, 2.0)], "walk"), c)
+    for kind in gaits.GAITS:
+        c = gaits.commands(t, 2.0, kind)
+        assert c[:, :4].min() >= 20 - 1e-9 and c[:, :4].max() <= 80 + 1e-9
+        assert c[:, 4:].min() >= 30 - 1e-9 and c[:, 4:].max() <= 80 + 1e-9
+    c = gaits.commands(t, 2.0, "creep")
+    assert (c[:, 4:] > 31).sum(1).max() == 1  # creep: one foot in the air at a time
+    np.testing.assert_allclose(gaits.commands(t, [(0.0, 2.0)], "creep"), c)
+    # the library's walkforward keyframes: at each 1/10 of the cycle the pose of one animate() call
+    w = gaits.commands(np.arange(0, 2.0, 0.2), 2.0, "walk")
+    np.testing.assert_allclose(w[0], 45.0)  # starts from neutral
+    assert w[1][allbot.SERVO_NAMES.index("knee_rear_right")] == 80  # lift the RR + FL pair
+    assert w[2][allbot.SERVO_NAMES.index("hip_front_left")] == 20  # swing: front hips forward at 20
     ph = gaits.phase_of(t, [(0.0, 2.0), (1.0, 1.0)])
     assert np.abs(np.diff(ph)[np.diff(ph) > -0.5]).max() < 0.011  # continuous through the change
     with pytest.raises(ValueError, match="unknown gait"):

@@ -4,37 +4,37 @@
   <compiler angle="degree"/>
   <option timestep="0.002" integrator="implicitfast"/>
   <default>
-    <joint damping="0.01" armature="0.002" limited="true"/>
+    <joint damping="0.1" armature="0.002" limited="true"/>
     <geom condim="3" friction="0.8 0.02 0.001" solref="0.005 1"/>
   </default>
   <worldbody>
-    <body name="body" pos="0 0 0.0700">
+    <body name="body" pos="0 0 0.0613">
       <freejoint name="root"/>
       <geom name="plate" type="box" size="0.06 0.045 0.0125" mass="0.25" rgba="0.2 0.4 0.8 1"/>
       <site name="imu" pos="0 0 0" size="0.005"/>
       <camera name="track" mode="trackcom" pos="0.26 -0.34 0.22" xyaxes="0.79 0.61 0 -0.3 0.4 0.87"/>
     <body name="hip_front_left" pos="0.0500 0.0450 0">
-      <joint name="hip_front_left" axis="0 0 -1" range="-45.0 135.0"/>
+      <joint name="hip_front_left" axis="0 0 1" range="-45.0 135.0"/>
       <geom name="hip_servo_front_left" type="box" size="0.012 0.006 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
       <geom name="thigh_front_left" type="capsule" fromto="0 0 0 0 0.0450 0" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
       <body name="knee_front_left" pos="0 0.0450 0">
         <joint name="knee_front_left" axis="1 0 0" range="-45.0 135.0"/>
         <geom name="knee_servo_front_left" type="box" size="0.006 0.012 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
-        <geom name="shin_front_left" type="capsule" fromto="0 0 0 0 0 -0.0570" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
-        <geom name="foot_front_left" type="sphere" pos="0 0 -0.0570" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
-        <site name="foot_front_left" pos="0 0 -0.0650" size="0.003"/>
+        <geom name="shin_front_left" type="capsule" fromto="0 0 0 0 0.0285 -0.0494" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
+        <geom name="foot_front_left" type="sphere" pos="0 0.0285 -0.0494" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
+        <site name="foot_front_left" pos="0 0.0325 -0.0563" size="0.003"/>
       </body>
     </body>
     <body name="hip_front_right" pos="0.0500 -0.0450 0">
-      <joint name="hip_front_right" axis="0 0 1" range="-45.0 135.0"/>
+      <joint name="hip_front_right" axis="0 0 -1" range="-45.0 135.0"/>
       <geom name="hip_servo_front_right" type="box" size="0.012 0.006 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
       <geom name="thigh_front_right" type="capsule" fromto="0 0 0 0 -0.0450 0" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
       <body name="knee_front_right" pos="0 -0.0450 0">
         <joint name="knee_front_right" axis="-1 0 0" range="-45.0 135.0"/>
         <geom name="knee_servo_front_right" type="box" size="0.006 0.012 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
-        <geom name="shin_front_right" type="capsule" fromto="0 0 0 0 0 -0.0570" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
-        <geom name="foot_front_right" type="sphere" pos="0 0 -0.0570" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
-        <site name="foot_front_right" pos="0 0 -0.0650" size="0.003"/>
+        <geom name="shin_front_right" type="capsule" fromto="0 0 0 0 -0.0285 -0.0494" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
+        <geom name="foot_front_right" type="sphere" pos="0 -0.0285 -0.0494" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
+        <site name="foot_front_right" pos="0 -0.0325 -0.0563" size="0.003"/>
       </body>
     </body>
     <body name="hip_rear_left" pos="-0.0500 0.0450 0">
@@ -44,9 +44,9 @@
       <body name="knee_rear_left" pos="0 0.0450 0">
         <joint name="knee_rear_left" axis="1 0 0" range="-45.0 135.0"/>
         <geom name="knee_servo_rear_left" type="box" size="0.006 0.012 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
-        <geom name="shin_rear_left" type="capsule" fromto="0 0 0 0 0 -0.0570" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
-        <geom name="foot_rear_left" type="sphere" pos="0 0 -0.0570" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
-        <site name="foot_rear_left" pos="0 0 -0.0650" size="0.003"/>
+        <geom name="shin_rear_left" type="capsule" fromto="0 0 0 0 0.0285 -0.0494" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
+        <geom name="foot_rear_left" type="sphere" pos="0 0.0285 -0.0494" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
+        <site name="foot_rear_left" pos="0 0.0325 -0.0563" size="0.003"/>
       </body>
     </body>
     <body name="hip_rear_right" pos="-0.0500 -0.0450 0">
@@ -56,9 +56,9 @@
       <body name="knee_rear_right" pos="0 -0.0450 0">
         <joint name="knee_rear_right" axis="-1 0 0" range="-45.0 135.0"/>
         <geom name="knee_servo_rear_right" type="box" size="0.006 0.012 0.011" mass="0.009" rgba="0.15 0.15 0.15 1"/>
-        <geom name="shin_rear_right" type="capsule" fromto="0 0 0 0 0 -0.0570" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
-        <geom name="foot_rear_right" type="sphere" pos="0 0 -0.0570" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
-        <site name="foot_rear_right" pos="0 0 -0.0650" size="0.003"/>
+        <geom name="shin_rear_right" type="capsule" fromto="0 0 0 0 -0.0285 -0.0494" size="0.005" mass="0.006" rgba="0.9 0.5 0.1 1"/>
+        <geom name="foot_rear_right" type="sphere" pos="0 -0.0285 -0.0494" size="0.008" mass="0.002" friction="1.0 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
+        <site name="foot_rear_right" pos="0 -0.0325 -0.0563" size="0.003"/>
       </body>
     </body>
     </body>

@@ -37,6 +37,10 @@ HIP_OFFSET_M: tuple[float, float] = (0.05, 0.045)  # hip axes at the plate corne
 THIGH_LENGTH_M: float = 0.045  # hip servo horn to knee servo, horizontal, pointing sideways
 SHIN_LENGTH_M: float = 0.065  # knee to foot, pointing down at neutral
 FOOT_RADIUS_M: float = 0.008
+#: Shin splay outward from vertical at the neutral knee command (ESTIMATE, from photos: the VR408's legs
+#: splay like a spider's). It makes the body height depend on the knee angle, which the library's
+#: walkforward relies on (knees 30 vs 45 shift the weight onto the pair that pushes).
+KNEE_SPLAY_DEG: float = 30.0
 SERVO_MASS_KG: float = 0.009  # 9 g class hobby servo (SG90)
 LINK_MASS_KG: float = 0.006
 #: Position servo: SG90 stall torque ~1.8 kg cm = 0.18 N m (datasheet); gain (ESTIMATE) such that it
@@ -44,6 +48,6 @@ LINK_MASS_KG: float = 0.006
 #: 8 made the fast walk fall: benchmarks/README.md).
 SERVO_TORQUE_NM: float = 0.18
 SERVO_KP_NM_RAD: float = 4.0
-JOINT_DAMPING: float = 0.01  # like the Petoi Bittle MJCF
+JOINT_DAMPING: float = 0.1  # N m s/rad (ESTIMATE): a hobby servo's response is strongly damped; 0.01 and 0.05 made the model bounce and flip (benchmarks/README.md)
 JOINT_ARMATURE: float = 0.002
 FOOT_FRICTION: float = 1.0  # rubber-ish feet on a table

@@ -1,9 +1,15 @@
 """Gaits as smooth periodic servo-command trajectories (degrees, library order), with a gait-phase table.
 
-Each leg follows one cycle: stance (the foot on the ground, the hip moving from front to back at constant
-speed) for a fraction ``duty`` of the period, then swing (knee lifted with a sine bump, hip back to front
-with a cosine). Legs are shifted by their phase offset (the table, as in mujoco_playground's ``gait.py``).
-The ALLBOT library's walk-forward keeps hips within 20-80 degrees and knees within 30-80 degrees.
+* ``walk``: the ALLBOT library's VR408 ``walkforward(steps, speedms)``, keyframe by keyframe: ten
+  ``animate(speedms)`` moves per cycle (diagonal pair RR+FL: knees up to 80, hips forward (rear 80, front
+  20), knees down to 30, hips back to 45, knees to 45; then the pair RL+FR). Period = 10 * speedms. The
+  library moves linearly between keyframes; here each move is cosine-eased, so the trajectory is smooth.
+* ``creep`` and ``trot``: phase-table gaits: each leg has stance (foot down, hip from front to back at
+  constant speed) for a fraction ``duty`` of the period, then swing (knee lifted with a sine bump, hip back
+  to front with a cosine), shifted by the leg's phase offset (as in mujoco_playground's ``gait.py``).
+
+All keep the library's ranges: hips within 20-80 degrees, knees within 30-80 degrees. In the library's
+convention a front hip is forward at 20 and a rear hip at 80.
 """
 from __future__ import annotations
 
@@ -14,10 +20,42 @@ from . import allbot
 LEG_ORDER = ("front_left", "front_right", "rear_left", "rear_right")
 #: Phase offset of each leg (fraction of the cycle), in LEG_ORDER.
 GAIT_PHASES: dict[str, np.ndarray] = {
-    "walk": np.array([0.0, 0.5, 0.75, 0.25]),  # creep: FL, RR, FR, RL - one foot in the air at a time
+    "creep": np.array([0.0, 0.5, 0.75, 0.25]),  # FL, RR, FR, RL: one foot in the air at a time
     "trot": np.array([0.0, 0.5, 0.5, 0.0]),  # diagonal pairs
 }
-DUTY: dict[str, float] = {"walk": 0.75, "trot": 0.5}
+DUTY: dict[str, float] = {"creep": 0.75, "trot": 0.5}
+GAITS = ("walk", "creep", "trot")
+FRONT = np.array([True, True, False, False])  # in LEG_ORDER
+
+# VR408 walkforward keyframes: (servo name, angle) moves of each animate() call, in order.
+_WALK_KEYFRAMES = [
+    {"knee_rear_right": 80, "knee_front_left": 80},
+    {"hip_rear_right": 80, "hip_front_left": 20},
+    {"knee_rear_right": 30, "knee_front_left": 30},
+    {"hip_rear_right": 45, "hip_front_left": 45},
+    {"knee_rear_right": 45, "knee_front_left": 45},
+    {"knee_rear_left": 80, "knee_front_right": 80},
+    {"hip_rear_left": 80, "hip_front_right": 20},
+    {"knee_rear_left": 30, "knee_front_right": 30},
+    {"hip_rear_left": 45, "hip_front_right": 45},
+    {"knee_rear_left": 45, "knee_front_right": 45},
+]
+
+
+def _keyframe_table() -> np.ndarray:
+    """Servo angles ``(11, 8)`` after each keyframe, starting (and ending) at neutral."""
+    pose = np.full(8, allbot.NEUTRAL_DEG)
+    out = [pose.copy()]
+    for kf in _WALK_KEYFRAMES:
+        for name, ang in kf.items():
+            pose[allbot.SERVO_NAMES.index(name)] = ang
+        out.append(pose.copy())
+    return np.asarray(out)
+
+
+def _hip_cmd(pos01, front: bool, hip) -> np.ndarray:
+    """Hip command for a forward position in [0, 1] (1 = front): front hips are forward at low commands."""
+    return hip[1] - (hip[1] - hip[0]) * pos01 if front else hip[0] + (hip[1] - hip[0]) * pos01
 
 
 def phase_of(t_s, schedule) -> np.ndarray:
@@ -36,9 +74,15 @@ def phase_of(t_s, schedule) -> np.ndarray:
 
 def commands(t_s, schedule, kind: str = "walk", *, hip=allbot.HIP_RANGE_DEG, knee=allbot.KNEE_RANGE_DEG) -> np.ndarray:
     """Servo commands ``(T, 8)`` (degrees) of gait ``kind`` at times ``t_s`` (a uniform grid starting at 0)."""
-    if kind not in GAIT_PHASES:
-        raise ValueError(f"unknown gait {kind!r}; known: {sorted(GAIT_PHASES)}")
+    if kind not in GAITS:
+        raise ValueError(f"unknown gait {kind!r}; known: {list(GAITS)}")
     phi = phase_of(t_s, schedule)
+    if kind == "walk":
+        table = _keyframe_table()
+        x = phi * len(_WALK_KEYFRAMES)
+        k = np.minimum(x.astype(int), len(_WALK_KEYFRAMES) - 1)
+        ease = (0.5 - 0.5 * np.cos(np.pi * (x - k)))[:, None]
+        return table[k] + (table[k + 1] - table[k]) * ease
     duty = DUTY[kind]
     out = np.empty((phi.size, 8))
     for leg, off in enumerate(GAIT_PHASES[kind]):
@@ -47,6 +91,6 @@ def commands(t_s, schedule, kind: str = "walk", *, hip=allbot.HIP_RANGE_DEG, kne
         s = np.where(stance, p / duty, (p - duty) / (1 - duty))  # progress within stance / swing
         hip_pos = np.where(stance, 1.0 - s, 0.5 - 0.5 * np.cos(np.pi * s))  # 1 = front, 0 = back
         lift = np.where(stance, 0.0, np.sin(np.pi * s))
-        out[:, leg] = hip[0] + (hip[1] - hip[0]) * hip_pos
+        out[:, leg] = _hip_cmd(hip_pos, FRONT[leg], hip)
         out[:, 4 + leg] = knee[0] + (knee[1] - knee[0]) * lift
     return out

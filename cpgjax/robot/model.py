@@ -2,11 +2,13 @@
 
 ``python -m cpgjax.robot.model`` rewrites ``assets/allbot_mjcf/allbot_vr408.xml`` and ``scene.xml`` from
 the constants (a test checks that the committed files are up to date). Joint conventions: joint angle
-``q = radians(cmd - 45)`` for every servo (see :mod:`cpgjax.robot.servo`); axes are mirrored left/right so
-that a positive hip angle swings any leg forward and a positive knee angle lifts any foot outward and up.
+``q = radians(cmd - 45)`` for every servo (see :mod:`cpgjax.robot.servo`); axes are mirrored left/right
+(the library's flips) and front/rear as the library's walkforward implies: a higher hip command swings a
+rear leg forward and a front leg backward; a higher knee command lifts any foot outward and up.
 """
 from __future__ import annotations
 
+import math
 import os
 from importlib import resources
 
@@ -18,7 +20,13 @@ LEGS = (("front_left", 1, 1), ("front_right", 1, -1), ("rear_left", -1, 1), ("re
 def _leg(name, sx, sy) -> str:
     hx, hy = A.HIP_OFFSET_M
     L1, L2, r = A.THIGH_LENGTH_M, A.SHIN_LENGTH_M, A.FOOT_RADIUS_M
-    hip_axis = "0 0 -1" if sy > 0 else "0 0 1"  # positive: foot forward (+x)
+    sp = math.radians(A.KNEE_SPLAY_DEG)
+    fy, fz = sy * math.sin(sp), -math.cos(sp)  # shin direction at q = 0: down and splayed outward
+    # The library's convention (VR408 walkforward): a front hip swings its leg forward at low commands (20),
+    # a rear hip at high commands (80); flips mirror left and right. So positive q moves a rear leg forward
+    # and a front leg backward.
+    fwd = "0 0 -1" if sy > 0 else "0 0 1"
+    hip_axis = fwd if sx < 0 else ("0 0 1" if sy > 0 else "0 0 -1")
     knee_axis = "1 0 0" if sy > 0 else "-1 0 0"  # positive: foot outward and up
     lo, hi = -45.0, 135.0  # servo 0..180 degrees written <=> q in [-45, 135] degrees
     return f"""
@@ -29,9 +37,9 @@ def _leg(name, sx, sy) -> str:
       <body name="knee_{name}" pos="0 {sy * L1:.4f} 0">
         <joint name="knee_{name}" axis="{knee_axis}" range="{lo} {hi}"/>
         <geom name="knee_servo_{name}" type="box" size="0.006 0.012 0.011" mass="{A.SERVO_MASS_KG}" rgba="0.15 0.15 0.15 1"/>
-        <geom name="shin_{name}" type="capsule" fromto="0 0 0 0 0 {-L2 + r:.4f}" size="0.005" mass="{A.LINK_MASS_KG}" rgba="0.9 0.5 0.1 1"/>
-        <geom name="foot_{name}" type="sphere" pos="0 0 {-L2 + r:.4f}" size="{r}" mass="0.002" friction="{A.FOOT_FRICTION} 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
-        <site name="foot_{name}" pos="0 0 {-L2:.4f}" size="0.003"/>
+        <geom name="shin_{name}" type="capsule" fromto="0 0 0 0 {fy * (L2 - r):.4f} {fz * (L2 - r):.4f}" size="0.005" mass="{A.LINK_MASS_KG}" rgba="0.9 0.5 0.1 1"/>
+        <geom name="foot_{name}" type="sphere" pos="0 {fy * (L2 - r):.4f} {fz * (L2 - r):.4f}" size="{r}" mass="0.002" friction="{A.FOOT_FRICTION} 0.02 0.001" rgba="0.1 0.1 0.1 1"/>
+        <site name="foot_{name}" pos="0 {fy * L2:.4f} {fz * L2:.4f}" size="0.003"/>
       </body>
     </body>"""
 
@@ -39,7 +47,7 @@ def _leg(name, sx, sy) -> str:
 def mjcf_xml() -> str:
     """The robot MJCF (no floor): a free-floating plate body with four 2-servo legs, 8 position actuators."""
     bx, by, bz = A.BODY_SIZE_M
-    z0 = A.SHIN_LENGTH_M + 0.005
+    z0 = A.SHIN_LENGTH_M * math.cos(math.radians(A.KNEE_SPLAY_DEG)) + 0.005
     legs = "".join(_leg(*lg) for lg in LEGS)
     kp, tq = A.SERVO_KP_NM_RAD, A.SERVO_TORQUE_NM
     acts = "\n".join(
