@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .network import delay_to_steps
+from .network import delay_to_steps, to_grid
 
 
 def times_to_stamps(times_ms, resolution: float, *, round_offgrid: bool = False, where: str = "spike_times"):
@@ -25,15 +25,8 @@ def times_to_stamps(times_ms, resolution: float, *, round_offgrid: bool = False,
     if (np.diff(t) < 0).any():
         i = int(np.argmax(np.diff(t) < 0)) + 1
         raise ValueError(f"{where}[{i}] = {t[i]} ms: spike times must be sorted in non-descending order")
-    s = t / resolution
-    r = np.rint(s)
-    if not round_offgrid:
-        off = np.abs(s - r) > 1e-6 * np.maximum(1.0, np.abs(s))
-        if off.any():
-            i = int(np.argmax(off))
-            raise ValueError(
-                f"{where}[{i}] = {t[i]} ms is not on the {resolution} ms grid (pass round_offgrid=True to round)"
-            )
+    r = to_grid(t, resolution, where=where, noun="time", round_offgrid=round_offgrid,
+                offgrid=f"is not on the {resolution} ms grid (pass round_offgrid=True to round)")
     return r.astype(np.int64)
 
 

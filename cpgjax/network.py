@@ -13,22 +13,30 @@ import numpy as np
 from .neuron import LIFParams, validate_params
 
 
+def to_grid(values_ms, resolution: float, *, where: str, noun: str, offgrid: str, round_offgrid: bool = False):
+    """Times or delays in ms -> whole steps (float array), rejecting non-finite and off-grid values.
+
+    ``noun`` names the kind in the non-finite message; ``offgrid`` is the off-grid phrase (after "... ms")."""
+    v = np.atleast_1d(np.asarray(values_ms, dtype=np.float64))
+    if (~np.isfinite(v)).any():
+        i = int(np.argmax(~np.isfinite(v)))
+        raise ValueError(f"{where}[{i}] = {v[i]} is not a finite {noun}")
+    s = v / resolution
+    r = np.rint(s)
+    if not round_offgrid:
+        off = np.abs(s - r) > 1e-6 * np.maximum(1.0, np.abs(s))
+        if off.any():
+            i = int(np.argmax(off))
+            raise ValueError(f"{where}[{i}] = {v[i]} ms {offgrid}")
+    return r
+
+
 def delay_to_steps(delay_ms, resolution: float, *, where: str = "connections['delay']", round_offgrid: bool = False):
     """Convert delays in ms to whole steps; reject values below one step or off the grid (unless rounding)."""
     d = np.atleast_1d(np.asarray(delay_ms, dtype=np.float64))
-    if np.isnan(d).any() or np.isinf(d).any():
-        i = int(np.argmax(~np.isfinite(d)))
-        raise ValueError(f"{where}[{i}] = {d[i]} is not a finite delay")
-    steps_f = d / resolution
-    steps = np.rint(steps_f)
-    if not round_offgrid:
-        off = np.abs(steps_f - steps) > 1e-6 * np.maximum(1.0, np.abs(steps_f))
-        if off.any():
-            i = int(np.argmax(off))
-            raise ValueError(
-                f"{where}[{i}] = {d[i]} ms is not a multiple of the resolution {resolution} ms "
-                "(pass round_offgrid=True to round to the grid)"
-            )
+    steps = to_grid(d, resolution, where=where, noun="delay", round_offgrid=round_offgrid,
+                    offgrid=f"is not a multiple of the resolution {resolution} ms (pass round_offgrid=True to round "
+                            "to the grid)")
     small = steps < 1
     if small.any():
         i = int(np.argmax(small))
