@@ -6,15 +6,24 @@ spike emitted in step ``n`` carries NEST's stamp ``(n+1) h``.
 Connection storage (no ``(time x synapses)`` array is ever built):
 
 * synapses with the same ``(pre, post, delay, channel)`` are merged (their weights summed, float64);
-* sources (neurons, then spike generators) are grouped into buckets by out-degree (powers of two); a
-  bucket holds padded rows ``(N_b + 1, D_b)`` of flat ring-buffer offsets ``delay * C + column`` and
-  weights; the extra last row is all padding;
-* per step and bucket, the indices of the (at most ``K_b``) sources that spiked are found with
-  ``nonzero(size=K_b)``, their rows gathered and scatter-added into the flat ring ``(R * C,)`` where
-  ``R = max delay + 1`` and ``C = 2N (+N) + 1`` columns (excitatory, inhibitory, current, one trash
-  column for padding). The work per step is ``sum_b K_b * D_b``, independent of the synapse count.
-* If more than ``K_b`` sources of a bucket spike in one step the chunk is re-run from its saved start
-  state with ``K_b`` doubled: results are always exact; ``K`` only trades speed.
+* neurons are renumbered internally so that the sources of each out-degree class (powers of two) are one
+  contiguous range; a class forms a bucket of padded rows ``(blocks + 1, B * D)`` of flat ring offsets
+  ``delay * C + column`` and weights (the last row is padding). ``C = 2N + 1`` columns: excitatory,
+  inhibitory, and one trash column for padding. Spike generators form buckets of their own.
+
+Time advances in windows of ``m`` steps, ``m`` = the smallest neuron->neuron delay (at most 20): no spike
+emitted inside a window reaches a neuron inside it. So each window reads its ``m`` rows of the ring once
+(at the end of the previous window, after every write: reading and writing the ring within one step made
+XLA copy all of it every step), runs its ``m`` LIF steps in an unrolled inner scan, then delivers all its
+spikes bucket by bucket: the active blocks are compacted (``_compact``) and their rows scatter-added into
+the ring. Buckets whose sources cannot spike twice in a window (refractory time >= m - 1 steps) compact
+over sources instead of (step, source) pairs. The delivery branch is sized by the window's activity (a
+small and a full capacity, nested ``lax.cond``), and a window without spikes in a bucket skips it.
+Generator spikes are delivered one window ahead. ``bands=True`` also delivers long one-to-one
+projections as slice-adds (exact; not faster on XLA:CPU here, so off by default).
+
+If more sources spike in one window than a bucket's capacity ``K``, the chunk is re-run from its saved
+start state with ``K`` doubled: results are always exact; ``K`` only trades speed.
 
 Exactness: in float64 mode the update is NEST's arithmetic (``neuron.lif_step``); merged multapses and
 scatter order change the summation order of simultaneous arrivals (differences ~1e-16 relative).
@@ -55,7 +64,7 @@ class DeviceNet(NamedTuple):
     pois_off: jnp.ndarray  # (P,) int32
     pois_w: jnp.ndarray  # (P,)
     pois_gen: jnp.ndarray  # (P,) int32
-    dc_col: jnp.ndarray  # (Q,) int32 current-channel column (+ delay 1 step)
+    dc_col: jnp.ndarray  # (Q,) int32 internal target neuron of each DC connection
     dc_gen: jnp.ndarray  # (Q,) int32
     rec_spikes: jnp.ndarray  # (n_rs,) int32
     rec_v: jnp.ndarray  # (n_rv,) int32
@@ -78,7 +87,6 @@ class Static:
     n_gen: int
     ring_rows: int
     cols: int
-    has_current: bool
     K: tuple  # per bucket: most active blocks handled per step
     bucket_rows: tuple  # blocks per bucket
     bucket_once: tuple  # per bucket: every source spikes at most once per window (compact over sources)
@@ -128,7 +136,7 @@ def stamp_ms(stamps, resolution: float) -> np.ndarray:
     return (np.asarray(stamps, np.int64) * int(round(resolution * 1000))) * 0.001
 
 
-def _merge(pre, post, w, d, n_cols_offset: int, *, n_src: int, want_degree: bool = False):
+def _merge(pre, post, w, d, n_cols_offset: int, *, n_src: int):
     """Merge synapses with equal (pre, post, delay, channel).
 
     Returns pre, col, w, d (col includes the channel offset) and the merged out-degree per source ``(n_src,)``.
@@ -316,9 +324,8 @@ class Simulator:
         post = np.concatenate([inv[ecol[keep] - chan * n]] + [inv[g.targets] for g in gens]).astype(np.int64)
         w = np.concatenate([ew[keep]] + [g.weights for g in gens])
         d = np.concatenate([ed[keep]] + [g.delays for g in gens]).astype(np.int64)
-        has_current = False  # DC enters the current input directly (see _chunk_xs), not through the ring
         n_src = n + len(gens)
-        pre, col, w, d, deg = _merge(pre, post, w, d, n, n_src=n_src, want_degree=True)
+        pre, col, w, d, deg = _merge(pre, post, w, d, n, n_src=n_src)
         max_d = int(max(d.max(initial=1), max([b_[2] for b_ in bands], default=1)))
         R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
         C = 2 * n + 1
@@ -406,7 +413,7 @@ class Simulator:
             rec_spikes=jnp.asarray(rec_s_int, jnp.int32),
             rec_v=jnp.asarray(inv[self.rec_v_ids], jnp.int32),
         )
-        self.static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, has_current=has_current, K=tuple(Ks),
+        self.static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, K=tuple(Ks),
                              bucket_rows=tuple(rows), bucket_slices=tuple(slices),
                              bucket_once=tuple(onces), bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h, n_pois_gen=len(inp.poisson),
                              n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
@@ -689,7 +696,7 @@ def _make_chunk(st: Static):
             lif, key = c
             row, pois_rate, dc_amp, t = x
             w_ex, w_in = row[:N], row[N: 2 * N]
-            i0 = row[2 * N: 3 * N] if st.has_current else jnp.zeros((N,), dtype)
+            i0 = jnp.zeros((N,), dtype)  # DC arrives through dc_amp (see _chunk_xs), not through the ring
             if st.n_pois_gen:
                 lam = pois_rate[dev.pois_gen] * (h / 1000.0)
                 u = jax.random.uniform(jax.random.fold_in(key, t), lam.shape, dtype)
