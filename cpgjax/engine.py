@@ -51,9 +51,9 @@ _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 t
 
 
 class Bucket(NamedTuple):
-    src: jnp.ndarray  # (N_b,) int32 source indices (neurons then generators)
-    off: jnp.ndarray  # (N_b + 1, D_b) int32 flat offsets delay * C + column
-    w: jnp.ndarray  # (N_b + 1, D_b) weights (pA), padding 0
+    src: jnp.ndarray  # (blocks * B,) int32 generator columns (generator buckets); (0,) for neuron buckets
+    off: jnp.ndarray  # (blocks + 1, B * D) int32 flat offsets delay * C + column; the last row is padding
+    w: jnp.ndarray  # (blocks + 1, B * D) weights (pA), padding 0
 
 
 class DeviceNet(NamedTuple):
@@ -76,7 +76,7 @@ class Carry(NamedTuple):
     rows: jnp.ndarray  # (m, C) arrivals of the coming window, read at the end of the previous one
     band_rings: tuple  # per band (R, length): arrivals through the band, by step slot
     t: jnp.ndarray  # () int32 global step index
-    maxcount: jnp.ndarray  # (n_buckets,) int32 most sources of a bucket spiking in one step, this chunk
+    maxcount: jnp.ndarray  # (n_buckets,) int32 most active items of a bucket in one window, this chunk
     key: jnp.ndarray  # PRNG key (Poisson drives)
 
 
@@ -87,7 +87,7 @@ class Static:
     n_gen: int
     ring_rows: int
     cols: int
-    K: tuple  # per bucket: most active blocks handled per step
+    K: tuple  # per bucket: most active items (blocks, or (step, block) pairs) handled per window
     bucket_rows: tuple  # blocks per bucket
     bucket_once: tuple  # per bucket: every source spikes at most once per window (compact over sources)
     bands: tuple  # per band: (first internal source, length, delay steps, first ring column)
@@ -134,6 +134,13 @@ class SimResult:
 def stamp_ms(stamps, resolution: float) -> np.ndarray:
     """Step stamps -> ms exactly as NEST's ``Time::get_ms`` forms them (tics of 1 us times ms_per_tic = 0.001)."""
     return (np.asarray(stamps, np.int64) * int(round(resolution * 1000))) * 0.001
+
+
+def _check_targets(targets, n: int, where: str) -> None:
+    bad = (targets < 0) | (targets >= n)
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise ValueError(f"{where}: target[{j}] = {targets[j]} out of range [0, {n})")
 
 
 def _merge(pre, post, w, d, n_cols_offset: int, *, n_src: int):
@@ -275,10 +282,9 @@ class Simulator:
         dtype = jnp.float64 if self.x64 else jnp.float32
         self.dtype = dtype
         gens = inp.spike_generators
-        for i, g in enumerate(gens):
-            if g.targets.size and ((g.targets < 0) | (g.targets >= n)).any():
-                j = int(np.argmax((g.targets < 0) | (g.targets >= n)))
-                raise ValueError(f"spike generator {i}: target[{j}] = {g.targets[j]} out of range [0, {n})")
+        for kind, items in (("spike generator", gens), ("poisson drive", inp.poisson), ("dc input", inp.dc)):
+            for i, g in enumerate(items):
+                _check_targets(g.targets, n, f"{kind} {i}")
         # Merge neuron->neuron synapses; the window size m is the smallest delay (capped).
         epre, ecol, ew, ed, _ = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
                                        net.delay.astype(np.int64), n, n_src=n)
@@ -338,7 +344,6 @@ class Simulator:
         buckets, Ks, rows, slices, onces = [], [], [], [], []
         ref_int = ref_steps_of(net.params.t_ref, h)[perm]
         self.bucket_info = []
-        dummy_src = n_src  # index of an always-zero entry appended to the source activity vector
         groups = []
         for c in sorted(set(classes[:n][classes[:n] >= 0].tolist())):
             groups.append((c, np.nonzero(classes[:n] == c)[0], True))
@@ -348,8 +353,6 @@ class Simulator:
             D = int(deg[srcs].max())
             B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
             nblk = -(-srcs.size // B)
-            src_pad = np.full(nblk * B, dummy_src, np.int64)
-            src_pad[: srcs.size] = srcs
             off = np.full((nblk + 1, B, D), trash, np.int64)
             ww = np.zeros((nblk + 1, B, D), np.float64)
             for r, s_ in enumerate(srcs):
@@ -365,8 +368,10 @@ class Simulator:
                 assert (np.diff(srcs) == 1).all()
                 slices.append((int(srcs[0]), int(srcs[-1]) + 1, B))
                 src_arr = jnp.zeros(0, jnp.int32)
-            else:
+            else:  # generator columns of the (m, G + 1) raster; G is an always-zero padding column
                 slices.append(None)
+                src_pad = np.full(nblk * B, len(gens), np.int64)
+                src_pad[: srcs.size] = srcs - n
                 src_arr = jnp.asarray(src_pad, jnp.int32)
             buckets.append(Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
                                   jnp.asarray(ww.reshape(nblk + 1, B * D), dtype)))
@@ -377,8 +382,6 @@ class Simulator:
                                      "once_per_window": once})
         pois_off, pois_w, pois_gen = [], [], []
         for i, p in enumerate(inp.poisson):
-            if ((p.targets < 0) | (p.targets >= n)).any():
-                raise ValueError(f"poisson drive {i}: target out of range [0, {n})")
             if p.delays.size and (p.delays != p.delays[0]).any():
                 raise ValueError(f"poisson drive {i}: all its connections must share one delay")
             c = inv[p.targets] + np.where(p.weights <= 0, n, 0)
@@ -387,8 +390,6 @@ class Simulator:
             pois_gen.append(np.full(p.targets.shape, i))
         dc_col, dc_gen = [], []
         for i, dc in enumerate(inp.dc):
-            if ((dc.targets < 0) | (dc.targets >= n)).any():
-                raise ValueError(f"dc input {i}: target out of range [0, {n})")
             dc_col.append(inv[dc.targets])
             dc_gen.append(np.full(dc.targets.shape, i))
         cat = lambda xs, dt: jnp.asarray(np.concatenate(xs) if xs else np.zeros(0), dt)  # noqa: E731
@@ -398,7 +399,6 @@ class Simulator:
         rec_s_int = rec_s if rec_all else inv[rec_s]
         self.rec_v_ids = self._idx(record_v)
         iparams = type(net.params)(*[np.asarray(f)[perm] for f in net.params])
-        self._iparams = iparams
         prop = propagators(iparams, h)
         self.dev = DeviceNet(
             prop=cast_propagators(prop, dtype),
@@ -418,7 +418,7 @@ class Simulator:
                              bucket_once=tuple(onces), bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h, n_pois_gen=len(inp.poisson),
                              n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
         self.memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(self.dev))
-                                + R * C * np.dtype(dtype).itemsize)
+                                + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
         # generator events sorted by emission step (stamp - 1); stamps <= 0 are never emitted (NEST).
         ev_step, ev_gen = [], []
         for i, g in enumerate(gens):
@@ -640,7 +640,8 @@ def _deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, on
 
 
 def _bucket_act(mult, b: Bucket, nblk: int, sl, dtype):
-    """``mult`` ``(m, n_src + 1)`` -> ``(m, nblk, B)`` activity of a bucket's sources (a slice or a gather)."""
+    """``(m, nblk, B)`` activity of a bucket's sources: a static slice of the neuron spikes ``(m, N)``, or a
+    gather from the generator raster ``(m, G + 1)`` (column G: always zero, the padding)."""
     m = mult.shape[0]
     if sl is None:
         return mult[:, b.src].reshape(m, nblk, -1)
@@ -657,7 +658,7 @@ def _deliver_generators(ring, gen, dev: DeviceNet, st: Static, first_step, count
         return ring
     dtype = ring.dtype
     m = gen.shape[0]
-    mult = jnp.concatenate([jnp.zeros((m, st.n), dtype), gen, jnp.zeros((m, 1), dtype)], axis=1)
+    mult = jnp.concatenate([gen, jnp.zeros((m, 1), dtype)], axis=1)  # (m, G + 1)
     for i, (b, K, nblk, sl) in enumerate(zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices)):
         if sl is None:
             ring, c = _deliver(ring, _bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, first_step, st)
@@ -723,7 +724,7 @@ def _make_chunk(st: Static):
             (lif, key), (spiked, rec_s, rec_v) = lax.scan(
                 inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)), unroll=True)
             counts = [jnp.int32(0)] * len(st.K)
-            mult = jnp.concatenate([spiked.astype(dtype), jnp.zeros((m, st.n_gen + 1), dtype)], axis=1)
+            mult = spiked.astype(dtype)  # (m, N)
             # Bands: the rows of steps t+d .. t+d+m-1 of a band are written by this window only, so each band
             # has its own ring that is only ever overwritten (no read-modify-write, which makes XLA copy).
             # The update is materialised first (barrier): fused into the update, XLA rewrites the whole ring.
