@@ -2,7 +2,8 @@
 
 Side by side in one run, on the same network (built once by cpgjax, exported to NEST with to_nest):
 NEST 3.x with 1 and 2 threads (time of nest.Simulate only), cpgjax float32 and float64 (time of
-Simulator.run after compilation; compile time reported separately). Median of --repeats runs.
+Simulator.run after compilation; compile time reported separately). The four are interleaved, round after
+round, and the medians of --repeats rounds are reported (the machine's speed drifts over minutes here).
 
     python benchmarks/simulate.py              # full study, writes benchmarks/results/simulate.json
     python benchmarks/simulate.py --tiny       # 0.2 s, one repeat: keeps the script working (tests)
@@ -26,46 +27,44 @@ import jax  # noqa: E402
 from cpgjax import CPGConfig, Simulator, build_cpg  # noqa: E402
 
 
-def time_cpgjax(cpg, inp, t_sim, x64, repeats):
+def cpgjax_runner(cpg, inp, t_sim, x64):
+    """Warm up (compile, settle capacities) and return (one timed run, compile seconds, result)."""
     warm = Simulator(cpg.net, inp, x64=x64)
     t0 = time.perf_counter()
     res = warm.run(t_sim)
     first = time.perf_counter() - t0
     k = warm.capacities()
-    times = []
-    for _ in range(repeats):
+
+    def run():
         sim = Simulator(cpg.net, inp, x64=x64, k_override=k)
         t0 = time.perf_counter()
-        r = sim.run(t_sim)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times, first - statistics.median(times), r
+        sim.run(t_sim)
+        return time.perf_counter() - t0
+
+    return run, first, res
 
 
-def time_nest(cpg, inp, t_sim, threads, repeats):
+def nest_run(cpg, inp, t_sim, threads):
+    """Build the network in a fresh NEST kernel and time nest.Simulate only; returns (seconds, spikes)."""
     import nest
 
     from cpgjax.interop import to_nest
 
-    times = []
-    n_spikes = None
-    for _ in range(repeats):
-        nest.set_verbosity("M_ERROR")
-        nest.ResetKernel()
-        nest.SetKernelStatus({"resolution": cpg.net.resolution, "local_num_threads": threads, "print_time": False})
-        h = to_nest(cpg.net, inp)
-        sr = nest.Create("spike_recorder")
-        nest.Connect(h["neurons"], sr)
-        t0 = time.perf_counter()
-        nest.Simulate(t_sim)
-        times.append(time.perf_counter() - t0)
-        n_spikes = sr.get("n_events")
-    return statistics.median(times), times, n_spikes
+    nest.set_verbosity("M_ERROR")
+    nest.ResetKernel()
+    nest.SetKernelStatus({"resolution": cpg.net.resolution, "local_num_threads": threads, "print_time": False})
+    h = to_nest(cpg.net, inp)
+    sr = nest.Create("spike_recorder")
+    nest.Connect(h["neurons"], sr)
+    t0 = time.perf_counter()
+    nest.Simulate(t_sim)
+    return time.perf_counter() - t0, int(sr.get("n_events"))
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-sim", type=float, default=10000.0, help="biological time, ms")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--tiny", action="store_true", help="0.2 s, 1 repeat, no results file")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "simulate.json"))
     ap.add_argument("--no-nest", action="store_true")
@@ -78,20 +77,34 @@ def main(argv=None):
            "synapses": cpg.net.n_synapses, "t_sim_ms": a.t_sim, "resolution_ms": cpg.net.resolution,
            "repeats": a.repeats, "device": str(jax.devices()[0].device_kind), "cpu_count": os.cpu_count(),
            "platform": platform.platform(), "jax": jax.__version__}
-    f32, f32_all, f32_compile, r32 = time_cpgjax(cpg, inp, a.t_sim, False, a.repeats)
-    f64, f64_all, f64_compile, r64 = time_cpgjax(cpg, inp, a.t_sim, True, a.repeats)
-    out.update(cpgjax_f32_s=f32, cpgjax_f32_runs_s=f32_all, cpgjax_f32_compile_s=f32_compile,
-               cpgjax_f64_s=f64, cpgjax_f64_runs_s=f64_all, cpgjax_f64_compile_s=f64_compile,
+    # The runs are interleaved (f32, f64, NEST 1 thread, NEST 2 threads, then again), so that drift in the
+    # machine's speed over minutes reaches both simulators alike; medians over the repeats.
+    run32, c32, r32 = cpgjax_runner(cpg, inp, a.t_sim, False)
+    run64, c64, r64 = cpgjax_runner(cpg, inp, a.t_sim, True)
+    times = {"cpgjax_f32": [], "cpgjax_f64": [], "nest_1thread": [], "nest_2threads": []}
+    n_spikes = None
+    for _ in range(a.repeats):
+        times["cpgjax_f32"].append(run32())
+        times["cpgjax_f64"].append(run64())
+        if not a.no_nest:
+            for thr, name in ((1, "nest_1thread"), (2, "nest_2threads")):
+                t, n_spikes = nest_run(cpg, inp, a.t_sim, thr)
+                times[name].append(t)
+    for name, ts in times.items():
+        if ts:
+            out[f"{name}_s"] = statistics.median(ts)
+            out[f"{name}_runs_s"] = ts
+    f32, f64 = out["cpgjax_f32_s"], out["cpgjax_f64_s"]
+    out.update(cpgjax_f32_compile_s=c32 - f32, cpgjax_f64_compile_s=c64 - f64,
                cpgjax_spikes_f64=int(r64.senders.size), cpgjax_spikes_f32=int(r32.senders.size))
     if not a.no_nest:
         import nest
 
-        n1, n1_all, ns1 = time_nest(cpg, inp, a.t_sim, 1, a.repeats)
-        n2, n2_all, ns2 = time_nest(cpg, inp, a.t_sim, 2, a.repeats)
-        out.update(nest_version=nest.__version__, nest_1thread_s=n1, nest_1thread_runs_s=n1_all, nest_2threads_s=n2,
-                   nest_2threads_runs_s=n2_all, nest_spikes=int(ns2),
+        n1, n2 = out["nest_1thread_s"], out["nest_2threads_s"]
+        out.update(nest_version=nest.__version__, nest_spikes=n_spikes,
                    ratio_vs_nest_2threads=n2 / f32, ratio_vs_nest_1thread=n1 / f32,
-                   ratio_f64_vs_nest_2threads=n2 / f64)
+                   ratio_f64_vs_nest_2threads=n2 / f64,
+                   ratio_vs_nest_2threads_per_round=[b / c for b, c in zip(times["nest_2threads"], times["cpgjax_f32"])])
     print(json.dumps(out, indent=2))
     if not a.tiny:
         os.makedirs(os.path.dirname(a.out), exist_ok=True)
