@@ -51,3 +51,25 @@ SERVO_KP_NM_RAD: float = 4.0
 JOINT_DAMPING: float = 0.1  # N m s/rad (ESTIMATE): a hobby servo's response is strongly damped; 0.01 and 0.05 made the model bounce and flip (benchmarks/README.md)
 JOINT_ARMATURE: float = 0.002
 FOOT_FRICTION: float = 1.0  # rubber-ish feet on a table
+
+# --- Serial relay firmware (firmware/allbot_relay; its config.h is generated from these) --------------------
+#: Joint limits in command degrees (library order), enforced by the firmware's clamp. ESTIMATE: the VR408's
+#: mechanical range is not published; the servo range is the default, as in the MuJoCo model. Narrow these
+#: after measuring the robot (then regenerate with ``python -m cpgjax.robot.firmware``).
+JOINT_LIMITS_DEG: tuple[tuple[float, float], ...] = ((0.0, 180.0),) * 8
+#: Firmware slew limit (deg/s): the servo's own speed, so the firmware never asks for more than it can do
+#: and a jump (a bad frame, the watchdog's move to neutral) is spread over 20 ms servo frames.
+SLEW_DEG_S: int = 600
+#: No valid frame for this long while streaming -> move to neutral (the issue's 250 ms).
+WATCHDOG_MS: int = 250
+#: A partial frame older than this is dropped as truncated.
+FRAME_TIMEOUT_MS: int = 50
+BAUD: int = 115200
+FIRMWARE_VERSION: tuple[int, int] = (1, 0)
+#: Servo frame: the firmware pulses the 8 servos one after another in 2.5 ms slots (the Servo library's
+#: scheme) -> every servo gets a pulse each 20 ms.
+SERVO_FRAME_MS: float = 20.0
+#: Arduino Mega USB ids (Arduino core boards.txt: mega.vid/pid), and common clones' USB-serial chips.
+MEGA_USB_IDS: tuple[tuple[int, int], ...] = ((0x2341, 0x0010), (0x2341, 0x0042), (0x2A03, 0x0010),
+                                              (0x2A03, 0x0042), (0x2341, 0x0210), (0x2341, 0x0242))
+CLONE_USB_IDS: tuple[tuple[int, int], ...] = ((0x1A86, 0x7523), (0x0403, 0x6001), (0x10C4, 0xEA60))
