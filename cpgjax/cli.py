@@ -2,6 +2,8 @@
 
     cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
+    cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
+                  [--tonic HZ] [--weights FILE] [--out DIR]
 
 simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25 motor
 neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``.
@@ -77,6 +79,27 @@ def _preview(a) -> int:
     return 0
 
 
+def _deploy(a) -> int:
+    from .robot import deploy
+    from .robot.serial import LinkError
+
+    try:
+        if a.seconds is not None and a.seconds <= 0:
+            raise ValueError(f"--seconds must be > 0 (got {a.seconds})")
+        src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
+                                 readout_gait=a.readout_gait, x64=a.x64, loop=not a.once)
+        summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,
+                             rate_hz=a.rate, out_dir=a.out, keys=not a.no_keys, render=not a.no_render)
+    except ValueError as e:
+        print(f"cpgjax deploy: {e}", file=sys.stderr)
+        return 2
+    except LinkError as e:
+        print(f"cpgjax deploy: {e}", file=sys.stderr)
+        return 3
+    print(json.dumps(summ, indent=2, default=float))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="cpgjax", description="Spiking CPGs in JAX")
     sub = ap.add_subparsers(dest="cmd")
@@ -101,7 +124,28 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=480)
     p.add_argument("--height", type=int, default=360)
     p.add_argument("--interactive", action="store_true", help="mujoco.viewer window (needs a display)")
+    d = sub.add_parser("deploy", help="stream a gait, a trajectory or a live CPG to the ALLBOT over serial")
+    d.add_argument("source", help="walk | creep | trot | cpg | a trajectory file (.npz with commands, control_dt; "
+                                  "or .csv with t_s and 8 servo columns)")
+    d.add_argument("--port", default=None, help="serial device (default: find the Arduino Mega by its USB id)")
+    d.add_argument("--simulate", action="store_true",
+                   help="deploy to the firmware stand-in on a pty and replay what it received on the MuJoCo model")
+    d.add_argument("--dry-run", action="store_true", help="no port: encode and log the frames only")
+    d.add_argument("--seconds", type=float, default=None, help="stream this long (default: until q or Ctrl-C)")
+    d.add_argument("--rate", type=float, default=50.0, help="control rate in Hz (default 50)")
+    d.add_argument("--period", type=float, default=None, help="gait period in s (gait sources; default 1.6)")
+    d.add_argument("--tonic", type=float, default=None, help="tonic drive rate in Hz (cpg source; default 250)")
+    d.add_argument("--weights", default=None, help="cpg source: .npz with 'motor_weights' (n_pfn, n_motor)")
+    d.add_argument("--readout-gait", default="walk", choices=["walk", "creep", "trot"],
+                   help="cpg source without --weights: the gait the constructed readout plays")
+    d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")
+    d.add_argument("--once", action="store_true", help="trajectory source: play once instead of looping")
+    d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
+    d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")
+    d.add_argument("--out", default="cpgjax-out", help="output folder: frames.csv, deploy.json (and previews)")
     a = ap.parse_args(argv)
+    if a.cmd == "deploy":
+        return _deploy(a)
     if a.cmd is None:  # the main job on built-in defaults
         a = ap.parse_args(["run"] + (argv or []))
     return _preview(a) if a.cmd == "preview" else _run(a)

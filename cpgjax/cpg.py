@@ -208,8 +208,12 @@ def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
     return make_params(n, **draw)
 
 
-def build_cpg(cfg: CPGConfig = CPGConfig()) -> CPG:
-    """Build the CPG network of ``cfg`` (deterministic in ``cfg.seed``)."""
+def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
+    """Build the CPG network of ``cfg`` (deterministic in ``cfg.seed``).
+
+    ``motor_weights``: PFN->motor weights ``(n_pfn_total, n_motor)`` (pA) to use instead of the random
+    initial ones (trained or constructed weights); every other part of the network is unchanged.
+    """
     rng = np.random.default_rng(cfg.seed)
     b = NetworkBuilder(cfg.resolution)
     K = cfg.n_phases
@@ -277,6 +281,13 @@ def build_cpg(cfg: CPGConfig = CPGConfig()) -> CPG:
     inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
     W = np.where(inh[:, None], rng.uniform(*cfg.w_motor_inh, (n_pfn, cfg.n_motor)),
                  rng.uniform(*cfg.w_motor_exc, (n_pfn, cfg.n_motor)))
+    if motor_weights is not None:
+        mw = np.asarray(motor_weights, np.float64)
+        if mw.shape != W.shape:
+            raise ValueError(f"motor_weights has shape {mw.shape}; this CPG needs (n_pfn, n_motor) = {W.shape}")
+        if (~np.isfinite(mw)).any():
+            raise ValueError("motor_weights must be finite")
+        W = mw
     if n_pfn and cfg.n_motor:
         b.all_to_all(all_pfn, motor, W, d)
     net = b.build()

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .inputs import Inputs
+from .inputs import Inputs, times_to_stamps
 from .network import Network
 from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators, ref_steps_of
 
@@ -449,6 +449,35 @@ class Simulator:
         return {("generators" if bi["generators"] else "neurons", bi["class"]): bi["K"] for bi in self.bucket_info}
 
     # ------------------------------------------------------------------ per-chunk host inputs
+    @property
+    def t_ms(self) -> float:
+        """Simulated time so far (ms)."""
+        return int(self.carry.t) * self.static.resolution
+
+    def set_generator_spikes(self, index: int, times_ms, *, replace: bool = True) -> None:
+        """Replace the future spikes of spike generator ``index`` (in ``inputs.spike_generators`` order) by
+        ``times_ms`` (on the grid), for a live change of a drive between :meth:`run` calls.
+
+        Spikes already handed to the engine cannot change: those emitted before the end of the next window
+        (``t_ms + block * h``). ``times_ms`` must all lie at or after that; earlier spikes of the generator
+        are kept; later ones are dropped first (``replace=False``: kept, the new spikes are added).
+        """
+        if not 0 <= index < self.static.n_gen:
+            raise ValueError(f"spike generator index {index} out of range [0, {self.static.n_gen})")
+        h, m = self.static.resolution, self.static.block
+        first = int(self.carry.t) + (m if self._primed else 0)  # first emission step still open
+        stamps = times_to_stamps(times_ms, h, where="times_ms")
+        steps = stamps[stamps >= 1] - 1
+        if steps.size and steps.min() < first:
+            raise ValueError(f"spike at {(steps.min() + 1) * h:.1f} ms is already delivered: live changes can "
+                             f"only add spikes from {(first + 1) * h:.1f} ms on")
+        keep = ~((self._ev_gen == index) & (self._ev_step >= first)) if replace else \
+            np.ones(self._ev_step.shape, bool)
+        ev_step = np.concatenate([self._ev_step[keep], steps.astype(np.int64)])
+        ev_gen = np.concatenate([self._ev_gen[keep], np.full(steps.size, index, np.int64)])
+        o = np.argsort(ev_step, kind="stable")
+        self._ev_step, self._ev_gen = ev_step[o], ev_gen[o]
+
     def _gen_raster(self, t0: int, L: int) -> np.ndarray:
         """Spike-generator events emitted in steps ``t0 .. t0+L-1``: counts ``(L, G)``."""
         gen = np.zeros((L, self.static.n_gen), np.float64)

@@ -76,6 +76,39 @@ def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float)
     return stamps * resolution
 
 
+class RegularDrive:
+    """The phase accumulator of :func:`regular_spike_times`, advanced chunk by chunk so that the rate can
+    change live: ``advance(n)`` returns the spike times (ms) of the next ``n`` steps at the current ``rate``
+    (Hz); a new rate acts from the first step of the next ``advance``."""
+
+    def __init__(self, rate_hz: float, resolution: float):
+        self.h = float(resolution)
+        self.rate = rate_hz
+        self.step = 0
+        self.phase = 0.0
+
+    @property
+    def rate(self) -> float:
+        return self._rate
+
+    @rate.setter
+    def rate(self, r: float):
+        r = float(r)
+        if not (np.isfinite(r) and 0 <= r * self.h / 1000.0 <= 1.0):
+            raise ValueError(f"regular drive rate {r} Hz must be in [0, {1000.0 / self.h:g}] (one spike per step)")
+        self._rate = r
+
+    def advance(self, n_steps: int) -> np.ndarray:
+        inc = np.full(n_steps, self._rate * self.h / 1000.0)
+        phase = self.phase + np.cumsum(inc)
+        count = np.floor(np.concatenate([[self.phase], phase]) + 1e-9)
+        idx = np.nonzero(np.diff(count) > 0)[0]
+        times = (self.step + idx + 1) * self.h
+        self.step += n_steps
+        self.phase = float(phase[-1]) if n_steps else self.phase
+        return times
+
+
 @dataclass
 class SpikeGenerator:
     """NEST ``spike_generator``: spike stamps (steps), connected to ``targets`` with weights and delays."""

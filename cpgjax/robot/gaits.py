@@ -76,7 +76,14 @@ def commands(t_s, schedule, kind: str = "walk", *, hip=allbot.HIP_RANGE_DEG, kne
     """Servo commands ``(T, 8)`` (degrees) of gait ``kind`` at times ``t_s`` (a uniform grid starting at 0)."""
     if kind not in GAITS:
         raise ValueError(f"unknown gait {kind!r}; known: {list(GAITS)}")
-    phi = phase_of(t_s, schedule)
+    return commands_at_phase(phase_of(t_s, schedule), kind, hip=hip, knee=knee)
+
+
+def commands_at_phase(phi, kind: str = "walk", *, hip=allbot.HIP_RANGE_DEG, knee=allbot.KNEE_RANGE_DEG) -> np.ndarray:
+    """Servo commands ``(T, 8)`` of gait ``kind`` at gait phases ``phi`` ``(T,)`` in [0, 1)."""
+    if kind not in GAITS:
+        raise ValueError(f"unknown gait {kind!r}; known: {list(GAITS)}")
+    phi = np.mod(np.atleast_1d(np.asarray(phi, np.float64)), 1.0)
     if kind == "walk":
         table = _keyframe_table()
         x = phi * len(_WALK_KEYFRAMES)

@@ -131,6 +131,8 @@ class Parser:
             b = self.buf
             self._reject(out, TRUNCATED, b[1] if len(b) > 1 else 0, b[2] if len(b) > 2 else 0)
             self._scan(out, now)
+        if data and not self.buf:
+            self._t_start = now  # a candidate may start with this chunk
         self.buf += data
         self._scan(out, now)
         return out

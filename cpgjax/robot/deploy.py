@@ -1,0 +1,110 @@
+"""``cpgjax deploy``: stream an angle source to the ALLBOT (or to the firmware stand-in with ``simulate``).
+
+SOURCE is a gait name (``walk``, ``creep``, ``trot``), a trajectory file (``.npz``/``.csv``, see
+:func:`cpgjax.robot.sources.load_trajectory`) or ``cpg`` (a CPG simulated live; its PFN->motor weights from
+``weights`` (an ``.npz`` with ``motor_weights``) or constructed to play ``readout_gait``).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from . import gaits
+from .serial import Driver, KeyReader
+from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weights
+
+
+def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
+                readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 0.5, loop: bool = True,
+                warmup_ms: float = 1200.0, out=sys.stderr):
+    """The angle source named by ``spec`` (see the module docstring), ready to stream."""
+    if spec in gaits.GAITS:
+        return GaitSource(spec, 1.6 if period_s is None else period_s)
+    if spec == "cpg":
+        from .. import CPGConfig, build_cpg
+
+        cfg = CPGConfig()
+        cpg0 = build_cpg(cfg)
+        if weights:
+            try:
+                with np.load(weights) as z:
+                    W = np.asarray(z["motor_weights"], np.float64)
+            except (OSError, KeyError, ValueError) as e:
+                raise ValueError(f"cannot read PFN->motor weights from {weights!r} (an .npz with array "
+                                 f"'motor_weights' of shape (n_pfn, n_motor)): {e}") from None
+        else:
+            if out:
+                print(f"cpgjax deploy: constructing PFN->motor weights that play the {readout_gait!r} gait once "
+                      "per CPG cycle (not trained; pass --weights for trained ones) ...", file=out, flush=True)
+            W, _ = gait_readout_weights(cpg0, readout_gait)
+        src = CPGSource(build_cpg(cfg, motor_weights=W), rate_hz=tonic_hz, x64=x64, smoothing=smoothing)
+        if out:
+            print(f"cpgjax deploy: compiling and warming the live CPG up ({warmup_ms:.0f} ms simulated) ...",
+                  file=out, flush=True)
+        src.warm_up(warmup_ms)
+        return src
+    if os.path.splitext(spec)[1] in (".npz", ".csv"):
+        return TrajectorySource(spec, loop=loop)
+    raise ValueError(f"deploy SOURCE {spec!r}: expected a gait ({', '.join(gaits.GAITS)}), 'cpg', or a "
+                     "trajectory file (.npz or .csv)")
+
+
+def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: bool = False,
+           seconds: float | None = None, rate_hz: float = 50.0, out_dir: str = "cpgjax-out", keys: bool = True,
+           render: bool = True, silence_s: float = 0.4, reconnect_s: float = 10.0, out=sys.stderr) -> dict:
+    """Stream ``source`` and return a summary (stream figures; with ``simulate``, the MuJoCo metrics of what
+    the robot would have done, and rendered preview files). Writes ``frames.csv`` and ``deploy.json``."""
+    os.makedirs(out_dir, exist_ok=True)
+    emu = None
+    if simulate:
+        from .emulator import Emulator
+
+        emu = Emulator().start()
+        port = emu.port
+        if out:
+            print(f"cpgjax deploy: simulated board (firmware stand-in) on {port}", file=out, flush=True)
+    log = os.path.join(out_dir, "frames.csv")
+    summary: dict = {}
+    kr = KeyReader() if keys and not simulate else None
+    try:
+        with Driver(port, rate_hz=rate_hz, dry_run=dry_run, log=log, silence_s=silence_s,
+                    reconnect_s=reconnect_s, out=out) as drv:
+            if kr is not None and kr.active and out:
+                print("cpgjax deploy: keys: + faster, - slower, q stop", file=out, flush=True)
+            if isinstance(source, CPGSource):
+                source.compute_s = source.sim_ms = 0.0  # the real-time factor while streaming
+            t0 = time.monotonic()
+            stats = drv.stream(source, seconds, keys=kr)
+            summary["stream"] = stats.summary()
+            summary["stream"]["wall_s"] = time.monotonic() - t0
+            summary["hello"] = None if drv.hello is None else {
+                "firmware": list(drv.hello.firmware), "protocol": drv.hello.protocol,
+                "watchdog_ms": drv.hello.watchdog_ms, "slew_deg_s": drv.hello.slew_deg_s}
+    finally:
+        if kr is not None:
+            kr.close()
+        if emu is not None:
+            time.sleep(0.1)
+            emu.close()
+    summary["source"] = source.describe()
+    if isinstance(source, CPGSource):
+        summary["real_time_factor"] = source.rtf
+    summary["frame_log"] = log
+    if emu is not None and emu.history:
+        from . import preview
+
+        cmd = np.array([a for _, a in emu.history])
+        if render:
+            r = preview.render(cmd, 0.02, out_dir, name="deploy", progress=bool(out))
+            summary["files"], summary["metrics"] = r["files"], r["metrics"]
+        else:
+            from .sim import metrics, replay
+
+            summary["metrics"] = metrics(replay(cmd, 0.02))
+    with open(os.path.join(out_dir, "deploy.json"), "w") as f:
+        json.dump(summary, f, indent=2, default=float)
+    return summary
