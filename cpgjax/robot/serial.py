@@ -147,7 +147,7 @@ class Link:
             self.ser.write(data)
         except (pyserial.SerialException, OSError) as e:
             self.dead = f"write failed: {e}"
-            raise LinkLost(f"serial port {self.port} failed: {e}", "closed") from None
+            raise LinkLost(f"serial port {self.port} closed ({self.dead}): board unplugged?", "closed") from None
         self.log.write("tx", P.TYPE_NAMES[ftype], seq, info, t=p.t)
         return seq
 
@@ -156,6 +156,9 @@ class Link:
         seq = self.send(ftype, payload)
         p = self.pending.get(seq)
         if p is None or not p.event.wait(timeout):
+            with self.lock:  # unanswered: forget it (it must not count as an outstanding frame later)
+                if self.pending.get(seq) is p:
+                    del self.pending[seq]
             return None
         return p.reply
 
