@@ -213,12 +213,18 @@ class Link:
             p.event.set()
 
     def close(self):
+        # stop the reader before closing: a reader still in read() on a closed descriptor could read the next
+        # port opened under the same descriptor number
         self._run = False
         try:
-            self.ser.close()
-        except Exception:  # noqa: BLE001 - closing a port that already failed
+            self.ser.cancel_read()
+        except Exception:  # noqa: BLE001 - a port that already failed
             pass
         self._reader.join(timeout=1.0)
+        try:
+            self.ser.close()
+        except Exception:  # noqa: BLE001
+            pass
 
 
 # ---------------------------------------------------------------------------------------------- driver
@@ -302,6 +308,9 @@ class Driver:
         if self.dry_run:
             self._say("dry run: no port opened; frames are logged, not sent")
             return None
+        if self.link is not None:  # a new session replaces the old one (one reader per port)
+            self.link.close()
+            self.link = None
         link = Link(self.port, self.baud, self.log)
         deadline = time.monotonic() + self.boot_s
         reply = None

@@ -1,0 +1,133 @@
+"""The relay firmware in the loop: builds ``firmware/allbot_relay`` (arduino-mk) and ``firmware/simavr``
+(the harness), runs the firmware on simavr's ATmega2560 with UART0 on a pseudo-terminal, and collects the
+servo pulse widths the harness measures on the 8 pins.
+
+    with SimAVR() as board:          # builds if needed; board.port is the pty to open
+        Driver(board.port).stream(...)
+        board.widths_us()            # the latest pulse width per servo
+
+``python -m cpgjax.robot.simavr`` starts one and prints its port, for ``cpgjax deploy --port``. Needs a
+checkout (``firmware/``) and Debian's gcc-avr, avr-libc, arduino-core-avr, arduino-mk, simavr,
+libsimavr-dev, libelf-dev.
+"""
+from __future__ import annotations
+
+import pathlib
+import shutil
+import subprocess
+import threading
+import time
+
+import numpy as np
+
+from . import allbot
+from .firmware import MEGA_PIN_PORTS, ROOT
+
+SKETCH = ROOT / "firmware" / "allbot_relay"
+HARNESS_DIR = ROOT / "firmware" / "simavr"
+ELF = SKETCH / "build-mega-atmega2560" / "allbot_relay.elf"
+HARNESS = HARNESS_DIR / "harness"
+TOOLS = ("avr-gcc", "simavr")
+
+
+def missing_tools() -> list[str]:
+    """What is missing to build and run the firmware in the loop (empty when all is there)."""
+    miss = [t for t in TOOLS if shutil.which(t) is None]
+    for path, pkg in ((pathlib.Path("/usr/share/arduino/Arduino.mk"), "arduino-mk"),
+                      (pathlib.Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino"), "arduino-core-avr"),
+                      (pathlib.Path("/usr/include/simavr/sim_avr.h"), "libsimavr-dev")):
+        if not path.exists():
+            miss.append(pkg)
+    if not SKETCH.exists():
+        miss.append(f"{SKETCH} (a cpgjax checkout)")
+    return miss
+
+
+def build(quiet: bool = True) -> None:
+    """``make`` the firmware and the harness (incremental)."""
+    for d in (SKETCH, HARNESS_DIR):
+        r = subprocess.run(["make", "-C", str(d)], capture_output=True, text=True)
+        if r.returncode:
+            raise RuntimeError(f"building {d} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+
+
+def pin_spec() -> str:
+    return ",".join(f"{MEGA_PIN_PORTS[p][0]}{MEGA_PIN_PORTS[p][1]}" for p in allbot.PINS)
+
+
+class SimAVR:
+    """A running harness. ``pulses``: list of ``(servo, rise_us, width_us)`` in simulated time."""
+
+    def __init__(self, *, link: str | None = None, do_build: bool = True):
+        if do_build:
+            build()
+        cmd = [str(HARNESS), str(ELF), "--pins", pin_spec()] + (["--link", link] if link else [])
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
+        self.pulses: list = []
+        self.sim_wall: list = []
+        self._lock = threading.Lock()
+        line = ""
+        t_end = time.monotonic() + 10
+        while not line.startswith("PTY ") and time.monotonic() < t_end:
+            line = self.proc.stdout.readline()
+            if not line and self.proc.poll() is not None:
+                raise RuntimeError(f"simavr harness exited: {self.proc.stderr.read()}")
+        self.slave = line.split()[1]
+        self.port = link or self.slave
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            if line.startswith("P "):
+                _, i, t, w = line.split()
+                with self._lock:
+                    self.pulses.append((int(i), float(t), float(w)))
+            elif line.startswith("T "):
+                self.sim_wall.append(tuple(int(x) for x in line.split()[1:]))
+
+    def snapshot(self) -> np.ndarray:
+        """All pulses so far, ``(n, 3)``: servo, rise time (us, simulated), width (us)."""
+        with self._lock:
+            return np.array(self.pulses, np.float64).reshape(-1, 3)
+
+    def widths_us(self) -> np.ndarray:
+        """The latest pulse width of each servo ``(8,)``."""
+        p = self.snapshot()
+        return np.array([p[p[:, 0] == i][-1, 2] for i in range(len(allbot.PINS))])
+
+    def now_us(self) -> float:
+        p = self.snapshot()
+        return float(p[-1, 1]) if p.size else 0.0
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def main() -> int:
+    miss = missing_tools()
+    if miss:
+        print(f"cannot run the firmware in the loop: missing {', '.join(miss)}")
+        return 2
+    with SimAVR() as b:
+        print(f"relay firmware running on simavr; serial port: {b.port}  (Ctrl-C to stop)", flush=True)
+        try:
+            b.proc.wait()
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

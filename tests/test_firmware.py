@@ -1,0 +1,194 @@
+"""The relay firmware itself, compiled with arduino-mk and run on simavr's ATmega2560, driven through the real
+host driver: pulse widths against the commanded angles (+-1 degree after flips and offsets), the clamp, the
+slew limit, the watchdog, bad frames. Also: the generated headers and the Mega pin map.
+
+``.ci/run`` installs the AVR tools and sets CPGJAX_REQUIRE_FIRMWARE=1, so there these tests cannot skip."""
+import os
+import pathlib
+import re
+import time
+
+import numpy as np
+import pytest
+
+from cpgjax.robot import allbot, firmware, protocol as P, servo, simavr
+from cpgjax.robot.serial import Driver
+
+MISSING = simavr.missing_tools()
+if MISSING and os.environ.get("CPGJAX_REQUIRE_FIRMWARE"):
+    raise RuntimeError(f"CPGJAX_REQUIRE_FIRMWARE is set but these are missing: {MISSING}")
+needs_tools = pytest.mark.skipif(bool(MISSING), reason=f"AVR/simavr tools missing: {MISSING}")
+US_PER_DEG = (allbot.PULSE_US[1] - allbot.PULSE_US[0]) / 180.0
+
+
+def test_generated_headers_are_up_to_date():
+    for path, text in firmware.generated().items():
+        assert path.read_text() == text, f"{path} is stale: run python -m cpgjax.robot.firmware"
+
+
+def test_mega_pin_map_matches_the_arduino_core():
+    f = pathlib.Path("/usr/share/arduino/hardware/arduino/avr/variants/mega/pins_arduino.h")
+    if not f.exists():
+        pytest.skip("arduino-core-avr not installed")
+    text = f.read_text()
+    ports = re.findall(r"\bP([A-L])\s*,\s*// P[A-L] ?\d ?\*\* (\d+) \*\*", text)
+    bits = re.findall(r"_BV\(\s*(\d)\s*\)\s*,\s*// P[A-L] ?\d ?\*\* (\d+) \*\*", text)
+    port_of = {int(pin): p for p, pin in ports}
+    bit_of = {int(pin): int(b) for b, pin in bits}
+    assert len(port_of) >= 54 and len(bit_of) >= 54
+    for pin, (p, b) in firmware.MEGA_PIN_PORTS.items():
+        assert (port_of[pin], bit_of[pin]) == (p, b), pin
+
+
+@pytest.fixture(scope="module")
+def board():
+    if MISSING:
+        pytest.skip(f"AVR/simavr tools missing: {MISSING}")
+    b = simavr.SimAVR()
+    yield b
+    b.close()
+
+
+@pytest.fixture
+def drv(board):
+    d = Driver(board.port, out=None, reconnect_s=0)
+    d.connect()
+    yield d
+    d.close()
+
+
+class Const:
+    def __init__(self, a):
+        self.a = np.asarray(a, np.float64)
+
+    def next(self, dt):
+        return self.a
+
+    def speed_up(self, f):
+        pass
+
+    def describe(self):
+        return "constant"
+
+
+def pulses_of(board, since_us):
+    p = board.snapshot()
+    return p[p[:, 1] >= since_us]
+
+
+@needs_tools
+def test_hello_reports_the_built_configuration(drv):
+    h = drv.hello
+    assert h.protocol == P.PROTOCOL_VERSION and h.firmware == allbot.FIRMWARE_VERSION and h.n_servos == 8
+    assert h.watchdog_ms == allbot.WATCHDOG_MS and h.slew_deg_s == allbot.SLEW_DEG_S
+    assert h.flipped == tuple(bool(f) for f in allbot.FLIPPED) and h.neutral_deg == allbot.NEUTRAL_DEG
+    assert h.limits_deg == tuple(tuple(x) for x in allbot.JOINT_LIMITS_DEG)
+
+
+@needs_tools
+def test_pulse_widths_match_the_commanded_angles(board, drv):
+    rng = np.random.default_rng(0)
+    poses = [np.full(8, 45.0), np.array([30, 60, 90, 120, 10, 170, 45, 100.0])] + \
+        [np.round(rng.uniform(0, 180, 8), 1) for _ in range(3)] + [np.zeros(8), np.full(8, 180.0)]
+    errs = []
+    for pose in poses:
+        st = drv.stream(Const(pose), 0.45)  # the slew (600 deg/s) covers 180 degrees in 0.3 s
+        assert st.acked == st.sent
+        want = servo.pulse_us(servo.written_angles(pose))
+        got = board.widths_us()
+        errs.append((got - want) / US_PER_DEG)
+    errs = np.array(errs)
+    print(f"\nfirmware pulse-width error over {len(poses)} poses x 8 servos: max |err| "
+          f"{np.abs(errs).max():.3f} deg, mean {errs.mean():+.3f} deg")
+    assert np.abs(errs).max() <= 1.0
+
+
+@needs_tools
+def test_clamp_to_joint_limits(board, drv):
+    cmd = np.array([250.0, 250.0, 45, 45, 45, 45, 45, 6000.0])
+    acks = []
+    drv.link.on_ack = lambda seq, t, ts, ta, flags, dropped: acks.append(flags)
+    drv.stream(Const(cmd), 0.45)
+    lim = np.array(allbot.JOINT_LIMITS_DEG)
+    want = servo.pulse_us(servo.written_angles(np.clip(cmd, lim[:, 0], lim[:, 1])))
+    assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
+    assert acks and all(f & P.ACK_CLAMPED for f in acks)
+
+
+@needs_tools
+def test_slew_limit(board, drv):
+    drv.stream(Const(np.full(8, 45.0)), 0.45)
+    t0 = board.now_us() - 100e3  # the harness's pulse reports lag a little: start well inside the hold
+    drv.stream(Const([135.0] + [45.0] * 7), 0.5)
+    p = pulses_of(board, t0)
+    w0 = p[p[:, 0] == 0]
+    a = (w0[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG  # hip FL is not flipped: written = command
+    step = allbot.SLEW_DEG_S * allbot.SERVO_FRAME_MS / 1000.0
+    d = np.diff(a)
+    assert d.max() <= step + 1.0 and d.min() >= -1.0, np.round(a, 2)  # +-1 deg: pulse timing jitter
+    assert abs(a[0] - 45.0) < 0.5
+    moving = np.nonzero(a > 45.5)[0][0]
+    arrived = np.nonzero(a > 134.5)[0][0]
+    t_move = (w0[arrived, 1] - w0[moving - 1, 1]) / 1000.0
+    print(f"\nslew: 90 degrees in {t_move:.0f} ms (600 deg/s: 150 ms), largest step {d.max():.2f} deg per frame")
+    assert 130 <= t_move <= 180
+
+
+@needs_tools
+def test_watchdog_moves_to_neutral_and_reports(board, drv):
+    events = []
+    drv.link.on_event = lambda code, detail, value: events.append((time.monotonic(), code, value))
+    sent = []
+    drv.stream(Const(np.full(8, 100.0)), 0.5, on_tick=lambda k, t, a: sent.append(time.monotonic()))
+    t_last = sent[-1]
+    assert np.abs(board.widths_us() - servo.pulse_us(servo.written_angles(np.full(8, 100.0)))).max() < 10
+    time.sleep(0.8)
+    ev = [e for e in events if e[1] == P.EV_WATCHDOG]
+    assert len(ev) == 1
+    host_delay = ev[0][0] - t_last
+    fw_ms = ev[0][2]
+    print(f"\nwatchdog: tripped {fw_ms} ms after the last frame (firmware clock), EVENT seen by the host "
+          f"{1000 * host_delay:.0f} ms after the last send")
+    assert 250 <= fw_ms <= 260 and 0.23 <= host_delay <= 0.35
+    want = servo.pulse_us(servo.written_angles(np.full(8, allbot.NEUTRAL_DEG)))
+    assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
+    st = drv.status()
+    assert st.state == P.ST_WATCHDOG and st.watchdog_trips >= 1
+    acks = []
+    drv.link.on_ack = lambda seq, t, ts, ta, flags, dropped: acks.append(flags)
+    drv.stream(Const(np.full(8, 60.0)), 0.1)
+    assert acks[0] & P.ACK_RESUMED
+
+
+@needs_tools
+def test_bad_frames_are_never_acted_on(board, drv):
+    drv.stream(Const(np.full(8, 45.0)), 0.3)
+    before = drv.status()
+    nacks = []
+    drv.link.on_nack = lambda seq, code, detail, t: nacks.append((code, detail))
+    bad = bytearray(P.encode(P.SET_ANGLES, 77, P.set_angles_payload([170.0] * 8)))
+    bad[10] ^= 0x01
+    drv.link.ser.write(bytes(bad))
+    drv.link.ser.write(bytes([0x11, 0x22, P.START, 0x99, 0x33]))
+    drv.link.ser.write(P.encode(P.SET_ANGLES, 78, P.set_angles_payload([170.0] * 8))[:12])
+    time.sleep(0.3)  # the truncated frame times out (50 ms)
+    after = drv.status()
+    assert (P.BAD_CRC, 77) in nacks and any(c == P.BAD_TYPE for c, _ in nacks)
+    assert any(c == P.TRUNCATED for c, _ in nacks)
+    assert after.bad_crc == before.bad_crc + 1 and after.truncated == before.truncated + 1
+    assert after.dropped_bytes - before.dropped_bytes == len(bad) + 5 + 12
+    want = servo.pulse_us(servo.written_angles(np.full(8, 45.0)))
+    assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0  # still neutral
+
+
+@needs_tools
+def test_stop_holds_neutral_until_hello(board, drv):
+    drv.stream(Const(np.full(8, 120.0)), 0.3)
+    assert drv.stop()
+    r = drv.link.request(P.SET_ANGLES, P.set_angles_payload([120.0] * 8))
+    assert r.type == P.NACK and P.parse_nack(r.payload)[0] == P.STOPPED
+    time.sleep(0.3)
+    want = servo.pulse_us(servo.written_angles(np.full(8, allbot.NEUTRAL_DEG)))
+    assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
+    drv.connect()  # a new HELLO clears the latch
+    assert drv.link.request(P.SET_ANGLES, P.set_angles_payload([120.0] * 8)).type == P.ACK
