@@ -77,7 +77,7 @@ class TrajectorySource:
 
     def next(self, dt: float) -> np.ndarray:
         n = len(self.commands)
-        x = self.t / self.control_dt
+        x = round(self.t / self.control_dt, 9)  # ticks land on the file's rows despite float sums
         if not self.loop and x > n - 1:
             raise StopIteration
         i = int(np.floor(x))
@@ -177,7 +177,8 @@ class CPGSource:
         self.sim_ms = 0.0
 
     def set_rate(self, rate_hz: float):
-        """Tonic drive rate (Hz) from the next tick on."""
+        """Tonic drive rate (Hz) from the next tick on: a regular drive's new rate acts one engine window
+        (1 ms) into it, since the engine already holds the input spikes of its next window."""
         rate_hz = float(rate_hz)
         if self.drive is not None:
             self.drive.rate = rate_hz

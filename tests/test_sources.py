@@ -1,0 +1,168 @@
+"""Angle sources for deployment: the live CPG equals a batch simulation decoded afterwards, a live tonic
+change equals the same change scheduled in advance, gaits and trajectory files."""
+import numpy as np
+import pytest
+
+from cpgjax import CPGConfig, Inputs, NetworkBuilder, PopulationCode, RateSchedule, Simulator, build_cpg, make_params
+from cpgjax.inputs import RegularDrive, regular_spike_times
+from cpgjax.robot import gaits
+from cpgjax.robot.sources import (READOUT_WEIGHT_PA, CPGSource, GaitSource, TrajectorySource,
+                                  gait_readout_weights, load_trajectory, save_trajectory)
+
+SMALL = CPGConfig(pfn_size=100)  # 8 x 25 motor neurons as on the robot, a smaller PFN for speed
+
+
+@pytest.fixture(scope="module")
+def readout():
+    cpg = build_cpg(SMALL)
+    W, info = gait_readout_weights(cpg, "walk")
+    return build_cpg(SMALL, motor_weights=W), info
+
+
+def test_regular_drive_matches_the_batch_train():
+    d = RegularDrive(250.0, 0.1)
+    a = np.concatenate([d.advance(137) for _ in range(50)])
+    d.rate = 400.0
+    b = np.concatenate([d.advance(137) for _ in range(50)])
+    ref = regular_spike_times(RateSchedule((0.0, 685.0), (250.0, 400.0)), 1370.0, 0.1)
+    assert np.array_equal(np.concatenate([a, b]), ref)
+    with pytest.raises(ValueError, match="one spike per step"):
+        d.rate = 20000.0
+
+
+def test_live_tonic_change_equals_the_scheduled_change():
+    """NPG driven live (tonic spikes appended tick by tick, rate switched at the 1.2 s tick) vs the same
+    schedule given in advance: identical spike trains (float64). The engine has already been handed the
+    spikes of its next window (1 ms), so the live change acts from 1201 ms."""
+    cfg = CPGConfig.npg_only()
+    cpg = build_cpg(cfg)
+    T, t_sw = 2400.0, 1200.0
+    sched = RateSchedule((0.0, t_sw + 1.0), (250.0, 400.0))
+    batch = Simulator(cpg.net, cpg.inputs(T, tonic=sched), x64=True).run(T)
+    sim = Simulator(cpg.net, cpg.inputs(0.0), x64=True)
+    drive = RegularDrive(250.0, 0.1)
+    m = sim.static.block
+    ids, ts = [], []
+    for k in range(int(T // 20)):
+        if k * 20.0 == t_sw:
+            drive.rate = 400.0
+        need = int(round(sim.t_ms / 0.1)) + 200 + m
+        sim.set_generator_spikes(0, drive.advance(need - drive.step), replace=False)
+        r = sim.run(20.0)
+        ids.append(r.senders)
+        ts.append(r.times)
+    assert np.array_equal(np.concatenate(ids), batch.senders) and np.array_equal(np.concatenate(ts), batch.times)
+    assert batch.senders.size > 100
+
+
+def test_set_generator_spikes_refuses_the_past():
+    b = NetworkBuilder(0.1)
+    n = b.add("n", make_params(1))
+    inp = Inputs()
+    inp.add_spike_generator([5.0], n, 2000.0, 1.0, 0.1)
+    sim = Simulator(b.build(), inp)
+    sim.run(10.0)
+    with pytest.raises(ValueError, match="already delivered"):
+        sim.set_generator_spikes(0, [10.0])
+    with pytest.raises(ValueError, match="out of range"):
+        sim.set_generator_spikes(3, [50.0])
+    sim.set_generator_spikes(0, [30.0, 40.0])
+    r = sim.run(50.0)
+    assert r.times.size == 2 and (r.times > 30).all()
+
+
+def test_readout_weight_gives_one_spike():
+    counts = {}
+    for w in (1000.0, READOUT_WEIGHT_PA, 3000.0):
+        b = NetworkBuilder(0.1)
+        m = b.add("m", make_params(1))
+        inp = Inputs()
+        inp.add_spike_generator([10.0], m, w, 1.0, 0.1)
+        counts[w] = Simulator(b.build(), inp, x64=True).run(50.0).times.size
+    assert counts == {1000.0: 0, READOUT_WEIGHT_PA: 1, 3000.0: 2}
+
+
+def test_live_cpg_equals_batch_decoding(readout):
+    cpg, info = readout
+    n = 60
+    src = CPGSource(cpg)
+    live = np.array([src.next(0.02) for _ in range(n)])
+    T = n * 20.0
+    r = Simulator(cpg.net, cpg.inputs(T), record_spikes="motor").run(T)
+    code = PopulationCode()
+    batch = np.degrees(code.decode(r.senders - cpg.indices("motor")[0], r.times, n))
+    assert np.array_equal(live, batch)
+    assert live.max() > 60 and info["n_windows"] == int(info["period_ms"] // 20)
+
+
+def test_live_cpg_follows_the_gait_and_speeds_up(readout):
+    cpg, info = readout
+    src = CPGSource(cpg, smoothing=None)
+    src.warm_up(1000.0)
+    slow = np.array([src.next(0.02) for _ in range(150)])  # 3 s at 250 Hz
+    src.set_rate(400.0)
+    src.next(0.02)
+    fast = np.array([src.next(0.02) for _ in range(150)])
+
+    def period_windows(x):  # knee front-left autocorrelation peak
+        x = x - x.mean()
+        ac = np.correlate(x, x, "full")[x.size - 1:]
+        return 20 + int(np.argmax(ac[20:70]))
+
+    p_slow, p_fast = period_windows(slow[:, 4]) * 20, period_windows(fast[:, 4]) * 20
+    print(f"\nlive CPG gait period: {p_slow} ms at 250 Hz, {p_fast} ms at 400 Hz (reference run "
+          f"{info['period_ms']:.1f} ms)")
+    assert abs(p_slow - info["period_ms"]) <= 40 and p_fast < p_slow - 100
+    target = gaits.commands_at_phase(np.arange(50) / 50.0, "walk")
+    assert slow[:, 4].max() >= target[:, 4].max() - 8  # knees reach the gait's lift (7.2 deg steps)
+    assert src.rtf > 0 and src.describe().startswith("live CPG, tonic 400.0")
+
+
+def test_cpg_source_checks():
+    with pytest.raises(ValueError, match="8 joints"):
+        CPGSource(build_cpg(CPGConfig.npg_only(n_joints=2)))
+    src = CPGSource.__new__(CPGSource)
+    src.h, src.m = 0.1, 10
+    with pytest.raises(ValueError, match="multiple of the engine window"):
+        CPGSource.next(src, 0.0155)
+
+
+def test_gait_source_matches_gaits_and_changes_period_continuously():
+    g = GaitSource("walk", 1.6)
+    a = np.array([g.next(0.02) for _ in range(160)])
+    assert np.allclose(a, gaits.commands(np.arange(160) * 0.02, 1.6, "walk"))
+    g.set_period(0.8)
+    b = np.array([g.next(0.02) for _ in range(10)])
+    assert np.abs(b[0] - a[-1]).max() < 15  # no jump at the change
+    with pytest.raises(ValueError, match="period"):
+        g.set_period(0.0)
+    with pytest.raises(ValueError, match="unknown gait"):
+        GaitSource("moonwalk")
+
+
+def test_trajectory_files(tmp_path):
+    cmd = gaits.commands(np.arange(50) * 0.02, 1.0, "trot")
+    save_trajectory(tmp_path / "t.npz", cmd, 0.02)
+    c, dt = load_trajectory(tmp_path / "t.npz")
+    assert np.allclose(c, cmd) and dt == 0.02
+    src = TrajectorySource(tmp_path / "t.npz", loop=False)
+    out = []
+    with pytest.raises(StopIteration):
+        while True:
+            out.append(src.next(0.02))
+    assert len(out) == 50 and np.allclose(out, cmd)
+    src = TrajectorySource(tmp_path / "t.npz", loop=True, speed=2.0)
+    assert np.allclose([src.next(0.02) for _ in range(30)][25], cmd[0])  # looped after 25 ticks
+    csv = tmp_path / "t.csv"
+    np.savetxt(csv, np.column_stack([np.arange(50) * 0.02, cmd]), delimiter=",",
+               header="t_s," + ",".join(f"s{i}" for i in range(8)), comments="")
+    c2, dt2 = load_trajectory(csv)
+    assert np.allclose(c2, cmd) and dt2 == pytest.approx(0.02)
+    np.savez(tmp_path / "bad.npz", angles=cmd)
+    with pytest.raises(ValueError, match="no 'commands' array"):
+        load_trajectory(tmp_path / "bad.npz")
+    np.savez(tmp_path / "bad2.npz", commands=cmd[:, :7])
+    with pytest.raises(ValueError, match=r"shape \(T >= 1, 8\)"):
+        load_trajectory(tmp_path / "bad2.npz")
+    with pytest.raises(ValueError, match="does not exist"):
+        load_trajectory(tmp_path / "nope.npz")
