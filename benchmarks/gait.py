@@ -6,10 +6,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 import numpy as np
+
+from common import report
 
 from cpgjax.robot.sim import gait_rollout, metrics
 
@@ -45,12 +46,7 @@ def main(argv=None):
                                              if k in ("forward_cm_20s", "fell", "heading_drift_deg", "joint_rmse_deg")}
                                     for p in (0.8, 1.0, 1.2, 1.6, 2.0, 2.4, 3.0)}
         out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
-    print(json.dumps(out, indent=2, default=float))
-    if not a.tiny:
-        os.makedirs(os.path.dirname(a.out), exist_ok=True)
-        with open(a.out, "w") as f:
-            json.dump(out, f, indent=2, default=float)
-    return out
+    return report(out, a.out, write=not a.tiny)
 
 
 if __name__ == "__main__":

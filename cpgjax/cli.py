@@ -3,7 +3,7 @@
     cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
-                  [--tonic HZ] [--weights FILE] [--out DIR]
+                  [--tonic HZ] [--weights FILE] [--pfn-size N] [--out DIR]
 
 simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25 motor
 neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``.
@@ -87,7 +87,7 @@ def _deploy(a) -> int:
         if a.seconds is not None and a.seconds <= 0:
             raise ValueError(f"--seconds must be > 0 (got {a.seconds})")
         src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
-                                 readout_gait=a.readout_gait, x64=a.x64, loop=not a.once)
+                                 readout_gait=a.readout_gait, x64=a.x64, loop=not a.once, pfn_size=a.pfn_size)
         summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,
                              rate_hz=a.rate, out_dir=a.out, keys=not a.no_keys, render=not a.no_render)
     except ValueError as e:
@@ -139,6 +139,7 @@ def main(argv=None) -> int:
     d.add_argument("--readout-gait", default="walk", choices=["walk", "creep", "trot"],
                    help="cpg source without --weights: the gait the constructed readout plays")
     d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")
+    d.add_argument("--pfn-size", type=int, default=None, help="cpg source: PFN neurons per phase (default 500)")
     d.add_argument("--once", action="store_true", help="trajectory source: play once instead of looping")
     d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
     d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")

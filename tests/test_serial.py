@@ -231,3 +231,33 @@ def test_deploy_command_errors(tmp_path, capsys):
     bad.write_text("t_s,a,b,c,d,e,f,g,h\n0,45,45,45,45,45,45,45,45\n0.02,45,45,45,45,45,45,45,400\n")
     assert main(["deploy", str(bad), "--dry-run", "--out", str(tmp_path)]) == 2
     assert "row 1, servo 7" in capsys.readouterr().err
+
+
+def test_terminal_keys_change_speed_and_stop(emu):
+    """Keys typed in a terminal (here a pty): '+' speeds the gait up by 10 %, '-' slows it, 'q' stops."""
+    from cpgjax.robot.serial import KeyReader
+    from cpgjax.robot.sources import GaitSource
+
+    m, s = os.openpty()
+    term = os.fdopen(s, "r", buffering=1)
+    try:
+        kr = KeyReader(term)
+        assert kr.active
+        src = GaitSource("walk", 1.6)
+
+        def on_tick(k, t, a):
+            if k == 5:
+                os.write(m, b"++")
+            if k == 15:
+                os.write(m, b"-")
+            if k == 25:
+                os.write(m, b"q")
+
+        with Driver(emu.port, out=None) as d:
+            st = d.stream(src, 5.0, on_tick=on_tick, keys=kr)
+        kr.close()
+    finally:
+        term.close()
+        os.close(m)
+    assert st.stopped_by == "key" and 26 <= st.sent <= 28
+    assert src.period_s == pytest.approx(1.6 / 1.1)

@@ -27,3 +27,14 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
     assert s["neurons"] > 4000 and s["spikes"] > 1000
     assert (tmp_path / "raster.png").stat().st_size > 10_000
     assert main(["run", "--t-sim", "-5", "--out", str(tmp_path)]) == 2
+
+
+def test_deploy_benchmark_tiny():
+    import sys
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import deploy
+
+    out = deploy.main(["--tiny"])
+    s = out["stream_walk_emulator"]
+    assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["rtf_median"] > 0
+    assert out["stream_live_cpg_emulator"]["lost"] == 0

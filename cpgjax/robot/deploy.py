@@ -20,14 +20,14 @@ from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weigh
 
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
                 readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 0.5, loop: bool = True,
-                warmup_ms: float = 1200.0, out=sys.stderr):
+                warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
     """The angle source named by ``spec`` (see the module docstring), ready to stream."""
     if spec in gaits.GAITS:
         return GaitSource(spec, 1.6 if period_s is None else period_s)
     if spec == "cpg":
         from .. import CPGConfig, build_cpg
 
-        cfg = CPGConfig()
+        cfg = CPGConfig() if pfn_size is None else CPGConfig(pfn_size=int(pfn_size))
         cpg0 = build_cpg(cfg)
         if weights:
             try:
@@ -46,6 +46,14 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             print(f"cpgjax deploy: compiling and warming the live CPG up ({warmup_ms:.0f} ms simulated) ...",
                   file=out, flush=True)
         src.warm_up(warmup_ms)
+        src.compute_s = src.sim_ms = 0.0
+        src.warm_up(200.0)
+        if out:
+            print(f"cpgjax deploy: live CPG ({src.cpg.net.n} neurons) runs at {src.rtf:.1f}x real time here",
+                  file=out, flush=True)
+            if src.rtf < 1.5:
+                print("cpgjax deploy: WARNING: too little headroom to keep the 50 Hz schedule reliably; "
+                      "a smaller PFN (--pfn-size 250) or a faster machine helps", file=out, flush=True)
         return src
     if os.path.splitext(spec)[1] in (".npz", ".csv"):
         return TrajectorySource(spec, loop=loop)

@@ -1,0 +1,122 @@
+"""Deployment figures: the live CPG's real-time factor, streams through the firmware stand-in and through the
+real firmware on simavr, and the firmware's pulse-width errors.
+
+    python benchmarks/deploy.py           # writes benchmarks/results/deploy.json and prints it
+    python benchmarks/deploy.py --tiny    # a few seconds, no file (keeps the script working in the tests)
+
+* live CPG: the default CPG (4 phases, 8 x 25 motor neurons) with constructed readout weights, advanced in
+  20 ms ticks as ``cpgjax deploy cpg`` does; real-time factor = simulated / compute time, per run of
+  ``--cpg-seconds`` after a warm-up (compilation and the first cycle excluded), median over ``--runs``.
+* streams at 50 Hz: a gait through the Python stand-in on a pty (``--stream-seconds``); the live CPG through
+  the stand-in (does the driver keep its schedule?); a gait through the compiled firmware on simavr.
+* pulse widths: the firmware on simavr, 7 poses x 8 servos, error in degrees after flips and offsets.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from common import report
+
+
+def live_cpg_rtf(seconds: float, runs: int, tiny: bool) -> tuple[dict, object]:
+    from cpgjax import CPGConfig, build_cpg
+    from cpgjax.robot.sources import CPGSource, gait_readout_weights
+
+    cfg = CPGConfig(pfn_size=100) if tiny else CPGConfig()
+    cpg0 = build_cpg(cfg)
+    t = time.perf_counter()
+    W, info = gait_readout_weights(cpg0, "walk")
+    t_readout = time.perf_counter() - t
+    src = CPGSource(build_cpg(cfg, motor_weights=W))
+    t = time.perf_counter()
+    src.warm_up(1200.0)
+    t_warm = time.perf_counter() - t
+    rtfs = []
+    for _ in range(runs):
+        src.compute_s = src.sim_ms = 0.0
+        for _ in range(int(round(seconds / 0.02))):
+            src.next(0.02)
+        rtfs.append(src.rtf)
+    return dict(neurons=cpg0.net.n, synapses=cpg0.net.n_synapses, pfn_size=cfg.pfn_size,
+                readout_s=t_readout, warmup_s_incl_compile=t_warm, period_ms=info["period_ms"],
+                seconds_per_run=seconds, runs=runs, rtf_per_run=rtfs, rtf_median=float(np.median(rtfs)),
+                engine_retries=src.sim.retries), src
+
+
+def stream(source, port, seconds):
+    from cpgjax.robot.serial import Driver
+
+    with Driver(port, out=None) as d:
+        s = d.stream(source, seconds).summary()
+    return {k: s[k] for k in ("sent", "acked", "nacked", "lost", "latency_ms_median", "latency_ms_p99",
+                              "latency_ms_max", "late_ticks", "max_lag_ms", "source_ms_median", "source_ms_max",
+                              "wall_s")}
+
+
+def firmware_figures(stream_s: float) -> dict:
+    from cpgjax.robot import allbot, servo, simavr
+    from cpgjax.robot.serial import Driver
+    from cpgjax.robot.sources import GaitSource
+
+    miss = simavr.missing_tools()
+    if miss:
+        return {"skipped": f"missing {miss}"}
+    us_per_deg = (allbot.PULSE_US[1] - allbot.PULSE_US[0]) / 180.0
+
+    class Const:
+        def __init__(self, a):
+            self.a = a
+
+        def next(self, dt):
+            return self.a
+
+    rng = np.random.default_rng(0)
+    poses = [np.full(8, 45.0), np.array([30, 60, 90, 120, 10, 170, 45, 100.0])] + \
+        [np.round(rng.uniform(0, 180, 8), 1) for _ in range(3)] + [np.zeros(8), np.full(8, 180.0)]
+    with simavr.SimAVR() as board:
+        errs = []
+        with Driver(board.port, out=None) as d:
+            for p in poses:
+                d.stream(Const(p), 0.45)
+                errs.append((board.widths_us() - servo.pulse_us(servo.written_angles(p))) / us_per_deg)
+        errs = np.array(errs)
+        gait = stream(GaitSource("walk", 1.6), board.port, stream_s)
+        sim_wall = board.sim_wall[-1] if board.sim_wall else None
+    return dict(pulse_error_deg_max_abs=float(np.abs(errs).max()), pulse_error_deg_mean=float(errs.mean()),
+                pulse_error_deg_std=float(errs.std()), poses=len(poses), stream_walk=gait,
+                sim_us_vs_wall_us_last=sim_wall)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tiny", action="store_true")
+    ap.add_argument("--cpg-seconds", type=float, default=5.0)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--stream-seconds", type=float, default=30.0)
+    ap.add_argument("--no-firmware", action="store_true")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "deploy.json"))
+    a = ap.parse_args(argv)
+    if a.tiny:
+        a.cpg_seconds, a.runs, a.stream_seconds = 0.2, 1, 1.0
+    from cpgjax.robot.emulator import Emulator
+    from cpgjax.robot.sources import GaitSource
+
+    out = {}
+    out["live_cpg"], src = live_cpg_rtf(a.cpg_seconds, a.runs, a.tiny)
+    with Emulator() as emu:
+        out["stream_walk_emulator"] = stream(GaitSource("walk", 1.6), emu.port, a.stream_seconds)
+    with Emulator() as emu:
+        src.compute_s = src.sim_ms = 0.0
+        out["stream_live_cpg_emulator"] = stream(src, emu.port, min(a.stream_seconds, 10.0))
+        out["stream_live_cpg_emulator"]["rtf_while_streaming"] = src.rtf
+    if not a.no_firmware:
+        out["firmware_simavr"] = firmware_figures(min(a.stream_seconds, 10.0))
+    return report(out, a.out, write=not a.tiny)
+
+
+if __name__ == "__main__":
+    main()
