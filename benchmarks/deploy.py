@@ -4,9 +4,11 @@ real firmware on simavr, and the firmware's pulse-width errors.
     python benchmarks/deploy.py           # writes benchmarks/results/deploy.json and prints it
     python benchmarks/deploy.py --tiny    # a few seconds, no file (keeps the script working in the tests)
 
-* live CPG: the default CPG (4 phases, 8 x 25 motor neurons) with constructed readout weights, advanced in
-  20 ms ticks as ``cpgjax deploy cpg`` does; real-time factor = simulated / compute time, per run of
-  ``--cpg-seconds`` after a warm-up (compilation and the first cycle excluded), median over ``--runs``.
+* live CPG: the default CPG (4 phases, 8 x 25 motor neurons) with 150 (the deploy default), 250 and 500
+  (the paper's largest) PFN neurons per phase and constructed readout weights, run as ``cpgjax deploy cpg``
+  runs it (100 ms chunks, background thread); real-time factor = simulated / compute time, per run of
+  ``--cpg-seconds`` after a warm-up (compilation and the first cycle excluded), rounds interleaved, median
+  over ``--runs``.
 * streams at 50 Hz: a gait through the Python stand-in on a pty (``--stream-seconds``); the live CPG through
   the stand-in (does the driver keep its schedule?); a gait through the compiled firmware on simavr.
 * pulse widths: the firmware on simavr, 7 poses x 8 servos, error in degrees after flips and offsets.
@@ -22,11 +24,13 @@ import numpy as np
 from common import report
 
 
-def live_cpg_rtf(seconds: float, runs: int, tiny: bool) -> tuple[dict, object]:
+def live_cpg_rtf(pfn_size: int, seconds: float, runs: int) -> tuple[dict, object]:
+    """Real-time factor of the live CPG source as ``cpgjax deploy cpg`` runs it (100 ms chunks in a
+    background thread): simulated time / compute time, per run, after a warm-up."""
     from cpgjax import CPGConfig, build_cpg
     from cpgjax.robot.sources import CPGSource, gait_readout_weights
 
-    cfg = CPGConfig(pfn_size=100) if tiny else CPGConfig()
+    cfg = CPGConfig(pfn_size=pfn_size)
     cpg0 = build_cpg(cfg)
     t = time.perf_counter()
     W, info = gait_readout_weights(cpg0, "walk")
@@ -35,16 +39,22 @@ def live_cpg_rtf(seconds: float, runs: int, tiny: bool) -> tuple[dict, object]:
     t = time.perf_counter()
     src.warm_up(1200.0)
     t_warm = time.perf_counter() - t
-    rtfs = []
-    for _ in range(runs):
-        src.compute_s = src.sim_ms = 0.0
-        for _ in range(int(round(seconds / 0.02))):
-            src.next(0.02)
-        rtfs.append(src.rtf)
     return dict(neurons=cpg0.net.n, synapses=cpg0.net.n_synapses, pfn_size=cfg.pfn_size,
                 readout_s=t_readout, warmup_s_incl_compile=t_warm, period_ms=info["period_ms"],
-                seconds_per_run=seconds, runs=runs, rtf_per_run=rtfs, rtf_median=float(np.median(rtfs)),
-                engine_retries=src.sim.retries), src
+                seconds_per_run=seconds, runs=runs, rtf_per_run=[], engine_retries=0), src
+
+
+def measure_rtf(srcs: dict, seconds: float, runs: int) -> None:
+    """Interleaved rounds (this machine's speed drifts over minutes): each source runs ``seconds``."""
+    for _ in range(runs):
+        for info, src in srcs.values():
+            c0, m0 = src.compute_s, src.sim_ms
+            for _ in range(int(round(seconds / 0.02))):
+                src.next(0.02)
+            info["rtf_per_run"].append((src.sim_ms - m0) / 1000.0 / (src.compute_s - c0))
+    for info, src in srcs.values():
+        info["rtf_median"] = float(np.median(info["rtf_per_run"]))
+        info["engine_retries"] = src.sim.retries
 
 
 def stream(source, port, seconds):
@@ -106,13 +116,20 @@ def main(argv=None):
     from cpgjax.robot.sources import GaitSource
 
     out = {}
-    out["live_cpg"], src = live_cpg_rtf(a.cpg_seconds, a.runs, a.tiny)
+    sizes = (100,) if a.tiny else (150, 250, 500)  # 150: the deploy default; 500: the paper's largest PFN
+    srcs = {n: live_cpg_rtf(n, a.cpg_seconds, a.runs) for n in sizes}
+    measure_rtf(srcs, a.cpg_seconds, a.runs)
+    out["live_cpg"] = {str(n): info for n, (info, _) in srcs.items()}
     with Emulator() as emu:
         out["stream_walk_emulator"] = stream(GaitSource("walk", 1.6), emu.port, a.stream_seconds)
-    with Emulator() as emu:
-        src.compute_s = src.sim_ms = 0.0
-        out["stream_live_cpg_emulator"] = stream(src, emu.port, min(a.stream_seconds, 10.0))
-        out["stream_live_cpg_emulator"]["rtf_while_streaming"] = src.rtf
+    for n, (_, src) in srcs.items():
+        if n in (100, 150, 500):
+            with Emulator() as emu:
+                c0, m0 = src.compute_s, src.sim_ms
+                r = stream(src, emu.port, min(a.stream_seconds, 10.0))
+                r["rtf_while_streaming"] = (src.sim_ms - m0) / 1000.0 / (src.compute_s - c0)
+                out[f"stream_live_cpg_{n}_emulator"] = r
+        src.close()
     if not a.no_firmware:
         out["firmware_simavr"] = firmware_figures(min(a.stream_seconds, 10.0))
     return report(out, a.out, write=not a.tiny)

@@ -139,7 +139,7 @@ def main(argv=None) -> int:
     d.add_argument("--readout-gait", default="walk", choices=["walk", "creep", "trot"],
                    help="cpg source without --weights: the gait the constructed readout plays")
     d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")
-    d.add_argument("--pfn-size", type=int, default=None, help="cpg source: PFN neurons per phase (default 500)")
+    d.add_argument("--pfn-size", type=int, default=None, help="cpg source: PFN neurons per phase (default 150, the paper's lower end)")
     d.add_argument("--once", action="store_true", help="trajectory source: play once instead of looping")
     d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
     d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")

@@ -505,7 +505,8 @@ class Simulator:
         t_emit = (n_arr - 1) * h
         dc = np.stack([np.where((n_arr >= 1) & (t_emit >= c.start) & (t_emit < c.stop), c.amplitude, 0.0)
                        for c in self.inputs.dc], 1) if st.n_dc_gen else np.zeros((L, 0))
-        sh = lambda x: jnp.asarray(x.reshape((L // m, m) + x.shape[1:]), self.dtype)  # noqa: E731
+        dt = np.dtype(self.dtype)  # host arrays: jit transfers them (a jnp conversion per array cost ~0.2 ms)
+        sh = lambda x: np.ascontiguousarray(x.reshape((L // m, m) + x.shape[1:]), dt)  # noqa: E731
         return (sh(gen), sh(pois), sh(dc))
 
     # ------------------------------------------------------------------ compiled chunk
@@ -548,7 +549,7 @@ class Simulator:
                 L = min(chunk, total - done)
                 xs = self._chunk_xs(t_start + done, L)
                 while True:
-                    start = self.carry._replace(maxcount=jnp.zeros_like(self.carry.maxcount))
+                    start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
                     carry, (spk, v) = self._fn(L, self.static)(self.dev, start, xs)
                     mc = np.asarray(carry.maxcount)
                     over = mc > np.asarray(self.static.K)

@@ -85,8 +85,11 @@ def test_readout_weight_gives_one_spike():
 def test_live_cpg_equals_batch_decoding(readout):
     cpg, info = readout
     n = 60
-    src = CPGSource(cpg)
+    src = CPGSource(cpg)  # background thread, 100 ms chunks
     live = np.array([src.next(0.02) for _ in range(n)])
+    src.close()
+    inline = CPGSource(cpg, background=False, lookahead_ms=20.0)  # one engine call per tick
+    assert np.array_equal(np.array([inline.next(0.02) for _ in range(n)]), live)
     T = n * 20.0
     r = Simulator(cpg.net, cpg.inputs(T), record_spikes="motor").run(T)
     code = PopulationCode()
@@ -118,13 +121,15 @@ def test_live_cpg_follows_the_gait_and_speeds_up(readout):
     assert src.rtf > 0 and src.describe().startswith("live CPG, tonic 400.0")
 
 
-def test_cpg_source_checks():
+def test_cpg_source_checks(readout):
     with pytest.raises(ValueError, match="8 joints"):
         CPGSource(build_cpg(CPGConfig.npg_only(n_joints=2)))
-    src = CPGSource.__new__(CPGSource)
-    src.h, src.m = 0.1, 10
     with pytest.raises(ValueError, match="multiple of the engine window"):
-        CPGSource.next(src, 0.0155)
+        CPGSource(readout[0], background=False).next(0.0155)
+    src = CPGSource(readout[0], background=False, lookahead_ms=60.0)
+    src.next(0.02)
+    with pytest.raises(ValueError, match="control tick changed"):
+        src.next(0.04)
 
 
 def test_gait_source_matches_gaits_and_changes_period_continuously():

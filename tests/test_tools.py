@@ -36,5 +36,5 @@ def test_deploy_benchmark_tiny():
 
     out = deploy.main(["--tiny"])
     s = out["stream_walk_emulator"]
-    assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["rtf_median"] > 0
-    assert out["stream_live_cpg_emulator"]["lost"] == 0
+    assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["100"]["rtf_median"] > 0
+    assert out["stream_live_cpg_100_emulator"]["lost"] == 0

@@ -18,6 +18,12 @@ from .serial import Driver, KeyReader
 from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weights
 
 
+#: PFN neurons per phase of the live CPG unless --pfn-size says otherwise: the low end of the paper's 150-500.
+#: On this project's 2-core CPU it runs at ~4.5x real time (500 per phase: ~2x, short of the 3x headroom
+#: the 50 Hz stream wants); benchmarks/README.md has the figures.
+LIVE_PFN_SIZE = 150
+
+
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
                 readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 0.5, loop: bool = True,
                 warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
@@ -27,7 +33,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
     if spec == "cpg":
         from .. import CPGConfig, build_cpg
 
-        cfg = CPGConfig() if pfn_size is None else CPGConfig(pfn_size=int(pfn_size))
+        cfg = CPGConfig(pfn_size=LIVE_PFN_SIZE if pfn_size is None else int(pfn_size))
         cpg0 = build_cpg(cfg)
         if weights:
             try:
@@ -51,9 +57,9 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         if out:
             print(f"cpgjax deploy: live CPG ({src.cpg.net.n} neurons) runs at {src.rtf:.1f}x real time here",
                   file=out, flush=True)
-            if src.rtf < 1.5:
-                print("cpgjax deploy: WARNING: too little headroom to keep the 50 Hz schedule reliably; "
-                      "a smaller PFN (--pfn-size 250) or a faster machine helps", file=out, flush=True)
+            if src.rtf < 3.0:
+                print("cpgjax deploy: WARNING: less than 3x headroom: the 50 Hz schedule may slip; a smaller "
+                      f"PFN (--pfn-size, now {cfg.pfn_size}) or a faster machine helps", file=out, flush=True)
         return src
     if os.path.splitext(spec)[1] in (".npz", ".csv"):
         return TrajectorySource(spec, loop=loop)
@@ -95,6 +101,8 @@ def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: 
     finally:
         if kr is not None:
             kr.close()
+        if hasattr(source, "close"):
+            source.close()
         if emu is not None:
             time.sleep(0.1)
             emu.close()

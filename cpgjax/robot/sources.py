@@ -11,8 +11,10 @@ library order) for the next control tick of ``dt`` seconds, and ``speed_up(facto
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import pathlib
+import threading
 import time
 
 import numpy as np
@@ -125,8 +127,9 @@ def save_trajectory(path, commands, control_dt: float) -> None:
 
 
 class CPGSource:
-    """A CPG simulated live: each ``next(dt)`` advances the engine by ``dt`` and decodes the motor spikes of
-    the last coding window (``code.window_ms``, 20 ms) into angles (``theta = n / N * pi``, in degrees).
+    """A CPG simulated live: the engine advances in chunks of ``lookahead_ms`` (in a background thread, ahead
+    of the driver), and each tick's value is the decoded motor spikes of the coding window (``code.window_ms``,
+    20 ms) ending at that tick (``theta = n / N * pi``, in degrees): the same numbers as decoding a batch run.
 
     Args:
       cpg: a built :class:`cpgjax.CPG` (its motor weights are what gets decoded), or None for the default.
@@ -134,11 +137,16 @@ class CPGSource:
       code: the population code (default: N = 25 per joint, 20 ms windows).
       x64: float64 engine (NEST arithmetic) instead of float32.
       smoothing: optional exponential smoothing of the decoded angles (as in :meth:`PopulationCode.decode`).
+      lookahead_ms: the engine advances this much per call (one call per tick costs ~1 ms of overhead each,
+        so 100 ms chunks are ~1.2-1.4x faster than 20 ms ones); a tonic change then acts within
+        ``2 * lookahead_ms`` (the queue holds up to two chunks).
+      background: simulate in a background thread, ahead of the driver (the engine releases the GIL, so it
+        runs on the second core while the driver keeps its schedule); False: inline, when the queue is empty.
     ``rtf``: simulated time / compute time so far (the real-time factor); ``compute_s``, ``sim_ms``.
     """
 
     def __init__(self, cpg=None, *, rate_hz: float | None = None, code=None, x64: bool = False,
-                 smoothing: float | None = None):
+                 smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True):
         from .. import CPGConfig, PopulationCode, Simulator, build_cpg
         from ..inputs import RegularDrive, RateSchedule
 
@@ -175,10 +183,21 @@ class CPGSource:
         self._last = None
         self.compute_s = 0.0
         self.sim_ms = 0.0
+        if not lookahead_ms > 0:
+            raise ValueError(f"lookahead_ms = {lookahead_ms} must be > 0")
+        self.lookahead_ms, self.background = float(lookahead_ms), bool(background)
+        self._dt_ms = None
+        self._ticks = 1
+        self._queue = collections.deque()
+        self._cv = threading.Condition()
+        self._thread = None
+        self._error = None
+        self._closed = False
 
     def set_rate(self, rate_hz: float):
-        """Tonic drive rate (Hz) from the next tick on: a regular drive's new rate acts one engine window
-        (1 ms) into it, since the engine already holds the input spikes of its next window."""
+        """Tonic drive rate (Hz) from the next simulated chunk on (see ``lookahead_ms``); a regular drive's
+        new rate acts one engine window (1 ms) into it, since the engine already holds the input spikes of
+        its next window."""
         rate_hz = float(rate_hz)
         if self.drive is not None:
             self.drive.rate = rate_hz
@@ -208,32 +227,89 @@ class CPGSource:
     def rtf(self) -> float:
         return self.sim_ms / 1000.0 / self.compute_s if self.compute_s else float("inf")
 
-    def next(self, dt: float) -> np.ndarray:
-        dt_ms = dt * 1000.0
-        steps = int(round(dt_ms / self.h))
-        if steps % self.m or abs(steps * self.h - dt_ms) > 1e-6:
-            raise ValueError(f"control tick {dt_ms} ms must be a multiple of the engine window {self.m * self.h} ms")
+    def _simulate(self, dt_ms: float) -> list:
+        """Advance the engine by ``lookahead`` ticks of ``dt_ms`` and decode each tick's window."""
         t_start = time.perf_counter()
+        ticks = self._ticks
+        steps = int(round(dt_ms / self.h)) * ticks
         if self.drive is not None:
-            # spikes up to the end of the window the engine preloads after this run
+            # tonic spikes up to the end of the window the engine preloads after this run
             need = int(round(self.sim.t_ms / self.h)) + steps + self.m
             new = self.drive.advance(need - self.drive.step)
             if new.size:
                 self.sim.set_generator_spikes(0, new, replace=False)
-        r = self.sim.run(dt_ms)
-        t_now = self.sim.t_ms
+        t0_chunk = self.sim.t_ms
+        r = self.sim.run(dt_ms * ticks)
         ids = np.concatenate([self._recent[0], r.senders - self.motor0])
         ts = np.concatenate([self._recent[1], r.times])
-        t0 = t_now - self.code.window_ms
-        keep = ts > t0
+        out = []
+        for j in range(ticks):
+            t_now = t0_chunk + (j + 1) * dt_ms
+            t0 = t_now - self.code.window_ms
+            sel = (ts > t0) & (ts <= t_now)
+            theta = self.code.decode(ids[sel], ts[sel], 1, t0=t0)[0]
+            if self.smoothing is not None and self._last is not None:
+                theta = self._last + (theta - self._last) * self.smoothing
+            self._last = theta
+            out.append(np.degrees(theta))
+        keep = ts > self.sim.t_ms - self.code.window_ms
         self._recent = (ids[keep], ts[keep])
-        theta = self.code.decode(self._recent[0], self._recent[1], 1, t0=t0)[0]
-        if self.smoothing is not None and self._last is not None:
-            theta = self._last + (theta - self._last) * self.smoothing
-        self._last = theta
         self.compute_s += time.perf_counter() - t_start
-        self.sim_ms += dt_ms
-        return np.degrees(theta)
+        self.sim_ms += dt_ms * ticks
+        return out
+
+    def _worker(self, dt_ms: float):
+        try:
+            while not self._closed:
+                with self._cv:
+                    while len(self._queue) >= 2 * self._ticks and not self._closed:
+                        self._cv.wait(0.1)
+                if self._closed:
+                    return
+                out = self._simulate(dt_ms)
+                with self._cv:
+                    self._queue.extend(out)
+                    self._cv.notify_all()
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            with self._cv:
+                self._error = e
+                self._cv.notify_all()
+
+    def next(self, dt: float) -> np.ndarray:
+        dt_ms = dt * 1000.0
+        if self._dt_ms is None:
+            steps = int(round(dt_ms / self.h))
+            if steps % self.m or abs(steps * self.h - dt_ms) > 1e-6:
+                raise ValueError(f"control tick {dt_ms} ms must be a multiple of the engine window "
+                                 f"{self.m * self.h} ms")
+            self._dt_ms = dt_ms
+            self._ticks = max(1, int(round(self.lookahead_ms / dt_ms)))
+            if self.background:
+                self._thread = threading.Thread(target=self._worker, args=(dt_ms,), name="cpgjax-live-cpg",
+                                                daemon=True)
+                self._thread.start()
+        elif abs(dt_ms - self._dt_ms) > 1e-9:
+            raise ValueError(f"control tick changed from {self._dt_ms} to {dt_ms} ms")
+        if not self.background:
+            if not self._queue:
+                self._queue.extend(self._simulate(dt_ms))
+            return self._queue.popleft()
+        with self._cv:
+            while not self._queue and self._error is None:
+                self._cv.wait(1.0)
+            if self._error is not None:
+                raise self._error
+            a = self._queue.popleft()
+            self._cv.notify_all()
+        return a
+
+    def close(self):
+        """Stop the background simulation (it is a daemon thread: exiting Python also ends it)."""
+        self._closed = True
+        with self._cv:
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
 
 
 #: PFN->motor weight that makes a resting NEST-default motor neuron fire exactly one spike (~3.7 ms after the
