@@ -134,6 +134,9 @@ class Link:
         self._reader.start()
 
     def send(self, ftype: int, payload: bytes = b"", info: str = "") -> int:
+        return self._send(ftype, payload, info)[0]
+
+    def _send(self, ftype: int, payload: bytes = b"", info: str = "") -> tuple[int, _Pending]:
         if self.dead:
             raise LinkLost(f"serial port {self.port} is closed: {self.dead}", "closed")
         with self.lock:
@@ -149,13 +152,12 @@ class Link:
             self.dead = f"write failed: {e}"
             raise LinkLost(f"serial port {self.port} closed ({self.dead}): board unplugged?", "closed") from None
         self.log.write("tx", P.TYPE_NAMES[ftype], seq, info, t=p.t)
-        return seq
+        return seq, p
 
     def request(self, ftype: int, payload: bytes = b"", timeout: float = 0.5) -> P.Frame | None:
         """Send and wait for the answer with the same seq (ACK, NACK or a reply); None on timeout."""
-        seq = self.send(ftype, payload)
-        p = self.pending.get(seq)
-        if p is None or not p.event.wait(timeout):
+        seq, p = self._send(ftype, payload)  # p, not a lookup: the answer may already have come and gone
+        if not p.event.wait(timeout):
             with self.lock:  # unanswered: forget it (it must not count as an outstanding frame later)
                 if self.pending.get(seq) is p:
                     del self.pending[seq]
