@@ -192,3 +192,40 @@ def test_stop_holds_neutral_until_hello(board, drv):
     assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
     drv.connect()  # a new HELLO clears the latch
     assert drv.link.request(P.SET_ANGLES, P.set_angles_payload([120.0] * 8)).type == P.ACK
+
+
+VARIANT = dict(offsets_deg=[5.0, -5.0, 3.5, 0.0, -2.0, 4.0, 0.0, 1.5], limits_deg=[(10.0, 150.0)] * 4 + [(20.0, 160.0)] * 4)
+
+
+@pytest.fixture(scope="module")
+def variant_board(tmp_path_factory):
+    """The firmware built with calibration offsets and narrower joint limits (a config.h of its own)."""
+    if MISSING:
+        pytest.skip(f"AVR/simavr tools missing: {MISSING}")
+    elf = simavr.build_variant(tmp_path_factory.mktemp("fw"), **VARIANT)
+    b = simavr.SimAVR(elf=elf)
+    yield b
+    b.close()
+
+
+@needs_tools
+def test_offsets_and_joint_limits_of_a_configured_build(variant_board):
+    lim = np.array(VARIANT["limits_deg"])
+    off = np.array(VARIANT["offsets_deg"])
+    with Driver(variant_board.port, out=None, reconnect_s=0) as d:
+        d.connect()
+        h = d.hello
+        assert h.offsets_deg == tuple(off) and h.limits_deg == tuple(map(tuple, lim))
+        errs = []
+        for pose in (np.full(8, 45.0), np.array([30, 60, 90, 120, 40, 100, 70, 140.0]),
+                     np.array([0, 180, 5, 175, 0, 180, 10, 170.0])):  # the last one is clamped
+            flags = []
+            d.link.on_ack = lambda seq, t, ts, ta, f, dr: flags.append(f)
+            d.stream(Const(pose), 0.45)
+            want = servo.pulse_us(servo.written_angles(np.clip(pose, lim[:, 0], lim[:, 1]), offsets=off))
+            errs.append((variant_board.widths_us() - want) / US_PER_DEG)
+            clamped = bool(((pose < lim[:, 0]) | (pose > lim[:, 1])).any())
+            assert all(bool(f & P.ACK_CLAMPED) == clamped for f in flags)
+    errs = np.array(errs)
+    print(f"\nconfigured build (offsets, limits): max |pulse error| {np.abs(errs).max():.3f} deg")
+    assert np.abs(errs).max() <= 1.0

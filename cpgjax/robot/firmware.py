@@ -32,16 +32,20 @@ def _arr(name, ctype, values) -> str:
     return f"static const {ctype} {name}[N_SERVOS] = {{{', '.join(str(v) for v in values)}}};\n"
 
 
-def config_h() -> str:
+def config_h(*, offsets_deg=None, limits_deg=None) -> str:
+    """``config.h`` from :mod:`allbot` (``offsets_deg``/``limits_deg`` override, for test builds)."""
+    offsets_deg = allbot.OFFSETS_DEG if offsets_deg is None else offsets_deg
+    limits_deg = allbot.JOINT_LIMITS_DEG if limits_deg is None else limits_deg
     for p in allbot.PINS:
         if p not in MEGA_PIN_PORTS:
             raise ValueError(f"allbot.PINS: pin {p} is not an Arduino Mega digital pin in 22..53")
-    lim = [(int(round(lo * 10)), int(round(hi * 10))) for lo, hi in allbot.JOINT_LIMITS_DEG]
+    lim = [(int(round(lo * 10)), int(round(hi * 10))) for lo, hi in limits_deg]
     for i, (lo, hi) in enumerate(lim):
         if not 0 <= lo <= hi <= 1800:
-            raise ValueError(f"allbot.JOINT_LIMITS_DEG[{i}] = {allbot.JOINT_LIMITS_DEG[i]}: expected "
-                             "0 <= low <= high <= 180 degrees")
-    off = [int(round(o * 10)) for o in allbot.OFFSETS_DEG]
+            raise ValueError(f"joint limits [{i}] = {tuple(limits_deg[i])}: expected 0 <= low <= high <= 180 degrees")
+    off = [int(round(o * 10)) for o in offsets_deg]
+    if len(off) != 8 or len(lim) != 8 or any(abs(o) > 900 for o in off):
+        raise ValueError("need 8 offsets within +-90 degrees and 8 joint limits")
     lo_us, hi_us = allbot.PULSE_US
     slots = int(round(allbot.SERVO_FRAME_MS * 1000 / 8))
     if hi_us + 50 > slots:

@@ -46,9 +46,27 @@ def missing_tools() -> list[str]:
 def build(quiet: bool = True) -> None:
     """``make`` the firmware and the harness (incremental)."""
     for d in (SKETCH, HARNESS_DIR):
-        r = subprocess.run(["make", "-C", str(d)], capture_output=True, text=True)
-        if r.returncode:
-            raise RuntimeError(f"building {d} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+        _make(["-C", str(d)], d)
+
+
+def _make(args, what):
+    r = subprocess.run(["make", *args], capture_output=True, text=True)
+    if r.returncode:
+        raise RuntimeError(f"building {what} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+
+
+def build_variant(out_dir, **config) -> pathlib.Path:
+    """Build the firmware with another configuration (``firmware.config_h(**config)``, e.g. offsets and
+    joint limits) into ``out_dir``; returns the .elf. For tests of the offsets and the clamp."""
+    from .firmware import config_h
+
+    out_dir = pathlib.Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = out_dir / "config.h"
+    cfg.write_text(config_h(**config))
+    _make(["-C", str(SKETCH), f"RELAY_CONFIG={cfg}", f"OBJDIR={out_dir / 'build'}"], f"{SKETCH} ({cfg})")
+    _make(["-C", str(HARNESS_DIR)], HARNESS_DIR)
+    return out_dir / "build" / "allbot_relay.elf"
 
 
 def pin_spec() -> str:
@@ -58,10 +76,10 @@ def pin_spec() -> str:
 class SimAVR:
     """A running harness. ``pulses``: list of ``(servo, rise_us, width_us)`` in simulated time."""
 
-    def __init__(self, *, link: str | None = None, do_build: bool = True):
-        if do_build:
+    def __init__(self, *, link: str | None = None, do_build: bool = True, elf=None):
+        if do_build and elf is None:
             build()
-        cmd = [str(HARNESS), str(ELF), "--pins", pin_spec()] + (["--link", link] if link else [])
+        cmd = [str(HARNESS), str(elf or ELF), "--pins", pin_spec()] + (["--link", link] if link else [])
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
         self.pulses: list = []
         self.sim_wall: list = []

@@ -9,4 +9,8 @@ OBJDIR       = build-mega-atmega2560
 TARGET       = allbot_relay
 # Debian's avr-gcc 5.4 headers lack DECIMAL_DIG, which the 1.8.19 core's WString.cpp needs (we use no String).
 CPPFLAGS    += -DDECIMAL_DIG=17
+# A test build with another configuration: make RELAY_CONFIG=/abs/path/config.h OBJDIR=build-variant
+ifdef RELAY_CONFIG
+CPPFLAGS    += -DRELAY_CONFIG='"$(RELAY_CONFIG)"'
+endif
 include /usr/share/arduino/Arduino.mk

@@ -14,7 +14,11 @@
 // config.h and protocol.h are generated from cpgjax (python -m cpgjax.robot.firmware).
 #include <Arduino.h>
 #include <util/crc16.h>
+#ifdef RELAY_CONFIG
+#include RELAY_CONFIG  // a test build's configuration (make RELAY_CONFIG=/path/config.h OBJDIR=...)
+#else
 #include "config.h"
+#endif
 #include "protocol.h"
 
 // ------------------------------------------------------------------ servo pulses (Timer1 compare A ISR)
