@@ -70,10 +70,16 @@ def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float)
     rate = schedule.per_step(n, resolution)
     if (rate * resolution / 1000.0 > 1.0).any():
         raise ValueError(f"regular drive rate {rate.max()} Hz exceeds one spike per step (1/{resolution} ms)")
-    phase = np.cumsum(rate * resolution / 1000.0)
-    count = np.floor(phase + 1e-9)
-    stamps = np.nonzero(np.diff(np.concatenate([[0.0], count])) > 0)[0] + 1
-    return stamps * resolution
+    steps, _ = _accumulate(0.0, rate * resolution / 1000.0)
+    return (steps + 1) * resolution
+
+
+def _accumulate(phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
+    """The regular drive's phase accumulator: from ``phase0``, add ``inc[k]`` in step k; returns the steps in
+    which the phase crosses an integer, and the final phase."""
+    phase = phase0 + np.cumsum(inc)
+    count = np.floor(np.concatenate([[phase0], phase]) + 1e-9)
+    return np.nonzero(np.diff(count) > 0)[0], float(phase[-1]) if inc.size else phase0
 
 
 class RegularDrive:
@@ -99,13 +105,9 @@ class RegularDrive:
         self._rate = r
 
     def advance(self, n_steps: int) -> np.ndarray:
-        inc = np.full(n_steps, self._rate * self.h / 1000.0)
-        phase = self.phase + np.cumsum(inc)
-        count = np.floor(np.concatenate([[self.phase], phase]) + 1e-9)
-        idx = np.nonzero(np.diff(count) > 0)[0]
+        idx, self.phase = _accumulate(self.phase, np.full(n_steps, self._rate * self.h / 1000.0))
         times = (self.step + idx + 1) * self.h
         self.step += n_steps
-        self.phase = float(phase[-1]) if n_steps else self.phase
         return times
 
 

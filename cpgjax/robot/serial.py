@@ -127,7 +127,6 @@ class Link:
         self.lock = threading.Lock()
         self.dead: str | None = None
         self.last_rx = time.monotonic()
-        self.overwritten = 0  # frames whose seq came round again before any answer
         self.on_ack = self.on_nack = self.on_event = self.on_reject = None
         self._run = True
         self._reader = threading.Thread(target=self._read_loop, name="cpgjax-serial-reader", daemon=True)
@@ -142,8 +141,6 @@ class Link:
         with self.lock:
             seq = self.seq
             self.seq = (seq + 1) & 0xFF
-            if seq in self.pending:
-                self.overwritten += 1
             p = self.pending[seq] = _Pending(time.monotonic(), ftype)
         data = P.encode(ftype, seq, payload)
         try:

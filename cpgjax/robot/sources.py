@@ -17,8 +17,11 @@ import pathlib
 import threading
 import time
 
+import jax
 import numpy as np
 
+from .. import CPGConfig, PopulationCode, Simulator, build_cpg
+from ..inputs import RateSchedule, RegularDrive
 from . import allbot, gaits
 
 
@@ -147,9 +150,6 @@ class CPGSource:
 
     def __init__(self, cpg=None, *, rate_hz: float | None = None, code=None, x64: bool = False,
                  smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True):
-        from .. import CPGConfig, PopulationCode, Simulator, build_cpg
-        from ..inputs import RegularDrive, RateSchedule
-
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
         cfg = self.cpg.config
         self.code = code or PopulationCode(n_joints=cfg.n_joints, neurons_per_joint=cfg.neurons_per_joint,
@@ -162,7 +162,6 @@ class CPGSource:
         if np.isfinite(cfg.tonic_stop):
             raise ValueError("CPGSource drives the tonic input live: use a config without tonic_stop")
         self.h = cfg.resolution
-        self._RateSchedule = RateSchedule
         rate0 = cfg.tonic.rates[0] if rate_hz is None else float(rate_hz)
         inputs = self.cpg.inputs(0.0)  # tonic generator 0 (regular) is filled live; starter spike kept
         self.kind = cfg.tonic_kind
@@ -172,8 +171,6 @@ class CPGSource:
             self.drive = None
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))
         self.rate_hz = rate0
-        import jax
-
         self.sim = Simulator(self.cpg.net, inputs, record_spikes="motor", x64=x64,
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
@@ -207,8 +204,8 @@ class CPGSource:
             p = self.sim.inputs.poisson[0]
             t, s = self.sim.t_ms, p.schedule
             keep = [i for i, x in enumerate(s.times) if x < t]
-            sched = self._RateSchedule(tuple(s.times[i] for i in keep) + (t,), tuple(s.rates[i] for i in keep)
-                                       + (rate_hz,)) if t > 0 else self._RateSchedule.constant(rate_hz)
+            sched = RateSchedule(tuple(s.times[i] for i in keep) + (t,), tuple(s.rates[i] for i in keep)
+                                 + (rate_hz,)) if t > 0 else RateSchedule.constant(rate_hz)
             self.sim.inputs.poisson[0] = dataclasses.replace(p, schedule=sched)
         self.rate_hz = rate_hz
 
@@ -328,7 +325,6 @@ def gait_readout_weights(cpg, kind: str = "walk", *, warmup_cycles: int = 2, wei
     each joint i. The decoded trajectory then follows the gait with the CPG's period: a faster tonic drive
     gives a faster gait. Returns ``(weights, info)`` with the period and the windows' target counts.
     """
-    from .. import Simulator
     from ..analysis import cycle_onsets
 
     cfg = cpg.config
