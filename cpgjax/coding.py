@@ -92,10 +92,8 @@ class PopulationCode:
         counts = np.zeros((n_windows, self.n_joints), np.int64)
         np.add.at(counts, (w[m], neurons[m] // self.neurons_per_joint), 1)
         theta = np.minimum(counts, self.neurons_per_joint) / self.neurons_per_joint * np.pi
-        if smoothing:
-            if smoothing < 0:
-                raise ValueError(f"smoothing = {smoothing} windows must be >= 0")
-            alpha = 1.0 - np.exp(-1.0 / smoothing)
+        alpha = self.smoothing_alpha(smoothing)
+        if alpha is not None:
             out = np.empty_like(theta)
             acc = theta[0] if len(theta) else None
             for k in range(len(theta)):
@@ -103,3 +101,13 @@ class PopulationCode:
                 out[k] = acc
             theta = out
         return theta
+
+    @staticmethod
+    def smoothing_alpha(smoothing: float | None) -> float | None:
+        """Weight of a new window in the exponential moving average of time constant ``smoothing`` windows
+        (None or 0: no smoothing)."""
+        if not smoothing:
+            return None
+        if smoothing < 0:
+            raise ValueError(f"smoothing = {smoothing} windows must be >= 0")
+        return 1.0 - np.exp(-1.0 / smoothing)

@@ -25,9 +25,10 @@ LIVE_PFN_SIZE = 150
 
 
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
-                readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 0.5, loop: bool = True,
-                warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
-    """The angle source named by ``spec`` (see the module docstring), ready to stream."""
+                readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 1 / np.log(2),
+                loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
+    """The angle source named by ``spec`` (see the module docstring), ready to stream. ``smoothing``: the
+    live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5)."""
     if spec in gaits.GAITS:
         return GaitSource(spec, 1.6 if period_s is None else period_s)
     if spec == "cpg":
@@ -91,10 +92,7 @@ def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: 
                 print("cpgjax deploy: keys: + faster, - slower, q stop", file=out, flush=True)
             if isinstance(source, CPGSource):
                 source.compute_s = source.sim_ms = 0.0  # the real-time factor while streaming
-            t0 = time.monotonic()
-            stats = drv.stream(source, seconds, keys=kr)
-            summary["stream"] = stats.summary()
-            summary["stream"]["wall_s"] = time.monotonic() - t0
+            summary["stream"] = drv.stream(source, seconds, keys=kr).summary()
             summary["hello"] = None if drv.hello is None else {
                 "firmware": list(drv.hello.firmware), "protocol": drv.hello.protocol,
                 "watchdog_ms": drv.hello.watchdog_ms, "slew_deg_s": drv.hello.slew_deg_s}

@@ -349,7 +349,7 @@ class Driver:
     def _on_nack(self, seq, code, detail, ntype):
         if seq is not None and ntype == P.SET_ANGLES:
             self.stats.nacked += 1
-        if code in (P.NO_SESSION,):
+        if code == P.NO_SESSION:
             self._resync.set()
         self._events.append(("nack", code, detail))
 

@@ -139,7 +139,8 @@ class CPGSource:
       rate_hz: tonic drive rate (None: the config's initial rate); :meth:`set_rate` changes it live.
       code: the population code (default: N = 25 per joint, 20 ms windows).
       x64: float64 engine (NEST arithmetic) instead of float32.
-      smoothing: optional exponential smoothing of the decoded angles (as in :meth:`PopulationCode.decode`).
+      smoothing: optional time constant (windows) of an exponential moving average of the decoded angles,
+        the same average as :meth:`PopulationCode.decode`'s, carried from tick to tick.
       lookahead_ms: the engine advances this much per call (one call per tick costs ~1 ms of overhead each,
         so 100 ms chunks are ~1.2-1.4x faster than 20 ms ones); a tonic change then acts within
         ``2 * lookahead_ms`` (the queue holds up to two chunks).
@@ -175,7 +176,7 @@ class CPGSource:
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
         self.motor0 = int(self.cpg.indices("motor")[0])
-        self.smoothing = smoothing
+        self._alpha = self.code.smoothing_alpha(smoothing)
         self._recent = (np.zeros(0, np.int64), np.zeros(0))
         self._last = None
         self.compute_s = 0.0
@@ -245,8 +246,8 @@ class CPGSource:
             t0 = t_now - self.code.window_ms
             sel = (ts > t0) & (ts <= t_now)
             theta = self.code.decode(ids[sel], ts[sel], 1, t0=t0)[0]
-            if self.smoothing is not None and self._last is not None:
-                theta = self._last + (theta - self._last) * self.smoothing
+            if self._alpha is not None and self._last is not None:
+                theta = self._last + self._alpha * (theta - self._last)
             self._last = theta
             out.append(np.degrees(theta))
         keep = ts > self.sim.t_ms - self.code.window_ms
