@@ -51,8 +51,8 @@ class RelayCore:
         self._now = now
         self.parser = P.Parser(accept=P.HOST_TYPES, frame_timeout=config.frame_timeout_ms / 1000.0,
                                clock=lambda: self._now)
-        n = np.full(P.N_SERVOS, int(round(config.neutral_deg * 10)))
-        self.target, self.current = n.copy(), n.copy()  # tenths of a degree, as in the firmware
+        self.neutral = int(round(config.neutral_deg * 10))  # tenths of a degree, as in the firmware
+        self.target, self.current = np.full(P.N_SERVOS, self.neutral), np.full(P.N_SERVOS, self.neutral)
         self.lo = np.array([int(round(a * 10)) for a, _ in config.limits_deg])
         self.hi = np.array([int(round(b * 10)) for _, b in config.limits_deg])
         self.session, self.state = False, P.ST_IDLE
@@ -111,7 +111,7 @@ class RelayCore:
         elif f.type == P.STATUS:
             self._send(P.STATUS_REPLY, f.seq, self.status().pack())
         elif f.type == P.STOP:
-            self.target[:] = int(round(self.cfg.neutral_deg * 10))
+            self.target[:] = self.neutral
             self.state = P.ST_STOPPED
             self._ack(f.seq, f.type)
         elif f.type == P.SET_ANGLES:
@@ -138,7 +138,7 @@ class RelayCore:
     def _advance(self, now: float):
         self._now = now
         if self.state == P.ST_RUNNING and now - self.last_valid > self.cfg.watchdog_ms / 1000.0:
-            self.target[:] = int(round(self.cfg.neutral_deg * 10))
+            self.target[:] = self.neutral
             self.state = P.ST_WATCHDOG
             self.watchdog_trips += 1
             ms = int((now - self.last_valid) * 1000)

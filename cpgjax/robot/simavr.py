@@ -43,7 +43,7 @@ def missing_tools() -> list[str]:
     return miss
 
 
-def build(quiet: bool = True) -> None:
+def build() -> None:
     """``make`` the firmware and the harness (incremental)."""
     for d in (SKETCH, HARNESS_DIR):
         _make(["-C", str(d)], d)
