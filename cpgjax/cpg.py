@@ -155,13 +155,15 @@ class CPG:
     ``npg{k}`` (all four), ``chain{k}`` (H, I..., T in chain order), ``pfn{k}``, ``pfn{k}.{j}`` (sub-
     population driven by chain neuron j), ``in{k}``; and ``npg``, ``pfn``, ``in``, ``motor``, ``joint{j}``.
     ``pfn_inhibitory``: bool ``(n_pfn_total,)`` which PFN neurons project inhibitory onto the motor pool.
-    ``motor_pre``: global indices of the PFN neurons in the order of the motor weight matrix rows.
+    ``motor_pre``: global indices ``(n_pfn_total,)`` of the PFN neurons in the order of the motor weight
+    matrix rows (row r of ``motor_weights`` is the synapse row of neuron ``motor_pre[r]``).
     """
 
     config: CPGConfig
     net: Network
     pfn_inhibitory: np.ndarray
     motor_weights: np.ndarray  # (n_pfn_total, n_motor) the initial PFN->motor weights (also inside net)
+    motor_pre: np.ndarray = None  # (n_pfn_total,) int64 global PFN indices of the weight rows
 
     def indices(self, name: str) -> np.ndarray:
         return self.net.indices(name)
@@ -291,4 +293,4 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
     if n_pfn and cfg.n_motor:
         b.all_to_all(all_pfn, motor, W, d)
     net = b.build()
-    return CPG(cfg, net, inh, W)
+    return CPG(cfg, net, inh, W, all_pfn.astype(np.int64))

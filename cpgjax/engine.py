@@ -126,6 +126,27 @@ class SimResult:
             m = np.isin(self.senders, np.asarray(population_or_idx))
         return self.senders[m], self.times[m]
 
+    def steps(self) -> np.ndarray:
+        """Emission step of every recorded spike ``(E,)`` (stamp - 1)."""
+        return stamps_of(self.times, self.resolution) - 1
+
+    def raster(self, population_or_idx, t0_step: int = 0, n_steps: int | None = None) -> np.ndarray:
+        """Bool raster ``(n_steps, n)`` (time-major) of a population or index array: entry ``[j, i]`` is
+        whether its neuron ``i`` spiked in step ``t0_step + j``. Default: the whole run."""
+        if isinstance(population_or_idx, str):
+            a, b = self.populations[population_or_idx]
+            idx = np.arange(a, b)
+        else:
+            idx = np.asarray(population_or_idx, np.int64)
+        n_steps = int(round(self.t_sim / self.resolution)) - t0_step if n_steps is None else int(n_steps)
+        pos = np.full(self.n_neurons, -1, np.int64)
+        pos[idx] = np.arange(idx.size)
+        st = self.steps() - t0_step
+        m = (pos[self.senders] >= 0) & (st >= 0) & (st < n_steps)
+        out = np.zeros((n_steps, idx.size), bool)
+        out[st[m], pos[self.senders[m]]] = True
+        return out
+
     def counts(self) -> np.ndarray:
         """Spike count per neuron ``(N,)``."""
         return np.bincount(self.senders, minlength=self.n_neurons)
@@ -134,6 +155,12 @@ class SimResult:
 def stamp_ms(stamps, resolution: float) -> np.ndarray:
     """Step stamps -> ms exactly as NEST's ``Time::get_ms`` forms them (tics of 1 us times ms_per_tic = 0.001)."""
     return (np.asarray(stamps, np.int64) * int(round(resolution * 1000))) * 0.001
+
+
+def stamps_of(times_ms, resolution: float) -> np.ndarray:
+    """Spike times (ms, on the grid) -> integer stamps; the inverse of :func:`stamp_ms`. A spike with stamp
+    ``s`` was emitted in step ``s - 1`` (the one stamp <-> step convention of the whole package)."""
+    return np.rint(np.asarray(times_ms, np.float64) / resolution).astype(np.int64)
 
 
 def _check_targets(targets, n: int, where: str) -> None:

@@ -1,0 +1,120 @@
+"""The trainer's fast path: the upstream is independent of the motor pool, and cpgjax.motor (vmapped) gives
+the engine's motor spikes exactly in float64 (issue 8, point 3)."""
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from cpgjax import CPGConfig, Simulator, build_cpg
+from cpgjax import motor
+from cpgjax.upstream import coverage, cycle_inputs, simulate_upstream
+
+SMALL = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=120, pfn_indegree=60, n_joints=1, neurons_per_joint=12)
+
+
+def strong_weights(cpg, n_pools, seed=0):
+    """Weights that make the motor neurons fire (the random initial ones leave them silent)."""
+    rng = np.random.default_rng(seed)
+    W = cpg.motor_weights
+    return [np.where(W > 0, W * rng.uniform(40, 160, W.shape[1]), W * rng.uniform(0.5, 3, W.shape[1]))
+            for _ in range(n_pools)]
+
+
+@pytest.fixture(scope="module")
+def small_runs():
+    T = 2400.0
+    cpg0 = build_cpg(SMALL)
+    Ws = strong_weights(cpg0, 3)
+    out = []
+    for W in Ws:
+        cpg = build_cpg(SMALL, motor_weights=W)
+        res = Simulator(cpg.net, cpg.inputs(T), record_spikes="all", x64=True).run(T)
+        out.append((cpg, W, res))
+    up = simulate_upstream(SMALL, T, x64=True)
+    return T, out, up
+
+
+def test_upstream_does_not_depend_on_motor_pool(small_runs):
+    T, runs, up = small_runs
+    a, b = runs[0][0].net.populations["pfn"]
+    ref = None
+    for cpg, W, res in runs:
+        s, t = res.of("pfn")
+        key = (s.tolist(), t.tolist())
+        assert ref is None or key == ref  # three different motor weight sets: the same PFN spikes
+        ref = key
+    s, t = runs[0][2].of("pfn")
+    assert np.array_equal(np.sort(res.steps()[(res.senders >= a) & (res.senders < b)]), np.sort(up.steps))
+    assert up.n_cycles >= 3 and up.rows.size > 100
+
+
+def test_motor_layer_equals_engine_float64(small_runs):
+    T, runs, up = small_runs
+    sub = motor.sub_steps(0.1)
+    chunk = sub * 8
+    cycles = np.arange(up.n_cycles)
+    ci = cycle_inputs(up, cycles, chunk=chunk)
+    with jax.enable_x64(True):
+        prop = motor.motor_propagators(0.1, jnp.float64)
+        W = jnp.asarray(np.stack([w for _, w, _ in runs]))
+        M = W.shape[2]
+        st = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (3,) + x.shape), motor.motor_init(M, jnp.float64))
+        f = jax.jit(jax.vmap(lambda W, st, r, o, n: motor.run_span(prop, W, st, r, o, n, chunk=chunk, sub=sub,
+                                                                  max_spikes=64), in_axes=(0, 0, None, None, None)))
+        total = 0
+        for c in cycles:  # carried cycle to cycle, as the continuous run
+            st, rec = f(W, st, ci.chunk_rows[c], ci.chunk_offs[c], ci.n_steps[c])
+            steps, count = np.asarray(rec.steps), np.asarray(rec.count)
+            for b, (cpg, _, res) in enumerate(runs):
+                a, _ = cpg.net.populations["motor"]
+                m = (res.senders >= a) & (res.steps() >= up.onsets[c]) & (res.steps() < up.onsets[c + 1])
+                eng = sorted(zip((res.senders[m] - a).tolist(), (res.steps()[m] - up.onsets[c]).tolist()))
+                mine = sorted((i, int(x)) for i in range(M) for x in steps[b, i] if x >= 0)
+                assert count[b].sum() == len(mine)
+                assert mine == eng, f"pool {b}, cycle {c}"
+                total += len(eng)
+    assert total > 300  # the comparison covers many spikes
+
+
+def test_wrong_delay_does_not_match(small_runs):
+    """Negative control: arrivals one step late change the motor spikes."""
+    T, runs, up = small_runs
+    sub = motor.sub_steps(0.1)
+    late = up._replace(delay_steps=up.delay_steps + 1)
+    ci, cl = cycle_inputs(up, [1], chunk=sub * 8), cycle_inputs(late, [1], chunk=sub * 8)
+    with jax.enable_x64(True):
+        prop = motor.motor_propagators(0.1, jnp.float64)
+        W = jnp.asarray(runs[0][1])
+        st = motor.motor_init(W.shape[1], jnp.float64)
+        r1 = motor.run_span(prop, W, st, ci.chunk_rows[0], ci.chunk_offs[0], ci.n_steps[0], chunk=sub * 8, sub=sub, max_spikes=32)
+        r2 = motor.run_span(prop, W, st, cl.chunk_rows[0], cl.chunk_offs[0], cl.n_steps[0], chunk=sub * 8, sub=sub, max_spikes=32)
+    assert int(r1[1].count.sum()) > 10
+    assert not np.array_equal(np.asarray(r1[1].steps), np.asarray(r2[1].steps))
+
+
+def test_coverage_figures(small_runs):
+    _, _, up = small_runs
+    cov = coverage(up, 1)
+    assert 0 <= cov["no_arrival_5ms"] <= cov["no_arrival_3ms"] <= cov["no_arrival_1ms"] <= 1
+    assert cov["largest_gap_ms"] > 0
+
+
+def test_span_freeze_keeps_state():
+    """After n_steps the state is frozen: a span cut short ends in the state a shorter scan reaches."""
+    with jax.enable_x64(True):
+        prop = motor.motor_propagators(0.1, jnp.float64)
+        rng = np.random.default_rng(0)
+        W = jnp.asarray(rng.uniform(0, 400, (5, 4)))
+        rows = jnp.asarray([[0, 1, 2, 5], [3, 4, 5, 5]], jnp.int32)
+        offs = jnp.asarray([[3, 10, 30, 0], [2, 7, 0, 0]], jnp.int32)
+        st = motor.motor_init(4, jnp.float64)
+        kw = dict(chunk=42, sub=21, max_spikes=4)
+        a, _ = motor.run_span(prop, W, st, rows, offs, jnp.int32(50), **kw)
+        b, _ = motor.run_span(prop, W, st, rows[:2], offs[:2], jnp.int32(50), **kw)
+        # the same 50 steps with a third, empty chunk appended
+        rows3 = jnp.concatenate([rows, jnp.full((1, 4), 5, jnp.int32)])
+        c, _ = motor.run_span(prop, W, st, rows3, jnp.concatenate([offs, jnp.zeros((1, 4), jnp.int32)]), jnp.int32(50), **kw)
+    for x, y, z in zip(a, b, c):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(z))

@@ -1,0 +1,163 @@
+"""ReSuMe (cpgjax.resume) against a naive Python loop of the paper's equation (1), and its optax composition."""
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from cpgjax.resume import ReSuMe, as_gradient, delta, project
+
+
+def naive(rule, ev_time, ev_rows, K, sign, des, dok, act, aok, nact, delay=1.0):
+    """Equation (1) integrated over a cycle, one synapse and one spike pair at a time."""
+    M, D = des.shape
+    out = np.zeros((K, M))
+    for i in range(M):
+        nd, nl = int(dok[i].sum()), int(nact[i])
+        nh = rule.a_d * nd - rule.a_l * nl
+        if rule.a_norm == "inputs":
+            nh /= K
+        if rule.a_when == "count_wrong" and nd == nl:
+            nh = 0.0
+        out[:, i] += nh
+        for e in range(len(ev_time)):
+            k, s = ev_rows[e], ev_time[e] - (delay if rule.pre_time == "emission" else 0.0)
+            if k >= K:
+                continue
+            for d in range(D):
+                if dok[i, d] and des[i, d] - s > 0:
+                    out[k, i] += rule.A_d * np.exp(-(des[i, d] - s) / rule.tau_d)
+            for l in range(act.shape[1]):
+                if aok[i, l] and act[i, l] - s > 0:
+                    out[k, i] -= rule.A_l * np.exp(-(act[i, l] - s) / rule.tau_l)
+    if rule.inhibitory == "signed":
+        out *= sign[:, None]
+    return out
+
+
+def random_case(seed, K=30, M=7, E=60, D=3, L=4):
+    rng = np.random.default_rng(seed)
+    ev_time = np.sort(rng.integers(-50, 1000, E) * 0.1)
+    ev_rows = rng.integers(0, K, E)
+    ev_time = np.concatenate([ev_time, [1e9] * 5])
+    ev_rows = np.concatenate([ev_rows, [K] * 5])
+    des = np.round(rng.uniform(0, 100, (M, D)), 1)
+    dok = rng.random((M, D)) < 0.7
+    act = np.round(rng.uniform(0, 100, (M, L)), 1)
+    aok = rng.random((M, L)) < 0.6
+    act[0, 0], aok[0, 0] = ev_time[3], True  # a tie (s = 0) gives no pairing
+    des[1, 0], dok[1, 0] = ev_time[5] + 0.1, True  # one step after an arrival
+    nact = aok.sum(1) + rng.integers(0, 2, M)  # more spikes than slots
+    sign = np.where(rng.random(K) < 0.2, -1, 1)
+    return ev_time, ev_rows, K, sign, des, dok, act, aok, nact
+
+
+RULES = [
+    ReSuMe(),
+    ReSuMe.preset("authors"),
+    ReSuMe(tau_d=3.0, tau_l=5.0, a_d=1.0, a_l=2.0, A_d=4.0, A_l=7.0),
+    ReSuMe(inhibitory="signed", a_when="count_wrong", a_norm="inputs"),
+    ReSuMe(pre_time="emission", a_d=0.0, a_l=0.0),
+]
+
+
+@pytest.mark.parametrize("ri", range(len(RULES)))
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_delta_equals_naive_loop_float64(ri, seed):
+    rule = RULES[ri]
+    case = random_case(seed)
+    ref = naive(rule, *case)
+    with jax.enable_x64(True):
+        ev_time, ev_rows, K, sign, des, dok, act, aok, nact = case
+        got = np.asarray(delta(rule, jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign), jnp.asarray(des),
+                               jnp.asarray(dok), jnp.asarray(act), jnp.asarray(aok), jnp.asarray(nact)))
+    assert np.abs(ref).max() > 1.0  # the case exercises the window terms
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
+
+
+def test_delta_float32_close_to_naive():
+    case = random_case(3)
+    ev_time, ev_rows, K, sign, des, dok, act, aok, nact = case
+    got = np.asarray(delta(ReSuMe(), jnp.asarray(ev_time, jnp.float32), jnp.asarray(ev_rows), K, jnp.asarray(sign),
+                           jnp.asarray(des, jnp.float32), jnp.asarray(dok), jnp.asarray(act, jnp.float32),
+                           jnp.asarray(aok), jnp.asarray(nact)))
+    np.testing.assert_allclose(got, naive(ReSuMe(), *case), atol=2e-4)
+
+
+def test_wrong_pairing_would_be_caught():
+    """Negative control: pairing with arrivals at or after the post spike (s <= 0) differs from equation (1)."""
+    case = list(random_case(4))
+    ref = naive(ReSuMe(), *case)
+    shifted = list(case)
+    shifted[0] = case[0] + 0.1  # every arrival one step later
+    with jax.enable_x64(True):
+        got = np.asarray(delta(ReSuMe(), *[jnp.asarray(x) if isinstance(x, np.ndarray) else x for x in shifted]))
+    assert np.abs(got - ref).max() > 1e-3
+
+
+def test_symmetric_form_equals_paper_equation_4():
+    """a_d = a_l, A_d = A_l, tau_d = tau_l: dw = sum over (S^d - S^l) of [a + sum_pre A e^{-s/tau}]."""
+    ev_time, ev_rows, K, sign, des, dok, act, aok, nact = random_case(5)
+    nact = aok.sum(1)
+    rule = ReSuMe(a_d=2.0, a_l=2.0, A_d=5.0, A_l=5.0, tau_d=2.5, tau_l=2.5)
+    M = des.shape[0]
+    ref = np.zeros((K, M))
+    for i in range(M):
+        for t, sgn in [(t, 1) for t in des[i][dok[i]]] + [(t, -1) for t in act[i][aok[i]]]:
+            ref[:, i] += sgn * rule.a_d
+            for e in range(len(ev_time)):
+                if ev_rows[e] < K and t > ev_time[e]:
+                    ref[ev_rows[e], i] += sgn * rule.A_d * np.exp(-(t - ev_time[e]) / rule.tau_d)
+    with jax.enable_x64(True):
+        got = np.asarray(delta(rule, jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign), jnp.asarray(des),
+                               jnp.asarray(dok), jnp.asarray(act), jnp.asarray(aok), jnp.asarray(nact)))
+    np.testing.assert_allclose(got, ref, atol=1e-11)
+
+
+def test_composes_with_optax_chain():
+    """The rule's change is an optax "gradient": sgd(1) applies it as is; chains with clipping, momentum and a
+    schedule run and do what they say."""
+    rng = np.random.default_rng(0)
+    W = jnp.asarray(rng.uniform(-1, 5, (20, 6)), jnp.float32)
+    dw = jnp.asarray(rng.normal(0, 3, (20, 6)), jnp.float32)
+    opt = optax.sgd(1.0)
+    up, _ = opt.update(as_gradient(dw), opt.init(W), W)
+    np.testing.assert_allclose(optax.apply_updates(W, up), W + dw, rtol=1e-6)
+    chain = optax.chain(optax.clip(0.5), optax.trace(decay=0.9), optax.scale_by_schedule(optax.linear_schedule(1.0, 0.0, 10)),
+                        optax.scale(-1.0))
+    st = chain.init(W)
+    up, st = chain.update(as_gradient(dw), st, W)
+    assert float(jnp.abs(up).max()) <= 0.5 + 1e-6  # clipped
+    np.testing.assert_allclose(np.sign(up)[np.abs(dw) > 0.6], np.sign(dw)[np.abs(dw) > 0.6])  # ascent on the rule
+    for _ in range(10):
+        up, st = chain.update(as_gradient(dw), st, W)
+    assert float(jnp.abs(up).max()) == 0.0  # schedule reached 0
+
+
+def test_sign_preserving_projection():
+    W = jnp.asarray([[2.0, -1.0], [-3.0, 4.0]])
+    sign = jnp.asarray([1, -1])
+    out = np.asarray(project(ReSuMe(sign_preserving=True), W, sign))
+    np.testing.assert_array_equal(out, [[2.0, 0.0], [-3.0, 0.0]])
+    np.testing.assert_array_equal(np.asarray(project(ReSuMe(), W, sign)), np.asarray(W))
+
+
+@pytest.mark.parametrize("bad, msg", [
+    (dict(tau_d=0.0), "tau_d"), (dict(a_d=float("nan")), "a_d"), (dict(inhibitory="other"), "inhibitory"),
+    (dict(discretise_ms=-2.0), "discretise_ms"), (dict(A_l="6"), "A_l"),
+])
+def test_bad_rule_settings(bad, msg):
+    with pytest.raises(ValueError, match=msg):
+        ReSuMe(**bad)
+
+
+def test_discretised_variant_bins_times():
+    ev_time, ev_rows, K, sign, des, dok, act, aok, nact = random_case(6)
+    rule = ReSuMe(discretise_ms=2.0)
+    binned = [np.floor(x / 2.0 + 1e-9) * 2.0 for x in (ev_time, des, act)]
+    ref = naive(ReSuMe(), binned[0], ev_rows, K, sign, binned[1], dok, binned[2], aok, nact)
+    with jax.enable_x64(True):
+        got = np.asarray(delta(rule, jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign), jnp.asarray(des),
+                               jnp.asarray(dok), jnp.asarray(act), jnp.asarray(aok), jnp.asarray(nact)))
+    np.testing.assert_allclose(got, ref, atol=1e-9)
