@@ -193,6 +193,10 @@ def load(path: str, *, cycle_ms: float | None = None) -> Targets:
     fields = ("n_motor", "target", "neuron", "time_ms")
     try:
         if ext == ".npz":
+            import zipfile
+
+            if not zipfile.is_zipfile(path):
+                raise ValueError(f"{path}: not a valid .npz target file (not a zip archive as numpy.savez writes)")
             with np.load(path, allow_pickle=False) as z:
                 missing = [k for k in fields if k not in z.files]
                 if missing:

@@ -1,0 +1,249 @@
+"""Checkpoints (orbax) and the weight export that other tools read.
+
+A checkpoint of a training run is its :class:`~cpgjax.cpg.CPGConfig`, :class:`~cpgjax.train.TrainConfig`,
+targets, trained state (weights, optimiser and motor state, stopping flags), history and the cpgjax
+version. Orbax writes each step into a temporary folder and renames it when complete, so a process killed
+at any moment leaves the previous checkpoint intact; an unfinished one is never picked up. Every array
+saved is covered by a SHA-256 in the metadata: a corrupt, truncated or mismatched checkpoint raises
+:class:`CheckpointError` naming the folder and what is wrong, never a silent wrong result.
+
+Export (:func:`export_weights`): ``OUT/weights.npz`` with ``W`` float32 ``(B, n_pfn, max n_motor)`` (rows in
+the order of ``build_cpg(cfg).motor_weights`` rows, column j = neuron j of the pool) and ``n_motor`` ``(B,)``,
+and ``OUT/cpg_config.json`` beside it. :func:`load_weights` reads it back and rebuilds each target's CPG.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tempfile
+
+import numpy as np
+
+import jax
+
+from . import __version__
+from .cpg import CPGConfig
+from .inputs import RateSchedule
+from .resume import ReSuMe
+from .targets import Targets
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or export that cannot be used, with the reason."""
+
+
+# ----------------------------------------------------------------------------------- configs <-> JSON
+def _jsonable(x):
+    if dataclasses.is_dataclass(x):
+        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, (tuple, list)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
+
+
+def _num(v):
+    return float(v) if isinstance(v, str) and v in ("inf", "-inf", "nan") else v
+
+
+def config_to_dict(cfg) -> dict:
+    return _jsonable(cfg)
+
+
+def cpg_config_from_dict(d: dict, where: str = "cpg_config") -> CPGConfig:
+    fields = {f.name: f for f in dataclasses.fields(CPGConfig)}
+    unknown = set(d) - set(fields)
+    if unknown:
+        raise CheckpointError(f"{where}: unknown CPGConfig field(s) {sorted(unknown)}")
+    kw = {}
+    for k, v in d.items():
+        if k == "tonic":
+            kw[k] = RateSchedule(tuple(float(x) for x in v["times"]), tuple(float(x) for x in v["rates"]))
+        elif isinstance(v, list):
+            kw[k] = tuple(_num(x) for x in v)
+        else:
+            kw[k] = _num(v)
+    try:
+        return CPGConfig(**kw)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{where}: not a valid CPGConfig ({e})") from None
+
+
+def train_config_from_dict(d: dict, where: str = "train_config"):
+    from .train import TrainConfig
+
+    kw = {}
+    for k, v in d.items():
+        if k == "rule":
+            kw[k] = ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})
+        elif isinstance(v, list):
+            kw[k] = tuple(_num(x) for x in v)
+        else:
+            kw[k] = _num(v)
+    try:
+        return TrainConfig(**kw)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{where}: not a valid TrainConfig ({e})") from None
+
+
+def _digest(tree) -> str:
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(tree):
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def targets_digest(t: Targets) -> str:
+    return _digest([np.asarray(x) for x in t])
+
+
+# ----------------------------------------------------------------------------------- training checkpoints
+class Checkpointer:
+    """Saves and restores training states in ``directory`` (keeps the newest ``keep``)."""
+
+    def __init__(self, directory: str, keep: int = 2):
+        import orbax.checkpoint as ocp
+
+        self.directory = os.path.abspath(directory)
+        os.makedirs(self.directory, exist_ok=True)
+        self._ocp = ocp
+        self.mngr = ocp.CheckpointManager(
+            self.directory, options=ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False))
+
+    def latest_epoch(self) -> int | None:
+        self.mngr.reload()
+        return self.mngr.latest_step()
+
+    def save(self, problem, state) -> None:
+        """Write ``state`` (a :class:`~cpgjax.train.TrainState`) of ``problem`` atomically."""
+        ocp = self._ocp
+        arrays = {"buckets": jax.tree_util.tree_map(np.asarray, state.buckets),
+                  "targets": {k: np.asarray(v) for k, v in problem.targets._asdict().items()}}
+        meta = {
+            "cpgjax_version": __version__,
+            "epoch": int(state.epoch),
+            "cpg_config": config_to_dict(problem.cpg_config),
+            "train_config": config_to_dict(problem.train_config),
+            "targets_sha256": targets_digest(problem.targets),
+            "arrays_sha256": _digest(arrays),
+            "history": state.history,
+        }
+        self.mngr.save(int(state.epoch), args=ocp.args.Composite(arrays=ocp.args.StandardSave(arrays),
+                                                                 meta=ocp.args.JsonSave(meta)), force=True)
+        self.mngr.wait_until_finished()
+
+    def read_meta(self, epoch: int | None = None) -> dict:
+        ocp = self._ocp
+        epoch = self.latest_epoch() if epoch is None else epoch
+        if epoch is None:
+            raise CheckpointError(f"{self.directory}: no checkpoint found")
+        try:
+            out = self.mngr.restore(epoch, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))
+        except Exception as e:  # orbax raises many kinds for damaged files
+            raise CheckpointError(f"{self.directory}: checkpoint {epoch} cannot be read "
+                                  f"({type(e).__name__}: {str(e)[:300]})") from None
+        return dict(out["meta"])
+
+    def restore(self, problem, epoch: int | None = None):
+        """Restore the newest (or the given) checkpoint into a state for ``problem``; checks that the
+        checkpoint belongs to the same network, training settings and targets."""
+        from .train import TrainState, init_state
+
+        ocp = self._ocp
+        meta = self.read_meta(epoch)
+        epoch = int(meta["epoch"])
+        where = f"{self.directory} (epoch {epoch})"
+        if meta.get("cpg_config") != config_to_dict(problem.cpg_config):
+            diff = _diff(meta.get("cpg_config", {}), config_to_dict(problem.cpg_config))
+            raise CheckpointError(f"{where}: it was trained on another network (CPGConfig differs: {diff})")
+        if meta.get("train_config") != config_to_dict(problem.train_config):
+            diff = _diff(meta.get("train_config", {}), config_to_dict(problem.train_config))
+            raise CheckpointError(f"{where}: it used other training settings (TrainConfig differs: {diff})")
+        if meta.get("targets_sha256") != targets_digest(problem.targets):
+            raise CheckpointError(f"{where}: it was trained on other targets (their SHA-256 differs)")
+        fresh = init_state(problem)
+        abstract = {"buckets": jax.tree_util.tree_map(np.asarray, fresh.buckets),
+                    "targets": {k: np.asarray(v) for k, v in problem.targets._asdict().items()}}
+        try:
+            out = self.mngr.restore(epoch, args=ocp.args.Composite(arrays=ocp.args.StandardRestore(abstract)))
+        except Exception as e:
+            raise CheckpointError(f"{where}: the arrays cannot be read ({type(e).__name__}: {str(e)[:300]})") from None
+        arrays = jax.tree_util.tree_map(np.asarray, out["arrays"])
+        if _digest(arrays) != meta.get("arrays_sha256"):
+            raise CheckpointError(f"{where}: the arrays do not match their SHA-256 (the checkpoint is corrupt)")
+        shard = jax.tree_util.tree_map(lambda f, a: jax.device_put(a.astype(np.asarray(f).dtype), f.sharding)
+                                       if hasattr(f, "sharding") else a, fresh.buckets, tuple(arrays["buckets"]))
+        hist = {k: list(v) for k, v in meta.get("history", {}).items()}
+        return TrainState(epoch, tuple(shard), hist)
+
+
+def _diff(a: dict, b: dict) -> str:
+    keys = sorted(set(a) | set(b))
+    d = [f"{k}: {a.get(k)!r} saved vs {b.get(k)!r} now" for k in keys if a.get(k) != b.get(k)]
+    return "; ".join(d[:4]) + ("; ..." if len(d) > 4 else "")
+
+
+# ----------------------------------------------------------------------------------- export
+def _atomic_write(path: str, write) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: dict | None = None) -> str:
+    """Write ``out_dir/weights.npz`` (``W`` float32 ``(B, n_pfn, max n_motor)``, ``n_motor`` ``(B,)``) and
+    ``out_dir/cpg_config.json``, each atomically. Returns the npz path."""
+    W = np.asarray(W, np.float32)
+    n_motor = np.asarray(n_motor, np.int64)
+    if W.ndim != 3 or W.shape[0] != n_motor.size or W.shape[2] < n_motor.max(initial=0):
+        raise ValueError(f"W has shape {W.shape}; expected ({n_motor.size}, n_pfn, >= {n_motor.max(initial=0)})")
+    path = os.path.join(out_dir, "weights.npz")
+    _atomic_write(path, lambda p: np.savez(p, W=W, n_motor=n_motor))
+    meta = {"cpg_config": config_to_dict(cpg_config), "cpgjax_version": __version__,
+            "weights_sha256": _digest([W, n_motor])}
+    meta.update(extra or {})
+    _atomic_write(os.path.join(out_dir, "cpg_config.json"),
+                  lambda p: open(p, "w").write(json.dumps(meta, indent=1)))
+    return path
+
+
+def load_weights(out_dir: str):
+    """Read an export: ``(cpg_config, W (B, n_pfn, max n_motor) float32, n_motor (B,))``, checked."""
+    path = os.path.join(out_dir, "weights.npz")
+    cpath = os.path.join(out_dir, "cpg_config.json")
+    for p in (path, cpath):
+        if not os.path.isfile(p):
+            raise CheckpointError(f"{p}: missing (an export holds weights.npz and cpg_config.json)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            W, n_motor = z["W"], z["n_motor"]
+    except Exception as e:
+        raise CheckpointError(f"{path}: cannot be read ({type(e).__name__}: {e})") from None
+    try:
+        meta = json.load(open(cpath))
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{cpath}: not valid JSON ({e})") from None
+    if "cpg_config" not in meta:
+        raise CheckpointError(f"{cpath}: no 'cpg_config' entry")
+    cfg = cpg_config_from_dict(meta["cpg_config"], where=cpath)
+    if "weights_sha256" in meta and meta["weights_sha256"] != _digest([W, n_motor]):
+        raise CheckpointError(f"{path}: does not match the SHA-256 in {cpath} (corrupt or from another export)")
+    if W.ndim != 3 or W.shape[0] != n_motor.size:
+        raise CheckpointError(f"{path}: W has shape {W.shape} for {n_motor.size} pools")
+    return cfg, W, n_motor

@@ -1,0 +1,105 @@
+"""What "learned" means, in the real network: a continuous run of the full CPG (every neuron, the engine)
+with the trained weights put in through ``build_cpg(cfg, motor_weights=...)``.
+
+Several targets' pools are placed side by side in one motor pool (``neurons_per_joint = sum of their
+sizes``): the motor pool feeds nothing back, so each pool's spikes are those of a network holding only it,
+and one engine run serves up to ``group_neurons`` motor neurons. Time 0 of cycle c is the stamp of the
+first H0 spike of that cycle in the same run. A target is learned when, in every judged cycle, every
+neuron has the desired spike count and the mean spike shift is within ``tol_ms``.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import analysis
+from . import metrics as M
+from .cpg import CPGConfig, build_cpg
+from .engine import Simulator, stamps_of
+from .inputs import RateSchedule
+from .targets import Targets
+
+
+class Evaluation(NamedTuple):
+    errors: list  # [target][cycle] PoolErrors
+    cycles: np.ndarray  # judged cycle indices of the run
+    onsets_ms: np.ndarray  # cycle onsets of the run
+    spikes: list  # per target: (neurons, times) motor spikes of the whole run (times from t = 0)
+    learned: np.ndarray  # (B,) bool
+
+    def summary(self, tol_ms: float = 3.0) -> dict:
+        flat = [e for row in self.errors for e in row]
+        d = M.aggregate(flat)
+        d["n_targets"] = len(self.errors)
+        d["share_learned"] = float(np.mean(self.learned))
+        d["judged_cycles"] = [int(c) for c in self.cycles]
+        return d
+
+
+def run_full(cpg_config: CPGConfig, weights, n_motor, t_sim: float, *, tonic: RateSchedule | None = None,
+             x64: bool = False):
+    """One continuous run of the full network with the pools of ``weights`` ``(G, n_pfn, >= max n_motor)``
+    side by side. Returns (result, cpg, column offset of each pool)."""
+    n_motor = np.asarray(n_motor, np.int64)
+    cols = [np.asarray(weights[g][:, : n_motor[g]], np.float64) for g in range(len(n_motor))]
+    Wcat = np.concatenate(cols, axis=1)
+    cfg = cpg_config.replace(n_joints=1, neurons_per_joint=int(n_motor.sum()))
+    cpg = build_cpg(cfg, motor_weights=Wcat)
+    sim = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), record_spikes=["H0", "T0", "motor"], x64=x64)
+    res = sim.run(t_sim)
+    return res, cpg, np.concatenate([[0], np.cumsum(n_motor)])
+
+
+def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1, 6), rate_hz: float = 250.0,
+             tonic: RateSchedule | None = None, x64: bool = False, tol_ms: float = 3.0, matching: str = "optimal",
+             group_neurons: int = 2000, progress=None) -> Evaluation:
+    """Re-simulate the full network with the trained ``weights`` ``(B, n_pfn, >= max n_motor)`` and judge
+    the cycles ``cycles`` of the continuous run (cycle 0 starts at the first H0 spike)."""
+    cycles = np.asarray(list(cycles), np.int64)
+    if cycles.size == 0 or cycles.min() < 0:
+        raise ValueError(f"cycles {cycles.tolist()} must be a non-empty list of cycle indices >= 0")
+    W = np.asarray(weights)
+    B = targets.n_targets
+    if W.ndim != 3 or W.shape[0] != B or W.shape[2] < int(targets.n_motor.max()):
+        raise ValueError(f"weights have shape {W.shape}; expected ({B}, n_pfn, >= {int(targets.n_motor.max())})")
+    tonic = tonic or RateSchedule.constant(rate_hz)
+    period = sum(cpg_config.phase_durations) * max(1.0, 250.0 / min(tonic.rates))
+    t_sim = round((cycles.max() + 2.5) * period * 1.1 / cpg_config.resolution) * cpg_config.resolution
+    groups, cur, size = [], [], 0
+    for b in range(B):
+        n = int(targets.n_motor[b])
+        if cur and size + n > group_neurons:
+            groups.append(cur)
+            cur, size = [], 0
+        cur.append(b)
+        size += n
+    groups.append(cur)
+    errors, spikes, onsets = [None] * B, [None] * B, None
+    h = cpg_config.resolution
+    for gi, g in enumerate(groups):
+        res, cpg, off = run_full(cpg_config, W[g], targets.n_motor[g], t_sim, tonic=tonic, x64=x64)
+        on = analysis.cycle_onsets(res, cpg)
+        if on.size < cycles.max() + 2:
+            raise RuntimeError(f"the run made {on.size - 1} complete cycles; cycles {cycles.tolist()} were asked for")
+        onsets = on
+        a, _ = cpg.net.populations["motor"]
+        s, t = res.of("motor")
+        st = stamps_of(t, h)
+        on_st = stamps_of(on, h)
+        for j, b in enumerate(g):
+            m = (s >= a + off[j]) & (s < a + off[j + 1])
+            nn, ss = s[m] - a - off[j], st[m]
+            spikes[b] = (nn, t[m])
+            desired = targets.of(b)
+            row = []
+            for c in cycles:
+                k = (ss >= on_st[c]) & (ss < on_st[c + 1])
+                rel = (ss[k] - on_st[c]) * h
+                actual = [rel[nn[k] == i] for i in range(int(targets.n_motor[b]))]
+                row.append(M.pool_errors(desired, actual, matching))
+            errors[b] = row
+        if progress is not None:
+            progress(gi + 1, len(groups))
+    learned = np.array([all(e.learned(tol_ms) for e in row) for row in errors])
+    return Evaluation(errors, cycles, onsets, spikes, learned)

@@ -1,0 +1,471 @@
+"""The batch ReSuMe trainer: ``B`` targets trained at once on one CPG, the batch axis under ``jax.vmap``.
+
+Data flow (DESIGN.md section 5): the upstream (NPG + PFN + IN) of the CPG is simulated once
+(:func:`cpgjax.upstream.simulate_upstream`) for every tonic rate trained on; each epoch is one CPG cycle of
+that run, in turn, on which every target's motor pool is simulated (:func:`cpgjax.motor.run_span`) and the
+ReSuMe change (:func:`cpgjax.resume.delta`) is passed through an optax optimiser. Pools of different sizes
+share a batch: targets are sorted by size into buckets padded to their largest pool (padding neurons get no
+input and no update). The motor state is reset at each cycle's time 0 (``motor_state="reset"``) or carried
+from the previous cycle (``"carry"``: the epochs then walk through consecutive cycles of the continuous run,
+as the authors' NEST sessions did; after the last training cycle it wraps to the first).
+
+A target stops (its weights freeze) once it was right in ``learned_epochs`` consecutive epochs: every neuron
+had the desired spike count and the mean spike shift was within ``tol_ms``. Whether it is *learned* is then
+decided in the full network (:func:`cpgjax.evaluate.evaluate`), not here.
+
+Shapes: ``W`` ``(B, n_pfn, M)`` per bucket; motor state fields ``(B, M)``; the batch axis is sharded over every
+JAX device (``jax.sharding``), padded to a multiple of the device count.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from . import motor as motor_mod
+from . import resume as resume_mod
+from . import targets as targets_mod
+from .cpg import CPGConfig, build_cpg
+from .inputs import RateSchedule
+from .upstream import CycleInputs, Upstream, cycle_inputs, simulate_upstream, upstream_config
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything about training except the network (:class:`~cpgjax.cpg.CPGConfig`) and the targets."""
+
+    rule: resume_mod.ReSuMe = field(default_factory=resume_mod.ReSuMe)
+    optimizer: str = "sgd"  # "sgd" (the plain rule) or "adam" (per-synapse adaptive scaling)
+    learning_rate: float = 1.0
+    adam_eps: float = 1e-8  # adam's epsilon (pA): >= ~1 keeps the learning window's vanishing tails from being
+    # normalised up into full-size steps on every synapse
+    lr_decay_epochs: float | None = None  # exponential decay of the learning rate: e-fold every N epochs
+    lr_floor: float = 0.0  # the decayed rate never falls below this fraction of learning_rate
+    epochs: int = 300
+    motor_state: str = "reset"  # or "carry"
+    tonic_rates: tuple = (250.0,)  # Hz; several: the epochs alternate between them
+    train_cycles: int = 8  # cycles of the upstream run trained on (after the first, the start-up cycle)
+    skip_cycles: int = 1
+    tol_ms: float = 3.0  # the authors' stopping tolerance
+    learned_epochs: int = 3
+    neuron_freeze: int | None = None  # freeze a neuron after this many consecutive right epochs (None: never)
+    max_spikes: int = 8  # actual spike times kept per neuron and cycle (the count is always exact)
+    chunk_subs: int = 24  # sub-windows (of refractory + 1 steps) per input chunk
+    bucket_size: int = 64  # targets per bucket (sorted by pool size)
+    x64: bool = False
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.optimizer not in ("sgd", "adam"):
+            raise ValueError(f"TrainConfig.optimizer = {self.optimizer!r}; expected 'sgd' or 'adam'")
+        if self.motor_state not in ("reset", "carry"):
+            raise ValueError(f"TrainConfig.motor_state = {self.motor_state!r}; expected 'reset' or 'carry'")
+        for name in ("learning_rate", "tol_ms"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"TrainConfig.{name} = {v!r} must be a finite number > 0")
+        for name in ("epochs", "train_cycles", "learned_epochs", "max_spikes", "chunk_subs", "bucket_size"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise ValueError(f"TrainConfig.{name} = {v!r} must be an integer >= 1")
+        if not (isinstance(self.skip_cycles, (int, np.integer)) and self.skip_cycles >= 0):
+            raise ValueError(f"TrainConfig.skip_cycles = {self.skip_cycles!r} must be an integer >= 0")
+        rates = tuple(self.tonic_rates)
+        if not rates or any(not (isinstance(r, (int, float)) and math.isfinite(r) and 0 < r <= 10000) for r in rates):
+            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: each must be in (0, 10000] Hz")
+        if self.neuron_freeze is not None and not (isinstance(self.neuron_freeze, (int, np.integer)) and
+                                                   self.neuron_freeze >= 1):
+            raise ValueError(f"TrainConfig.neuron_freeze = {self.neuron_freeze!r} must be an integer >= 1 or None")
+        if self.lr_decay_epochs is not None and not self.lr_decay_epochs > 0:
+            raise ValueError(f"TrainConfig.lr_decay_epochs = {self.lr_decay_epochs} must be > 0 or None")
+
+    def replace(self, **kw) -> "TrainConfig":
+        return dataclasses.replace(self, **kw)
+
+    def make_optimizer(self) -> optax.GradientTransformation:
+        """The optax transformation applied to the negated ReSuMe change (``optax.sgd(1.0)``: the plain rule)."""
+        lr = self.learning_rate
+        if self.lr_decay_epochs:
+            lr = optax.exponential_decay(self.learning_rate, transition_steps=self.lr_decay_epochs,
+                                         decay_rate=math.exp(-1.0), end_value=self.lr_floor * self.learning_rate)
+        return optax.sgd(lr) if self.optimizer == "sgd" else optax.adam(lr, eps=self.adam_eps)
+
+
+class Problem(NamedTuple):
+    """The host-side data of a training run (everything but the trained state)."""
+
+    cpg_config: CPGConfig
+    train_config: TrainConfig
+    targets: targets_mod.Targets
+    upstreams: tuple  # per tonic rate: Upstream
+    inputs: CycleInputs  # (R * train_cycles, ...) cycle spans, rate-major
+    pfn_sign: np.ndarray  # (n_pfn,) +1 / -1
+    init_weights: np.ndarray  # (n_pfn, n_motor_max) the CPG's initial random weights
+    buckets: tuple  # per bucket: int64 array of target indices (sorted by pool size; a repeated last entry pads)
+    m_pad: tuple  # per bucket: padded pool size
+    d_pad: int
+    cycle_ms: float  # shortest training cycle (targets must lie inside it)
+
+
+class BucketState(NamedTuple):
+    """Training state of one bucket (``b`` targets, pools padded to ``M``)."""
+
+    W: jnp.ndarray  # (b, n_pfn, M)
+    opt_state: tuple
+    motor: tuple  # LIFState of (b, M) fields
+    streak: jnp.ndarray  # (b,) int32 consecutive epochs right
+    done: jnp.ndarray  # (b,) bool stopped
+    done_epoch: jnp.ndarray  # (b,) int32 epoch at which it stopped (-1: not yet)
+    n_streak: jnp.ndarray  # (b, M) int32 consecutive epochs each neuron was right
+    n_frozen: jnp.ndarray  # (b, M) bool neurons whose weights no longer change
+
+
+class TrainState(NamedTuple):
+    epoch: int
+    buckets: tuple  # of BucketState
+    history: dict  # name -> list per epoch (host)
+
+
+def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_mod.Targets | None = None, *,
+            n_random: int = 16, pool_sizes=(5, 250), spikes_per_neuron=(1, 3), target_seed: int = 0,
+            upstreams: tuple | None = None) -> Problem:
+    """Simulate the upstream once per tonic rate and lay out the batch. With ``targets=None``, ``n_random``
+    random targets are drawn over the shortest training cycle."""
+    tc = train_config
+    h = cpg_config.resolution
+    if upstreams is None:
+        ups = []
+        for rate in tc.tonic_rates:
+            t_sim = (tc.skip_cycles + tc.train_cycles + 2) * sum(cpg_config.phase_durations) * 1.3 * max(1.0, 250 / rate)
+            t_sim = round(t_sim / h) * h
+            ups.append(simulate_upstream(cpg_config, t_sim, tonic=RateSchedule.constant(rate), x64=tc.x64))
+        upstreams = tuple(ups)
+    for rate, up in zip(tc.tonic_rates, upstreams):
+        if up.n_cycles < tc.skip_cycles + tc.train_cycles:
+            raise ValueError(f"at {rate} Hz the CPG made {up.n_cycles} complete cycles; training needs "
+                             f"{tc.skip_cycles + tc.train_cycles} (is the rhythm running at this rate?)")
+    sub = motor_mod.sub_steps(h)
+    chunk = sub * tc.chunk_subs
+    cyc = np.arange(tc.skip_cycles, tc.skip_cycles + tc.train_cycles)
+    lens = np.concatenate([up.cycle_steps()[cyc] for up in upstreams])
+    nch = int(-(-lens.max() // chunk))
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch) for up in upstreams]
+    ec = max(p.chunk_rows.shape[2] for p in parts)
+    ep = max(p.ev_rows.shape[1] for p in parts)
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, ec=ec, e_pad=ep) for up in upstreams]
+    inputs = CycleInputs(*[np.concatenate([getattr(p, f) for p in parts]) for f in CycleInputs._fields])
+    cycle_ms = float(lens.min() * h)
+    if targets is None:
+        targets = targets_mod.random_targets(n_random, cycle_ms, seed=target_seed, pool_sizes=pool_sizes,
+                                             spikes_per_neuron=spikes_per_neuron, resolution=h)
+    targets = targets_mod.validate(targets, cycle_ms=cycle_ms)
+    n_max = int(targets.n_motor.max())
+    cpg = build_cpg(cpg_config.replace(n_joints=1, neurons_per_joint=n_max))
+    order = np.argsort(targets.n_motor, kind="stable")
+    n_dev = jax.device_count()
+    bs = max(n_dev, -(-tc.bucket_size // n_dev) * n_dev)
+    # each bucket padded to a multiple of the device count by repeating its last target (marked as padding)
+    buckets = tuple(_pad_batch(order[i: i + bs], -(-min(bs, order.size - i) // n_dev) * n_dev)
+                    for i in range(0, order.size, bs))
+    m_pad = tuple(int(targets.n_motor[b].max()) for b in buckets)
+    counts = np.zeros((targets.n_targets, n_max), np.int64)
+    np.add.at(counts, (targets.target, targets.neuron), 1)
+    d_pad = max(1, int(counts.max(initial=0)))
+    return Problem(cpg_config, tc, targets, upstreams, inputs, np.where(cpg.pfn_inhibitory, -1, 1).astype(np.int32),
+                   cpg.motor_weights, buckets, m_pad, d_pad, cycle_ms)
+
+
+def _pad_batch(x, n):
+    """Pad the leading (batch) axis to ``n`` by repeating the last entry (padding targets are marked done)."""
+    if x.shape[0] == n:
+        return x
+    return np.concatenate([x, np.repeat(x[-1:], n - x.shape[0], axis=0)])
+
+
+def _pads(idx) -> np.ndarray:
+    """Which entries of a bucket's index array are padding (repeats of its last target)."""
+    pad = np.zeros(idx.size, bool)
+    first = int(np.argmax(idx == idx[-1]))
+    pad[first + 1:] = True
+    return pad
+
+
+def _bucket_arrays(p: Problem, i: int):
+    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W."""
+    idx = p.buckets[i]
+    M = p.m_pad[i]
+    sub = p.targets.select(idx)
+    times, ok, _ = targets_mod.padded(sub, M, p.d_pad)
+    mask = np.arange(M)[None, :] < sub.n_motor[:, None]
+    W0 = np.repeat(p.init_weights[None, :, :M], idx.size, axis=0) * mask[:, None, :]
+    return times, ok, mask, W0
+
+
+def _sharding():
+    devs = np.array(jax.devices())
+    mesh = jax.sharding.Mesh(devs, ("batch",))
+    return (jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")),
+            jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+
+
+def init_state(p: Problem) -> TrainState:
+    """Initial weights (the CPG's random ones, columns of padding neurons 0), optimiser and motor state."""
+    tc = p.train_config
+    dtype = jnp.float64 if tc.x64 else jnp.float32
+    opt = tc.make_optimizer()
+    bsh, _ = _sharding()
+    out = []
+    with jax.enable_x64(tc.x64):
+        for i in range(len(p.buckets)):
+            _, _, mask, W0 = _bucket_arrays(p, i)
+            W = jax.device_put(jnp.asarray(W0, dtype), bsh)
+            b = W0.shape[0]
+            st = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape),
+                                        motor_mod.motor_init(p.m_pad[i], dtype))
+            M = p.m_pad[i]
+            out.append(BucketState(W, opt.init(W), st, jnp.zeros(b, jnp.int32), jnp.zeros(b, bool),
+                                   jnp.full(b, -1, jnp.int32), jnp.zeros((b, M), jnp.int32),
+                                   jnp.zeros((b, M), bool)))
+    return TrainState(0, tuple(out), {})
+
+
+class EpochStats(NamedTuple):
+    """Per target ``(b,)``: neurons with the right count, pool size, summed |shift| and matched pairs of the
+    right-count neurons, missed and extra spikes (count differences), learned this epoch."""
+
+    right: jnp.ndarray
+    neuron_ok: jnp.ndarray  # (b, M) right count and the neuron's mean shift within tol
+    n: jnp.ndarray
+    shift_sum: jnp.ndarray
+    pairs: jnp.ndarray
+    missed: jnp.ndarray
+    extra: jnp.ndarray
+    ok: jnp.ndarray
+
+
+def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, prop, W, st, rows, offs, n_steps, ev_time, ev_rows, pfn_sign,
+                desired, dok, mask):
+    """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures."""
+    dtype = W.dtype
+    st_end, rec = motor_mod.run_span(prop, W, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L)
+    act = ((rec.steps + 1) * h).astype(dtype)
+    aok = rec.steps >= 0
+    dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
+                          rec.count, delay_ms=delay_ms)
+    dw = dw * mask[None, :]
+    n_d = jnp.sum(dok, axis=1)
+    right = (n_d == rec.count) & mask
+    # equal counts: the time-ordered matching is the optimal one in 1-D
+    both = dok & aok[:, : dok.shape[1]] & right[:, None]
+    shift = jnp.where(both, jnp.abs(desired - act[:, : desired.shape[1]]), 0.0)  # L >= D
+    ssum = jnp.sum(shift)
+    pairs = jnp.sum(both)
+    n = jnp.sum(mask)
+    nr = jnp.sum(right)
+    diff = jnp.where(mask, rec.count - n_d, 0)
+    ok = (nr == n) & (ssum <= tol * jnp.maximum(pairs, 1))
+    neuron_ok = right & (jnp.sum(shift, axis=1) <= tol * jnp.maximum(jnp.sum(both, axis=1), 1))
+    stats = EpochStats(nr, neuron_ok, n, ssum, pairs, jnp.sum(jnp.maximum(-diff, 0)), jnp.sum(jnp.maximum(diff, 0)), ok)
+    return dw, st_end, stats
+
+
+def make_epoch_fn(p: Problem, i: int):
+    """The jitted epoch of bucket ``i``: ``(state, cycle index, desired, ok, mask, pad) -> (state, stats)``."""
+    tc = p.train_config
+    h = p.cpg_config.resolution
+    sub = motor_mod.sub_steps(h)
+    chunk = sub * tc.chunk_subs
+    dtype = jnp.float64 if tc.x64 else jnp.float32
+    prop = motor_mod.motor_propagators(h, dtype)
+    n_pfn = p.pfn_sign.size
+    L = max(tc.max_spikes, p.d_pad)
+    opt = tc.make_optimizer()
+    rule = tc.rule
+    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk: _one_target(  # noqa: E731
+        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, prop, W, st, rows, offs, n, et, er, sg, de, dk, mk)
+    batched = jax.vmap(single, in_axes=(0, 0, None, None, None, None, None, None, 0, 0, 0))
+    rest = motor_mod.motor_init(p.m_pad[i], dtype)
+    carry = tc.motor_state == "carry"
+
+    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad):
+        b = s.W.shape[0]
+        st = s.motor if carry else jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), rest)
+        dw, st_end, stats = batched(s.W, st, inputs.chunk_rows[c], inputs.chunk_offs[c], inputs.n_steps[c],
+                                    inputs.ev_time[c], inputs.ev_rows[c], pfn_sign, desired, dok, mask)
+        frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
+        dw = jnp.where(frozen, 0.0, dw)
+        updates, opt_state = opt.update(resume_mod.as_gradient(dw), s.opt_state, s.W)
+        W = jnp.where(frozen, s.W, optax.apply_updates(s.W, updates))
+        W = jax.vmap(lambda w: resume_mod.project(rule, w, pfn_sign))(W)
+        streak = jnp.where(stats.ok, s.streak + 1, 0)
+        newly = (~s.done) & (streak >= tc.learned_epochs) & ~pad
+        n_streak = jnp.where(stats.neuron_ok, s.n_streak + 1, 0)
+        n_frozen = s.n_frozen
+        if tc.neuron_freeze is not None:
+            n_frozen = n_frozen | (n_streak >= tc.neuron_freeze)
+        return BucketState(W, opt_state, st_end, streak, s.done | newly,
+                           jnp.where(newly, jnp.int32(-2), s.done_epoch), n_streak, n_frozen), stats
+
+    return jax.jit(epoch, donate_argnums=(0,))
+
+
+class Trainer:
+    """Host loop around the jitted epochs: progress bar, history, checkpoints, Ctrl-C.
+
+    ``Trainer(problem).fit(epochs, ...)`` trains every bucket one epoch at a time, in lockstep.
+    """
+
+    def __init__(self, problem: Problem, state: TrainState | None = None):
+        p = problem
+        self.p = p
+        tc = p.train_config
+        self.dtype = jnp.float64 if tc.x64 else jnp.float32
+        bsh, rsh = _sharding()
+        self._bucket_dev = []
+        self._fns = []
+        n_dev = jax.device_count()
+        with jax.enable_x64(tc.x64):
+            self.inputs = CycleInputs(*[jax.device_put(jnp.asarray(x), rsh) for x in (
+                p.inputs.chunk_rows, p.inputs.chunk_offs, p.inputs.n_steps, p.inputs.ev_rows,
+                p.inputs.ev_time.astype(np.float64 if tc.x64 else np.float32))])
+            self.pfn_sign = jax.device_put(jnp.asarray(p.pfn_sign), rsh)
+            for i in range(len(p.buckets)):
+                times, ok, mask, _ = _bucket_arrays(p, i)
+                self._bucket_dev.append(tuple(jax.device_put(jnp.asarray(x), bsh) for x in (
+                    times.astype(np.float64 if tc.x64 else np.float32), ok, mask, _pads(p.buckets[i]))))
+                self._fns.append(make_epoch_fn(p, i))
+        del n_dev
+        self.state = state or init_state(p)
+
+    def cycle_of(self, epoch: int) -> int:
+        """Index into the training spans for an epoch: rates alternate, cycles advance in order."""
+        tc = self.p.train_config
+        R = len(tc.tonic_rates)
+        return (epoch % R) * tc.train_cycles + (epoch // R) % tc.train_cycles
+
+    def step(self) -> dict:
+        """One epoch for every bucket; returns the epoch's aggregate figures (host floats)."""
+        tc = self.p.train_config
+        e = self.state.epoch
+        c = self.cycle_of(e)
+        agg = {"frozen": 0, "right": 0, "n": 0, "shift_sum": 0.0, "pairs": 0, "missed": 0, "extra": 0, "ok": 0}
+        new = []
+        with jax.enable_x64(tc.x64):
+            for i, (fn, bd) in enumerate(zip(self._fns, self._bucket_dev)):
+                s, stats = fn(self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign, *bd)
+                s = s._replace(done_epoch=jnp.where(s.done_epoch == -2, jnp.int32(e), s.done_epoch))
+                new.append(s)
+                real = ~_pads(self.p.buckets[i])
+                for k in agg:
+                    src = s.n_frozen if k == "frozen" else getattr(stats, k)
+                    agg[k] += float(np.sum(np.asarray(src)[real]))
+        B = self.p.targets.n_targets
+        done = sum(int(np.sum(np.asarray(s.done)[~_pads(idx)])) for s, idx in zip(new, self.p.buckets))
+        rec = {"epoch": e, "cycle": c, "share_neurons_right": agg["right"] / max(agg["n"], 1),
+               "mean_shift_ms": agg["shift_sum"] / max(agg["pairs"], 1), "missed": agg["missed"],
+               "extra": agg["extra"], "share_right_this_epoch": agg["ok"] / B, "share_stopped": done / B,
+               "share_neurons_frozen": agg["frozen"] / max(agg["n"], 1)}
+        hist = self.state.history
+        for k, v in rec.items():
+            hist.setdefault(k, []).append(v)
+        self.state = TrainState(e + 1, tuple(new), hist)
+        return rec
+
+    @property
+    def all_done(self) -> bool:
+        return all(bool(np.all(np.asarray(s.done))) for s in self.state.buckets)
+
+    def weights(self) -> np.ndarray:
+        """Trained weights ``(B, n_pfn, max n_motor)`` float32 in the targets' order (columns past a pool: 0)."""
+        p = self.p
+        n_pfn = p.pfn_sign.size
+        out = np.zeros((p.targets.n_targets, n_pfn, int(p.targets.n_motor.max())), np.float32)
+        for idx, s in zip(p.buckets, self.state.buckets):
+            W = np.asarray(s.W)
+            for j, b in enumerate(idx[~_pads(idx)]):
+                n = int(p.targets.n_motor[b])
+                out[b, :, :n] = W[j, :, :n]
+        return out
+
+    def stopped_epochs(self) -> np.ndarray:
+        """Epoch at which each target stopped ``(B,)`` (-1: never)."""
+        out = np.full(self.p.targets.n_targets, -1, np.int64)
+        for idx, s in zip(self.p.buckets, self.state.buckets):
+            real = ~_pads(idx)
+            out[idx[real]] = np.asarray(s.done_epoch)[real]
+        return out
+
+
+class FitResult(NamedTuple):
+    trainer: Trainer
+    interrupted: bool  # stopped by Ctrl-C / SIGTERM (a checkpoint was written)
+    resumed_from: int | None  # epoch the run resumed from
+
+
+def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int = 10, resume: bool = False,
+        progress: bool = True, stop_after: int | None = None, on_epoch=None) -> FitResult:
+    """Train until every target stopped or ``train_config.epochs`` epochs have run.
+
+    ``out_dir``: checkpoints go to ``out_dir/checkpoints`` every ``checkpoint_every`` epochs and at the end;
+    ``resume=True`` continues from the newest one (it must belong to the same network, settings and
+    targets). Ctrl-C (SIGINT) or SIGTERM finishes the current epoch, writes a checkpoint and returns with
+    ``interrupted=True``. ``stop_after``: return after that many epochs of this call (tests). ``on_epoch``:
+    called with each epoch's figures, after that epoch's checkpoint (if any) is complete.
+    """
+    import signal
+    import threading
+
+    from tqdm.auto import tqdm
+
+    from .checkpoint import Checkpointer
+
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every = {checkpoint_every} must be >= 1")
+    tc = problem.train_config
+    ck = Checkpointer(os.path.join(out_dir, "checkpoints")) if out_dir else None
+    state, resumed = None, None
+    if resume:
+        if ck is None:
+            raise ValueError("resume=True needs out_dir (where the checkpoints are)")
+        if ck.latest_epoch() is not None:
+            state = ck.restore(problem)
+            resumed = state.epoch
+    tr = Trainer(problem, state)
+    stop = {"flag": False}
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        def handler(signum, frame):
+            stop["flag"] = True
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, handler)
+    bar = tqdm(total=tc.epochs, initial=tr.state.epoch, disable=not progress, unit="epoch", dynamic_ncols=True,
+               desc=f"ReSuMe {problem.targets.n_targets} targets")
+    ran = 0
+    try:
+        while tr.state.epoch < tc.epochs and not tr.all_done and not stop["flag"]:
+            rec = tr.step()
+            ran += 1
+            bar.update(1)
+            bar.set_postfix(right=f"{rec['share_neurons_right']:.3f}", shift=f"{rec['mean_shift_ms']:.2f}ms",
+                            stopped=f"{rec['share_stopped']:.2f}")
+            if ck and tr.state.epoch % checkpoint_every == 0:
+                ck.save(problem, tr.state)
+            if on_epoch is not None:
+                on_epoch(rec)
+            if stop_after is not None and ran >= stop_after:
+                break
+        if ck and (ck.latest_epoch() != tr.state.epoch):
+            ck.save(problem, tr.state)
+    finally:
+        bar.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return FitResult(tr, bool(stop["flag"]), resumed)

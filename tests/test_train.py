@@ -1,0 +1,121 @@
+"""The batch trainer: vmap equals a loop, one compilation, resume equals an uninterrupted run, a small
+target learned in the full network, sharding over devices."""
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import jax
+
+from cpgjax import CPGConfig
+from cpgjax import targets as T
+from cpgjax.evaluate import evaluate
+from cpgjax.resume import ReSuMe
+from cpgjax.train import TrainConfig, Trainer, fit, prepare
+
+TEST_CPG = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=400, pfn_indegree=200, w_drive=(200.0, 1100.0),
+                     n_joints=1, neurons_per_joint=10)
+TEST_TRAIN = TrainConfig(rule=ReSuMe(a_when="count_wrong", tau_d=5.0, tau_l=5.0), optimizer="adam",
+                         learning_rate=10.0, adam_eps=1.0, motor_state="carry", train_cycles=4, epochs=12)
+
+
+@pytest.fixture(scope="module")
+def upstream64():
+    return prepare(TEST_CPG, TEST_TRAIN.replace(x64=True), n_random=1).upstreams
+
+
+@pytest.fixture(scope="module")
+def targets3():
+    return T.random_targets(3, 590.0, seed=2, pool_sizes=[4, 7, 10], spikes_per_neuron=(1, 3))
+
+
+def weights_after(tc, targets, ups, epochs):
+    p = prepare(TEST_CPG, tc, targets, upstreams=ups)
+    tr = Trainer(p)
+    for _ in range(epochs):
+        tr.step()
+    return tr
+
+
+def test_vmapped_training_equals_loop_over_targets(upstream64, targets3):
+    tc = TEST_TRAIN.replace(x64=True)
+    batched = weights_after(tc, targets3, upstream64, 6).weights()
+    assert batched.shape[0] == 3
+    moved = 0
+    for b in range(3):
+        alone = weights_after(tc, targets3.select([b]), upstream64, 6).weights()[0]
+        n = int(targets3.n_motor[b])
+        np.testing.assert_allclose(batched[b, :, :n], alone[:, :n], rtol=0, atol=1e-4)  # float32 export
+        moved += int(np.sum(batched[b, :, :n] != prepare(TEST_CPG, tc, targets3, upstreams=upstream64).init_weights[:, :n]))
+    assert moved > 1000  # training changed the weights
+
+
+def test_training_step_compiles_once(upstream64, targets3):
+    tr = weights_after(TEST_TRAIN.replace(x64=True), targets3, upstream64, 1)
+    for _ in range(5):
+        tr.step()
+    assert all(fn._cache_size() == 1 for fn in tr._fns)
+
+
+def test_resume_equals_uninterrupted_run(tmp_path, upstream64, targets3):
+    tc = TEST_TRAIN.replace(x64=True, epochs=8)
+    p = prepare(TEST_CPG, tc, targets3, upstreams=upstream64)
+    full = fit(p, progress=False).trainer
+    out = str(tmp_path / "run")
+    first = fit(p, out_dir=out, checkpoint_every=2, progress=False, stop_after=5)
+    assert first.trainer.state.epoch == 5
+    second = fit(p, out_dir=out, checkpoint_every=2, resume=True, progress=False)
+    assert second.resumed_from == 5  # the final save of the first call
+    np.testing.assert_array_equal(second.trainer.weights(), full.weights())
+    assert second.trainer.state.history["mean_shift_ms"] == full.state.history["mean_shift_ms"]
+
+
+def test_small_target_is_learned_in_the_full_network():
+    """10 motor neurons, 2 phases: learned (every neuron right in every judged cycle of a continuous
+    full-network run) with a mean spike shift <= 1 ms."""
+    tc = TEST_TRAIN.replace(epochs=150, neuron_freeze=4)
+    p = prepare(TEST_CPG, tc, None, n_random=1, pool_sizes=[10], target_seed=0)
+    res = fit(p, progress=False)
+    ev = evaluate(TEST_CPG, p.targets, res.trainer.weights(), cycles=range(1, 5))
+    s = ev.summary()
+    print(f"\nsmall target: {res.trainer.state.epoch} epochs, learned {bool(ev.learned[0])}, mean shift "
+          f"{s['mean_shift_ms']:.3f} ms, neurons right {s['share_neurons_right']:.3f}")
+    assert ev.learned[0]
+    assert s["mean_shift_ms"] <= 1.0
+
+
+CHILD = textwrap.dedent("""
+    import sys, numpy as np, jax
+    sys.path.insert(0, {root!r})
+    from tests.test_train import TEST_CPG, TEST_TRAIN
+    from cpgjax import targets as T
+    from cpgjax.train import prepare, Trainer
+    t = T.random_targets(5, 590.0, seed=2, pool_sizes=[4, 7, 10, 3, 9])
+    p = prepare(TEST_CPG, TEST_TRAIN, t)
+    tr = Trainer(p)
+    for _ in range(4):
+        tr.step()
+    print(jax.device_count(), [str(s.sharding.spec) for s in (tr.state.buckets[0].W,)], flush=True)
+    np.save({out!r}, tr.weights())
+""")
+
+
+def test_batch_axis_shards_over_devices(tmp_path):
+    """With 4 XLA host devices the batch axis is split over all 4, and the result is the single-device one."""
+    out = str(tmp_path / "w4.npy")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    r = subprocess.run([sys.executable, "-c", CHILD.format(root=root, out=out)], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("4 ") and "batch" in r.stdout
+    t = T.random_targets(5, 590.0, seed=2, pool_sizes=[4, 7, 10, 3, 9])
+    p = prepare(TEST_CPG, TEST_TRAIN, t)
+    tr = Trainer(p)
+    for _ in range(4):
+        tr.step()
+    np.testing.assert_allclose(np.load(out), tr.weights(), atol=1e-4)
+    assert jax.device_count() >= 1
