@@ -179,8 +179,13 @@ class Checkpointer:
         arrays = jax.tree_util.tree_map(np.asarray, out["arrays"])
         if _digest(arrays) != meta.get("arrays_sha256"):
             raise CheckpointError(f"{where}: the arrays do not match their SHA-256 (the checkpoint is corrupt)")
-        shard = jax.tree_util.tree_map(lambda f, a: jax.device_put(a.astype(np.asarray(f).dtype), f.sharding)
-                                       if hasattr(f, "sharding") else a, fresh.buckets, tuple(arrays["buckets"]))
+        f_leaves, treedef = jax.tree_util.tree_flatten(fresh.buckets)
+        r_leaves = jax.tree_util.tree_leaves(arrays["buckets"])
+        if len(r_leaves) != len(f_leaves) or any(np.shape(a) != np.shape(f) for a, f in zip(r_leaves, f_leaves)):
+            raise CheckpointError(f"{where}: the saved state does not have this problem's layout")
+        with jax.enable_x64(problem.train_config.x64):  # float64 state stays float64
+            shard = jax.tree_util.tree_unflatten(treedef, [jax.device_put(np.asarray(a).astype(np.asarray(f).dtype),
+                                                                          f.sharding) for a, f in zip(r_leaves, f_leaves)])
         hist = {k: list(v) for k, v in meta.get("history", {}).items()}
         return TrainState(epoch, tuple(shard), hist)
 

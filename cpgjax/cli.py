@@ -1,5 +1,8 @@
 """The ``cpgjax`` command.
 
+    cpgjax demo [--out DIR] [--n-targets N] [--epochs N]       the main job: ReSuMe on random targets
+    cpgjax train --targets FILE --out DIR [--config TOML] ...  (see cpgjax.cli_train)
+    cpgjax eval DIR | cpgjax plot DIR
     cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
@@ -144,7 +147,13 @@ def main(argv=None) -> int:
     d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
     d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")
     d.add_argument("--out", default="cpgjax-out", help="output folder: frames.csv, deploy.json (and previews)")
+    from . import cli_train
+
+    cli_train.add_parsers(sub)
     a = ap.parse_args(argv)
+    rc = cli_train.dispatch(a)
+    if rc is not None:
+        return rc
     if a.cmd == "deploy":
         return _deploy(a)
     if a.cmd is None:  # the main job on built-in defaults

@@ -164,6 +164,14 @@ class CPG:
     pfn_inhibitory: np.ndarray
     motor_weights: np.ndarray  # (n_pfn_total, n_motor) the initial PFN->motor weights (also inside net)
     motor_pre: np.ndarray = None  # (n_pfn_total,) int64 global PFN indices of the weight rows
+    motor_rng_state: dict = None  # the builder's generator state just before it drew the motor weights
+
+    def initial_motor_weights(self, n_motor: int) -> np.ndarray:
+        """The random initial PFN->motor weights ``(n_pfn_total, n_motor)`` that ``build_cpg`` gives this
+        network with a motor pool of ``n_motor`` neurons (the motor weights are its last draw)."""
+        rng = np.random.default_rng()
+        rng.bit_generator.state = self.motor_rng_state
+        return _draw_motor_weights(rng, self.config, self.pfn_inhibitory, int(n_motor))
 
     def indices(self, name: str) -> np.ndarray:
         return self.net.indices(name)
@@ -208,6 +216,12 @@ def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
     draw["V_reset"] = np.minimum(draw["V_reset"], draw["V_th"] - 1.0)
     draw["V_m"] = draw["E_L"].copy()
     return make_params(n, **draw)
+
+
+def _draw_motor_weights(rng, cfg: CPGConfig, inh: np.ndarray, n_motor: int) -> np.ndarray:
+    n_pfn = inh.size
+    return np.where(inh[:, None], rng.uniform(*cfg.w_motor_inh, (n_pfn, n_motor)),
+                    rng.uniform(*cfg.w_motor_exc, (n_pfn, n_motor)))
 
 
 def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
@@ -281,8 +295,8 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
     n_pfn = all_pfn.size
     inh = np.zeros(n_pfn, bool)
     inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
-    W = np.where(inh[:, None], rng.uniform(*cfg.w_motor_inh, (n_pfn, cfg.n_motor)),
-                 rng.uniform(*cfg.w_motor_exc, (n_pfn, cfg.n_motor)))
+    motor_state = rng.bit_generator.state
+    W = _draw_motor_weights(rng, cfg, inh, cfg.n_motor)
     if motor_weights is not None:
         mw = np.asarray(motor_weights, np.float64)
         if mw.shape != W.shape:
@@ -293,4 +307,4 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
     if n_pfn and cfg.n_motor:
         b.all_to_all(all_pfn, motor, W, d)
     net = b.build()
-    return CPG(cfg, net, inh, W, all_pfn.astype(np.int64))
+    return CPG(cfg, net, inh, W, all_pfn.astype(np.int64), motor_state)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .neuron import LIFState, cast_propagators, lif_init, lif_step, make_params, propagators, ref_steps_of
+from .neuron import LIFState, cast_propagators, lif_init, lif_step, make_params, propagators, ref_steps_of, threshold
 
 
 class MotorRecord(NamedTuple):
@@ -50,8 +50,20 @@ def motor_init(n: int, dtype) -> LIFState:
     return lif_init(make_params(n), dtype)
 
 
+def merged_step(prop, st: LIFState, w, zeros):
+    """NEST's update with the two synaptic channels merged, for neurons with ``tau_syn_ex == tau_syn_in`` and no
+    current input (the motor pool): ``dI = dI_ex + dI_in``, ``I = I_ex + I_in`` (kept in the ex fields; the in
+    fields stay 0). The same equations, summed in another order: for float32 training only (the float64 path
+    is the engine's two-channel update, spike for spike)."""
+    y3_free = prop.P31_ex * st.dI_ex + prop.P32_ex * st.I_ex + prop.expm1_tm * st.y3 + st.y3
+    I = prop.P21_ex * st.dI_ex + prop.P11_ex * st.I_ex
+    dI = st.dI_ex * prop.P11_ex + prop.psc_ex * w
+    y3, r, spiked = threshold(prop, st, y3_free)
+    return LIFState(y3, zeros, dI, I, zeros, zeros, r), spiked
+
+
 def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk: int, sub: int,
-             max_spikes: int) -> tuple[LIFState, MotorRecord]:
+             max_spikes: int, merged: bool = False) -> tuple[LIFState, MotorRecord]:
     """Simulate one cycle span for one target.
 
     Args:
@@ -61,6 +73,8 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
       chunk_rows, chunk_offs: ``(n_chunks, Ec)`` arrivals (:class:`~cpgjax.upstream.CycleInputs`, one cycle).
       n_steps: () span length; the state is frozen after it.
       chunk, sub, max_spikes: static sizes (``chunk`` a multiple of ``sub``).
+      merged: one synaptic channel (:func:`merged_step`; float32 speed mode, needs the motor pool's equal
+        time constants; the state must come from the same mode).
     Returns:
       the state after ``n_steps`` steps, and the spikes.
 
@@ -78,12 +92,14 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
     L = max_spikes
     nsub = chunk // sub
 
+    upd = (lambda st, z: merged_step(prop, st, z, zeros)) if merged else (lambda st, z: lif_step(prop, st, z[0], z[1], zeros))
+
     def step_plain(st, z):
-        return lif_step(prop, st, z[0], z[1], zeros)
+        return upd(st, z)
 
     def step_frozen(c, z):
         st, t = c
-        new, spk = lif_step(prop, st, z[0], z[1], zeros)
+        new, spk = upd(st, z)
         live = t < n_steps
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, st)
         return (new, t + 1), spk & live
@@ -92,10 +108,13 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
         st, slots, count, t0 = c
         rows, offs = x
         g = Wp[rows]  # (Ec, M)
-        ex = jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, g, 0.0))
-        inh = jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, 0.0, g))
-        plain = lambda s: lax.scan(step_plain, s, (ex, inh))  # noqa: E731
-        frozen = lambda s: (lambda r: (r[0][0], r[1]))(lax.scan(step_frozen, (s, t0), (ex, inh)))  # noqa: E731
+        if merged:
+            xs = jnp.zeros((chunk, M), dtype).at[offs].add(g)
+        else:
+            xs = (jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, g, 0.0)),
+                  jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, 0.0, g)))
+        plain = lambda s: lax.scan(step_plain, s, xs)  # noqa: E731
+        frozen = lambda s: (lambda r: (r[0][0], r[1]))(lax.scan(step_frozen, (s, t0), xs))  # noqa: E731
         dead = lambda s: (s, jnp.zeros((chunk, M), bool))  # noqa: E731
         st, spk = lax.cond(t0 + chunk <= n_steps, plain,
                            lambda s: lax.cond(t0 >= n_steps, dead, frozen, s), st)

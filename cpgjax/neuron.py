@@ -258,15 +258,22 @@ def lif_step(prop: Propagators, state: LIFState, w_ex, w_in, i0) -> tuple[LIFSta
         + prop.expm1_tm * s.y3
         + s.y3
     )
-    y3_free = jnp.where(y3_free < prop.lower, prop.lower, y3_free)
-    free = s.r == 0
-    y3 = jnp.where(free, y3_free, s.y3)
-    r = jnp.where(free, s.r, s.r - 1)
     I_ex = prop.P21_ex * s.dI_ex + prop.P11_ex * s.I_ex
     dI_ex = s.dI_ex * prop.P11_ex + prop.psc_ex * w_ex
     I_in = prop.P21_in * s.dI_in + prop.P11_in * s.I_in
     dI_in = s.dI_in * prop.P11_in + prop.psc_in * w_in
+    y3, r, spiked = threshold(prop, s, y3_free)
+    return LIFState(y3=y3, y0=i0, dI_ex=dI_ex, I_ex=I_ex, dI_in=dI_in, I_in=I_in, r=r), spiked
+
+
+def threshold(prop: Propagators, s: LIFState, y3_free):
+    """Steps 1 (clamp, refractory hold) and 3 (spike, reset) of the update around a free membrane value:
+    returns ``(y3, r, spiked)``."""
+    y3_free = jnp.where(y3_free < prop.lower, prop.lower, y3_free)
+    free = s.r == 0
+    y3 = jnp.where(free, y3_free, s.y3)
+    r = jnp.where(free, s.r, s.r - 1)
     spiked = y3 >= prop.theta
     r = jnp.where(spiked, prop.ref_steps, r)
     y3 = jnp.where(spiked, prop.v_reset, y3)
-    return LIFState(y3=y3, y0=i0, dI_ex=dI_ex, I_ex=I_ex, dI_in=dI_in, I_in=I_in, r=r), spiked
+    return y3, r, spiked

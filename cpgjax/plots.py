@@ -47,3 +47,69 @@ def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, m
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def learned_pattern(path: str, desired: list, actual: list, *, title: str = "", cycle_ms: float | None = None) -> None:
+    """The paper's Fig. 3: one cycle of one target, desired spikes red, learned (actual) spikes blue.
+    ``desired``, ``actual``: per neuron, spike times (ms from the cycle's time 0)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 0.6 + 0.02 * len(desired) + 2.4))
+    for i, (d, a) in enumerate(zip(desired, actual)):
+        ax.plot(d, np.full(len(d), i), "o", ms=4, mfc="none", color="tab:red", lw=0)
+        ax.plot(a, np.full(len(a), i), ".", ms=3, color="tab:blue")
+    ax.plot([], [], "o", mfc="none", color="tab:red", label="desired")
+    ax.plot([], [], ".", color="tab:blue", label="learned (full network)")
+    ax.set_xlabel("time from the cycle's first H0 spike (ms)")
+    ax.set_ylabel("motor neuron")
+    if cycle_ms:
+        ax.set_xlim(0, cycle_ms)
+    ax.set_ylim(-1, len(desired))
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def speed_modulation(path: str, runs: list) -> None:
+    """The paper's Fig. 4: motor rasters of the same trained CPG at several tonic rates, cycle boundaries
+    marked. ``runs``: list of ``(label, neurons, times_ms, cycle_onsets_ms)``."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, (label, nn, tt, on) in zip(axes, runs):
+        ax.plot(tt, nn, "|", ms=3, color="tab:blue")
+        for t in on:
+            ax.axvline(t, color="k", lw=0.8, ls="--")
+        ax.set_ylabel("motor neuron")
+        ax.set_title(label, fontsize=9)
+    axes[-1].set_xlabel("time (ms)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def training_curves(path: str, history: dict) -> None:
+    """Share of neurons with the right count, mean shift and stopped targets per epoch."""
+    plt = _plt()
+    e = np.asarray(history.get("epoch", []))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3))
+    for ax, key, label in zip(axes, ("share_neurons_right", "mean_shift_ms", "share_stopped"),
+                              ("neurons with the right count", "mean spike shift (ms)", "targets stopped")):
+        ax.plot(e, history.get(key, []), lw=1)
+        ax.set_xlabel("epoch")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[1].set_yscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -55,8 +55,11 @@ class TrainConfig:
     train_cycles: int = 8  # cycles of the upstream run trained on (after the first, the start-up cycle)
     skip_cycles: int = 1
     tol_ms: float = 3.0  # the authors' stopping tolerance
-    learned_epochs: int = 3
+    learned_epochs: int | None = None  # consecutive right epochs to stop a target (None: one full rotation of
+    # the training cycles and rates, so that every training cycle was right with the final weights)
     neuron_freeze: int | None = None  # freeze a neuron after this many consecutive right epochs (None: never)
+    weight_noise: float = 0.0  # each epoch simulates with W * (1 + weight_noise * N(0, 1)) (seeded per epoch):
+    # the rule then keeps correcting spikes that a small perturbation would lose (robustness margin)
     max_spikes: int = 8  # actual spike times kept per neuron and cycle (the count is always exact)
     chunk_subs: int = 24  # sub-windows (of refractory + 1 steps) per input chunk
     bucket_size: int = 64  # targets per bucket (sorted by pool size)
@@ -72,7 +75,10 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"TrainConfig.{name} = {v!r} must be a finite number > 0")
-        for name in ("epochs", "train_cycles", "learned_epochs", "max_spikes", "chunk_subs", "bucket_size"):
+        if self.learned_epochs is not None and not (isinstance(self.learned_epochs, (int, np.integer))
+                                                    and self.learned_epochs >= 1):
+            raise ValueError(f"TrainConfig.learned_epochs = {self.learned_epochs!r} must be an integer >= 1 or None")
+        for name in ("epochs", "train_cycles", "max_spikes", "chunk_subs", "bucket_size"):
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and v >= 1):
                 raise ValueError(f"TrainConfig.{name} = {v!r} must be an integer >= 1")
@@ -84,11 +90,18 @@ class TrainConfig:
         if self.neuron_freeze is not None and not (isinstance(self.neuron_freeze, (int, np.integer)) and
                                                    self.neuron_freeze >= 1):
             raise ValueError(f"TrainConfig.neuron_freeze = {self.neuron_freeze!r} must be an integer >= 1 or None")
+        if not (isinstance(self.weight_noise, (int, float)) and 0 <= self.weight_noise < 1):
+            raise ValueError(f"TrainConfig.weight_noise = {self.weight_noise!r} must be in [0, 1)")
         if self.lr_decay_epochs is not None and not self.lr_decay_epochs > 0:
             raise ValueError(f"TrainConfig.lr_decay_epochs = {self.lr_decay_epochs} must be > 0 or None")
 
     def replace(self, **kw) -> "TrainConfig":
         return dataclasses.replace(self, **kw)
+
+    @property
+    def stop_epochs(self) -> int:
+        """Consecutive right epochs that stop a target (``learned_epochs``, default one full rotation)."""
+        return self.learned_epochs or len(tuple(self.tonic_rates)) * self.train_cycles
 
     def make_optimizer(self) -> optax.GradientTransformation:
         """The optax transformation applied to the negated ReSuMe change (``optax.sgd(1.0)``: the plain rule)."""
@@ -108,7 +121,7 @@ class Problem(NamedTuple):
     upstreams: tuple  # per tonic rate: Upstream
     inputs: CycleInputs  # (R * train_cycles, ...) cycle spans, rate-major
     pfn_sign: np.ndarray  # (n_pfn,) +1 / -1
-    init_weights: np.ndarray  # (n_pfn, n_motor_max) the CPG's initial random weights
+    init_weights: object  # n -> (n_pfn, n) initial weights: those build_cpg gives a pool of n neurons
     buckets: tuple  # per bucket: int64 array of target indices (sorted by pool size; a repeated last entry pads)
     m_pad: tuple  # per bucket: padded pool size
     d_pad: int
@@ -180,7 +193,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     np.add.at(counts, (targets.target, targets.neuron), 1)
     d_pad = max(1, int(counts.max(initial=0)))
     return Problem(cpg_config, tc, targets, upstreams, inputs, np.where(cpg.pfn_inhibitory, -1, 1).astype(np.int32),
-                   cpg.motor_weights, buckets, m_pad, d_pad, cycle_ms)
+                   cpg.initial_motor_weights, buckets, m_pad, d_pad, cycle_ms)
 
 
 def _pad_batch(x, n):
@@ -205,15 +218,34 @@ def _bucket_arrays(p: Problem, i: int):
     sub = p.targets.select(idx)
     times, ok, _ = targets_mod.padded(sub, M, p.d_pad)
     mask = np.arange(M)[None, :] < sub.n_motor[:, None]
-    W0 = np.repeat(p.init_weights[None, :, :M], idx.size, axis=0) * mask[:, None, :]
+    W0 = np.zeros((idx.size, p.pfn_sign.size, M))
+    for j, n in enumerate(sub.n_motor):  # each target starts where build_cpg starts a pool of its size
+        W0[j, :, :n] = p.init_weights(int(n))
     return times, ok, mask, W0
 
 
 def _sharding():
+    """(batch sharding, replicated) over every device; on one device both are the replicated layout (JAX
+    reports a batch-split output there as replicated, and a mismatch would recompile)."""
     devs = np.array(jax.devices())
     mesh = jax.sharding.Mesh(devs, ("batch",))
-    return (jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")),
-            jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    if devs.size == 1:
+        return rep, rep
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")), rep
+
+
+def _constrain(tree, b: int):
+    """Pin every leaf with the batch axis (leading size ``b``) to the batch sharding, the rest replicated: the
+    state keeps one layout from epoch to epoch (one compilation, the batch stays split over the devices)."""
+    bsh, rsh = _sharding()
+    return jax.tree_util.tree_map(
+        lambda x: jax.lax.with_sharding_constraint(x, bsh if x.ndim and x.shape[0] == b else rsh), tree)
+
+
+def _place(tree, b: int):
+    bsh, rsh = _sharding()
+    return jax.tree_util.tree_map(lambda x: jax.device_put(x, bsh if x.ndim and x.shape[0] == b else rsh), tree)
 
 
 def init_state(p: Problem) -> TrainState:
@@ -231,9 +263,9 @@ def init_state(p: Problem) -> TrainState:
             st = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape),
                                         motor_mod.motor_init(p.m_pad[i], dtype))
             M = p.m_pad[i]
-            out.append(BucketState(W, opt.init(W), st, jnp.zeros(b, jnp.int32), jnp.zeros(b, bool),
-                                   jnp.full(b, -1, jnp.int32), jnp.zeros((b, M), jnp.int32),
-                                   jnp.zeros((b, M), bool)))
+            out.append(_place(BucketState(W, opt.init(W), st, jnp.zeros(b, jnp.int32), jnp.zeros(b, bool),
+                                          jnp.full(b, -1, jnp.int32), jnp.zeros((b, M), jnp.int32),
+                                          jnp.zeros((b, M), bool)), b))
     return TrainState(0, tuple(out), {})
 
 
@@ -251,11 +283,14 @@ class EpochStats(NamedTuple):
     ok: jnp.ndarray
 
 
-def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, prop, W, st, rows, offs, n_steps, ev_time, ev_rows, pfn_sign,
-                desired, dok, mask):
+def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, prop, W, st, rows, offs, n_steps, ev_time,
+                ev_rows, pfn_sign, desired, dok, mask, key):
     """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures."""
     dtype = W.dtype
-    st_end, rec = motor_mod.run_span(prop, W, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L)
+    Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
+    # float32: one merged synaptic channel (1.6x faster, the same equations); float64: the engine's update
+    st_end, rec = motor_mod.run_span(prop, Ws, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L,
+                                     merged=dtype != jnp.float64)
     act = ((rec.steps + 1) * h).astype(dtype)
     aok = rec.steps >= 0
     dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
@@ -289,30 +324,39 @@ def make_epoch_fn(p: Problem, i: int):
     L = max(tc.max_spikes, p.d_pad)
     opt = tc.make_optimizer()
     rule = tc.rule
-    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk: _one_target(  # noqa: E731
-        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, prop, W, st, rows, offs, n, et, er, sg, de, dk, mk)
-    batched = jax.vmap(single, in_axes=(0, 0, None, None, None, None, None, None, 0, 0, 0))
+    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky: _one_target(  # noqa: E731
+        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, prop, W, st, rows, offs, n, et,
+        er, sg, de, dk, mk, ky)
+    batched = jax.vmap(single, in_axes=(0, 0, None, None, None, None, None, None, 0, 0, 0, 0))
+    base_key = jax.random.key(tc.seed)
     rest = motor_mod.motor_init(p.m_pad[i], dtype)
     carry = tc.motor_state == "carry"
 
-    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad):
+    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, e):
         b = s.W.shape[0]
+        keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(base_key, i), e), b)
         st = s.motor if carry else jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), rest)
         dw, st_end, stats = batched(s.W, st, inputs.chunk_rows[c], inputs.chunk_offs[c], inputs.n_steps[c],
-                                    inputs.ev_time[c], inputs.ev_rows[c], pfn_sign, desired, dok, mask)
+                                    inputs.ev_time[c], inputs.ev_rows[c], pfn_sign, desired, dok, mask, keys)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
         dw = jnp.where(frozen, 0.0, dw)
         updates, opt_state = opt.update(resume_mod.as_gradient(dw), s.opt_state, s.W)
         W = jnp.where(frozen, s.W, optax.apply_updates(s.W, updates))
         W = jax.vmap(lambda w: resume_mod.project(rule, w, pfn_sign))(W)
         streak = jnp.where(stats.ok, s.streak + 1, 0)
-        newly = (~s.done) & (streak >= tc.learned_epochs) & ~pad
+        newly = (~s.done) & (streak >= tc.stop_epochs) & ~pad
         n_streak = jnp.where(stats.neuron_ok, s.n_streak + 1, 0)
         n_frozen = s.n_frozen
         if tc.neuron_freeze is not None:
+            # permanent: releasing a frozen neuron that goes wrong again was tried and made training churn
+            # (small test CPG: 60% right at the end instead of 80%)
             n_frozen = n_frozen | (n_streak >= tc.neuron_freeze)
-        return BucketState(W, opt_state, st_end, streak, s.done | newly,
-                           jnp.where(newly, jnp.int32(-2), s.done_epoch), n_streak, n_frozen), stats
+        # a target or neuron that stops now keeps the weights it was right with (not this epoch's update)
+        keep = newly[:, None, None] | (n_frozen & ~s.n_frozen)[:, None, :]
+        W = jnp.where(keep, s.W, W)
+        new = BucketState(W, opt_state, st_end, streak, s.done | newly,
+                          jnp.where(newly, jnp.int32(-2), s.done_epoch), n_streak, n_frozen)
+        return _constrain(new, b), _constrain(stats, b)
 
     return jax.jit(epoch, donate_argnums=(0,))
 
@@ -360,8 +404,10 @@ class Trainer:
         new = []
         with jax.enable_x64(tc.x64):
             for i, (fn, bd) in enumerate(zip(self._fns, self._bucket_dev)):
-                s, stats = fn(self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign, *bd)
-                s = s._replace(done_epoch=jnp.where(s.done_epoch == -2, jnp.int32(e), s.done_epoch))
+                s, stats = fn(self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign, *bd, jnp.int32(e))
+                if bool(np.any(np.asarray(s.done_epoch) == -2)):
+                    s = s._replace(done_epoch=_place(jnp.where(s.done_epoch == -2, jnp.int32(e), s.done_epoch),
+                                                     s.done_epoch.shape[0]))
                 new.append(s)
                 real = ~_pads(self.p.buckets[i])
                 for k in agg:
@@ -383,11 +429,13 @@ class Trainer:
     def all_done(self) -> bool:
         return all(bool(np.all(np.asarray(s.done))) for s in self.state.buckets)
 
-    def weights(self) -> np.ndarray:
-        """Trained weights ``(B, n_pfn, max n_motor)`` float32 in the targets' order (columns past a pool: 0)."""
+    def weights(self, dtype=np.float32) -> np.ndarray:
+        """Trained weights ``(B, n_pfn, max n_motor)`` in the targets' order (columns past a pool: 0). float32 is
+        the export format; pass ``np.float64`` after float64 training (a neuron trained to sit at its threshold
+        can flip on the rounding to float32)."""
         p = self.p
         n_pfn = p.pfn_sign.size
-        out = np.zeros((p.targets.n_targets, n_pfn, int(p.targets.n_motor.max())), np.float32)
+        out = np.zeros((p.targets.n_targets, n_pfn, int(p.targets.n_motor.max())), dtype)
         for idx, s in zip(p.buckets, self.state.buckets):
             W = np.asarray(s.W)
             for j, b in enumerate(idx[~_pads(idx)]):

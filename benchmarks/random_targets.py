@@ -1,0 +1,98 @@
+"""The paper's experiment: random targets (pools of 5..250 motor neurons, 1-3 desired spikes per neuron and
+cycle, uniform over the cycle) trained at once, then judged in the full network (issue 8, point 3).
+
+    python benchmarks/random_targets.py [--n-targets 256] [--epochs 300] [--density] [--tiny]
+
+Writes benchmarks/results/random_targets.json (not with --tiny, the size the test suite runs).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+from common import report  # noqa: E402
+from cpgjax.cli_train import recommended  # noqa: E402
+from cpgjax.evaluate import evaluate  # noqa: E402
+from cpgjax.train import fit, prepare  # noqa: E402
+from cpgjax.upstream import coverage  # noqa: E402
+
+
+def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
+    t0 = time.perf_counter()
+    p = prepare(cfg, tc, None, n_random=n_targets, pool_sizes=pools, spikes_per_neuron=spikes, target_seed=seed)
+    t1 = time.perf_counter()
+    res = fit(p, progress=progress)
+    t2 = time.perf_counter()
+    tr = res.trainer
+    ev = evaluate(cfg, p.targets, tr.weights(), cycles=cycles, x64=tc.x64)
+    t3 = time.perf_counter()
+    stopped = tr.stopped_epochs()
+    steady = [c for c in range(len(cycles)) if cycles[c] >= 6]
+    from cpgjax import metrics as M
+
+    s = M.aggregate([row[j] for row in ev.errors for j in steady])  # the judged (steady) cycles
+    early = M.aggregate([row[j] for row in ev.errors for j in range(len(cycles)) if cycles[j] < 6])
+    cov = coverage(p.upstreams[0], tc.skip_cycles + tc.train_cycles - 1)
+    out = {
+        "n_targets": p.targets.n_targets, "mean_shift_ms": s["mean_shift_ms"], "median_shift_ms": s["median_shift_ms"],
+        "share_learned": float(np.mean([all(row[j].learned(tc.tol_ms) for j in steady) for row in ev.errors])),
+        "share_learned_cycles_1_9": float(np.mean(ev.learned)),
+        "startup_cycles_1_5": early,
+        "share_neurons_right": s["share_neurons_right"], "share_spikes_within_1ms": s["share_spikes_within_1ms"],
+        "missed_rate": s["missed_rate"], "extra_rate": s["extra_rate"],
+        "epochs_median": float(np.median(np.where(stopped >= 0, stopped + 1, tr.state.epoch))),
+        "share_stopped_in_training": float(np.mean(stopped >= 0)), "epochs_run": tr.state.epoch,
+        "wall_s": t3 - t0, "upstream_s": t1 - t0, "train_s": t2 - t1, "eval_s": t3 - t2,
+        "pfn_coverage_1ms": 1 - cov["no_arrival_1ms"], "pfn_coverage_3ms": 1 - cov["no_arrival_3ms"],
+        "pfn_coverage_5ms": 1 - cov["no_arrival_5ms"], "judged_cycles": [int(cycles[j]) for j in steady], "evaluated_cycles": list(map(int, cycles)),
+        "pool_sizes": [int(x) for x in pools], "spikes_per_neuron": [int(x) for x in spikes],
+    }
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n-targets", type=int, default=256)
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--density", action="store_true", help="also the density sweep (1-3, 5, 10 spikes per neuron)")
+    ap.add_argument("--density-targets", type=int, default=32)
+    ap.add_argument("--tiny", action="store_true", help="a tiny run that only keeps the script working (tests)")
+    a = ap.parse_args()
+    cfg, tc = recommended()
+    if a.epochs:
+        tc = tc.replace(epochs=a.epochs)
+    cycles = list(range(1, 10))
+    pools = (5, 250)
+    if a.tiny:
+        from cpgjax import CPGConfig
+
+        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+        tc = tc.replace(epochs=3, train_cycles=2)
+        a.n_targets, pools, cycles = 3, (3, 8), [1, 6]
+    out = run(cfg, tc, n_targets=a.n_targets, pools=pools, spikes=(1, 3), seed=a.seed, cycles=cycles,
+              progress=not a.tiny)
+    from cpgjax.checkpoint import config_to_dict
+
+    out["cpg_config"] = config_to_dict(cfg)
+    out["train_config"] = config_to_dict(tc)
+    if a.density:
+        out["density"] = {}
+        for spikes in ((1, 3), (5, 5), (10, 10)):
+            d = run(cfg, tc.replace(max_spikes=max(8, 2 * spikes[1])), n_targets=a.density_targets, pools=pools,
+                    spikes=spikes, seed=a.seed + 1, cycles=cycles)
+            out["density"][f"{spikes[0]}-{spikes[1]}"] = d
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
+    report(out, path, write=not a.tiny)
+
+
+if __name__ == "__main__":
+    main()

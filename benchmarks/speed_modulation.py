@@ -1,0 +1,125 @@
+"""Speed modulation of trained CPGs (the paper's Fig. 4): weights trained at 250 Hz, the full network run at
+150..600 Hz. Reports the period per rate and how much of each learned pattern survives after time
+normalisation (spike times of a cycle scaled by period_250 / period_rate).
+
+A pattern *survives* at a rate when, in every judged cycle, at least 95% of its neurons fire as often as at
+250 Hz and the mean normalised shift against the 250 Hz output is within 3 ms (against the 250 Hz output, so
+that learning errors do not count twice; the same figure against the desired pattern is reported too).
+
+    python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--tiny]
+
+Without ``--dir`` it trains ``--n-targets`` random targets first. Writes benchmarks/results/speed_modulation.json.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+from common import report  # noqa: E402
+from cpgjax import analysis  # noqa: E402
+from cpgjax import metrics as M  # noqa: E402
+from cpgjax import targets as T  # noqa: E402
+from cpgjax.checkpoint import load_weights  # noqa: E402
+from cpgjax.cli_train import recommended, train_run  # noqa: E402
+from cpgjax.engine import stamps_of  # noqa: E402
+from cpgjax.evaluate import run_full  # noqa: E402
+from cpgjax.inputs import RateSchedule  # noqa: E402
+from cpgjax.train import prepare  # noqa: E402
+
+
+def cycles_of(cfg, W, n_motor, rate, n_cycles):
+    """Per target, per judged cycle, per neuron: spike times from the cycle onset; and the periods."""
+    period = sum(cfg.phase_durations) * max(1.0, 250.0 / rate) * 1.25
+    t_sim = round((n_cycles + 7.5) * period / cfg.resolution) * cfg.resolution
+    res, cpg, off = run_full(cfg, W, n_motor, t_sim, tonic=RateSchedule.constant(rate))
+    on = analysis.cycle_onsets(res, cpg)
+    a, _ = cpg.net.populations["motor"]
+    s, t = res.of("motor")
+    st, on_st = stamps_of(t, cfg.resolution), stamps_of(on, cfg.resolution)
+    out = []
+    judged = list(range(6, min(6 + n_cycles, on.size - 1)))  # after the start-up transient
+    for j in range(len(n_motor)):
+        m = (s >= a + off[j]) & (s < a + off[j + 1])
+        nn, ss = s[m] - a - off[j], st[m]
+        per_cycle = []
+        for c in judged:
+            k = (ss >= on_st[c]) & (ss < on_st[c + 1])
+            rel = (ss[k] - on_st[c]) * cfg.resolution
+            per_cycle.append([rel[nn[k] == i] for i in range(int(n_motor[j]))])
+        out.append(per_cycle)
+    return out, np.diff(on)[judged[0]: judged[-1] + 1] if len(judged) else np.zeros(0)
+
+
+def fidelity(ref_cycles, cycles, scale):
+    """(share of neurons with the reference count, mean |shift| after scaling) per judged cycle, worst cycle."""
+    worst_right, worst_shift = 1.0, 0.0
+    for c, cyc in enumerate(cycles):
+        ref = ref_cycles[min(c, len(ref_cycles) - 1)] if isinstance(ref_cycles[0], list) else ref_cycles
+        e = M.pool_errors(ref, [np.asarray(x) * scale for x in cyc])
+        worst_right = min(worst_right, e.right / e.n_neurons)
+        worst_shift = max(worst_shift, e.mean_shift_ms)
+    return worst_right, worst_shift
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--dir", default=None, help="a training folder (cpgjax train --out DIR)")
+    ap.add_argument("--n-targets", type=int, default=16)
+    ap.add_argument("--rates", default="150,200,250,300,400,500,600")
+    ap.add_argument("--cycles", type=int, default=3)
+    ap.add_argument("--tiny", action="store_true")
+    a = ap.parse_args()
+    rates = [float(x) for x in a.rates.split(",")]
+    if a.dir is None:
+        cfg, tc = recommended()
+        n, pools = a.n_targets, (5, 250)
+        if a.tiny:
+            from cpgjax import CPGConfig
+
+            cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+            tc = tc.replace(epochs=3, train_cycles=2)
+            n, pools, rates, a.cycles = 2, (3, 6), [250.0, 500.0], 1
+        a.dir = tempfile.mkdtemp(prefix="speedmod-")
+        p = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=7)
+        train_run(cfg, tc, p.targets, a.dir, progress=not a.tiny)
+    cfg, W, n_motor = load_weights(a.dir)
+    tg = T.load(os.path.join(a.dir, "targets.npz"))
+    runs, periods = {}, {}
+    for r in rates:
+        runs[r], periods[r] = cycles_of(cfg, W, n_motor, r, a.cycles)
+        print(f"{r:g} Hz: period {np.median(periods[r]) if periods[r].size else float('nan'):.1f} ms", flush=True)
+    base = 250.0 if 250.0 in rates else rates[0]
+    P0 = float(np.median(periods[base]))
+    table = {}
+    for r in rates:
+        if not periods[r].size:
+            table[f"{r:g}"] = {"period_ms": None, "share_survives": 0.0}
+            continue
+        scale = P0 / float(np.median(periods[r]))
+        surv, surv_des, rights = [], [], []
+        for b in range(tg.n_targets):
+            right, shift = fidelity(runs[base][b], runs[r][b], scale)
+            surv.append(right >= 0.95 and shift <= 3.0)
+            right_d, shift_d = fidelity(tg.of(b), runs[r][b], scale)
+            surv_des.append(right_d >= 0.95 and shift_d <= 3.0)
+            rights.append(right)
+        table[f"{r:g}"] = {"period_ms": float(np.median(periods[r])), "share_survives": float(np.mean(surv)),
+                           "share_survives_vs_desired": float(np.mean(surv_des)),
+                           "neurons_same_count_worst_cycle": float(np.mean(rights))}
+    out = {"training_dir": a.dir, "n_targets": tg.n_targets, "rates": table,
+           "period_ms": {k: v["period_ms"] for k, v in table.items()},
+           "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
+    report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "speed_modulation.json"),
+           write=not a.tiny)
+
+
+if __name__ == "__main__":
+    main()

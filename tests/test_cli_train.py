@@ -1,0 +1,123 @@
+"""cpgjax train / eval / plot on a tiny config, Ctrl-C and --resume, bad input; the trainer benchmarks at a
+tiny size (they are run in full by hand, see benchmarks/README.md)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from cpgjax import targets as T
+from cpgjax.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = """
+[cpg]
+phase_durations = [300.0, 300.0]
+pfn_size = 200
+pfn_indegree = 100
+[train]
+epochs = {epochs}
+train_cycles = 3
+[rule]
+tau_d = 8.0
+tau_l = 8.0
+"""
+
+
+def write(tmp_path, epochs=4):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY.format(epochs=epochs))
+    tg = T.random_targets(2, 590.0, seed=0, pool_sizes=[3, 5])
+    tp = str(tmp_path / "targets.csv")
+    T.save(tp, tg)
+    return str(cfg), tp
+
+
+def test_train_eval_plot(tmp_path, capsys):
+    cfg, tp = write(tmp_path)
+    out = str(tmp_path / "run")
+    assert main(["train", "--targets", tp, "--out", out, "--config", cfg]) == 0
+    z = np.load(os.path.join(out, "weights.npz"))
+    assert z["W"].dtype == np.float32 and z["W"].shape == (2, 400, 5) and z["n_motor"].tolist() == [3, 5]
+    info = json.load(open(os.path.join(out, "train.json")))
+    assert info["epochs_run"] == 4 and len(info["history"]["mean_shift_ms"]) == 4
+    assert main(["eval", out, "--cycles", "1-2"]) == 0
+    ev = json.load(open(os.path.join(out, "eval.json")))
+    assert ev["n_targets"] == 2 and ev["judged_cycles"] == [1, 2] and 0 <= ev["share_neurons_right"] <= 1
+    assert "mean shift ms" in capsys.readouterr().out
+    assert main(["plot", out]) == 0
+    for f in ("training.png", "fig4_speed.png"):
+        assert os.path.getsize(os.path.join(out, f)) > 5000
+    assert any(f.startswith("fig3_target") for f in os.listdir(out))
+
+
+@pytest.mark.parametrize("toml, msg", [
+    ("[cpg]\npfn_sise = 3\n", r"\[cpg\] has no field 'pfn_sise'"),
+    ("[train]\nepochs = -1\n", r"TrainConfig.epochs = -1 must be an integer >= 1"),
+    ("[rule]\ntau_d = 0\n", r"ReSuMe.tau_d = 0 ms must be > 0"),
+    ("[other]\n", r"unknown table\(s\) \['other'\]"),
+    ("not toml = = 1", "not valid TOML"),
+])
+def test_bad_config_is_a_usage_error(tmp_path, capsys, toml, msg):
+    p = tmp_path / "bad.toml"
+    p.write_text(toml)
+    assert main(["train", "--random", "1", "--out", str(tmp_path / "o"), "--config", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err or "TrainConfig" in err or "ReSuMe" in err
+    import re
+
+    assert re.search(msg, err), err
+
+
+def test_bad_targets_are_a_usage_error(tmp_path, capsys):
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps({"n_motor": [2], "target": [0], "neuron": [5], "time_ms": [10.0]}))
+    assert main(["train", "--targets", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert "neuron 5 is outside target 0's pool [0, 2)" in capsys.readouterr().err
+
+
+def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
+    cfg, tp = write(tmp_path, epochs=100000)
+    out = str(tmp_path / "run")
+    cmd = [sys.executable, "-m", "cpgjax.cli", "train", "--targets", tp, "--out", out, "--config", cfg,
+           "--checkpoint-every", "1000"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = os.path.join(out, "checkpoints")
+    deadline = time.time() + 300
+    while time.time() < deadline and not os.path.exists(os.path.join(out, "targets.npz")):
+        time.sleep(0.5)
+    time.sleep(8)  # well into training
+    proc.send_signal(signal.SIGINT)
+    so, se = proc.communicate(timeout=300)
+    assert proc.returncode == 130, se[-2000:]
+    assert "interrupted: checkpoint written" in so
+    steps = [int(d) for d in os.listdir(ck) if d.isdigit()]
+    assert steps and max(steps) > 0  # the interrupt saved an epoch that is not a multiple of 1000
+    done = max(steps)
+    cfg2 = tmp_path / "more.toml"
+    cfg2.write_text(TINY.format(epochs=100000))
+    r = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, CPGJAX_TEST_STOP_AFTER="2"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    info = json.load(open(os.path.join(out, "train.json")))
+    assert info["resumed_from"] == done and info["epochs_run"] == done + 2
+
+
+@pytest.mark.parametrize("script, args", [
+    ("random_targets.py", ["--tiny"]),
+    ("speed_modulation.py", ["--tiny"]),
+    ("vs_nest.py", ["--quick", "--rounds", "1", "--batches", "1,4", "--pool", "5", "--epochs-per-round", "1"]),
+])
+def test_benchmarks_run_at_tiny_size(script, args):
+    if script == "vs_nest.py":
+        pytest.importorskip("nest")
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", script)] + args, cwd=ROOT,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout[r.stdout.index("{"):])
+    key = {"random_targets.py": "share_learned", "speed_modulation.py": "period_ms", "vs_nest.py": "ratio_b4"}[script]
+    assert key in out
