@@ -109,7 +109,8 @@ def training_curves(path: str, history: dict) -> None:
         ax.set_xlabel("epoch")
         ax.set_title(label, fontsize=9)
         ax.grid(alpha=0.3)
-    axes[1].set_yscale("log")
+    if np.any(np.asarray(history.get("mean_shift_ms", []), float) > 0):
+        axes[1].set_yscale("log")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -212,16 +212,18 @@ def _pads(idx) -> np.ndarray:
 
 
 def _bucket_arrays(p: Problem, i: int):
-    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W."""
+    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W; padding
+    entries (repeats of the last target, see :func:`_pads`) copy its arrays."""
     idx = p.buckets[i]
+    real = idx[~_pads(idx)]
     M = p.m_pad[i]
-    sub = p.targets.select(idx)
+    sub = p.targets.select(real)
     times, ok, _ = targets_mod.padded(sub, M, p.d_pad)
     mask = np.arange(M)[None, :] < sub.n_motor[:, None]
-    W0 = np.zeros((idx.size, p.pfn_sign.size, M))
+    W0 = np.zeros((real.size, p.pfn_sign.size, M))
     for j, n in enumerate(sub.n_motor):  # each target starts where build_cpg starts a pool of its size
         W0[j, :, :n] = p.init_weights(int(n))
-    return times, ok, mask, W0
+    return tuple(_pad_batch(x, idx.size) for x in (times, ok, mask, W0))
 
 
 def _sharding():
