@@ -118,7 +118,8 @@ def _fmt(x, nd=2):
     return "-" if x is None else (f"{x:.{nd}f}" if isinstance(x, float) else str(x))
 
 
-def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_every: int = 10, progress: bool = True):
+def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_every: int = 10, progress: bool = True,
+              upstreams=None):
     """Train, export the weights and write ``train.json``; returns (FitResult, problem)."""
     from . import targets as T
     from .checkpoint import export_weights
@@ -126,7 +127,7 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
 
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
-    problem = prepare(cfg, tc, targets)
+    problem = prepare(cfg, tc, targets, upstreams=upstreams)
     t1 = time.perf_counter()
     T.save(os.path.join(out, "targets.npz"), problem.targets)
     stop_after = int(os.environ["CPGJAX_TEST_STOP_AFTER"]) if os.environ.get("CPGJAX_TEST_STOP_AFTER") else None
@@ -258,12 +259,14 @@ def main_train(a) -> int:
         targets = None
     else:
         targets = T.load(a.targets)
+    ups = None
     if targets is None:
         from .train import prepare  # draw over the trained network's cycle
 
         p = prepare(cfg, tc, None, n_random=a.random, target_seed=a.seed)
-        targets = p.targets
-    res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every)
+        targets, ups = p.targets, p.upstreams
+    res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every,
+                             upstreams=ups)
     tr = res.trainer
     h = tr.state.history
     print(f"trained {problem.targets.n_targets} targets for {tr.state.epoch} epochs"
@@ -305,7 +308,7 @@ def main_demo(a) -> int:
     print(f"cpgjax demo: {a.n_targets} random targets (pools {a.min_pool}-{a.max_pool} motor neurons, 1-3 spikes "
           f"per neuron and cycle) on the {cfg.n_phases}-phase CPG with {cfg.pfn_size} PFN neurons per phase")
     p = prepare(cfg, tc, None, n_random=a.n_targets, pool_sizes=(a.min_pool, a.max_pool), target_seed=a.seed)
-    res, problem = train_run(cfg, tc, p.targets, a.out)
+    res, problem = train_run(cfg, tc, p.targets, a.out, upstreams=p.upstreams)
     print("judging in the full network (a continuous run; cycles 6-9, after the start-up transient) ...")
     s = eval_run(a.out, progress=False)
     rows = [{"target": r["target"], "pool": r["n_motor"], "learned": r["learned"],
