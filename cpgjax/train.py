@@ -181,7 +181,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
                                              spikes_per_neuron=spikes_per_neuron, resolution=h)
     targets = targets_mod.validate(targets, cycle_ms=cycle_ms)
     n_max = int(targets.n_motor.max())
-    cpg = build_cpg(cpg_config.replace(n_joints=1, neurons_per_joint=n_max))
+    cpg = build_cpg(upstream_config(cpg_config))  # no motor pool: signs and the initial draw need none
     order = np.argsort(targets.n_motor, kind="stable")
     n_dev = jax.device_count()
     bs = max(n_dev, -(-tc.bucket_size // n_dev) * n_dev)
@@ -356,8 +356,8 @@ def make_epoch_fn(p: Problem, i: int):
         # a target or neuron that stops now keeps the weights it was right with (not this epoch's update)
         keep = newly[:, None, None] | (n_frozen & ~s.n_frozen)[:, None, :]
         W = jnp.where(keep, s.W, W)
-        new = BucketState(W, opt_state, st_end, streak, s.done | newly,
-                          jnp.where(newly, jnp.int32(-2), s.done_epoch), n_streak, n_frozen)
+        new = BucketState(W, opt_state, st_end, streak, s.done | newly, jnp.where(newly, e, s.done_epoch),
+                          n_streak, n_frozen)
         return _constrain(new, b), _constrain(stats, b)
 
     return jax.jit(epoch, donate_argnums=(0,))
@@ -366,18 +366,16 @@ def make_epoch_fn(p: Problem, i: int):
 class Trainer:
     """Host loop around the jitted epochs: progress bar, history, checkpoints, Ctrl-C.
 
-    ``Trainer(problem).fit(epochs, ...)`` trains every bucket one epoch at a time, in lockstep.
+    ``Trainer(problem).step()`` trains every bucket one epoch, in lockstep; :func:`fit` loops over it.
     """
 
     def __init__(self, problem: Problem, state: TrainState | None = None):
         p = problem
         self.p = p
         tc = p.train_config
-        self.dtype = jnp.float64 if tc.x64 else jnp.float32
         bsh, rsh = _sharding()
         self._bucket_dev = []
         self._fns = []
-        n_dev = jax.device_count()
         with jax.enable_x64(tc.x64):
             self.inputs = CycleInputs(*[jax.device_put(jnp.asarray(x), rsh) for x in (
                 p.inputs.chunk_rows, p.inputs.chunk_offs, p.inputs.n_steps, p.inputs.ev_rows,
@@ -388,7 +386,6 @@ class Trainer:
                 self._bucket_dev.append(tuple(jax.device_put(jnp.asarray(x), bsh) for x in (
                     times.astype(np.float64 if tc.x64 else np.float32), ok, mask, _pads(p.buckets[i]))))
                 self._fns.append(make_epoch_fn(p, i))
-        del n_dev
         self.state = state or init_state(p)
 
     def cycle_of(self, epoch: int) -> int:
@@ -407,9 +404,6 @@ class Trainer:
         with jax.enable_x64(tc.x64):
             for i, (fn, bd) in enumerate(zip(self._fns, self._bucket_dev)):
                 s, stats = fn(self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign, *bd, jnp.int32(e))
-                if bool(np.any(np.asarray(s.done_epoch) == -2)):
-                    s = s._replace(done_epoch=_place(jnp.where(s.done_epoch == -2, jnp.int32(e), s.done_epoch),
-                                                     s.done_epoch.shape[0]))
                 new.append(s)
                 real = ~_pads(self.p.buckets[i])
                 for k in agg:
