@@ -13,8 +13,8 @@ kept; the count is always exact). After ``n_steps`` the state is frozen,
 so that cycles of different lengths share one compiled program and the state at the span's end can be
 carried into the next cycle exactly.
 
-Time-major inside the scans; spike steps are span steps (a spike in span step j is at ``(j + 1) h`` ms from
-the cycle's time 0).
+Time-major inside the scans; spike steps are span steps (a spike in span step j is at ``j h`` ms from the
+cycle's time 0, see :mod:`cpgjax.upstream`).
 """
 from __future__ import annotations
 

@@ -293,7 +293,7 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, prop, W, st
     # float32: one merged synaptic channel (1.6x faster, the same equations); float64: the engine's update
     st_end, rec = motor_mod.run_span(prop, Ws, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L,
                                      merged=dtype != jnp.float64)
-    act = ((rec.steps + 1) * h).astype(dtype)
+    act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.upstream)
     aok = rec.steps >= 0
     dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
                           rec.count, delay_ms=delay_ms)

@@ -7,10 +7,12 @@ network). :func:`simulate_upstream` runs the network without its motor pool once
 for :mod:`cpgjax.motor` (the motor layer) and :mod:`cpgjax.resume` (the learning rule).
 
 Time conventions (the package's): step ``n`` covers ``(n h, (n+1) h]``; a spike emitted in step ``n`` has the
-stamp ``n + 1``. Time 0 of cycle c is the stamp ``onsets[c]`` of the first H0 spike of that cycle. Step
-``j`` of a cycle's *span* is the absolute step ``onsets[c] + j``, so a motor spike in span step ``j`` is at
-``(j + 1) h`` ms from time 0, which is how targets are written. A PFN spike emitted in step ``n`` over the
-PFN->motor delay ``d`` arrives (enters ``dI``) in step ``n + d``; its *arrival time* is that step's stamp.
+stamp ``n + 1``. Time 0 of cycle c is the stamp ``onsets[c]`` of the first H0 spike of that cycle, and cycle
+c holds the stamps ``[onsets[c], onsets[c+1])`` (as :func:`cpgjax.evaluate.evaluate` judges them). Step ``j``
+of a cycle's *span* is the absolute step ``onsets[c] - 1 + j`` (the step whose spikes have the stamp
+``onsets[c] + j``), so a motor spike in span step ``j`` is at ``j h`` ms from time 0, in ``[0, cycle)``, which
+is how targets are written. A PFN spike emitted in step ``n`` over the PFN->motor delay ``d`` arrives (enters
+``dI``) in step ``n + d``; its *arrival time* is that step's stamp.
 """
 from __future__ import annotations
 
@@ -113,8 +115,8 @@ def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_c
     lead = int(round(lead_ms / h))
     arr = up.steps + up.delay_steps  # arrival step (absolute)
     spans = []
-    for c in cycles:
-        s0, s1 = int(up.onsets[c]), int(up.onsets[c + 1])
+    for c in cycles:  # span steps [s0, s1): the steps whose spikes have the stamps [onsets[c], onsets[c+1])
+        s0, s1 = int(up.onsets[c]) - 1, int(up.onsets[c + 1]) - 1
         a0, a1, a2 = np.searchsorted(arr, [s0 - lead, s0, s1])
         spans.append((s0, s1, a0, a1, a2))
     T = max(s1 - s0 for s0, s1, *_ in spans)
@@ -140,7 +142,7 @@ def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_c
         if a2 - a0 > e_pad:
             raise ValueError(f"cycle {cycles[n]} has {a2 - a0} arrivals; e_pad = {e_pad}")
         erow[n, : a2 - a0] = up.rows[a0:a2]
-        etime[n, : a2 - a0] = (arr[a0:a2] - s0 + 1) * h
+        etime[n, : a2 - a0] = (arr[a0:a2] - s0) * h  # stamp arr + 1, time 0 at stamp s0 + 1
     return CycleInputs(crow, coff, np.array([s1 - s0 for s0, s1, *_ in spans], np.int32), erow, etime)
 
 

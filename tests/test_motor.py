@@ -68,8 +68,10 @@ def test_motor_layer_equals_engine_float64(small_runs):
             steps, count = np.asarray(rec.steps), np.asarray(rec.count)
             for b, (cpg, _, res) in enumerate(runs):
                 a, _ = cpg.net.populations["motor"]
-                m = (res.senders >= a) & (res.steps() >= up.onsets[c]) & (res.steps() < up.onsets[c + 1])
-                eng = sorted(zip((res.senders[m] - a).tolist(), (res.steps()[m] - up.onsets[c]).tolist()))
+                # the judge's cycle: stamps [onsets[c], onsets[c+1]), time 0 at onsets[c]; span step j is j h ms
+                stamps = res.steps() + 1
+                m = (res.senders >= a) & (stamps >= up.onsets[c]) & (stamps < up.onsets[c + 1])
+                eng = sorted(zip((res.senders[m] - a).tolist(), (stamps[m] - up.onsets[c]).tolist()))
                 mine = sorted((i, int(x)) for i in range(M) for x in steps[b, i] if x >= 0)
                 assert count[b].sum() == len(mine)
                 assert mine == eng, f"pool {b}, cycle {c}"
