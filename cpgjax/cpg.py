@@ -90,6 +90,9 @@ class CPGConfig:
     w_in_autapse: float = 2000.0
     w_in_to_pfn: float = -8000.0
     w_drive: tuple[float, float] = (400.0, 1100.0)  # authors: U(50, 1100); below ~370 pA a neuron never fires
+    drive_delay: tuple[float, float] | None = None  # None: `delay`; (lo, hi) ms: each chain -> PFN drive synapse
+    # gets a delay drawn uniformly from the grid steps in [lo, hi] (spreads the PFN's volleys, which otherwise
+    # come locked to the chain neurons' spikes, over the cycle)
     drive_scaling: str = "rheobase"  # "none" (authors) or "rheobase": scale by (V_th-E_L)/15 * C_m/250
     pfn_indegree: int = 800
     w_pfn_inhib: tuple[float, float] = (-3.0, -1.0)
@@ -109,6 +112,13 @@ class CPGConfig:
             raise ValueError(f"CPGConfig.pfn_params = {self.pfn_params!r}; expected 'paper' or 'nest'")
         if self.tonic_kind not in ("regular", "poisson"):
             raise ValueError(f"CPGConfig.tonic_kind = {self.tonic_kind!r}; expected 'regular' or 'poisson'")
+        if self.drive_delay is not None:
+            dd = self.drive_delay
+            ok = (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(isinstance(x, (int, float)) and
+                                                                       np.isfinite(x) for x in dd))
+            if not ok or not (self.resolution <= dd[0] <= dd[1] <= 100.0):
+                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms with "
+                                 f"{self.resolution} <= lo <= hi <= 100")
         if self.drive_scaling not in ("none", "rheobase"):
             raise ValueError(f"CPGConfig.drive_scaling = {self.drive_scaling!r}; expected 'none' or 'rheobase'")
         if self.pfn_size < 0 or self.n_joints < 0 or self.neurons_per_joint < 0:
@@ -278,7 +288,11 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
                     local = sub - int(P[0])
                     pp = pfn_params[k]
                     w = w * drive_scale(pp.V_th[local] - pp.E_L[local], pp.C_m[local], pp.tau_m[local], pp.I_e[local])
-                b.connect(np.full(sub.size, drv), sub, w, d)
+                dd = d
+                if cfg.drive_delay is not None:
+                    lo, hi = (int(round(x / cfg.resolution)) for x in cfg.drive_delay)
+                    dd = rng.integers(lo, hi + 1, sub.size) * cfg.resolution
+                b.connect(np.full(sub.size, drv), sub, w, dd)
                 pre = rng.integers(0, sub.size, (sub.size, cfg.pfn_indegree))
                 wi = rng.uniform(*cfg.w_pfn_inhib, (sub.size, cfg.pfn_indegree))
                 b.connect(sub[pre], np.repeat(sub, cfg.pfn_indegree).reshape(sub.size, -1), wi, d)

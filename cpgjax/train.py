@@ -58,8 +58,16 @@ class TrainConfig:
     learned_epochs: int | None = None  # consecutive right epochs to stop a target (None: one full rotation of
     # the training cycles and rates, so that every training cycle was right with the final weights)
     neuron_freeze: int | None = None  # freeze a neuron after this many consecutive right epochs (None: never)
+    hold_ms: float | None = None  # a neuron with the right count whose every spike lies within hold_ms of its
+    # desired one gets no change that epoch (None: the rule always acts). Without it the window term keeps
+    # pulling a spike toward a desired time that no PFN arrival can reach (a gap in the PFN's activity) until
+    # the spike vanishes, and the neuron oscillates between 0 and 1 spikes
     weight_noise: float = 0.0  # each epoch simulates with W * (1 + weight_noise * N(0, 1)) (seeded per epoch):
     # the rule then keeps correcting spikes that a small perturbation would lose (robustness margin)
+    margin_mv: float = 0.0  # > 0: each epoch simulates every pool twice, with the firing threshold raised and
+    # lowered by this much (mV); the change is the mean of the two runs' ReSuMe changes and a neuron counts as
+    # right only when it is right in both (a desired spike must survive a higher threshold, a spurious one
+    # must stay away under a lower one: neurons no longer sit exactly at their threshold)
     max_spikes: int = 8  # actual spike times kept per neuron and cycle (the count is always exact)
     chunk_subs: int = 24  # sub-windows (of refractory + 1 steps) per input chunk
     bucket_size: int = 64  # targets per bucket (sorted by pool size)
@@ -92,11 +100,21 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.neuron_freeze = {self.neuron_freeze!r} must be an integer >= 1 or None")
         if not (isinstance(self.weight_noise, (int, float)) and 0 <= self.weight_noise < 1):
             raise ValueError(f"TrainConfig.weight_noise = {self.weight_noise!r} must be in [0, 1)")
+        if not (isinstance(self.margin_mv, (int, float)) and math.isfinite(self.margin_mv) and
+                0 <= self.margin_mv < 5):
+            raise ValueError(f"TrainConfig.margin_mv = {self.margin_mv!r} must be in [0, 5) mV")
+        if self.hold_ms is not None and not (isinstance(self.hold_ms, (int, float)) and 0 <= self.hold_ms < 100):
+            raise ValueError(f"TrainConfig.hold_ms = {self.hold_ms!r} must be in [0, 100) ms or None")
         if self.lr_decay_epochs is not None and not self.lr_decay_epochs > 0:
             raise ValueError(f"TrainConfig.lr_decay_epochs = {self.lr_decay_epochs} must be > 0 or None")
 
     def replace(self, **kw) -> "TrainConfig":
         return dataclasses.replace(self, **kw)
+
+    @property
+    def variants(self) -> int:
+        """Motor runs per target and epoch: 2 with a threshold margin (raised, lowered), else 1."""
+        return 2 if self.margin_mv > 0 else 1
 
     @property
     def stop_epochs(self) -> int:
@@ -133,7 +151,7 @@ class BucketState(NamedTuple):
 
     W: jnp.ndarray  # (b, n_pfn, M)
     opt_state: tuple
-    motor: tuple  # LIFState of (b, M) fields
+    motor: tuple  # LIFState of (b, M) fields ((b, 2, M) with a threshold margin)
     streak: jnp.ndarray  # (b,) int32 consecutive epochs right
     done: jnp.ndarray  # (b,) bool stopped
     done_epoch: jnp.ndarray  # (b,) int32 epoch at which it stopped (-1: not yet)
@@ -262,8 +280,7 @@ def init_state(p: Problem) -> TrainState:
             _, _, mask, W0 = _bucket_arrays(p, i)
             W = jax.device_put(jnp.asarray(W0, dtype), bsh)
             b = W0.shape[0]
-            st = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape),
-                                        motor_mod.motor_init(p.m_pad[i], dtype))
+            st = _motor_rest(p.m_pad[i], dtype, tc.variants, b)
             M = p.m_pad[i]
             out.append(_place(BucketState(W, opt.init(W), st, jnp.zeros(b, jnp.int32), jnp.zeros(b, bool),
                                           jnp.full(b, -1, jnp.int32), jnp.zeros((b, M), jnp.int32),
@@ -285,21 +302,50 @@ class EpochStats(NamedTuple):
     ok: jnp.ndarray
 
 
-def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, prop, W, st, rows, offs, n_steps, ev_time,
-                ev_rows, pfn_sign, desired, dok, mask, key):
-    """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures."""
+def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, prop, W, st, rows, offs, n_steps,
+                ev_time, ev_rows, pfn_sign, desired, dok, mask, key):
+    """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
+
+    With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
+    then has ``(2, M)`` fields, one state per run): the change is the mean of the two runs' changes and a
+    neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
+    within it of their desired ones get no change."""
     dtype = W.dtype
     Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
-    # float32: one merged synaptic channel (1.6x faster, the same equations); float64: the engine's update
-    st_end, rec = motor_mod.run_span(prop, Ws, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L,
-                                     merged=dtype != jnp.float64)
-    act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.upstream)
-    aok = rec.steps >= 0
-    dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
-                          rec.count, delay_ms=delay_ms)
-    dw = dw * mask[None, :]
+    merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
+
+    def run(theta, s):
+        return motor_mod.run_span(prop._replace(theta=theta), Ws, s, rows, offs, n_steps, chunk=chunk, sub=sub,
+                                  max_spikes=L, merged=merged)
+
+    def change(rec):
+        act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.upstream)
+        aok = rec.steps >= 0
+        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
+                              rec.count, delay_ms=delay_ms)
+        return dw, act, aok
+
     n_d = jnp.sum(dok, axis=1)
-    right = (n_d == rec.count) & mask
+    if margin:
+        thetas = prop.theta + jnp.asarray([margin, -margin], dtype)
+        st_end, rec = jax.vmap(run)(thetas, st)
+        dw, act, aok = jax.vmap(change)(rec)
+        dw = jnp.mean(dw, axis=0)
+        right_v = (n_d[None] == rec.count) & mask[None]
+        right = jnp.all(right_v, axis=0)
+        diff_v = jnp.where(mask[None], rec.count - n_d[None], 0)
+        diff = jnp.where(diff_v[0] < 0, diff_v[0], jnp.maximum(diff_v[1], 0))  # raised misses, lowered adds
+        max_dev = jnp.max(jax.vmap(lambda a, k: _max_dev(desired, dok, a, k))(act, aok), axis=0)
+        act, aok = act[0], aok[0]  # the shift is reported from the raised-threshold run
+    else:
+        st_end, rec = run(prop.theta, st)
+        dw, act, aok = change(rec)
+        right = (n_d == rec.count) & mask
+        diff = jnp.where(mask, rec.count - n_d, 0)
+        max_dev = _max_dev(desired, dok, act, aok)
+    dw = dw * mask[None, :]
+    if hold is not None:
+        dw = jnp.where((right & (max_dev <= hold))[None, :], 0.0, dw)
     # equal counts: the time-ordered matching is the optimal one in 1-D
     both = dok & aok[:, : dok.shape[1]] & right[:, None]
     shift = jnp.where(both, jnp.abs(desired - act[:, : desired.shape[1]]), 0.0)  # L >= D
@@ -307,11 +353,25 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, prop, W, st
     pairs = jnp.sum(both)
     n = jnp.sum(mask)
     nr = jnp.sum(right)
-    diff = jnp.where(mask, rec.count - n_d, 0)
     ok = (nr == n) & (ssum <= tol * jnp.maximum(pairs, 1))
     neuron_ok = right & (jnp.sum(shift, axis=1) <= tol * jnp.maximum(jnp.sum(both, axis=1), 1))
     stats = EpochStats(nr, neuron_ok, n, ssum, pairs, jnp.sum(jnp.maximum(-diff, 0)), jnp.sum(jnp.maximum(diff, 0)), ok)
     return dw, st_end, stats
+
+
+def _max_dev(desired, dok, act, aok):
+    """Per neuron ``(M,)``: the largest |desired - actual| over the slot-matched pairs (in time order: the
+    optimal matching in 1-D when the counts agree)."""
+    D = desired.shape[1]
+    return jnp.max(jnp.where(dok & aok[:, :D], jnp.abs(desired - act[:, :D]), 0.0), axis=1)
+
+
+def _motor_rest(m: int, dtype, variants: int, b: int | None = None):
+    """Motor state at rest for a pool of ``m``: ``(m,)`` fields, ``(variants, m)`` with a margin, and a leading
+    batch axis ``b`` if given."""
+    st = motor_mod.motor_init(m, dtype)
+    shape = ((b,) if b is not None else ()) + ((variants,) if variants > 1 else ())
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, shape + x.shape), st)
 
 
 def make_epoch_fn(p: Problem, i: int):
@@ -327,17 +387,16 @@ def make_epoch_fn(p: Problem, i: int):
     opt = tc.make_optimizer()
     rule = tc.rule
     single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky: _one_target(  # noqa: E731
-        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, prop, W, st, rows, offs, n, et,
-        er, sg, de, dk, mk, ky)
+        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, prop, W, st,
+        rows, offs, n, et, er, sg, de, dk, mk, ky)
     batched = jax.vmap(single, in_axes=(0, 0, None, None, None, None, None, None, 0, 0, 0, 0))
     base_key = jax.random.key(tc.seed)
-    rest = motor_mod.motor_init(p.m_pad[i], dtype)
     carry = tc.motor_state == "carry"
 
     def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, e):
         b = s.W.shape[0]
         keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(base_key, i), e), b)
-        st = s.motor if carry else jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (b,) + x.shape), rest)
+        st = s.motor if carry else _motor_rest(p.m_pad[i], dtype, tc.variants, b)
         dw, st_end, stats = batched(s.W, st, inputs.chunk_rows[c], inputs.chunk_offs[c], inputs.n_steps[c],
                                     inputs.ev_time[c], inputs.ev_rows[c], pfn_sign, desired, dok, mask, keys)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]

@@ -130,10 +130,34 @@ def test_populations_are_named_and_cover_the_network():
     assert (cpg.motor_weights[inh] < 0).all() and (cpg.motor_weights[~inh] > 0).all()
 
 
+def test_drive_delays():
+    """drive_delay=(lo, hi): each chain -> PFN drive synapse gets a grid delay in [lo, hi] (spread over it);
+    by default every drive synapse has the common delay, and the rest of the network is the same."""
+    def drive_delays(cpg):
+        net, pops = cpg.net, cpg.net.populations
+        a, b = pops["pfn"]
+        chain = np.zeros(net.n, bool)
+        for k in range(4):
+            chain[pops[f"chain{k}"][0]: pops[f"chain{k}"][1]] = True
+        m = chain[net.pre] & (net.post >= a) & (net.post < b)
+        return net.delay[m], m
+    base = build_cpg(CPGConfig(pfn_size=60))
+    d0, m0 = drive_delays(base)
+    assert m0.sum() == 4 * 60 and set(d0.tolist()) == {10}
+    spread = build_cpg(CPGConfig(pfn_size=60, drive_delay=(1.0, 5.0)))
+    d1, m1 = drive_delays(spread)
+    assert np.array_equal(m0, m1) and d1.min() >= 10 and d1.max() <= 50 and len(set(d1.tolist())) > 20
+    assert np.array_equal(base.net.delay[~m0], spread.net.delay[~m1])
+
+
 @pytest.mark.parametrize("kw, match", [
     ({"phase_durations": (300.0,)}, "at least 2 phases"),
     ({"phase_durations": (300.0, 50.0)}, "must be >= 70.0 ms"),
     ({"pfn_params": "random"}, "pfn_params"),
+    ({"drive_delay": (0.0, 5.0)}, "drive_delay"),
+    ({"drive_delay": (5.0, 1.0)}, "drive_delay"),
+    ({"drive_delay": (1.0, float("nan"))}, "drive_delay"),
+    ({"drive_delay": 3.0}, "drive_delay"),
 ])
 def test_bad_config(kw, match):
     with pytest.raises(ValueError, match=match):

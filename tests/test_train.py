@@ -127,3 +127,82 @@ def test_batch_axis_shards_over_devices(tmp_path):
         tr.step()
     np.testing.assert_allclose(np.load(out), tr.weights(), atol=1e-4)
     assert jax.device_count() >= 1
+
+
+def _train(tc, targets, ups, epochs):
+    tr = Trainer(prepare(TEST_CPG, tc, targets, upstreams=ups))
+    for _ in range(epochs):
+        tr.step()
+    return tr
+
+
+def _frozen_counts_at(tr, theta_shift, variant):
+    """Spike counts of the next epoch's cycle for bucket 0 with the threshold shifted (mV), from the carried
+    motor state of ``variant`` (None: no variant axis); also the desired counts and the frozen mask."""
+    import jax.numpy as jnp
+
+    from cpgjax import motor as mm
+    from cpgjax.train import _bucket_arrays
+
+    p, s = tr.p, tr.state.buckets[0]
+    c = tr.cycle_of(tr.state.epoch)
+    h = TEST_CPG.resolution
+    sub = mm.sub_steps(h)
+    with jax.enable_x64(True):
+        prop = mm.motor_propagators(h, jnp.float64)
+        prop = prop._replace(theta=prop.theta + theta_shift)
+        st = s.motor if variant is None else jax.tree_util.tree_map(lambda x: x[:, variant], s.motor)
+        f = jax.vmap(lambda W, st: mm.run_span(prop, W, st, tr.inputs.chunk_rows[c], tr.inputs.chunk_offs[c],
+                                               tr.inputs.n_steps[c], chunk=sub * p.train_config.chunk_subs,
+                                               sub=sub, max_spikes=8))
+        _, rec = f(s.W, st)
+    _, ok, mask, _ = _bucket_arrays(p, 0)
+    return np.asarray(rec.count), ok.sum(-1), np.asarray(s.n_frozen) & mask
+
+
+def test_threshold_margin_makes_frozen_neurons_survive_a_threshold_shift(upstream64, targets3):
+    """margin_mv = m: a neuron is right only when it is right with the threshold raised and lowered by m, so
+    every frozen neuron keeps its desired count in the next epoch at both shifted thresholds. Trained without
+    the margin, frozen neurons do not all survive the same shifts (the test can tell the two apart)."""
+    m = 0.2
+    tc = TEST_TRAIN.replace(x64=True, neuron_freeze=3, hold_ms=1.5)
+    with_m = _train(tc.replace(margin_mv=m), targets3, upstream64, 60)
+    assert with_m.state.buckets[0].motor.y3.shape[1] == 2  # one carried state per threshold
+    n_frozen = 0
+    for v, shift in ((0, m), (1, -m)):
+        count, want, frozen = _frozen_counts_at(with_m, shift, v)
+        assert np.array_equal(count[frozen], want[frozen])
+        n_frozen = int(frozen.sum())
+    assert n_frozen >= 5
+    without = _train(tc, targets3, upstream64, 60)
+    bad = 0
+    for shift in (m, -m):
+        count, want, frozen = _frozen_counts_at(without, shift, None)
+        bad += int(np.sum(count[frozen] != want[frozen]))
+    assert bad > 0
+
+
+def test_hold_leaves_right_neurons_within_the_hold_window_unchanged(upstream64, targets3):
+    """hold_ms: a neuron whose count was right with every spike within hold_ms of its desired one gets no
+    change that epoch; the others keep learning."""
+    tc = TEST_TRAIN.replace(x64=True, neuron_freeze=None, hold_ms=50.0)  # generous: every right neuron holds
+    tr = _train(tc, targets3, upstream64, 30)
+    held = moved = 0
+    for _ in range(10):
+        W0 = np.asarray(tr.state.buckets[0].W).copy()
+        streak0 = np.asarray(tr.state.buckets[0].n_streak).copy()
+        tr.step()
+        s = tr.state.buckets[0]
+        right = np.asarray(s.n_streak) > streak0  # right this epoch (neuron_ok: shift within tol)
+        same = np.all(np.asarray(s.W) == W0, axis=1)
+        assert np.all(same[right])
+        held += int(right.sum())
+        moved += int((~same).sum())
+    assert held > 5 and moved > 5
+
+
+def test_new_training_options_are_validated():
+    for kw in ({"margin_mv": -0.1}, {"margin_mv": float("nan")}, {"margin_mv": 7.0}, {"hold_ms": -1.0},
+               {"hold_ms": float("inf")}):
+        with pytest.raises(ValueError, match=list(kw)[0]):
+            TEST_TRAIN.replace(**kw)
