@@ -1,40 +1,80 @@
-"""One row of the lever table (benchmarks/README.md): train 16 random targets (seed 1, pools 5-250, 1-3 spikes)
-with the given settings, judge them in the full network on cycles 1-8, append a JSON record.
+"""One row of the lever table (benchmarks/README.md, "levers on the current trainer"): train N random targets
+(default 32, seed 1, pools 5-250, 1-3 spikes) with cpgjax.cli_train.recommended() plus the given overrides, judge
+them on the steady cycles 6-9 with a fast proxy (the motor layer, float32, two synaptic channels, carried over
+the continuous upstream run from cycle 0) and, with --full, in the full network (cpgjax.evaluate.evaluate, the
+judge), and append a JSON record to results/levers.jsonl.
 
-    python benchmarks/levers.py NAME "{'cpg': {...}, 'rule': {...}, 'optimizer': 'sgd', ...}"
+    python benchmarks/levers.py NAME "{'margin_mv': 0.2, 'rule': {'pre_time': 'emission'}, 'n': 32}" [--full]
 
-The records in results/levers.jsonl were made during the session that built the trainer, with this runner at
-the commits before c69aa65 (before the stopping fixes described in benchmarks/README.md); rerun to refresh.
+Keys of the overrides: TrainConfig fields, 'rule' (ReSuMe fields), 'cpg' (CPGConfig fields), 'n' (targets),
+'tseed' (target seed), 'spn' (spikes per neuron). The records before the line with "harness": 2 were made by
+the first version of this runner (16 targets, judged on cycles 1-8, before the stopping fixes).
 """
 import os, sys, time, json, ast, pickle, hashlib
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
-import numpy as np
-from cpgjax import CPGConfig
-from cpgjax.train import TrainConfig, prepare, Trainer
-from cpgjax.resume import ReSuMe
-from cpgjax.evaluate import evaluate
-name = sys.argv[1]; kw = ast.literal_eval(sys.argv[2])
-ckw = kw.pop("cpg", {}); rkw = kw.pop("rule", {}); ntg = kw.pop("n", 16); ep = kw.pop("epochs", 200)
-tseed = kw.pop("tseed", 1); spn = kw.pop("spn", (1,3))
-cfg = CPGConfig(**ckw); tc = TrainConfig(rule=ReSuMe(**rkw), epochs=ep, **kw)
+import numpy as np, jax, jax.numpy as jnp
+from cpgjax.cli_train import recommended, JUDGED
+from cpgjax.train import prepare, Trainer
+from cpgjax import motor as mm, metrics as M
+from cpgjax.upstream import cycle_inputs
+name = sys.argv[1]; kw = ast.literal_eval(sys.argv[2]) if len(sys.argv) > 2 else {}
+full = "--full" in sys.argv
+cfg, tc = recommended()
+ckw = kw.pop("cpg", {}); rkw = kw.pop("rule", {}); N = kw.pop("n", 32); tseed = kw.pop("tseed", 1)
+spn = kw.pop("spn", (1, 3))
+cfg = cfg.replace(**ckw) if ckw else cfg
+tc = tc.replace(rule=tc.rule.replace(**rkw), **kw)
 key = hashlib.md5(repr((cfg, tc.tonic_rates, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
 cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up_{key}.pkl")
 ups = pickle.load(open(cache, "rb")) if os.path.exists(cache) else None
-t0 = time.time()
-p = prepare(cfg, tc, n_random=ntg, target_seed=tseed, spikes_per_neuron=spn, upstreams=ups)
+p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, upstreams=ups)
 if ups is None: pickle.dump(p.upstreams, open(cache, "wb"))
 tr = Trainer(p)
-t1 = time.time()
-for e in range(ep):
-    r = tr.step()
+t1 = time.time(); hist = []
+for e in range(tc.epochs):
+    r = tr.step(); hist.append(r)
+    if e % 25 == 0: print(e, {k: round(v, 4) for k, v in r.items()}, flush=True)
     if tr.all_done: break
 t2 = time.time()
-ev = evaluate(cfg, p.targets, tr.weights(), cycles=range(1, 9), x64=tc.x64)
-per_cycle = [float(np.mean([all(e.learned(3.0) for e in [row[j]]) for row in ev.errors])) for j in range(8)]
-steady = float(np.mean([all(e.learned(3.0) for e in row[4:]) for row in ev.errors]))
-s = ev.summary()
-s["right_per_cycle"] = [float(sum(row[j].right for row in ev.errors) / sum(row[j].n_neurons for row in ev.errors)) for j in range(8)]
-out = dict(name=name, kw=sys.argv[2], train_last=r, epochs=e+1, train_s=t2-t1, eval=s, learned_cycles_1_8=float(np.mean(ev.learned)),
-           learned_steady_5_8=steady, learned_per_cycle=per_cycle, stopped=float(np.mean(tr.stopped_epochs()>=0)))
+W = tr.weights()
+def proxy(W, cycles=range(0, 10)):
+    up = p.upstreams[0]; h = cfg.resolution; sub = mm.sub_steps(h); chunk = sub * 24
+    ci = cycle_inputs(up, list(cycles), chunk=chunk)
+    prop = mm.motor_propagators(h, jnp.float32)
+    Mx = int(p.targets.n_motor.max())
+    def one(Wt):
+        st = mm.motor_init(Mx, jnp.float32); out = []
+        for c in range(len(cycles)):
+            st, rec = mm.run_span(prop, Wt, st, ci.chunk_rows[c], ci.chunk_offs[c], ci.n_steps[c], chunk=chunk, sub=sub, max_spikes=12)
+            out.append(rec)
+        return out
+    f = jax.jit(jax.vmap(one))
+    res = []
+    for i in range(0, W.shape[0], 8):
+        recs = f(jnp.asarray(W[i:i+8]))
+        res.append([(np.asarray(r.steps), np.asarray(r.count)) for r in recs])
+    learned, right, nn, worst = [], 0, 0, []
+    for b in range(W.shape[0]):
+        g, j = divmod(b, 8)
+        desired = p.targets.of(b); n = int(p.targets.n_motor[b]); ok = True
+        for c in JUDGED:
+            steps, cnt = res[g][c][0][j], res[g][c][1][j]
+            actual = [((steps[i][steps[i] >= 0]) * h) for i in range(n)]
+            assert (cnt[:n] <= 12).all()
+            e = M.pool_errors(desired, actual)
+            ok &= e.learned(3.0); right += e.right; nn += e.n_neurons
+        learned.append(ok)
+    return float(np.mean(learned)), right / nn, np.array(learned)
+t3 = time.time(); pl, pr, lv = proxy(W); t4 = time.time()
+stopped = tr.stopped_epochs() >= 0
+out = dict(harness=2, name=name, kw=sys.argv[2] if len(sys.argv) > 2 else "", n=N, epochs=len(hist), train_s=t2 - t1,
+           s_per_target_epoch=(t2 - t1) / N / len(hist), proxy_learned=pl, proxy_right=pr, stopped=float(stopped.mean()),
+           learned_of_stopped=float(lv[stopped].mean()) if stopped.any() else None,
+           train_last=hist[-1], stopped_at={k: hist[min(k, len(hist)) - 1]["share_stopped"] for k in (50, 100, 150, 200, 300, 400) if k <= len(hist)})
+if full:
+    from cpgjax.evaluate import evaluate
+    ev = evaluate(cfg, p.targets, W, cycles=JUDGED)
+    out["full_learned"] = float(np.mean(ev.learned)); out["full_summary"] = ev.summary()
+    out["proxy_vs_full_agree"] = float(np.mean(ev.learned == lv))
 print(json.dumps(out))
 open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "levers.jsonl"), "a").write(json.dumps(out) + "\n")

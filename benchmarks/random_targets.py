@@ -2,6 +2,7 @@
 cycle, uniform over the cycle) trained at once, then judged in the full network (issue 8, point 3).
 
     python benchmarks/random_targets.py [--n-targets 256] [--epochs 300] [--density] [--tiny]
+    python benchmarks/random_targets.py --density-only --density-targets 16   # the sweep alone, added to the file
 
 Writes benchmarks/results/random_targets.json (not with --tiny, the size the test suite runs).
 """
@@ -65,6 +66,8 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--density", action="store_true", help="also the density sweep (1-3, 5, 10 spikes per neuron)")
     ap.add_argument("--density-targets", type=int, default=32)
+    ap.add_argument("--density-only", action="store_true",
+                    help="only the density sweep, written into the existing results file's 'density' entry")
     ap.add_argument("--tiny", action="store_true", help="a tiny run that only keeps the script working (tests)")
     a = ap.parse_args()
     cfg, tc = recommended()
@@ -78,19 +81,28 @@ def main():
         cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
         tc = tc.replace(epochs=3, train_cycles=2)
         a.n_targets, pools, cycles = 3, (3, 8), [1, 6]
-    out = run(cfg, tc, n_targets=a.n_targets, pools=pools, spikes=(1, 3), seed=a.seed, cycles=cycles,
-              progress=not a.tiny)
     from cpgjax.checkpoint import config_to_dict
 
-    out["cpg_config"] = config_to_dict(cfg)
-    out["train_config"] = config_to_dict(tc)
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
+    if a.density_only:
+        import json
+
+        with open(path) as f:
+            out = json.load(f)
+        if out.get("cpg_config") != config_to_dict(cfg) or out.get("train_config") != config_to_dict(tc):
+            raise SystemExit(f"{path} was made with other settings; run the main experiment first")
+        a.density = True
+    else:
+        out = run(cfg, tc, n_targets=a.n_targets, pools=pools, spikes=(1, 3), seed=a.seed, cycles=cycles,
+                  progress=not a.tiny)
+        out["cpg_config"] = config_to_dict(cfg)
+        out["train_config"] = config_to_dict(tc)
     if a.density:
         out["density"] = {}
         for spikes in ((1, 3), (5, 5), (10, 10)):
             d = run(cfg, tc.replace(max_spikes=max(8, 2 * spikes[1])), n_targets=a.density_targets, pools=pools,
                     spikes=spikes, seed=a.seed + 1, cycles=cycles)
             out["density"][f"{spikes[0]}-{spikes[1]}"] = d
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
     report(out, path, write=not a.tiny)
 
 
