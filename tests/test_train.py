@@ -78,11 +78,13 @@ def test_resume_equals_uninterrupted_run(tmp_path, upstream64, targets3):
 
 def test_small_target_is_learned_in_the_full_network():
     """10 motor neurons, 2 phases (1000 PFN neurons per phase), 1-2 desired spikes per neuron: learned in the
-    full network (every neuron right in each of four consecutive cycles of a continuous float64 run).
-    Measured: mean shift 1.65 ms. The issue asks <= 1 ms; this falls short (benchmarks/README.md), so the
-    test pins what is reached, with a little headroom: <= 2 ms."""
+    full network (every neuron right in each of four consecutive cycles of a continuous float64 run), trained
+    with the recommended levers (threshold margin 0.2 mV, hold 0.5 ms, emission-time pairing) and a 1 ms
+    tolerance. Measured: mean shift 1.42 ms (1.67 ms with the first-round settings). The issue asks <= 1 ms;
+    this falls short (benchmarks/README.md), so the test pins what is reached, with a little headroom."""
     cfg = TEST_CPG.replace(pfn_size=1000, pfn_indegree=400)
-    tc = TEST_TRAIN.replace(epochs=200, x64=True)
+    tc = TEST_TRAIN.replace(epochs=200, x64=True, margin_mv=0.2, hold_ms=0.5, tol_ms=1.0,
+                            rule=TEST_TRAIN.rule.replace(pre_time="emission"))
     p = prepare(cfg, tc, None, n_random=1, pool_sizes=[10], target_seed=0, spikes_per_neuron=(1, 2))
     res = fit(p, progress=False)
     # float64 weights: a neuron trained to its threshold can flip on the rounding to the float32 export
@@ -92,7 +94,7 @@ def test_small_target_is_learned_in_the_full_network():
           f"{s['mean_shift_ms']:.3f} ms, neurons right {s['share_neurons_right']:.3f}")
     assert ev.learned[0]
     assert s["share_neurons_right"] == 1.0
-    assert s["mean_shift_ms"] <= 2.0
+    assert s["mean_shift_ms"] <= 1.6
 
 
 CHILD = textwrap.dedent("""
