@@ -4,7 +4,7 @@ them on the steady cycles 6-9 with a fast proxy (the motor layer, float32, two s
 the continuous upstream run from cycle 0) and, with --full, in the full network (cpgjax.evaluate.evaluate, the
 judge), and append a JSON record to results/levers.jsonl.
 
-    python benchmarks/levers.py NAME "{'margin_mv': 0.2, 'rule': {'pre_time': 'emission'}, 'n': 32}" [--full]
+    python benchmarks/levers.py NAME "{'margin_mv': 0.2, 'rule': {'pre_time': 'emission'}, 'n': 32}" [--full] [--tiny]
 
 Keys of the overrides: TrainConfig fields, 'rule' (ReSuMe fields), 'cpg' (CPGConfig fields), 'n' (targets),
 'tseed' (target seed), 'spn' (spikes per neuron). The records before the line with "harness": 2 were made by
@@ -19,7 +19,15 @@ from cpgjax import motor as mm, metrics as M
 from cpgjax.upstream import cycle_inputs
 name = sys.argv[1]; kw = ast.literal_eval(sys.argv[2]) if len(sys.argv) > 2 else {}
 full = "--full" in sys.argv
+tiny = "--tiny" in sys.argv  # a tiny run that only keeps the script working (tests); writes no record
 cfg, tc = recommended()
+pools = (5, 250)
+if tiny:
+    from cpgjax import CPGConfig
+    cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+    tc = tc.replace(epochs=2)
+    kw.setdefault("n", 2)
+    pools = (3, 8)
 ckw = kw.pop("cpg", {}); rkw = kw.pop("rule", {}); N = kw.pop("n", 32); tseed = kw.pop("tseed", 1)
 spn = kw.pop("spn", (1, 3))
 cfg = cfg.replace(**ckw) if ckw else cfg
@@ -27,13 +35,13 @@ tc = tc.replace(rule=tc.rule.replace(**rkw), **kw)
 key = hashlib.md5(repr((cfg, tc.tonic_rates, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
 cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up_{key}.pkl")
 ups = pickle.load(open(cache, "rb")) if os.path.exists(cache) else None
-p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, upstreams=ups)
+p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, pool_sizes=pools, upstreams=ups)
 if ups is None: pickle.dump(p.upstreams, open(cache, "wb"))
 tr = Trainer(p)
 t1 = time.time(); hist = []
 for e in range(tc.epochs):
     r = tr.step(); hist.append(r)
-    if e % 25 == 0: print(e, {k: round(v, 4) for k, v in r.items()}, flush=True)
+    if e % 25 == 0: print(e, {k: round(v, 4) for k, v in r.items()}, file=sys.stderr, flush=True)
     if tr.all_done: break
 t2 = time.time()
 W = tr.weights()
@@ -77,4 +85,5 @@ if full:
     out["full_learned"] = float(np.mean(ev.learned)); out["full_summary"] = ev.summary()
     out["proxy_vs_full_agree"] = float(np.mean(ev.learned == lv))
 print(json.dumps(out))
-open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "levers.jsonl"), "a").write(json.dumps(out) + "\n")
+if not tiny:
+    open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "levers.jsonl"), "a").write(json.dumps(out) + "\n")

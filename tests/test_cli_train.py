@@ -110,6 +110,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
 @pytest.mark.parametrize("script, args", [
     ("random_targets.py", ["--tiny"]),
     ("speed_modulation.py", ["--tiny"]),
+    ("levers.py", ["tiny", "{'hold_ms': 0.5}", "--tiny", "--full"]),
     ("vs_nest.py", ["--quick", "--rounds", "1", "--batches", "1,4", "--pool", "5", "--epochs-per-round", "1"]),
 ])
 def test_benchmarks_run_at_tiny_size(script, args):
@@ -119,5 +120,6 @@ def test_benchmarks_run_at_tiny_size(script, args):
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout[r.stdout.index("{"):])
-    key = {"random_targets.py": "share_learned", "speed_modulation.py": "period_ms", "vs_nest.py": "ratio_b4"}[script]
+    key = {"random_targets.py": "share_learned", "speed_modulation.py": "period_ms", "vs_nest.py": "ratio_b4",
+           "levers.py": "full_learned"}[script]
     assert key in out
