@@ -350,7 +350,7 @@ def add_parsers(sub) -> None:
     d.add_argument("--n-targets", type=int, default=16)
     d.add_argument("--min-pool", type=int, default=5)
     d.add_argument("--max-pool", type=int, default=100)
-    d.add_argument("--epochs", type=int, default=200)
+    d.add_argument("--epochs", type=int, default=300)
     d.add_argument("--seed", type=int, default=0)
 
 
