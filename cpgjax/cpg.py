@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .inputs import Inputs, RateSchedule
-from .network import Network, NetworkBuilder
+from .network import Network, NetworkBuilder, delay_to_steps
 from .neuron import NEST_DEFAULTS, make_params
 
 #: The paper's Table 1 ranges for PFN neurons (uniform), NEST names.
@@ -114,11 +114,11 @@ class CPGConfig:
             raise ValueError(f"CPGConfig.tonic_kind = {self.tonic_kind!r}; expected 'regular' or 'poisson'")
         if self.drive_delay is not None:
             dd = self.drive_delay
-            ok = (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(isinstance(x, (int, float)) and
-                                                                       np.isfinite(x) for x in dd))
-            if not ok or not (self.resolution <= dd[0] <= dd[1] <= 100.0):
-                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms with "
-                                 f"{self.resolution} <= lo <= hi <= 100")
+            if not (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(isinstance(x, (int, float)) for x in dd)):
+                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms")
+            lo, hi = delay_to_steps(dd, self.resolution, where="CPGConfig.drive_delay")  # finite, on the grid, >= 1 step
+            if not lo <= hi <= round(100.0 / self.resolution):
+                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected lo <= hi <= 100 ms")
         if self.drive_scaling not in ("none", "rheobase"):
             raise ValueError(f"CPGConfig.drive_scaling = {self.drive_scaling!r}; expected 'none' or 'rheobase'")
         if self.pfn_size < 0 or self.n_joints < 0 or self.neurons_per_joint < 0:
@@ -290,7 +290,7 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
                     w = w * drive_scale(pp.V_th[local] - pp.E_L[local], pp.C_m[local], pp.tau_m[local], pp.I_e[local])
                 dd = d
                 if cfg.drive_delay is not None:
-                    lo, hi = (int(round(x / cfg.resolution)) for x in cfg.drive_delay)
+                    lo, hi = delay_to_steps(cfg.drive_delay, cfg.resolution, where="CPGConfig.drive_delay")
                     dd = rng.integers(lo, hi + 1, sub.size) * cfg.resolution
                 b.connect(np.full(sub.size, drv), sub, w, dd)
                 pre = rng.integers(0, sub.size, (sub.size, cfg.pfn_indegree))

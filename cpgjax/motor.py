@@ -92,10 +92,8 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
     L = max_spikes
     nsub = chunk // sub
 
-    upd = (lambda st, z: merged_step(prop, st, z, zeros)) if merged else (lambda st, z: lif_step(prop, st, z[0], z[1], zeros))
-
-    def step_plain(st, z):
-        return upd(st, z)
+    def upd(st, z):  # z: the step's merged input, or (excitatory, inhibitory)
+        return merged_step(prop, st, z, zeros) if merged else lif_step(prop, st, z[0], z[1], zeros)
 
     def step_frozen(c, z):
         st, t = c
@@ -113,7 +111,7 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
         else:
             xs = (jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, g, 0.0)),
                   jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, 0.0, g)))
-        plain = lambda s: lax.scan(step_plain, s, xs)  # noqa: E731
+        plain = lambda s: lax.scan(upd, s, xs)  # noqa: E731
         frozen = lambda s: (lambda r: (r[0][0], r[1]))(lax.scan(step_frozen, (s, t0), xs))  # noqa: E731
         dead = lambda s: (s, jnp.zeros((chunk, M), bool))  # noqa: E731
         st, spk = lax.cond(t0 + chunk <= n_steps, plain,

@@ -21,8 +21,8 @@ for comparison only. ``sign_preserving=True`` is the authors' rule that no synap
 
 The sums are computed in time order: for arrivals sorted by time ``ta_0 <= ta_1 <= ...`` the backward trace
 ``Y_e = sum_{post t > ta_e} w_t e^{-(t - ta_e)/tau}`` obeys ``Y_e = C_e + e^{-(ta_{e+1} - ta_e)/tau} Y_{e+1}``
-(``C_e``: the post spikes in ``(ta_e, ta_{e+1}]``), a linear recurrence solved by a reverse ``lax.scan``:
-work ``O(E M)`` per target, no ``(time x PFN x motor)`` array.
+(``C_e``: the post spikes in ``(ta_e, ta_{e+1}]``), a linear recurrence solved by ``lax.associative_scan``
+on the reversed sequence: work ``O(E M)`` per target, no ``(time x PFN x motor)`` array.
 
 The rule composes with optax: :func:`as_gradient` turns the weight change into a "gradient" (its negation),
 so ``optax.sgd(1.0)`` applies the plain rule and any optax chain (schedules, clipping, momentum, adam) can
