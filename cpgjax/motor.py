@@ -122,7 +122,8 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
         rank = count[None, :] + jnp.cumsum(hit, axis=0, dtype=jnp.int32) - 1
         for j in range(L):
             mj = hit & (rank == j)
-            slots = slots.at[:, j].set(jnp.where(jnp.any(mj, 0), jnp.sum(jnp.where(mj, first, 0), 0), slots[:, j]))
+            slots = slots.at[:, j].set(jnp.where(jnp.any(mj, 0), jnp.sum(jnp.where(mj, first, 0), 0, dtype=jnp.int32),
+                                                 slots[:, j]))
         return (st, slots, count + jnp.sum(hit, 0, dtype=jnp.int32), t0 + chunk), None
 
     c0 = (state, jnp.full((M, L), -1, jnp.int32), jnp.zeros((M,), jnp.int32), jnp.int32(0))
