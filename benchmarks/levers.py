@@ -33,7 +33,7 @@ spn = kw.pop("spn", (1, 3))
 cfg = cfg.replace(**ckw) if ckw else cfg
 tc = tc.replace(rule=tc.rule.replace(**rkw), **kw)
 key = hashlib.md5(repr((cfg, tc.tonic_rates, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
-cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up_{key}.pkl")
+cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up2_{key}.pkl")
 ups = pickle.load(open(cache, "rb")) if os.path.exists(cache) else None
 p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, pool_sizes=pools, upstreams=ups)
 if ups is None: pickle.dump(p.upstreams, open(cache, "wb"))
@@ -46,7 +46,7 @@ for e in range(tc.epochs):
 t2 = time.time()
 W = tr.weights()
 def proxy(W, cycles=range(0, 10)):
-    up = p.upstreams[0]; h = cfg.resolution; sub = mm.sub_steps(h); chunk = sub * 24
+    up = p.upstreams[0][0]; h = cfg.resolution; sub = mm.sub_steps(h); chunk = sub * 24
     ci = cycle_inputs(up, list(cycles), chunk=chunk)
     prop = mm.motor_propagators(h, jnp.float32)
     Mx = int(p.targets.n_motor.max())

@@ -41,7 +41,7 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
 
     s = M.aggregate([row[j] for row in ev.errors for j in steady])  # the judged (steady) cycles
     early = M.aggregate([row[j] for row in ev.errors for j in range(len(cycles)) if cycles[j] < 6])
-    cov = coverage(p.upstreams[0], tc.skip_cycles + tc.train_cycles - 1)
+    cov = coverage(p.upstreams[0][0], tc.skip_cycles + tc.train_cycles - 1)
     out = {
         "n_targets": p.targets.n_targets, "mean_shift_ms": s["mean_shift_ms"], "median_shift_ms": s["median_shift_ms"],
         "share_learned": float(np.mean([all(row[j].learned(tc.tol_ms) for j in steady) for row in ev.errors])),

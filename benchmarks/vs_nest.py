@@ -142,7 +142,7 @@ def main():
         tr.step()
         compile_s[B] = time.perf_counter() - t1
         trainers[B] = tr
-    loop = NestLoop(cfg, p0.init_weights(a.pool), tg.of(0))
+    loop = NestLoop(cfg, p0.init_weights[0](a.pool), tg.of(0))
     loop.epoch()  # NEST's first Simulate includes its own preparation
     n_steps = int(p0.inputs.n_steps.max())
     bare = {B: bare_scan(B, a.pool, n_steps) for B in batches}

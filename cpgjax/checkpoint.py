@@ -8,8 +8,9 @@ saved is covered by a SHA-256 in the metadata: a corrupt, truncated or mismatche
 :class:`CheckpointError` naming the folder and what is wrong, never a silent wrong result.
 
 Export (:func:`export_weights`): ``OUT/weights.npz`` with ``W`` float32 ``(B, n_pfn, max n_motor)`` (rows in
-the order of ``build_cpg(cfg).motor_weights`` rows, column j = neuron j of the pool) and ``n_motor`` ``(B,)``,
-and ``OUT/cpg_config.json`` beside it. :func:`load_weights` reads it back and rebuilds each target's CPG.
+the order of ``build_cpg(cfg).motor_weights`` rows, column j = neuron j of the pool), ``n_motor`` ``(B,)`` and
+``instance_seed`` ``(B,)`` (target b's network is ``cfg.replace(seed=instance_seed[b])``; all ``cfg.seed`` for one
+shared instance), and ``OUT/cpg_config.json`` beside it. :func:`load_export` reads it back, checked.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import json
 import math
 import os
 import tempfile
+from typing import NamedTuple
 
 import numpy as np
 
@@ -133,6 +135,7 @@ class Checkpointer:
             "cpg_config": config_to_dict(problem.cpg_config),
             "train_config": config_to_dict(problem.train_config),
             "targets_sha256": targets_digest(problem.targets),
+            "instance_seeds": [int(x) for x in problem.instance_seeds],
             "arrays_sha256": _digest(arrays),
             "history": state.history,
         }
@@ -169,6 +172,10 @@ class Checkpointer:
             raise CheckpointError(f"{where}: it used other training settings (TrainConfig differs: {diff})")
         if meta.get("targets_sha256") != targets_digest(problem.targets):
             raise CheckpointError(f"{where}: it was trained on other targets (their SHA-256 differs)")
+        saved_seeds = meta.get("instance_seeds", [problem.cpg_config.seed] * problem.targets.n_targets)
+        if list(saved_seeds) != [int(x) for x in problem.instance_seeds]:
+            raise CheckpointError(f"{where}: it was trained on other network instances (instance seeds "
+                                  f"{_short(saved_seeds)} saved vs {_short(problem.instance_seeds)} now)")
         fresh = init_state(problem)
         abstract = {"buckets": jax.tree_util.tree_map(np.asarray, fresh.buckets),
                     "targets": {k: np.asarray(v) for k, v in problem.targets._asdict().items()}}
@@ -188,6 +195,11 @@ class Checkpointer:
                                                                           f.sharding) for a, f in zip(r_leaves, f_leaves)])
         hist = {k: list(v) for k, v in meta.get("history", {}).items()}
         return TrainState(epoch, tuple(shard), hist)
+
+
+def _short(seeds) -> str:
+    s = [int(x) for x in seeds]
+    return str(s) if len(s) <= 6 else f"[{', '.join(map(str, s[:6]))}, ...] ({len(s)})"
 
 
 def _diff(a: dict, b: dict) -> str:
@@ -211,25 +223,44 @@ def _atomic_write(path: str, write) -> None:
         raise
 
 
-def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: dict | None = None) -> str:
-    """Write ``out_dir/weights.npz`` (``W`` float32 ``(B, n_pfn, max n_motor)``, ``n_motor`` ``(B,)``) and
-    ``out_dir/cpg_config.json``, each atomically. Returns the npz path."""
+class Export(NamedTuple):
+    """A read export: the network, the weights ``(B, n_pfn, max n_motor)`` float32, the pool sizes ``(B,)`` and
+    each target's network instance seed ``(B,)`` (``cpg_config.seed`` for every target when it was trained on
+    one shared instance)."""
+
+    cpg_config: CPGConfig
+    W: np.ndarray
+    n_motor: np.ndarray
+    instance_seed: np.ndarray
+
+
+def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: dict | None = None,
+                   instance_seeds=None) -> str:
+    """Write ``out_dir/weights.npz`` (``W`` float32 ``(B, n_pfn, max n_motor)``, ``n_motor`` ``(B,)``, and
+    ``instance_seed`` ``(B,)``: target b's weights belong to ``build_cpg(cpg_config.replace(seed=instance_seed[b]))``)
+    and ``out_dir/cpg_config.json``, each atomically. ``instance_seeds=None``: every target on ``cpg_config``'s
+    own instance. Returns the npz path."""
     W = np.asarray(W, np.float32)
     n_motor = np.asarray(n_motor, np.int64)
     if W.ndim != 3 or W.shape[0] != n_motor.size or W.shape[2] < n_motor.max(initial=0):
         raise ValueError(f"W has shape {W.shape}; expected ({n_motor.size}, n_pfn, >= {n_motor.max(initial=0)})")
+    seeds = (np.full(n_motor.size, cpg_config.seed, np.int64) if instance_seeds is None
+             else np.asarray(instance_seeds, np.int64))
+    if seeds.shape != n_motor.shape:
+        raise ValueError(f"instance_seeds has shape {seeds.shape}; expected ({n_motor.size},)")
     path = os.path.join(out_dir, "weights.npz")
-    _atomic_write(path, lambda p: np.savez(p, W=W, n_motor=n_motor))
+    _atomic_write(path, lambda p: np.savez(p, W=W, n_motor=n_motor, instance_seed=seeds))
     meta = {"cpg_config": config_to_dict(cpg_config), "cpgjax_version": __version__,
-            "weights_sha256": _digest([W, n_motor])}
+            "weights_sha256": _digest([W, n_motor, seeds])}
     meta.update(extra or {})
     _atomic_write(os.path.join(out_dir, "cpg_config.json"),
                   lambda p: open(p, "w").write(json.dumps(meta, indent=1)))
     return path
 
 
-def load_weights(out_dir: str):
-    """Read an export: ``(cpg_config, W (B, n_pfn, max n_motor) float32, n_motor (B,))``, checked."""
+def load_export(out_dir: str) -> Export:
+    """Read an export (:func:`export_weights`), checked against its digest; an export written before
+    ``instance_seed`` existed reads as one shared instance."""
     path = os.path.join(out_dir, "weights.npz")
     cpath = os.path.join(out_dir, "cpg_config.json")
     for p in (path, cpath):
@@ -238,6 +269,7 @@ def load_weights(out_dir: str):
     try:
         with np.load(path, allow_pickle=False) as z:
             W, n_motor = z["W"], z["n_motor"]
+            seeds = z["instance_seed"] if "instance_seed" in z.files else None
     except Exception as e:
         raise CheckpointError(f"{path}: cannot be read ({type(e).__name__}: {e})") from None
     try:
@@ -247,8 +279,21 @@ def load_weights(out_dir: str):
     if "cpg_config" not in meta:
         raise CheckpointError(f"{cpath}: no 'cpg_config' entry")
     cfg = cpg_config_from_dict(meta["cpg_config"], where=cpath)
-    if "weights_sha256" in meta and meta["weights_sha256"] != _digest([W, n_motor]):
+    parts = [W, n_motor] + ([seeds] if seeds is not None else [])
+    if "weights_sha256" in meta and meta["weights_sha256"] != _digest(parts):
         raise CheckpointError(f"{path}: does not match the SHA-256 in {cpath} (corrupt or from another export)")
     if W.ndim != 3 or W.shape[0] != n_motor.size:
         raise CheckpointError(f"{path}: W has shape {W.shape} for {n_motor.size} pools")
-    return cfg, W, n_motor
+    if seeds is None:
+        seeds = np.full(n_motor.size, cfg.seed, np.int64)
+    elif seeds.shape != n_motor.shape or not np.issubdtype(seeds.dtype, np.integer) or (seeds < 0).any():
+        raise CheckpointError(f"{path}: instance_seed must hold {n_motor.size} integers >= 0, has {seeds.shape} "
+                              f"of {seeds.dtype}")
+    return Export(cfg, W, n_motor, seeds.astype(np.int64))
+
+
+def load_weights(out_dir: str):
+    """Read an export: ``(cpg_config, W (B, n_pfn, max n_motor) float32, n_motor (B,))``, checked (the
+    instance seeds: :func:`load_export`)."""
+    e = load_export(out_dir)
+    return e.cpg_config, e.W, e.n_motor

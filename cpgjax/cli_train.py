@@ -119,15 +119,16 @@ def _fmt(x, nd=2):
 
 
 def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_every: int = 10, progress: bool = True,
-              upstreams=None):
-    """Train, export the weights and write ``train.json``; returns (FitResult, problem)."""
+              upstreams=None, instance_seeds=None):
+    """Train, export the weights and write ``train.json``; returns (FitResult, problem). ``instance_seeds``:
+    one network seed per target (:func:`cpgjax.train.prepare`), None for one shared instance."""
     from . import targets as T
     from .checkpoint import export_weights
     from .train import fit, prepare
 
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
-    problem = prepare(cfg, tc, targets, upstreams=upstreams)
+    problem = prepare(cfg, tc, targets, upstreams=upstreams, instance_seeds=instance_seeds)
     t1 = time.perf_counter()
     T.save(os.path.join(out, "targets.npz"), problem.targets)
     stop_after = int(os.environ["CPGJAX_TEST_STOP_AFTER"]) if os.environ.get("CPGJAX_TEST_STOP_AFTER") else None
@@ -137,7 +138,7 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
     tr = res.trainer
     from .checkpoint import config_to_dict
 
-    export_weights(out, cfg, tr.weights(), problem.targets.n_motor)
+    export_weights(out, cfg, tr.weights(), problem.targets.n_motor, instance_seeds=problem.instance_seeds)
     info = {"train_config": config_to_dict(tc), "n_targets": problem.targets.n_targets,
             "epochs_run": tr.state.epoch, "interrupted": res.interrupted, "resumed_from": res.resumed_from,
             "stopped_epoch": tr.stopped_epochs().tolist(), "upstream_s": t1 - t0, "train_s": t2 - t1,
@@ -150,10 +151,10 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
 def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = True) -> dict:
     """Re-simulate the full network with the export in ``out``; writes ``eval.json`` and ``eval_spikes.npz``."""
     from . import targets as T
-    from .checkpoint import load_weights
+    from .checkpoint import load_export
     from .evaluate import evaluate
 
-    cfg, W, n_motor = load_weights(out)
+    cfg, W, n_motor, seeds = load_export(out)
     tg = T.load(os.path.join(out, "targets.npz"))
     if not np.array_equal(tg.n_motor, n_motor):
         raise UsageError(f"{out}: targets.npz and weights.npz disagree on the pool sizes")
@@ -162,19 +163,21 @@ def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = T
     if os.path.exists(tj):
         x64 = bool(json.load(open(tj)).get("train_config", {}).get("x64", False))
     t0 = time.perf_counter()
-    ev = evaluate(cfg, tg, W, cycles=cycles, rate_hz=rate, x64=x64,
+    ev = evaluate(cfg, tg, W, cycles=cycles, rate_hz=rate, x64=x64, instance_seeds=seeds,
                   progress=(lambda i, n: print(f"  full-network run {i}/{n}", file=sys.stderr)) if progress else None)
     s = ev.summary()
     per_target = []
     for b, row in enumerate(ev.errors):
         sh = np.concatenate([e.shifts for e in row])
-        per_target.append({"target": b, "n_motor": int(n_motor[b]), "learned": bool(ev.learned[b]),
+        per_target.append({"target": b, "n_motor": int(n_motor[b]), "instance_seed": int(seeds[b]),
+                           "learned": bool(ev.learned[b]),
                            "mean_shift_ms": float(sh.mean()) if sh.size else None,
                            "share_right": float(np.mean([e.right / e.n_neurons for e in row]))})
     s.update(rate_hz=rate, eval_s=time.perf_counter() - t0, per_target=per_target)
     with open(os.path.join(out, "eval.json"), "w") as f:
         json.dump(s, f, indent=1)
     np.savez(os.path.join(out, "eval_spikes.npz"), onsets_ms=ev.onsets_ms,
+             **{f"onsets_{b}": ev.target_onsets[b] for b in range(len(ev.spikes))},
              **{f"neurons_{b}": ev.spikes[b][0] for b in range(len(ev.spikes))},
              **{f"times_{b}": ev.spikes[b][1] for b in range(len(ev.spikes))})
     return s
@@ -202,6 +205,7 @@ def plot_run(out: str, *, n_show: int = 4) -> list:
     show = order[np.linspace(0, order.size - 1, min(n_show, order.size)).astype(int)]
     for b in show:
         nn, tt = z[f"neurons_{b}"], z[f"times_{b}"]
+        on = z[f"onsets_{b}"] if f"onsets_{b}" in z.files else z["onsets_ms"]  # its own instance's cycles
         m = (tt >= on[c]) & (tt < on[c + 1])
         rel = np.round(tt[m] - on[c], 6)
         actual = [rel[nn[m] == i] for i in range(int(tg.n_motor[b]))]
@@ -216,16 +220,17 @@ def plot_run(out: str, *, n_show: int = 4) -> list:
 def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cycles: int = 3) -> str:
     """The paper's Fig. 4 for one trained target: its motor raster at each tonic rate."""
     from . import analysis, plots
-    from .checkpoint import load_weights
+    from .checkpoint import load_export
     from .evaluate import run_full
     from .inputs import RateSchedule
 
-    cfg, W, n_motor = load_weights(out)
+    cfg, W, n_motor, seeds = load_export(out)
     b = int(np.argsort(n_motor)[len(n_motor) // 4]) if target is None else target
     runs = []
     for r in rates:
         t_sim = round((n_cycles + 1.5) * sum(cfg.phase_durations) * max(1.0, 250.0 / r) / cfg.resolution) * cfg.resolution
-        res, cpg, off = run_full(cfg, W[b: b + 1], n_motor[b: b + 1], t_sim, tonic=RateSchedule.constant(r))
+        res, cpg, off = run_full(cfg.replace(seed=int(seeds[b])), W[b: b + 1], n_motor[b: b + 1], t_sim,
+                                 tonic=RateSchedule.constant(r))
         a, _ = cpg.net.populations["motor"]
         s, t = res.of("motor")
         on = analysis.cycle_onsets(res, cpg)
@@ -233,6 +238,16 @@ def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cy
     p = os.path.join(out, "fig4_speed.png")
     plots.speed_modulation(p, runs)
     return p
+
+
+def instance_seeds(spec: str, base: int, n: int):
+    """``--instances``: ``shared`` (None: one instance, ``CPGConfig.seed``) or ``per-target`` (target b on seed
+    ``base + b``)."""
+    if spec == "shared":
+        return None
+    if spec == "per-target":
+        return base + np.arange(n, dtype=np.int64)
+    raise UsageError(f"--instances {spec!r}: expected 'shared' or 'per-target'")
 
 
 def main_train(a) -> int:
@@ -260,13 +275,15 @@ def main_train(a) -> int:
     else:
         targets = T.load(a.targets)
     ups = None
+    n_t = targets.n_targets if targets is not None else a.random
+    seeds = instance_seeds(a.instances, cfg.seed, n_t)
     if targets is None:
         from .train import prepare  # draw over the trained network's cycle
 
-        p = prepare(cfg, tc, None, n_random=a.random, target_seed=a.seed)
+        p = prepare(cfg, tc, None, n_random=a.random, target_seed=a.seed, instance_seeds=seeds)
         targets, ups = p.targets, p.upstreams
     res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every,
-                             upstreams=ups)
+                             upstreams=ups, instance_seeds=seeds)
     tr = res.trainer
     h = tr.state.history
     print(f"trained {problem.targets.n_targets} targets for {tr.state.epoch} epochs"
@@ -336,6 +353,9 @@ def add_parsers(sub) -> None:
     t.add_argument("--pfn-size", type=int, default=None)
     t.add_argument("--x64", action="store_true")
     t.add_argument("--seed", type=int, default=0, help="seed of --random targets")
+    t.add_argument("--instances", default="shared", choices=["shared", "per-target"],
+                   help="one network instance for every target (default), or one per target: target b trains on "
+                        "the CPG of seed CPGConfig.seed + b, each instance's upstream simulated once")
     t.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     t.add_argument("--checkpoint-every", type=int, default=10)
     e = sub.add_parser("eval", help="re-simulate the full network with trained weights and report the errors")

@@ -24,9 +24,10 @@ from .targets import Targets
 class Evaluation(NamedTuple):
     errors: list  # [target][cycle] PoolErrors
     cycles: np.ndarray  # judged cycle indices of the run
-    onsets_ms: np.ndarray  # cycle onsets of the run
+    onsets_ms: np.ndarray  # cycle onsets of the run (of the last instance run, when there are several)
     spikes: list  # per target: (neurons, times) motor spikes of the whole run (times from t = 0)
     learned: np.ndarray  # (B,) bool
+    target_onsets: list  # per target: the cycle onsets of its own instance's run (ms)
 
     def summary(self, tol_ms: float = 3.0) -> dict:
         flat = [e for row in self.errors for e in row]
@@ -53,9 +54,13 @@ def run_full(cpg_config: CPGConfig, weights, n_motor, t_sim: float, *, tonic: Ra
 
 def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1, 6), rate_hz: float = 250.0,
              tonic: RateSchedule | None = None, x64: bool = False, tol_ms: float = 3.0, matching: str = "optimal",
-             group_neurons: int = 2000, progress=None) -> Evaluation:
+             group_neurons: int = 2000, progress=None, instance_seeds=None) -> Evaluation:
     """Re-simulate the full network with the trained ``weights`` ``(B, n_pfn, >= max n_motor)`` and judge
-    the cycles ``cycles`` of the continuous run (cycle 0 starts at the first H0 spike)."""
+    the cycles ``cycles`` of the continuous run (cycle 0 starts at the first H0 spike).
+
+    ``instance_seeds``: None (every target on ``cpg_config``'s instance) or ``(B,)`` seeds: target b is judged
+    on ``cpg_config.replace(seed=instance_seeds[b])``, the instance it was trained on; pools share a run only
+    with pools of the same instance."""
     cycles = np.asarray(list(cycles), np.int64)
     if cycles.size == 0 or cycles.min() < 0:
         raise ValueError(f"cycles {cycles.tolist()} must be a non-empty list of cycle indices >= 0")
@@ -66,19 +71,28 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
     tonic = tonic or RateSchedule.constant(rate_hz)
     period = sum(cpg_config.phase_durations) * max(1.0, 250.0 / min(tonic.rates))
     t_sim = round((cycles.max() + 2.5) * period * 1.1 / cpg_config.resolution) * cpg_config.resolution
-    groups, cur, size = [], [], 0
-    for b in range(B):
-        n = int(targets.n_motor[b])
-        if cur and size + n > group_neurons:
-            groups.append(cur)
-            cur, size = [], 0
-        cur.append(b)
-        size += n
-    groups.append(cur)
-    errors, spikes, onsets = [None] * B, [None] * B, None
+    if instance_seeds is None:
+        seeds = np.full(B, cpg_config.seed, np.int64)
+    else:
+        seeds = np.asarray(instance_seeds)
+        if seeds.shape != (B,) or not np.issubdtype(seeds.dtype, np.integer) or (seeds < 0).any():
+            raise ValueError(f"instance_seeds: expected {B} integers >= 0 (one network seed per target), got "
+                             f"{seeds.shape} of {seeds.dtype}")
+    groups = []  # (seed, targets): pools of one instance side by side, up to group_neurons per run
+    for sd in np.unique(seeds):
+        cur, size = [], 0
+        for b in np.flatnonzero(seeds == sd):
+            n = int(targets.n_motor[b])
+            if cur and size + n > group_neurons:
+                groups.append((int(sd), cur))
+                cur, size = [], 0
+            cur.append(int(b))
+            size += n
+        groups.append((int(sd), cur))
+    errors, spikes, onsets, t_on = [None] * B, [None] * B, None, [None] * B
     h = cpg_config.resolution
-    for gi, g in enumerate(groups):
-        res, cpg, off = run_full(cpg_config, W[g], targets.n_motor[g], t_sim, tonic=tonic, x64=x64)
+    for gi, (sd, g) in enumerate(groups):
+        res, cpg, off = run_full(cpg_config.replace(seed=sd), W[g], targets.n_motor[g], t_sim, tonic=tonic, x64=x64)
         on = analysis.cycle_onsets(res, cpg)
         if on.size < cycles.max() + 2:
             raise RuntimeError(f"the run made {on.size - 1} complete cycles; cycles {cycles.tolist()} were asked for")
@@ -91,6 +105,7 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
             m = (s >= a + off[j]) & (s < a + off[j + 1])
             nn, ss = s[m] - a - off[j], st[m]
             spikes[b] = (nn, t[m])
+            t_on[b] = on
             desired = targets.of(b)
             row = []
             for c in cycles:
@@ -102,4 +117,4 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
         if progress is not None:
             progress(gi + 1, len(groups))
     learned = np.array([all(e.learned(tol_ms) for e in row) for row in errors])
-    return Evaluation(errors, cycles, onsets, spikes, learned)
+    return Evaluation(errors, cycles, onsets, spikes, learned, t_on)

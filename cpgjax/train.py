@@ -1,7 +1,9 @@
-"""The batch ReSuMe trainer: ``B`` targets trained at once on one CPG, the batch axis under ``jax.vmap``.
+"""The batch ReSuMe trainer: ``B`` targets trained at once, the batch axis under ``jax.vmap``.
 
 Data flow (DESIGN.md section 5): the upstream (NPG + PFN + IN) of the CPG is simulated once
-(:func:`cpgjax.upstream.simulate_upstream`) for every tonic rate trained on; each epoch is one CPG cycle of
+(:func:`cpgjax.upstream.simulate_upstream`) for every network instance and tonic rate trained on (one
+instance shared by every target by default; ``prepare(..., instance_seeds=...)`` gives each target the CPG
+of its own seed, and each target's motor layer then reads its instance's PFN arrivals); each epoch is one CPG cycle of
 that run, in turn, on which every target's motor pool is simulated (:func:`cpgjax.motor.run_span`) and the
 ReSuMe change (:func:`cpgjax.resume.delta`) is passed through an optax optimiser. Pools of different sizes
 share a batch: targets are sorted by size into buckets padded to their largest pool (padding neurons get no
@@ -68,6 +70,13 @@ class TrainConfig:
     # lowered by this much (mV); the change is the mean of the two runs' ReSuMe changes and a neuron counts as
     # right only when it is right in both (a desired spike must survive a higher threshold, a spurious one
     # must stay away under a lower one: neurons no longer sit exactly at their threshold)
+    aim_gap_ms: float | None = None  # a desired spike whose last PFN arrival lies more than this before it
+    # (a gap in the PFN's activity: no arrival can make a spike there) is aimed at, by the rule and by hold, the
+    # first arrival after it plus aim_lag_ms, the earliest time a spike can follow it. The errors and the
+    # stopping are still measured against the desired time itself (None: the rule aims at the desired times)
+    aim_lag_ms: float = 0.5
+    end_guard_ms: float | None = None  # aim no later than this before the cycle's end: a spike that comes out a
+    # little late there belongs to the next cycle (wrong count in both). None: no guard
     max_spikes: int = 8  # actual spike times kept per neuron and cycle (the count is always exact)
     chunk_subs: int = 24  # sub-windows (of refractory + 1 steps) per input chunk
     bucket_size: int = 64  # targets per bucket (sorted by pool size)
@@ -105,6 +114,13 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.margin_mv = {self.margin_mv!r} must be in [0, 5) mV")
         if self.hold_ms is not None and not (isinstance(self.hold_ms, (int, float)) and 0 <= self.hold_ms < 100):
             raise ValueError(f"TrainConfig.hold_ms = {self.hold_ms!r} must be in [0, 100) ms or None")
+        for name in ("aim_gap_ms", "end_guard_ms"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 100):
+                raise ValueError(f"TrainConfig.{name} = {v!r} must be in [0, 100) ms or None")
+        if not (isinstance(self.aim_lag_ms, (int, float)) and math.isfinite(self.aim_lag_ms) and
+                0 <= self.aim_lag_ms < 20):
+            raise ValueError(f"TrainConfig.aim_lag_ms = {self.aim_lag_ms!r} must be in [0, 20) ms")
         if self.lr_decay_epochs is not None and not self.lr_decay_epochs > 0:
             raise ValueError(f"TrainConfig.lr_decay_epochs = {self.lr_decay_epochs} must be > 0 or None")
 
@@ -131,19 +147,32 @@ class TrainConfig:
 
 
 class Problem(NamedTuple):
-    """The host-side data of a training run (everything but the trained state)."""
+    """The host-side data of a training run (everything but the trained state).
+
+    Network instances: target b trains on the CPG of ``cpg_config.replace(seed=instance_seeds[b])``; the
+    ``K`` distinct seeds (``seeds``, sorted) are the instances, ``instance_of[b]`` indexes them. One shared
+    instance (the default) is ``K = 1`` with ``cpg_config.seed``.
+    """
 
     cpg_config: CPGConfig
     train_config: TrainConfig
     targets: targets_mod.Targets
-    upstreams: tuple  # per tonic rate: Upstream
-    inputs: CycleInputs  # (R * train_cycles, ...) cycle spans, rate-major
-    pfn_sign: np.ndarray  # (n_pfn,) +1 / -1
-    init_weights: object  # n -> (n_pfn, n) initial weights: those build_cpg gives a pool of n neurons
+    upstreams: tuple  # per instance: per tonic rate: Upstream
+    inputs: CycleInputs  # fields (K, R * train_cycles, ...): per instance, the cycle spans, rate-major
+    pfn_sign: np.ndarray  # (K, n_pfn) +1 / -1 per instance
+    init_weights: tuple  # per instance: n -> (n_pfn, n) initial weights, those build_cpg gives a pool of n neurons
     buckets: tuple  # per bucket: int64 array of target indices (sorted by pool size; a repeated last entry pads)
     m_pad: tuple  # per bucket: padded pool size
     d_pad: int
-    cycle_ms: float  # shortest training cycle (targets must lie inside it)
+    cycle_ms: float  # shortest training cycle of every instance (targets must lie inside it)
+    instance_seeds: np.ndarray  # (B,) CPGConfig seed of each target's network instance
+    seeds: np.ndarray  # (K,) the distinct seeds
+    instance_of: np.ndarray  # (B,) index into seeds
+
+    @property
+    def shared(self) -> bool:
+        """One network instance for every target."""
+        return self.seeds.size == 1
 
 
 class BucketState(NamedTuple):
@@ -165,41 +194,76 @@ class TrainState(NamedTuple):
     history: dict  # name -> list per epoch (host)
 
 
+def _check_seeds(seeds, B: int, default: int) -> np.ndarray:
+    if seeds is None:
+        return np.full(B, default, np.int64)
+    a = np.asarray(seeds)
+    if a.ndim != 1 or a.size != B or (a.size and not np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"instance_seeds: expected {B} integers (one network seed per target), got shape "
+                         f"{a.shape} of {a.dtype}")
+    if (a < 0).any():
+        raise ValueError(f"instance_seeds[{int(np.argmax(a < 0))}] = {int(a[a < 0][0])}: seeds must be >= 0")
+    return a.astype(np.int64)
+
+
 def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_mod.Targets | None = None, *,
             n_random: int = 16, pool_sizes=(5, 250), spikes_per_neuron=(1, 3), target_seed: int = 0,
-            upstreams: tuple | None = None) -> Problem:
-    """Simulate the upstream once per tonic rate and lay out the batch. With ``targets=None``, ``n_random``
-    random targets are drawn over the shortest training cycle."""
+            upstreams: tuple | None = None, instance_seeds=None) -> Problem:
+    """Simulate the upstream once per network instance and tonic rate and lay out the batch. With
+    ``targets=None``, ``n_random`` random targets are drawn over the shortest training cycle.
+
+    ``instance_seeds``: None (every target trains on the one instance of ``cpg_config``) or ``(B,)`` integers:
+    target b trains on ``cpg_config.replace(seed=instance_seeds[b])`` (each distinct seed's upstream is
+    simulated once). ``upstreams``: :attr:`Problem.upstreams` of an earlier call with the same instances (a
+    flat per-rate tuple is taken for one instance)."""
     tc = train_config
     h = cpg_config.resolution
+    seeds_b = _check_seeds(instance_seeds, targets.n_targets if targets is not None else n_random, cpg_config.seed)
+    seeds, instance_of = np.unique(seeds_b, return_inverse=True)
+    cfgs = [cpg_config.replace(seed=int(s)) for s in seeds]
+    R = len(tuple(tc.tonic_rates))
     if upstreams is None:
         ups = []
-        for rate in tc.tonic_rates:
-            t_sim = (tc.skip_cycles + tc.train_cycles + 2) * sum(cpg_config.phase_durations) * 1.3 * max(1.0, 250 / rate)
-            t_sim = round(t_sim / h) * h
-            ups.append(simulate_upstream(cpg_config, t_sim, tonic=RateSchedule.constant(rate), x64=tc.x64))
+        for cfg_k in cfgs:
+            per_rate = []
+            for rate in tc.tonic_rates:
+                t_sim = (tc.skip_cycles + tc.train_cycles + 2) * sum(cpg_config.phase_durations) * 1.3 * max(1.0, 250 / rate)
+                t_sim = round(t_sim / h) * h
+                per_rate.append(simulate_upstream(cfg_k, t_sim, tonic=RateSchedule.constant(rate), x64=tc.x64))
+            ups.append(tuple(per_rate))
         upstreams = tuple(ups)
-    for rate, up in zip(tc.tonic_rates, upstreams):
-        if up.n_cycles < tc.skip_cycles + tc.train_cycles:
-            raise ValueError(f"at {rate} Hz the CPG made {up.n_cycles} complete cycles; training needs "
-                             f"{tc.skip_cycles + tc.train_cycles} (is the rhythm running at this rate?)")
+    else:
+        upstreams = tuple(upstreams)
+        if upstreams and isinstance(upstreams[0], Upstream):
+            upstreams = (upstreams,)
+        if len(upstreams) != seeds.size or any(len(u) != R for u in upstreams):
+            raise ValueError(f"upstreams: expected {seeds.size} instance(s) x {R} tonic rate(s), got "
+                             f"{len(upstreams)} x {[len(u) for u in upstreams]}")
+    for k, per_rate in enumerate(upstreams):
+        for rate, up in zip(tc.tonic_rates, per_rate):
+            if up.n_cycles < tc.skip_cycles + tc.train_cycles:
+                raise ValueError(f"at {rate} Hz the CPG (seed {int(seeds[k])}) made {up.n_cycles} complete cycles; "
+                                 f"training needs {tc.skip_cycles + tc.train_cycles} (is the rhythm running at this rate?)")
     sub = motor_mod.sub_steps(h)
     chunk = sub * tc.chunk_subs
     cyc = np.arange(tc.skip_cycles, tc.skip_cycles + tc.train_cycles)
-    lens = np.concatenate([up.cycle_steps()[cyc] for up in upstreams])
+    flat = [up for per_rate in upstreams for up in per_rate]
+    lens = np.concatenate([up.cycle_steps()[cyc] for up in flat])
     nch = int(-(-lens.max() // chunk))
-    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch) for up in upstreams]
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch) for up in flat]
     ec = max(p.chunk_rows.shape[2] for p in parts)
     ep = max(p.ev_rows.shape[1] for p in parts)
-    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, ec=ec, e_pad=ep) for up in upstreams]
-    inputs = CycleInputs(*[np.concatenate([getattr(p, f) for p in parts]) for f in CycleInputs._fields])
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, ec=ec, e_pad=ep) for up in flat]
+    K = seeds.size
+    inputs = CycleInputs(*[np.stack([np.concatenate([getattr(p, f) for p in parts[k * R:(k + 1) * R]])
+                                     for k in range(K)]) for f in CycleInputs._fields])
     cycle_ms = float(lens.min() * h)
     if targets is None:
         targets = targets_mod.random_targets(n_random, cycle_ms, seed=target_seed, pool_sizes=pool_sizes,
                                              spikes_per_neuron=spikes_per_neuron, resolution=h)
     targets = targets_mod.validate(targets, cycle_ms=cycle_ms)
     n_max = int(targets.n_motor.max())
-    cpg = build_cpg(upstream_config(cpg_config))  # no motor pool: signs and the initial draw need none
+    cpgs = [build_cpg(upstream_config(c)) for c in cfgs]  # no motor pool: signs and the initial draw need none
     order = np.argsort(targets.n_motor, kind="stable")
     n_dev = jax.device_count()
     bs = max(n_dev, -(-tc.bucket_size // n_dev) * n_dev)
@@ -210,8 +274,9 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     counts = np.zeros((targets.n_targets, n_max), np.int64)
     np.add.at(counts, (targets.target, targets.neuron), 1)
     d_pad = max(1, int(counts.max(initial=0)))
-    return Problem(cpg_config, tc, targets, upstreams, inputs, np.where(cpg.pfn_inhibitory, -1, 1).astype(np.int32),
-                   cpg.initial_motor_weights, buckets, m_pad, d_pad, cycle_ms)
+    sign = np.stack([np.where(c.pfn_inhibitory, -1, 1).astype(np.int32) for c in cpgs])
+    return Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
+                   buckets, m_pad, d_pad, cycle_ms, seeds_b, seeds, instance_of.astype(np.int64))
 
 
 def _pad_batch(x, n):
@@ -230,18 +295,19 @@ def _pads(idx) -> np.ndarray:
 
 
 def _bucket_arrays(p: Problem, i: int):
-    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W; padding
-    entries (repeats of the last target, see :func:`_pads`) copy its arrays."""
+    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W, instance
+    index ``(b,)``; padding entries (repeats of the last target, see :func:`_pads`) copy its arrays."""
     idx = p.buckets[i]
     real = idx[~_pads(idx)]
     M = p.m_pad[i]
     sub = p.targets.select(real)
     times, ok, _ = targets_mod.padded(sub, M, p.d_pad)
     mask = np.arange(M)[None, :] < sub.n_motor[:, None]
-    W0 = np.zeros((real.size, p.pfn_sign.size, M))
+    inst = p.instance_of[real]
+    W0 = np.zeros((real.size, p.pfn_sign.shape[1], M))
     for j, n in enumerate(sub.n_motor):  # each target starts where build_cpg starts a pool of its size
-        W0[j, :, :n] = p.init_weights(int(n))
-    return tuple(_pad_batch(x, idx.size) for x in (times, ok, mask, W0))
+        W0[j, :, :n] = p.init_weights[inst[j]](int(n))
+    return tuple(_pad_batch(x, idx.size) for x in (times, ok, mask, W0, inst.astype(np.int32)))
 
 
 def _sharding():
@@ -277,7 +343,7 @@ def init_state(p: Problem) -> TrainState:
     out = []
     with jax.enable_x64(tc.x64):
         for i in range(len(p.buckets)):
-            _, _, mask, W0 = _bucket_arrays(p, i)
+            _, _, mask, W0, _ = _bucket_arrays(p, i)
             W = jax.device_put(jnp.asarray(W0, dtype), bsh)
             b = W0.shape[0]
             st = _motor_rest(p.m_pad[i], dtype, tc.variants, b)
@@ -302,15 +368,18 @@ class EpochStats(NamedTuple):
     ok: jnp.ndarray
 
 
-def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, prop, W, st, rows, offs, n_steps,
-                ev_time, ev_rows, pfn_sign, desired, dok, mask, key):
+def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, aim, prop, W, st, rows, offs,
+                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key):
     """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
 
     With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
     then has ``(2, M)`` fields, one state per run): the change is the mean of the two runs' changes and a
     neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
-    within it of their desired ones get no change."""
+    within it of their desired ones get no change. ``aim``: ``(gap, lag, guard)`` of :func:`aim_times` (the
+    times the rule and hold aim at), or None."""
     dtype = W.dtype
+    goal = desired if aim is None else aim_times(desired, ev_time.astype(dtype), ev_rows < n_pfn,
+                                                 (n_steps * h).astype(dtype), *aim)
     Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
     merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
 
@@ -321,7 +390,7 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
     def change(rec):
         act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.upstream)
         aok = rec.steps >= 0
-        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, desired, dok, act, aok,
+        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, goal, dok, act, aok,
                               rec.count, delay_ms=delay_ms)
         return dw, act, aok
 
@@ -335,14 +404,14 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
         right = jnp.all(right_v, axis=0)
         diff_v = jnp.where(mask[None], rec.count - n_d[None], 0)
         diff = jnp.where(diff_v[0] < 0, diff_v[0], jnp.maximum(diff_v[1], 0))  # raised misses, lowered adds
-        max_dev = jnp.max(jax.vmap(lambda a, k: _max_dev(desired, dok, a, k))(act, aok), axis=0)
+        max_dev = jnp.max(jax.vmap(lambda a, k: _max_dev(goal, dok, a, k))(act, aok), axis=0)
         act, aok = act[0], aok[0]  # the shift is reported from the raised-threshold run
     else:
         st_end, rec = run(prop.theta, st)
         dw, act, aok = change(rec)
         right = (n_d == rec.count) & mask
         diff = jnp.where(mask, rec.count - n_d, 0)
-        max_dev = _max_dev(desired, dok, act, aok)
+        max_dev = _max_dev(goal, dok, act, aok)
     dw = dw * mask[None, :]
     if hold is not None:
         dw = jnp.where((right & (max_dev <= hold))[None, :], 0.0, dw)
@@ -357,6 +426,24 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
     neuron_ok = right & (jnp.sum(shift, axis=1) <= tol * jnp.maximum(jnp.sum(both, axis=1), 1))
     stats = EpochStats(nr, neuron_ok, n, ssum, pairs, jnp.sum(jnp.maximum(-diff, 0)), jnp.sum(jnp.maximum(diff, 0)), ok)
     return dw, st_end, stats
+
+
+def aim_times(desired, ev_time, ev_ok, cycle_ms, gap, lag, guard):
+    """The times the rule aims at ``(M, D)``: a desired time whose last arrival (``ev_time``, ``(E,)`` sorted,
+    ``ev_ok`` marks real ones) lies more than ``gap`` ms before it moves to the first arrival after it plus
+    ``lag`` (None: no move); with ``guard``, no aim lies later than ``cycle_ms - guard``."""
+    t = desired
+    if gap is not None:
+        et = jnp.where(ev_ok, ev_time, jnp.inf)  # padding events sort last already; inf keeps them out
+        E = et.shape[0]
+        j = jnp.searchsorted(et, t, side="right")  # arrivals at or before t: e < j
+        last = jnp.where(j > 0, et[jnp.maximum(j - 1, 0)], -jnp.inf)
+        nxt = et[jnp.minimum(j, E - 1)]
+        move = (t - last > gap) & jnp.isfinite(nxt) & (j < E)
+        t = jnp.where(move, nxt + lag, t)
+    if guard is not None:
+        t = jnp.minimum(t, cycle_ms - guard)
+    return t
 
 
 def _max_dev(desired, dok, act, aok):
@@ -375,35 +462,43 @@ def _motor_rest(m: int, dtype, variants: int, b: int | None = None):
 
 
 def make_epoch_fn(p: Problem, i: int):
-    """The jitted epoch of bucket ``i``: ``(state, cycle index, desired, ok, mask, pad) -> (state, stats)``."""
+    """The jitted epoch of bucket ``i``: ``(state, inputs, cycle index, pfn_sign, desired, ok, mask, pad, instance,
+    epoch) -> (state, stats)``."""
     tc = p.train_config
     h = p.cpg_config.resolution
     sub = motor_mod.sub_steps(h)
     chunk = sub * tc.chunk_subs
     dtype = jnp.float64 if tc.x64 else jnp.float32
     prop = motor_mod.motor_propagators(h, dtype)
-    n_pfn = p.pfn_sign.size
+    n_pfn = p.pfn_sign.shape[1]
     L = max(tc.max_spikes, p.d_pad)
     opt = tc.make_optimizer()
     rule = tc.rule
+    aim = None if tc.aim_gap_ms is None and tc.end_guard_ms is None else (tc.aim_gap_ms, tc.aim_lag_ms,
+                                                                             tc.end_guard_ms)
     single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky: _one_target(  # noqa: E731
-        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, prop, W, st,
-        rows, offs, n, et, er, sg, de, dk, mk, ky)
-    batched = jax.vmap(single, in_axes=(0, 0, None, None, None, None, None, None, 0, 0, 0, 0))
+        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, aim,
+        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky)
+    shared = p.shared  # one instance: its inputs broadcast; else each target gathers its instance's
+    ax = None if shared else 0
+    batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0))
     base_key = jax.random.key(tc.seed)
     carry = tc.motor_state == "carry"
 
-    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, e):
+    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, inst, e):
         b = s.W.shape[0]
         keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(base_key, i), e), b)
         st = s.motor if carry else _motor_rest(p.m_pad[i], dtype, tc.variants, b)
-        dw, st_end, stats = batched(s.W, st, inputs.chunk_rows[c], inputs.chunk_offs[c], inputs.n_steps[c],
-                                    inputs.ev_time[c], inputs.ev_rows[c], pfn_sign, desired, dok, mask, keys)
+        k = 0 if shared else inst  # (b,): every target's instance
+        span = [x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
+                                  inputs.ev_rows)]
+        sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
+        dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
         dw = jnp.where(frozen, 0.0, dw)
         updates, opt_state = opt.update(resume_mod.as_gradient(dw), s.opt_state, s.W)
         W = jnp.where(frozen, s.W, optax.apply_updates(s.W, updates))
-        W = jax.vmap(lambda w: resume_mod.project(rule, w, pfn_sign))(W)
+        W = jax.vmap(lambda w, sg: resume_mod.project(rule, w, sg), in_axes=(0, ax))(W, sign)
         streak = jnp.where(stats.ok, s.streak + 1, 0)
         newly = (~s.done) & (streak >= tc.stop_epochs) & ~pad
         n_streak = jnp.where(stats.neuron_ok, s.n_streak + 1, 0)
@@ -441,9 +536,9 @@ class Trainer:
                 p.inputs.ev_time.astype(np.float64 if tc.x64 else np.float32))])
             self.pfn_sign = jax.device_put(jnp.asarray(p.pfn_sign), rsh)
             for i in range(len(p.buckets)):
-                times, ok, mask, _ = _bucket_arrays(p, i)
+                times, ok, mask, _, inst = _bucket_arrays(p, i)
                 self._bucket_dev.append(tuple(jax.device_put(jnp.asarray(x), bsh) for x in (
-                    times.astype(np.float64 if tc.x64 else np.float32), ok, mask, _pads(p.buckets[i]))))
+                    times.astype(np.float64 if tc.x64 else np.float32), ok, mask, _pads(p.buckets[i]), inst)))
                 self._fns.append(make_epoch_fn(p, i))
         self.state = state or init_state(p)
 
@@ -489,7 +584,7 @@ class Trainer:
         the export format; pass ``np.float64`` after float64 training (a neuron trained to sit at its threshold
         can flip on the rounding to float32)."""
         p = self.p
-        n_pfn = p.pfn_sign.size
+        n_pfn = p.pfn_sign.shape[1]
         out = np.zeros((p.targets.n_targets, n_pfn, int(p.targets.n_motor.max())), dtype)
         for idx, s in zip(p.buckets, self.state.buckets):
             W = np.asarray(s.W)

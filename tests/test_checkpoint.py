@@ -12,7 +12,7 @@ import pytest
 
 from cpgjax import CPGConfig, Simulator, build_cpg
 from cpgjax import targets as T
-from cpgjax.checkpoint import CheckpointError, Checkpointer, export_weights, load_weights
+from cpgjax.checkpoint import CheckpointError, Checkpointer, export_weights, load_export, load_weights
 from cpgjax.train import fit, prepare
 
 from test_train import TEST_CPG, TEST_TRAIN
@@ -105,6 +105,10 @@ def test_mismatched_checkpoint_is_refused(problem, trained):
         ck.restore(problem._replace(targets=tgt))
     with pytest.raises(CheckpointError, match=r"other training settings .*learning_rate"):
         ck.restore(problem._replace(train_config=problem.train_config.replace(learning_rate=3.0)))
+    seeds = np.array([0, 0, 4])  # one target moved to another network instance
+    with pytest.raises(CheckpointError, match=r"other network instances \(instance seeds \[0, 0, 0\] saved vs "
+                                              r"\[0, 0, 4\] now"):
+        ck.restore(problem._replace(instance_seeds=seeds))
 
 
 def test_bad_exports_are_refused(tmp_path, problem, trained):
@@ -122,6 +126,23 @@ def test_bad_exports_are_refused(tmp_path, problem, trained):
         load_weights(str(tmp_path))
     with pytest.raises(ValueError, match="expected"):
         export_weights(str(tmp_path), TEST_CPG, np.zeros((2, 5)), [1, 2])
+    with pytest.raises(ValueError, match="instance_seeds has shape"):
+        export_weights(str(tmp_path), TEST_CPG, tr.weights(), problem.targets.n_motor, instance_seeds=[1, 2])
+    export_weights(str(tmp_path), TEST_CPG, tr.weights(), problem.targets.n_motor, instance_seeds=[3, 4, 5])
+    assert load_export(str(tmp_path)).instance_seed.tolist() == [3, 4, 5]
+    z = dict(np.load(tmp_path / "weights.npz"))
+    z["instance_seed"][1] = 9  # a pool moved to another network: the digest catches it
+    np.savez(tmp_path / "weights.npz", **z)
+    with pytest.raises(CheckpointError, match="does not match the SHA-256"):
+        load_export(str(tmp_path))
+    z = dict(np.load(tmp_path / "weights.npz"))
+    del z["instance_seed"]  # an export written before instance seeds existed: one shared instance
+    np.savez(tmp_path / "weights.npz", **z)
+    import json
+    meta = json.load(open(tmp_path / "cpg_config.json"))
+    del meta["weights_sha256"]
+    json.dump(meta, open(tmp_path / "cpg_config.json", "w"))
+    assert load_export(str(tmp_path)).instance_seed.tolist() == [TEST_CPG.seed] * 3
 
 
 CHILD = textwrap.dedent("""

@@ -55,6 +55,39 @@ def test_train_eval_plot(tmp_path, capsys):
     assert any(f.startswith("fig3_target") for f in os.listdir(out))
 
 
+def test_per_target_instances_are_exported_and_judged_on_their_own_network(tmp_path):
+    """--instances per-target: target b trains on the CPG of seed b; the export says so, and eval judges each
+    pool on its own instance (as evaluating it alone on that network does)."""
+    from cpgjax.checkpoint import load_export
+    from cpgjax.evaluate import evaluate
+
+    cfg, tp = write(tmp_path, epochs=2)
+    out = str(tmp_path / "inst")
+    assert main(["train", "--targets", tp, "--out", out, "--config", cfg, "--instances", "per-target"]) == 0
+    ex = load_export(out)
+    assert ex.instance_seed.tolist() == [0, 1]
+    assert main(["eval", out, "--cycles", "1-2"]) == 0
+    ev = json.load(open(os.path.join(out, "eval.json")))
+    assert [r["instance_seed"] for r in ev["per_target"]] == [0, 1]
+    tg = T.load(os.path.join(out, "targets.npz"))
+    for b in range(2):
+        alone = evaluate(ex.cpg_config.replace(seed=b), tg.select([b]), ex.W[b:b + 1], cycles=[1, 2])
+        spikes = np.load(os.path.join(out, "eval_spikes.npz"))
+        np.testing.assert_array_equal(spikes[f"times_{b}"], alone.spikes[0][1])
+        np.testing.assert_array_equal(spikes[f"onsets_{b}"], alone.target_onsets[0])
+    # the instances differ (their PFNs; the rhythm generator is the same): with weights strong enough to fire
+    # (two epochs leave the pools silent), pool 1 judged on instance 1 spikes otherwise than on instance 0
+    W = np.abs(ex.W) * 4
+    both = evaluate(ex.cpg_config, tg, W, cycles=[1, 2], instance_seeds=[0, 1])
+    on0 = evaluate(ex.cpg_config.replace(seed=0), tg.select([1]), W[1:2], cycles=[1, 2])
+    on1 = evaluate(ex.cpg_config.replace(seed=1), tg.select([1]), W[1:2], cycles=[1, 2])
+    t1 = both.spikes[1][1]
+    assert t1.size > 10 and np.array_equal(t1, on1.spikes[0][1])
+    assert not (t1.size == on0.spikes[0][1].size and np.array_equal(t1, on0.spikes[0][1]))
+    with pytest.raises(SystemExit):  # argparse names the allowed choices
+        main(["train", "--targets", tp, "--out", out, "--config", cfg, "--instances", "each"])
+
+
 @pytest.mark.parametrize("toml, msg", [
     ("[cpg]\npfn_sise = 3\n", r"\[cpg\] has no field 'pfn_sise'"),
     ("[train]\nepochs = -1\n", r"TrainConfig.epochs = -1 must be an integer >= 1"),

@@ -52,7 +52,7 @@ def test_vmapped_training_equals_loop_over_targets(upstream64, targets3):
         alone = weights_after(tc, targets3.select([b]), upstream64, 6).weights()[0]
         n = int(targets3.n_motor[b])
         np.testing.assert_allclose(batched[b, :, :n], alone[:, :n], rtol=0, atol=1e-4)  # float32 export
-        moved += int(np.sum(batched[b, :, :n] != prepare(TEST_CPG, tc, targets3, upstreams=upstream64).init_weights(n)))
+        moved += int(np.sum(batched[b, :, :n] != prepare(TEST_CPG, tc, targets3, upstreams=upstream64).init_weights[0](n)))
     assert moved > 1000  # training changed the weights
 
 
@@ -154,11 +154,11 @@ def _frozen_counts_at(tr, theta_shift, variant):
         prop = mm.motor_propagators(h, jnp.float64)
         prop = prop._replace(theta=prop.theta + theta_shift)
         st = s.motor if variant is None else jax.tree_util.tree_map(lambda x: x[:, variant], s.motor)
-        f = jax.vmap(lambda W, st: mm.run_span(prop, W, st, tr.inputs.chunk_rows[c], tr.inputs.chunk_offs[c],
-                                               tr.inputs.n_steps[c], chunk=sub * p.train_config.chunk_subs,
+        f = jax.vmap(lambda W, st: mm.run_span(prop, W, st, tr.inputs.chunk_rows[0, c], tr.inputs.chunk_offs[0, c],
+                                               tr.inputs.n_steps[0, c], chunk=sub * p.train_config.chunk_subs,
                                                sub=sub, max_spikes=8))
         _, rec = f(s.W, st)
-    _, ok, mask, _ = _bucket_arrays(p, 0)
+    _, ok, mask, _, _ = _bucket_arrays(p, 0)
     return np.asarray(rec.count), ok.sum(-1), np.asarray(s.n_frozen) & mask
 
 
@@ -208,3 +208,81 @@ def test_new_training_options_are_validated():
                {"hold_ms": float("inf")}):
         with pytest.raises(ValueError, match=list(kw)[0]):
             TEST_TRAIN.replace(**kw)
+    for kw in ({"aim_gap_ms": -1.0}, {"aim_gap_ms": float("nan")}, {"end_guard_ms": 200.0}, {"aim_lag_ms": -0.5}):
+        with pytest.raises(ValueError, match=list(kw)[0]):
+            TEST_TRAIN.replace(**kw)
+
+
+def test_aim_times_move_gap_spikes_to_the_next_arrival_and_guard_the_cycle_end():
+    import jax.numpy as jnp
+
+    from cpgjax.train import aim_times
+
+    ev = jnp.asarray([-3.0, 1.0, 1.2, 10.0, 10.4, 1e9])
+    ok = jnp.asarray([True, True, True, True, False, False])  # 10.4 is padding here: not an arrival
+    desired = jnp.asarray([[1.5, 4.9], [5.5, 99.5]])
+    t = np.asarray(aim_times(desired, ev, ok, 100.0, 4.0, 0.5, 1.0))
+    # 1.5 and 4.9 have an arrival within 4 ms before them; 5.5 (last arrival 1.2, 4.3 ms before) moves to 10.5;
+    # 99.5 (last arrival 10.0; no arrival after it) stays, then the guard keeps it 1 ms before the end
+    np.testing.assert_allclose(t, [[1.5, 4.9], [10.5, 99.0]])
+    np.testing.assert_allclose(np.asarray(aim_times(desired, ev, ok, 100.0, None, 0.5, None)), desired)
+
+
+def test_aim_changes_training_only_through_the_aimed_times(upstream64, targets3):
+    """With an aim the rule trains toward the moved times: the weights differ from plain training, and the
+    epoch's reported errors are still measured against the desired times."""
+    tc = TEST_TRAIN.replace(x64=True)
+    plain = weights_after(tc, targets3, upstream64, 3)
+    aimed = weights_after(tc.replace(aim_gap_ms=0.5, end_guard_ms=2.0), targets3, upstream64, 3)
+    assert not np.array_equal(plain.weights(), aimed.weights())
+    # the first epoch simulates the same initial weights: same spikes, so the same errors
+    assert plain.state.history["mean_shift_ms"][0] == aimed.state.history["mean_shift_ms"][0]
+    assert plain.state.history["share_neurons_right"][0] == aimed.state.history["share_neurons_right"][0]
+
+
+def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance(monkeypatch, targets3):
+    """instance_seeds: each target trains on the CPG of its own seed (its upstream simulated once per seed),
+    exactly as when it is trained alone on that network; the instances really differ."""
+    import cpgjax.train as train_mod
+
+    calls = []
+    real = train_mod.simulate_upstream
+
+    def counting(cfg, *a, **k):
+        calls.append(cfg.seed)
+        return real(cfg, *a, **k)
+
+    monkeypatch.setattr(train_mod, "simulate_upstream", counting)
+    tc = TEST_TRAIN.replace(x64=True)
+    seeds = [11, 5, 11]
+    p = prepare(TEST_CPG, tc, targets3, instance_seeds=seeds)
+    assert sorted(calls) == [5, 11] and p.seeds.tolist() == [5, 11] and not p.shared
+    assert p.instance_of.tolist() == [1, 0, 1] and p.instance_seeds.tolist() == seeds
+    # the two instances' PFNs differ (spikes and signs)
+    u5, u11 = p.upstreams[0][0], p.upstreams[1][0]
+    assert not (u5.steps.size == u11.steps.size and np.array_equal(u5.steps, u11.steps))
+    assert not np.array_equal(p.pfn_sign[0], p.pfn_sign[1])
+    tr = Trainer(p)
+    for _ in range(4):
+        tr.step()
+    batched = tr.weights()
+    calls.clear()
+    def alone(cfg, targets):
+        t = Trainer(prepare(cfg, tc, targets))
+        for _ in range(4):
+            t.step()
+        return t.weights()
+
+    for b, s in enumerate(seeds):
+        w = alone(TEST_CPG.replace(seed=s), targets3.select([b]))[0]
+        n = int(targets3.n_motor[b])
+        np.testing.assert_allclose(batched[b, :, :n], w[:, :n], rtol=0, atol=1e-4)
+    n1 = int(targets3.n_motor[1])
+    w11 = alone(TEST_CPG.replace(seed=11), targets3.select([1]))[0]
+    assert not np.allclose(batched[1, :, :n1], w11[:, :n1], atol=1e-3)  # target 1 (seed 5) is not seed 11's
+    with pytest.raises(ValueError, match="instance_seeds"):
+        prepare(TEST_CPG, tc, targets3, instance_seeds=[1, 2])
+    with pytest.raises(ValueError, match="instance_seeds"):
+        prepare(TEST_CPG, tc, targets3, instance_seeds=[1, -2, 3])
+    with pytest.raises(ValueError, match="upstreams"):
+        prepare(TEST_CPG, tc, targets3, instance_seeds=seeds, upstreams=p.upstreams[:1])
