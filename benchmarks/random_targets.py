@@ -42,9 +42,28 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
     s = M.aggregate([row[j] for row in ev.errors for j in steady])  # the judged (steady) cycles
     early = M.aggregate([row[j] for row in ev.errors for j in range(len(cycles)) if cycles[j] < 6])
     cov = coverage(p.upstreams[0][0], tc.skip_cycles + tc.train_cycles - 1)
+    learned_b = [all(row[j].learned(tc.tol_ms) for j in steady) for row in ev.errors]
+    failed = []  # what the targets not learned were: pool, wrong-count neuron-cycles, mean shift over the judged cycles
+    for b, row in enumerate(ev.errors):
+        if not learned_b[b]:
+            sh = np.concatenate([row[j].shifts for j in steady])
+            failed.append({"target": b, "n_motor": int(p.targets.n_motor[b]),
+                           "wrong_neuron_cycles": int(sum(row[j].n_neurons - row[j].right for j in steady)),
+                           "mean_shift_ms": float(sh.mean()) if sh.size else None})
+    aimed = {}
+    if tc.aim_gap_ms is not None or tc.end_guard_ms is not None:  # how many desired times the rule aims elsewhere
+        from cpgjax.train import aim_times
+
+        ci = p.inputs
+        g = np.asarray(aim_times(p.targets.time_ms, ci.ev_time[0, 0], ci.ev_rows[0, 0] < p.pfn_sign.shape[1],
+                                 ci.n_steps[0, 0] * cfg.resolution, tc.aim_gap_ms, tc.aim_lag_ms, tc.end_guard_ms))
+        d = g - p.targets.time_ms
+        aimed = {"share_desired_aimed_elsewhere": float(np.mean(d != 0)),
+                 "aim_move_ms_mean": float(np.abs(d[d != 0]).mean()) if (d != 0).any() else 0.0,
+                 "aim_move_ms_max": float(np.abs(d).max())}
     out = {
         "n_targets": p.targets.n_targets, "mean_shift_ms": s["mean_shift_ms"], "median_shift_ms": s["median_shift_ms"],
-        "share_learned": float(np.mean([all(row[j].learned(tc.tol_ms) for j in steady) for row in ev.errors])),
+        "share_learned": float(np.mean(learned_b)), "not_learned": failed, **aimed,
         "share_learned_cycles_1_9": float(np.mean(ev.learned)),
         "startup_cycles_1_5": early,
         "share_neurons_right": s["share_neurons_right"], "share_spikes_within_1ms": s["share_spikes_within_1ms"],
