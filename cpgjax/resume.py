@@ -49,6 +49,9 @@ class ReSuMe:
       count in the cycle is wrong (it then only ever corrects the count).
     inhibitory: ``"paper"`` or ``"signed"`` (module docstring). sign_preserving: clip so no synapse changes sign.
     pre_time: ``"arrival"`` (default) or ``"emission"``.
+    pre_shift_ms: added to every presynaptic time after that choice (ms): > 0 pairs a spike only with inputs
+      that arrived at least that long before it, the ones whose PSPs have risen by then (the motor PSP peaks
+      ~4 ms after its arrival; the window itself peaks at 0). Default 0 (the paper).
     discretise_ms: None (exact grid times) or a bin width: every spike time is moved to the start of its bin
       first (the authors computed the rule on 2 ms steps).
     """
@@ -64,6 +67,7 @@ class ReSuMe:
     inhibitory: str = "paper"
     sign_preserving: bool = False
     pre_time: str = "arrival"
+    pre_shift_ms: float = 0.0
     discretise_ms: float | None = None
 
     def __post_init__(self):
@@ -78,6 +82,9 @@ class ReSuMe:
                               ("inhibitory", ("paper", "signed")), ("pre_time", ("arrival", "emission"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"ReSuMe.{name} = {getattr(self, name)!r}; expected one of {allowed}")
+        v = self.pre_shift_ms
+        if not (isinstance(v, (int, float)) and v == v and abs(v) < 50):
+            raise ValueError(f"ReSuMe.pre_shift_ms = {v!r} must be a finite number of ms in (-50, 50)")
         if self.discretise_ms is not None and not self.discretise_ms > 0:
             raise ValueError(f"ReSuMe.discretise_ms = {self.discretise_ms} must be > 0 ms or None")
 
@@ -150,7 +157,7 @@ def delta(rule: ReSuMe, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired
       n_actual: ``(M,)`` all actual spikes (may exceed L: the count term always uses every spike).
     """
     dtype = desired.dtype
-    t_pre = ev_time - (delay_ms if rule.pre_time == "emission" else 0.0)
+    t_pre = ev_time - (delay_ms if rule.pre_time == "emission" else 0.0) + rule.pre_shift_ms
     t_pre = _bin(t_pre, rule.discretise_ms)
     td = _bin(desired, rule.discretise_ms)
     tl = _bin(actual, rule.discretise_ms)

@@ -22,7 +22,7 @@ def naive(rule, ev_time, ev_rows, K, sign, des, dok, act, aok, nact, delay=1.0):
             nh = 0.0
         out[:, i] += nh
         for e in range(len(ev_time)):
-            k, s = ev_rows[e], ev_time[e] - (delay if rule.pre_time == "emission" else 0.0)
+            k, s = ev_rows[e], ev_time[e] - (delay if rule.pre_time == "emission" else 0.0) + rule.pre_shift_ms
             if k >= K:
                 continue
             for d in range(D):
@@ -59,6 +59,7 @@ RULES = [
     ReSuMe(tau_d=3.0, tau_l=5.0, a_d=1.0, a_l=2.0, A_d=4.0, A_l=7.0),
     ReSuMe(inhibitory="signed", a_when="count_wrong", a_norm="inputs"),
     ReSuMe(pre_time="emission", a_d=0.0, a_l=0.0),
+    ReSuMe(pre_time="emission", pre_shift_ms=2.5, tau_d=8.0, tau_l=8.0),
 ]
 
 
@@ -145,7 +146,8 @@ def test_sign_preserving_projection():
 
 @pytest.mark.parametrize("bad, msg", [
     (dict(tau_d=0.0), "tau_d"), (dict(a_d=float("nan")), "a_d"), (dict(inhibitory="other"), "inhibitory"),
-    (dict(discretise_ms=-2.0), "discretise_ms"), (dict(A_l="6"), "A_l"),
+    (dict(discretise_ms=-2.0), "discretise_ms"), (dict(A_l="6"), "A_l"), (dict(pre_shift_ms=float("inf")), "pre_shift_ms"),
+    (dict(pre_shift_ms=60.0), "pre_shift_ms"),
 ])
 def test_bad_rule_settings(bad, msg):
     with pytest.raises(ValueError, match=msg):

@@ -77,24 +77,30 @@ def test_resume_equals_uninterrupted_run(tmp_path, upstream64, targets3):
 
 
 def test_small_target_is_learned_in_the_full_network():
-    """10 motor neurons, 2 phases (1000 PFN neurons per phase), 1-2 desired spikes per neuron: learned in the
-    full network (every neuron right in each of four consecutive cycles of a continuous float64 run), trained
-    with the recommended levers (threshold margin 0.2 mV, hold 0.5 ms, emission-time pairing) and a 1 ms
-    tolerance. Measured: mean shift 1.42 ms (1.67 ms with the first-round settings). The issue asks <= 1 ms;
-    this falls short (benchmarks/README.md), so the test pins what is reached, with a little headroom."""
-    cfg = TEST_CPG.replace(pfn_size=1000, pfn_indegree=400)
-    tc = TEST_TRAIN.replace(epochs=200, x64=True, margin_mv=0.2, hold_ms=0.5, tol_ms=1.0,
+    """10 motor neurons, 2 phases, 1-2 desired spikes per neuron: learned in the full network (every neuron right
+    in each of four consecutive cycles of a continuous float64 run) to a mean shift <= 1 ms, as the issue asks.
+
+    The network: 2000 PFN neurons per phase (the paper tried 300-3000) and phases of 450 ms, whose cycle locks
+    to the 4 ms drive period from cycle 3 on (912.0 ms every cycle; the 300 ms phases of TEST_CPG alternate
+    618 / 614 ms, and a pattern cannot be exact in both). With 1000 per phase three of this target's 16
+    desired spikes lie 3-7 ms after the last PFN arrival, and no weights can bring those spikes closer (mean
+    shift 1.61 ms). Trained with the recommended levers (margin, hold, emission pairing, aim) and a 1 ms
+    tolerance. Measured: learned at epoch 124, mean shift 0.67 ms."""
+    cfg = TEST_CPG.replace(pfn_size=2000, pfn_indegree=400, phase_durations=(450.0, 450.0))
+    tc = TEST_TRAIN.replace(epochs=200, x64=True, margin_mv=0.2, hold_ms=0.5, tol_ms=1.0, skip_cycles=4,
+                            train_cycles=3, aim_gap_ms=3.0, end_guard_ms=1.0,
                             rule=TEST_TRAIN.rule.replace(pre_time="emission"))
     p = prepare(cfg, tc, None, n_random=1, pool_sizes=[10], target_seed=0, spikes_per_neuron=(1, 2))
+    assert set(p.upstreams[0][0].cycle_steps()[4:8].tolist()) == {9120}  # the locked orbit
     res = fit(p, progress=False)
     # float64 weights: a neuron trained to its threshold can flip on the rounding to the float32 export
-    ev = evaluate(cfg, p.targets, res.trainer.weights(np.float64), cycles=range(4, 8), x64=True)
+    ev = evaluate(cfg, p.targets, res.trainer.weights(np.float64), cycles=range(5, 9), x64=True)
     s = ev.summary()
     print(f"\nsmall target: {res.trainer.state.epoch} epochs, learned {bool(ev.learned[0])}, mean shift "
           f"{s['mean_shift_ms']:.3f} ms, neurons right {s['share_neurons_right']:.3f}")
     assert ev.learned[0]
     assert s["share_neurons_right"] == 1.0
-    assert s["mean_shift_ms"] <= 1.6
+    assert s["mean_shift_ms"] <= 1.0
 
 
 CHILD = textwrap.dedent("""
