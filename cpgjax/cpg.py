@@ -31,6 +31,7 @@ more than once (measured figures in the README and pinned by tests/test_cpg.py).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,29 +103,7 @@ class CPGConfig:
     w_motor_exc: tuple[float, float] = (1.0, 5.0)
 
     def __post_init__(self):
-        d = np.asarray(self.phase_durations, np.float64)
-        if d.ndim != 1 or d.size < 2:
-            raise ValueError(f"CPGConfig.phase_durations {self.phase_durations}: at least 2 phases are needed")
-        if (~np.isfinite(d)).any() or (d < 2 * self.chain_link_ms).any():
-            raise ValueError(f"CPGConfig.phase_durations {self.phase_durations}: each must be >= "
-                             f"{2 * self.chain_link_ms} ms (two chain links)")
-        if self.pfn_params not in ("paper", "nest"):
-            raise ValueError(f"CPGConfig.pfn_params = {self.pfn_params!r}; expected 'paper' or 'nest'")
-        if self.tonic_kind not in ("regular", "poisson"):
-            raise ValueError(f"CPGConfig.tonic_kind = {self.tonic_kind!r}; expected 'regular' or 'poisson'")
-        if self.drive_delay is not None:
-            dd = self.drive_delay
-            if not (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(isinstance(x, (int, float)) for x in dd)):
-                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms")
-            lo, hi = delay_to_steps(dd, self.resolution, where="CPGConfig.drive_delay")  # finite, on the grid, >= 1 step
-            if not lo <= hi <= round(100.0 / self.resolution):
-                raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected lo <= hi <= 100 ms")
-        if self.drive_scaling not in ("none", "rheobase"):
-            raise ValueError(f"CPGConfig.drive_scaling = {self.drive_scaling!r}; expected 'none' or 'rheobase'")
-        if self.pfn_size < 0 or self.n_joints < 0 or self.neurons_per_joint < 0:
-            raise ValueError("CPGConfig: pfn_size, n_joints and neurons_per_joint must be >= 0")
-        if not 0 <= self.motor_inh_fraction <= 1:
-            raise ValueError(f"CPGConfig.motor_inh_fraction = {self.motor_inh_fraction} must be in [0, 1]")
+        _check_config(self)
 
     @property
     def n_phases(self) -> int:
@@ -155,6 +134,87 @@ class CPGConfig:
         base = dict(pfn_size=0, n_joints=0)
         base.update(kw)
         return cls(**base)
+
+
+_INT_FIELDS = ("pfn_size", "n_joints", "neurons_per_joint", "seed", "pfn_indegree")
+_WEIGHT_FIELDS = ("w_autapse", "w_chain_to_q", "w_chain", "w_chain_back", "w_t_inhibit", "w_t_next", "w_t_to_in",
+                  "w_q_inhibit", "w_tonic", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _check_config(c: "CPGConfig") -> None:
+    """Every field's type and range, before anything is built (a wrong value names the field, its value and
+    what is expected)."""
+    def bad(name, expected):
+        raise ValueError(f"CPGConfig.{name} = {getattr(c, name)!r}: expected {expected}")
+
+    for name in _INT_FIELDS:
+        v = getattr(c, name)
+        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool)) or v < 0:
+            bad(name, "an integer >= 0")
+    if c.seed >= 2**63:
+        bad("seed", "an integer in [0, 2**63)")
+    for name in _WEIGHT_FIELDS:
+        v = getattr(c, name)
+        if not (_is_num(v) and math.isfinite(v)):
+            bad(name, "a finite weight in pA")
+    r = c.resolution
+    if not (_is_num(r) and math.isfinite(r) and 0.001 <= r <= 10):
+        bad("resolution", "a step in [0.001, 10] ms")
+    for name in ("delay", "d_chain"):
+        v = getattr(c, name)
+        if not (_is_num(v) and math.isfinite(v)):
+            bad(name, "a finite delay in ms")
+        delay_to_steps([v], r, where=f"CPGConfig.{name}")  # on the grid, >= one step
+    cl = c.chain_link_ms
+    if not (_is_num(cl) and math.isfinite(cl) and cl > 0):
+        bad("chain_link_ms", "a finite time > 0 ms (each phase has duration // chain_link_ms - 1 interneurons)")
+    if not isinstance(c.phase_durations, (tuple, list)) or not all(_is_num(x) for x in c.phase_durations):
+        bad("phase_durations", "a tuple of at least 2 durations in ms")
+    d = np.asarray(c.phase_durations, np.float64)
+    if d.ndim != 1 or d.size < 2:
+        raise ValueError(f"CPGConfig.phase_durations {c.phase_durations}: at least 2 phases are needed")
+    if (~np.isfinite(d)).any() or (d < 2 * cl).any():
+        raise ValueError(f"CPGConfig.phase_durations {c.phase_durations}: each must be >= "
+                         f"{2 * cl} ms (two chain links)")
+    if c.pfn_params not in ("paper", "nest"):
+        raise ValueError(f"CPGConfig.pfn_params = {c.pfn_params!r}; expected 'paper' or 'nest'")
+    if c.tonic_kind not in ("regular", "poisson"):
+        raise ValueError(f"CPGConfig.tonic_kind = {c.tonic_kind!r}; expected 'regular' or 'poisson'")
+    if not isinstance(c.tonic, RateSchedule):
+        bad("tonic", "a cpgjax.RateSchedule (for a constant rate: RateSchedule.constant(250.0))")
+    for name in ("tonic_stop", "stop_time"):
+        v = getattr(c, name)
+        if not (_is_num(v) and not math.isnan(v) and v >= 0):
+            bad(name, "a time >= 0 ms (inf: never)")
+    ts = c.t_start
+    if not (_is_num(ts) and math.isfinite(ts) and ts >= r):
+        bad("t_start", f"a finite time >= one step ({r} ms): the starter spike must lie inside the run")
+    for name, lo_max, hi_min in (("w_drive", None, None), ("w_pfn_inhib", None, None),
+                                 ("w_motor_inh", None, None), ("w_motor_exc", None, None)):
+        v = getattr(c, name)
+        if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(_is_num(x) and math.isfinite(x) for x in v)
+                and v[0] <= v[1]):
+            bad(name, "(lo, hi) finite weights in pA with lo <= hi")
+    if c.w_pfn_inhib[1] > 0 or c.w_motor_inh[1] > 0:
+        bad("w_pfn_inhib" if c.w_pfn_inhib[1] > 0 else "w_motor_inh", "inhibitory weights (lo <= hi <= 0 pA)")
+    if c.w_motor_exc[0] < 0:
+        bad("w_motor_exc", "excitatory weights (0 <= lo <= hi pA)")
+    if c.drive_delay is not None:
+        dd = c.drive_delay
+        if not (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(_is_num(x) for x in dd)):
+            raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms")
+        lo, hi = delay_to_steps(dd, r, where="CPGConfig.drive_delay")  # finite, on the grid, >= 1 step
+        if not lo <= hi <= round(100.0 / r):
+            raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected lo <= hi <= 100 ms")
+    if c.drive_scaling not in ("none", "rheobase"):
+        raise ValueError(f"CPGConfig.drive_scaling = {c.drive_scaling!r}; expected 'none' or 'rheobase'")
+    m = c.motor_inh_fraction
+    if not (_is_num(m) and 0 <= m <= 1):
+        raise ValueError(f"CPGConfig.motor_inh_fraction = {m} must be in [0, 1]")
 
 
 @dataclass

@@ -35,8 +35,8 @@ def delay_to_steps(delay_ms, resolution: float, *, where: str = "connections['de
     """Convert delays in ms to whole steps; reject values below one step or off the grid (unless rounding)."""
     d = np.atleast_1d(np.asarray(delay_ms, dtype=np.float64))
     steps = to_grid(d, resolution, where=where, noun="delay", round_offgrid=round_offgrid,
-                    offgrid=f"is not a multiple of the resolution {resolution} ms (pass round_offgrid=True to round "
-                            "to the grid)")
+                    offgrid=f"is not a multiple of the resolution {resolution} ms" + (
+                        "" if where.startswith("CPGConfig") else " (pass round_offgrid=True to round to the grid)"))
     small = steps < 1
     if small.any():
         i = int(np.argmax(small))

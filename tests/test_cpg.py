@@ -158,6 +158,22 @@ def test_drive_delays():
     ({"drive_delay": (5.0, 1.0)}, "drive_delay"),
     ({"drive_delay": (1.0, float("nan"))}, "drive_delay"),
     ({"drive_delay": 3.0}, "drive_delay"),
+    # issue 11's probes: each was a traceback or a silently wrong network
+    ({"chain_link_ms": 0}, r"chain_link_ms = 0: expected a finite time > 0"),
+    ({"chain_link_ms": -1.0}, r"chain_link_ms = -1.0: expected a finite time > 0"),
+    ({"pfn_size": 2.5}, r"pfn_size = 2.5: expected an integer >= 0"),
+    ({"resolution": 0.0}, r"resolution = 0.0: expected a step"),
+    ({"tonic": 250.0}, r"tonic = 250.0: expected a cpgjax.RateSchedule"),
+    ({"t_start": -1.0}, r"t_start = -1.0: expected a finite time >= one step"),
+    ({"seed": -1}, r"seed = -1: expected an integer >= 0"),
+    ({"w_chain": float("nan")}, r"w_chain = nan: expected a finite weight"),
+    ({"delay": 0.05}, r"CPGConfig.delay\[0\] = 0.05 ms is not a multiple of the resolution 0.1 ms$"),
+    ({"d_chain": 0.0}, r"CPGConfig.d_chain\[0\] = 0.0 ms is below one step"),
+    ({"w_drive": (1100.0, 50.0)}, r"w_drive = \(1100.0, 50.0\): expected \(lo, hi\)"),
+    ({"w_motor_inh": (-5.0, 3.0)}, r"w_motor_inh = \(-5.0, 3.0\): expected inhibitory weights"),
+    ({"tonic_stop": float("nan")}, r"tonic_stop = nan: expected a time >= 0 ms"),
+    ({"neurons_per_joint": True}, r"neurons_per_joint = True: expected an integer"),
+    ({"phase_durations": ("a", 300.0)}, r"phase_durations = \('a', 300.0\): expected a tuple"),
 ])
 def test_bad_config(kw, match):
     with pytest.raises(ValueError, match=match):
