@@ -8,8 +8,9 @@
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
                   [--tonic HZ] [--weights FILE] [--pfn-size N] [--out DIR]
 
-simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25 motor
-neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``.
+``cpgjax run`` simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25
+motor neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``. ``cpgjax`` alone
+prints this list; ``cpgjax --version`` the version; every ``--help`` shows the defaults.
 """
 from __future__ import annotations
 
@@ -27,20 +28,38 @@ def _run(a) -> int:
     from .inputs import RateSchedule
     from .plots import raster
 
-    if a.t_sim <= 0:
-        print(f"cpgjax run: --t-sim must be > 0 ms (got {a.t_sim})", file=sys.stderr)
+    import math
+
+    h = 0.1
+    if not (math.isfinite(a.t_sim) and 0 < a.t_sim <= 600_000):
+        print(f"cpgjax run: --t-sim must be a finite time in (0, 600000] ms (got {a.t_sim})", file=sys.stderr)
         return 2
-    if not 0 < a.rate <= 10000:
+    if abs(a.t_sim / h - round(a.t_sim / h)) > 1e-6:
+        print(f"cpgjax run: --t-sim {a.t_sim} ms is not a multiple of the {h} ms grid", file=sys.stderr)
+        return 2
+    if not (math.isfinite(a.rate) and 0 < a.rate <= 10000):
         print(f"cpgjax run: --rate must be in (0, 10000] Hz (got {a.rate})", file=sys.stderr)
+        return 2
+    if a.seed < 0:
+        print(f"cpgjax run: --seed must be >= 0 (got {a.seed})", file=sys.stderr)
+        return 2
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        print(f"cpgjax run: --out {a.out!r} is a file; expected a folder (it is created if missing)", file=sys.stderr)
+        return 2
+    try:
+        os.makedirs(a.out, exist_ok=True)
+    except OSError as e:
+        print(f"cpgjax run: --out {a.out!r} cannot be created ({e.strerror})", file=sys.stderr)
         return 2
     cfg = CPGConfig.authors() if a.preset == "authors" else CPGConfig()
     cfg = cfg.replace(seed=a.seed)
+    print(f"cpgjax run: building the {cfg.n_phases}-phase CPG and simulating {a.t_sim:g} ms at {a.rate:g} Hz "
+          f"(compiles first) ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     cpg = build_cpg(cfg)
     sim = Simulator(cpg.net, cpg.inputs(a.t_sim, tonic=RateSchedule.constant(a.rate)), x64=a.x64)
     res = sim.run(a.t_sim)
     wall = time.perf_counter() - t0
-    os.makedirs(a.out, exist_ok=True)
     summ = analysis.summary(res, cpg)
     summ.update(preset=a.preset, t_sim_ms=a.t_sim, tonic_rate_hz=a.rate, neurons=cpg.net.n,
                 synapses=cpg.net.n_synapses, spikes=int(res.senders.size), wall_s_incl_compile=wall,
@@ -104,28 +123,33 @@ def _deploy(a) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="cpgjax", description="Spiking CPGs in JAX")
-    sub = ap.add_subparsers(dest="cmd")
+    from . import __version__
+
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    ap = argparse.ArgumentParser(prog="cpgjax", description="Spiking CPGs in JAX", formatter_class=fmt)
+    ap.add_argument("--version", action="version", version=f"cpgjax {__version__}")
+    sub = ap.add_subparsers(dest="cmd", parser_class=lambda **kw: argparse.ArgumentParser(formatter_class=fmt, **kw))
     r = sub.add_parser("run", help="simulate a CPG and write a raster plot and a summary")
-    r.add_argument("--preset", choices=["default", "authors"], default="default")
-    r.add_argument("--t-sim", type=float, default=3000.0, help="simulated time in ms (default 3000)")
-    r.add_argument("--rate", type=float, default=250.0, help="tonic drive rate in Hz (default 250)")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--preset", choices=["default", "authors"], default="default",
+                   help="default: the paper's CPG; authors: their NEST code as it ran")
+    r.add_argument("--t-sim", type=float, default=3000.0, help="simulated time in ms")
+    r.add_argument("--rate", type=float, default=250.0, help="tonic drive rate in Hz")
+    r.add_argument("--seed", type=int, default=0, help="network seed (PFN parameters and connections)")
     r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
-    r.add_argument("--out", default="cpgjax-out", help="output folder (default ./cpgjax-out)")
+    r.add_argument("--out", default="cpgjax-out", help="output folder")
     p = sub.add_parser("preview", help="replay a gait (or decoded motor spikes) on the ALLBOT model; MP4, GIF, figure")
     p.add_argument("--gait", choices=["walk", "creep", "trot"], default="walk",
                    help="walk: the ALLBOT library's walkforward keyframes; creep, trot: phase-table gaits")
-    p.add_argument("--period", type=float, default=1.6, help="gait period in s (default 1.6 = speedms 160)")
+    p.add_argument("--period", type=float, default=1.6, help="gait period in s (1.6 = speedms 160)")
     p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
     p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
     p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")
-    p.add_argument("--seconds", type=float, default=10.0)
-    p.add_argument("--out", default="cpgjax-out")
-    p.add_argument("--name", default="preview")
-    p.add_argument("--fps", type=int, default=25)
-    p.add_argument("--width", type=int, default=480)
-    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--seconds", type=float, default=10.0, help="length of the preview (s)")
+    p.add_argument("--out", default="cpgjax-out", help="output folder")
+    p.add_argument("--name", default="preview", help="base name of the files")
+    p.add_argument("--fps", type=int, default=25, help="video frames per second")
+    p.add_argument("--width", type=int, default=480, help="video width (pixels)")
+    p.add_argument("--height", type=int, default=360, help="video height (pixels)")
     p.add_argument("--interactive", action="store_true", help="mujoco.viewer window (needs a display)")
     d = sub.add_parser("deploy", help="stream a gait, a trajectory or a live CPG to the ALLBOT over serial")
     d.add_argument("source", help="walk | creep | trot | cpg | a trajectory file (.npz with commands, control_dt; "
@@ -135,7 +159,7 @@ def main(argv=None) -> int:
                    help="deploy to the firmware stand-in on a pty and replay what it received on the MuJoCo model")
     d.add_argument("--dry-run", action="store_true", help="no port: encode and log the frames only")
     d.add_argument("--seconds", type=float, default=None, help="stream this long (default: until q or Ctrl-C)")
-    d.add_argument("--rate", type=float, default=50.0, help="control rate in Hz (default 50)")
+    d.add_argument("--rate", type=float, default=50.0, help="control rate in Hz")
     d.add_argument("--period", type=float, default=None, help="gait period in s (gait sources; default 1.6)")
     d.add_argument("--tonic", type=float, default=None, help="tonic drive rate in Hz (cpg source; default 250)")
     d.add_argument("--weights", default=None, help="cpg source: .npz with 'motor_weights' (n_pfn, n_motor)")
@@ -156,8 +180,9 @@ def main(argv=None) -> int:
         return rc
     if a.cmd == "deploy":
         return _deploy(a)
-    if a.cmd is None:  # the main job on built-in defaults
-        a = ap.parse_args(["run"] + (argv or []))
+    if a.cmd is None:  # no subcommand: say what there is
+        ap.print_help()
+        return 0
     return _preview(a) if a.cmd == "preview" else _run(a)
 
 

@@ -29,6 +29,42 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
     assert main(["run", "--t-sim", "-5", "--out", str(tmp_path)]) == 2
 
 
+@pytest.mark.parametrize("args, msg", [
+    (["--t-sim", "nan"], "--t-sim must be a finite time"), (["--t-sim", "inf"], "--t-sim must be a finite time"),
+    (["--t-sim", "10.05"], "not a multiple of the 0.1 ms grid"), (["--seed", "-1"], "--seed must be >= 0"),
+    (["--rate", "nan"], "--rate must be in"), (["--out", "FILE"], "is a file; expected a folder"),
+])
+def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
+    """Issue 11: each of these was a traceback (nan, 10.05, seed -1) or failed after the whole simulation
+    (--out naming a file); now exit code 2 at once, with a message naming the flag."""
+    from cpgjax.cli import main
+
+    (tmp_path / "FILE").write_text("x")
+    args = [str(tmp_path / "FILE") if x == "FILE" else x for x in args]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "o")]
+    assert main(["run"] + args) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_cli_version_help_and_defaults(capsys):
+    from cpgjax import __version__
+    from cpgjax.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"cpgjax {__version__}"
+    assert main([]) == 0  # no subcommand: the list of subcommands, nothing run
+    out = capsys.readouterr().out
+    assert "usage: cpgjax" in out and "demo" in out and "train" in out
+    for cmd in ("run", "preview", "deploy", "train", "demo"):
+        with pytest.raises(SystemExit):
+            main([cmd, "--help"])
+        assert "(default:" in capsys.readouterr().out
+
+
 def test_deploy_benchmark_tiny():
     import sys
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
