@@ -73,26 +73,48 @@ def _run(a) -> int:
 
 
 def _preview(a) -> int:
-    import numpy as np
+    import math
 
     from .robot import preview
+    from .robot.checks import load_spikes, plausible_commands
 
-    if a.seconds <= 0 or a.period <= 0:
-        print("cpgjax preview: --seconds and --period must be > 0", file=sys.stderr)
+    def refuse(msg):
+        print(f"cpgjax preview: {msg}", file=sys.stderr)
         return 2
-    if a.spikes:
-        try:
-            z = np.load(a.spikes)
-            neurons, times = z["neurons"], z["times"]
-        except (OSError, KeyError, ValueError) as e:
-            print(f"cpgjax preview: cannot read motor spikes from {a.spikes!r} (an .npz with arrays 'neurons' "
-                  f"and 'times' in ms): {e}", file=sys.stderr)
-            return 2
-        cmd = preview.commands_from_spikes(neurons, times, 1000.0 * a.seconds)
-        dt = 0.02
-    else:
-        cmd = preview.gait_commands(a.gait, a.period, a.seconds, switch_at=a.switch_at, period2_s=a.period2)
-        dt = 0.02
+
+    for name in ("seconds", "period"):
+        v = getattr(a, name)
+        if not (math.isfinite(v) and 0 < v <= 3600):
+            return refuse(f"--{name} must be a finite time in (0, 3600] s (got {v})")
+    if a.switch_at is not None and not (math.isfinite(a.switch_at) and 0 <= a.switch_at < a.seconds):
+        return refuse(f"--switch-at must lie in [0, --seconds = {a.seconds}) s (got {a.switch_at})")
+    if a.period2 is not None:
+        if a.switch_at is None:
+            return refuse("--period2 needs --switch-at (when the period changes)")
+        if not (math.isfinite(a.period2) and 0 < a.period2 <= 3600):
+            return refuse(f"--period2 must be a finite time in (0, 3600] s (got {a.period2})")
+    if not 1 <= a.fps <= 120:
+        return refuse(f"--fps must be in [1, 120] (got {a.fps})")
+    for name in ("width", "height"):
+        v = getattr(a, name)
+        if not 16 <= v <= 4096:
+            return refuse(f"--{name} must be in [16, 4096] pixels (got {v})")
+    if a.interactive and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        return refuse("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        return refuse(f"--out {a.out!r} is a file; expected a folder")
+    try:
+        if a.spikes:
+            from .coding import PopulationCode
+
+            neurons, times = load_spikes(a.spikes, PopulationCode().n_neurons, 1000.0 * a.seconds)
+            cmd = preview.commands_from_spikes(neurons, times, 1000.0 * a.seconds)
+            cmd = plausible_commands(cmd, f"the motor spikes of {a.spikes!r} decoded", need_motion=True)
+        else:
+            cmd = preview.gait_commands(a.gait, a.period, a.seconds, switch_at=a.switch_at, period2_s=a.period2)
+    except ValueError as e:
+        return refuse(str(e))
+    dt = 0.02
     if a.interactive:
         preview.interactive(cmd, dt)
         return 0
@@ -105,9 +127,29 @@ def _deploy(a) -> int:
     from .robot import deploy
     from .robot.serial import LinkError
 
+    import math
+
     try:
-        if a.seconds is not None and a.seconds <= 0:
-            raise ValueError(f"--seconds must be > 0 (got {a.seconds})")
+        if a.seconds is not None and not (math.isfinite(a.seconds) and a.seconds > 0):
+            raise ValueError(f"--seconds must be a finite time > 0 s (got {a.seconds}; leave it out to stream "
+                             "until q or Ctrl-C)")
+        if a.simulate and a.dry_run:
+            raise ValueError("--simulate and --dry-run exclude each other (--simulate streams to the firmware "
+                             "stand-in; --dry-run opens no port at all)")
+        if a.port is not None and (a.dry_run or a.simulate):
+            raise ValueError(f"--port {a.port!r} with {'--dry-run' if a.dry_run else '--simulate'}: that mode opens "
+                             "no real port; drop one of them")
+        if not (math.isfinite(a.rate) and 1 <= a.rate <= 200):
+            raise ValueError(f"--rate must be a control rate in [1, 200] Hz (got {a.rate})")
+        if a.period is not None and not (math.isfinite(a.period) and 0.2 <= a.period <= 60):
+            raise ValueError(f"--period must be in [0.2, 60] s (got {a.period})")
+        if a.tonic is not None and not (math.isfinite(a.tonic) and 0 < a.tonic <= 10000):
+            raise ValueError(f"--tonic must be a rate in (0, 10000] Hz (got {a.tonic}); at 0 Hz the CPG has no "
+                             "rhythm and the servos would get 0 degrees")
+        if a.pfn_size is not None and a.pfn_size < 1:
+            raise ValueError(f"--pfn-size must be >= 1 PFN neuron per phase (got {a.pfn_size})")
+        if os.path.exists(a.out) and not os.path.isdir(a.out):
+            raise ValueError(f"--out {a.out!r} is a file; expected a folder")
         src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
                                  readout_gait=a.readout_gait, x64=a.x64, loop=not a.once, pfn_size=a.pfn_size)
         summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,

@@ -34,6 +34,10 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
     if spec == "cpg":
         from .. import CPGConfig, build_cpg
 
+        if tonic_hz is not None and not (np.isfinite(tonic_hz) and 0 < tonic_hz <= 10000):
+            raise ValueError(f"tonic rate {tonic_hz} Hz: expected (0, 10000] Hz")
+        if pfn_size is not None and not (isinstance(pfn_size, (int, np.integer)) and pfn_size >= 1):
+            raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
         cfg = CPGConfig(pfn_size=LIVE_PFN_SIZE if pfn_size is None else int(pfn_size))
         cpg0 = build_cpg(cfg)
         if weights:
@@ -55,6 +59,10 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         src.warm_up(warmup_ms)
         src.compute_s = src.sim_ms = 0.0
         src.warm_up(200.0)
+        if src.motor_spikes == 0:
+            src.close()
+            raise ValueError(f"the live CPG made no motor spike in its {warmup_ms + 200:.0f} ms warm-up (tonic "
+                             f"{src.rate_hz:g} Hz): it would stream 0 degrees to every servo; refusing")
         if out:
             print(f"cpgjax deploy: live CPG ({src.cpg.net.n} neurons) runs at {src.rtf:.1f}x real time here",
                   file=out, flush=True)

@@ -130,6 +130,10 @@ def interactive(commands_deg, control_dt: float) -> None:
 
 def gait_commands(kind: str, period_s: float, seconds: float, control_dt: float = 0.02,
                   switch_at: float | None = None, period2_s: float | None = None) -> np.ndarray:
-    sched = [(0.0, period_s)] if switch_at is None else [(0.0, period_s), (switch_at, period2_s or period_s / 2)]
+    p2 = period_s / 2 if period2_s is None else period2_s  # None: half; 0 is refused, not replaced
+    for name, v in (("period_s", period_s), ("period2_s", p2), ("seconds", seconds)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"gait_commands: {name} = {v} must be a finite time > 0 s")
+    sched = [(0.0, period_s)] if switch_at is None else [(0.0, period_s), (switch_at, p2)]
     t = np.arange(int(round(seconds / control_dt))) * control_dt
     return gaits.commands(t, sched, kind)

@@ -99,8 +99,15 @@ def load_trajectory(path) -> tuple[np.ndarray, float]:
     path = pathlib.Path(path)
     if not path.exists():
         raise ValueError(f"trajectory file {path} does not exist")
+    if path.stat().st_size == 0:
+        raise ValueError(f"trajectory file {path} is empty (0 bytes)")
     if path.suffix == ".npz":
-        with np.load(path) as z:
+        import zipfile
+
+        if not zipfile.is_zipfile(path):
+            raise ValueError(f"trajectory file {path}: not an .npz archive (expected commands (T, 8) in degrees and "
+                             "control_dt in seconds)")
+        with np.load(path, allow_pickle=False) as z:
             if "commands" not in z:
                 raise ValueError(f"{path}: no 'commands' array (expected commands (T, 8) in degrees and "
                                  f"control_dt in seconds); found {list(z.keys())}")
@@ -121,7 +128,9 @@ def load_trajectory(path) -> tuple[np.ndarray, float]:
         raise ValueError(f"trajectory file {path}: expected .npz or .csv")
     if not (np.isfinite(dt) and 0.001 <= dt <= 1.0):
         raise ValueError(f"{path}: control_dt = {dt} s: expected 0.001 .. 1 s")
-    return _check_commands(c, str(path)), dt
+    from .checks import plausible_commands
+
+    return plausible_commands(_check_commands(c, str(path)), str(path)), dt
 
 
 def save_trajectory(path, commands, control_dt: float) -> None:
@@ -181,6 +190,7 @@ class CPGSource:
         self._last = None
         self.compute_s = 0.0
         self.sim_ms = 0.0
+        self.motor_spikes = 0  # motor spikes simulated so far (a source with none has nothing to play)
         if not lookahead_ms > 0:
             raise ValueError(f"lookahead_ms = {lookahead_ms} must be > 0")
         self.lookahead_ms, self.background = float(lookahead_ms), bool(background)
@@ -238,6 +248,7 @@ class CPGSource:
                 self.sim.set_generator_spikes(0, new, replace=False)
         t0_chunk = self.sim.t_ms
         r = self.sim.run(dt_ms * ticks)
+        self.motor_spikes += int(r.senders.size)
         ids = np.concatenate([self._recent[0], r.senders - self.motor0])
         ts = np.concatenate([self._recent[1], r.times])
         out = []

@@ -1,0 +1,119 @@
+"""Issue 11: bad input to preview and deploy is refused before anything is streamed or rendered, with exit
+code 2 and a message naming the problem; nothing moves a servo that the user did not ask for."""
+import os
+import time
+
+import numpy as np
+import pytest
+
+from cpgjax.cli import main
+from cpgjax.robot.checks import load_spikes, plausible_commands
+
+
+def _spikes(tmp_path, name="s.npz", **arrays):
+    p = tmp_path / name
+    np.savez(p, **arrays)
+    return str(p)
+
+
+def _run(capsys, args):
+    rc = main(args)
+    err = capsys.readouterr().err
+    return rc, err
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--fps", "0"], "--fps must be in"), (["--fps", "-5"], "--fps must be in"),
+    (["--width", "0"], "--width must be in"), (["--height", "-1"], "--height must be in"),
+    (["--seconds", "nan"], "--seconds must be a finite time"), (["--seconds", "inf"], "--seconds must be a finite time"),
+    (["--period", "nan"], "--period must be a finite time"),
+    (["--switch-at", "2", "--period2", "0"], "--period2 must be a finite time"),
+    (["--period2", "1"], "--period2 needs --switch-at"),
+    (["--switch-at", "20"], "--switch-at must lie in"),
+])
+def test_preview_refuses_bad_flags_before_rendering(tmp_path, capsys, args, msg):
+    out = tmp_path / "o"
+    rc, err = _run(capsys, ["preview", "--out", str(out), "--seconds", "4"] + args)
+    assert rc == 2 and msg in err and "Traceback" not in err
+    assert not out.exists() or not os.listdir(out)  # no broken GIF or video left behind
+
+
+def test_preview_refuses_bad_spike_files(tmp_path, capsys):
+    empty = tmp_path / "empty.npz"
+    empty.write_bytes(b"")
+    text = tmp_path / "text.npz"
+    text.write_text("neurons,times\n1,2\n")
+    npy = tmp_path / "s.npy"
+    np.save(npy, np.zeros(3))
+    cases = [
+        (str(empty), "is empty (0 bytes)"),
+        (str(text), "not an .npz archive"),
+        (str(npy), "expected an .npz"),
+        (str(tmp_path / "missing.npz"), "no such file"),
+        (_spikes(tmp_path, "len.npz", neurons=np.array([1, 2, 3]), times=np.array([1.0, 2.0])), "equally long"),
+        (_spikes(tmp_path, "ids.npz", neurons=np.array([1, 200]), times=np.array([1.0, 2.0])),
+         "neurons[1] = 200 is outside the motor pool [0, 200)"),
+        (_spikes(tmp_path, "none.npz", neurons=np.zeros(0, int), times=np.zeros(0)), "holds no spikes"),
+        (_spikes(tmp_path, "neg.npz", neurons=np.array([1, 2]), times=np.array([-5.0, 2.0])),
+         "times[0] = -5.0 ms; expected finite times >= 0"),
+        (_spikes(tmp_path, "sec.npz", neurons=np.arange(100) % 200, times=np.linspace(0, 3.9, 100)),
+         "are these seconds?"),
+        # every joint held at 43.2 degrees (6 of its 25 neurons fire in every 20 ms window): a pose, no rhythm
+        (_spikes(tmp_path, "still.npz", neurons=np.tile((np.arange(8)[:, None] * 25 + np.arange(6)).ravel(), 200),
+                 times=np.repeat(10.0 + 20.0 * np.arange(200), 48)), "no rhythm"),
+    ]
+    for path, msg in cases:
+        out = tmp_path / "o"
+        rc, err = _run(capsys, ["preview", "--spikes", path, "--seconds", "4", "--out", str(out)])
+        assert rc == 2 and msg in err and "Traceback" not in err, (path, err)
+        assert not out.exists() or not os.listdir(out)
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["walk", "--simulate", "--dry-run"], "--simulate and --dry-run exclude each other"),
+    (["walk", "--port", "/dev/ttyUSB9", "--dry-run"], "that mode opens no real port"),
+    (["walk", "--dry-run", "--seconds", "nan"], "--seconds must be a finite time"),
+    (["walk", "--dry-run", "--seconds", "inf"], "--seconds must be a finite time"),
+    (["walk", "--dry-run", "--rate", "0"], "--rate must be a control rate"),
+    (["cpg", "--dry-run", "--tonic", "0"], "--tonic must be a rate in (0, 10000] Hz"),
+    (["cpg", "--dry-run", "--tonic", "-5"], "--tonic must be a rate"),
+    (["cpg", "--dry-run", "--pfn-size", "0"], "--pfn-size must be >= 1"),
+])
+def test_deploy_refuses_bad_flags_at_once(tmp_path, capsys, args, msg):
+    t0 = time.perf_counter()
+    rc, err = _run(capsys, ["deploy"] + args + ["--out", str(tmp_path / "o"), "--no-keys", "--no-render"])
+    assert rc == 2 and msg in err and "Traceback" not in err
+    assert time.perf_counter() - t0 < 5.0  # before any network is built (--tonic -5 took ~14 s)
+    assert not (tmp_path / "o" / "frames.csv").exists()
+
+
+def test_deploy_refuses_trajectories_that_are_not_degrees(tmp_path, capsys):
+    t = np.arange(100) * 0.02
+    rad = np.radians(45 + 20 * np.sin(2 * np.pi * t[:, None] + np.arange(8)))
+    zero = np.zeros((100, 8))
+    for name, cmd, msg in (("rad.npz", rad, "look like radians"), ("zero.npz", zero, "end of its range")):
+        p = tmp_path / name
+        np.savez(p, commands=cmd, control_dt=0.02)
+        rc, err = _run(capsys, ["deploy", str(p), "--dry-run", "--seconds", "0.1", "--out", str(tmp_path / "o"),
+                                "--no-keys"])
+        assert rc == 2 and msg in err, err
+        assert not (tmp_path / "o" / "frames.csv").exists()
+    empty = tmp_path / "e.csv"
+    empty.write_text("")
+    rc, err = _run(capsys, ["deploy", str(empty), "--dry-run", "--out", str(tmp_path / "o"), "--no-keys"])
+    assert rc == 2 and "is empty (0 bytes)" in err
+
+
+def test_plausible_commands_and_load_spikes_directly(tmp_path):
+    ok = 45 + 10 * np.sin(np.linspace(0, 6, 50))[:, None] * np.ones(8)
+    np.testing.assert_array_equal(plausible_commands(ok, "x", need_motion=True), ok)
+    plausible_commands(np.full((5, 8), 45.0), "a pose")  # holding a pose is fine without need_motion
+    with pytest.raises(ValueError, match="no rhythm"):
+        plausible_commands(np.full((5, 8), 45.0), "a pose", need_motion=True)
+    with pytest.raises(ValueError, match="row 1, servo 2"):
+        bad = ok.copy()
+        bad[1, 2] = np.nan
+        plausible_commands(bad, "x")
+    p = _spikes(tmp_path, neurons=np.array([0, 3, 3]), times=np.array([1.0, 2.5, 30.0]))
+    n, t = load_spikes(p, 10)
+    assert n.dtype == np.int64 and n.tolist() == [0, 3, 3] and t.tolist() == [1.0, 2.5, 30.0]
