@@ -150,10 +150,18 @@ def _deploy(a) -> int:
             raise ValueError(f"--pfn-size must be >= 1 PFN neuron per phase (got {a.pfn_size})")
         if os.path.exists(a.out) and not os.path.isdir(a.out):
             raise ValueError(f"--out {a.out!r} is a file; expected a folder")
-        src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
-                                 readout_gait=a.readout_gait, x64=a.x64, loop=not a.once, pfn_size=a.pfn_size)
-        summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,
-                             rate_hz=a.rate, out_dir=a.out, keys=not a.no_keys, render=not a.no_render)
+        from .signals import as_interrupt, signame
+
+        with as_interrupt():  # SIGTERM / SIGHUP stop the stream as Ctrl-C does: STOP sent, logs flushed
+            try:
+                src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
+                                         readout_gait=a.readout_gait, x64=a.x64, loop=not a.once,
+                                         pfn_size=a.pfn_size)
+                summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,
+                                     rate_hz=a.rate, out_dir=a.out, keys=not a.no_keys, render=not a.no_render)
+            except KeyboardInterrupt as e:  # before streaming began (building, compiling): nothing was sent
+                print(f"cpgjax deploy: {signame(e)} before streaming; nothing was sent", file=sys.stderr)
+                return 130
     except ValueError as e:
         print(f"cpgjax deploy: {e}", file=sys.stderr)
         return 2

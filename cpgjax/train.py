@@ -614,7 +614,7 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
 
     ``out_dir``: checkpoints go to ``out_dir/checkpoints`` every ``checkpoint_every`` epochs and at the end;
     ``resume=True`` continues from the newest one (it must belong to the same network, settings and
-    targets). Ctrl-C (SIGINT) or SIGTERM finishes the current epoch, writes a checkpoint and returns with
+    targets). Ctrl-C (SIGINT), SIGTERM or SIGHUP finishes the current epoch, writes a checkpoint and returns with
     ``interrupted=True``. ``stop_after``: return after that many epochs of this call (tests). ``on_epoch``:
     called with each epoch's figures, after that epoch's checkpoint (if any) is complete.
     """
@@ -642,7 +642,7 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
     if threading.current_thread() is threading.main_thread():
         def handler(signum, frame):
             stop["flag"] = True
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             old[sig] = signal.signal(sig, handler)
     bar = tqdm(total=tc.epochs, initial=tr.state.epoch, disable=not progress, unit="epoch", dynamic_ncols=True,
                desc=f"ReSuMe {problem.targets.n_targets} targets")

@@ -229,3 +229,43 @@ def test_offsets_and_joint_limits_of_a_configured_build(variant_board):
     errs = np.array(errs)
     print(f"\nconfigured build (offsets, limits): max |pulse error| {np.abs(errs).max():.3f} deg")
     assert np.abs(errs).max() <= 1.0
+
+
+def test_simavr_helper_names_missing_firmware(tmp_path, capsys):
+    """From an installed package (no checkout beside it) the helper says where it looked and how to point it."""
+    rc = simavr.main(["--firmware", str(tmp_path / "nowhere")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "the firmware sources in" in err and "--firmware DIR" in err
+    simavr.use_firmware(simavr.ROOT / "firmware")  # back to the checkout for the other tests
+
+
+@needs_tools
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_signals_end_the_simavr_helper_and_its_harness(sig):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "cpgjax.robot.simavr"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        assert "serial port" in line, p.stderr.read()
+        harness = [pid for pid in os.listdir("/proc") if pid.isdigit() and _cmd(pid).startswith(str(simavr.HARNESS))]
+        assert harness, "no harness child found"
+        p.send_signal(getattr(signal, sig))
+        assert p.wait(timeout=15) == 0
+        time.sleep(0.5)
+        assert not [pid for pid in harness if os.path.exists(f"/proc/{pid}") and _cmd(pid)], "harness left running"
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+def _cmd(pid) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""

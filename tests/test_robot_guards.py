@@ -117,3 +117,43 @@ def test_plausible_commands_and_load_spikes_directly(tmp_path):
     p = _spikes(tmp_path, neurons=np.array([0, 3, 3]), times=np.array([1.0, 2.5, 30.0]))
     n, t = load_spikes(p, 10)
     assert n.dtype == np.int64 and n.tolist() == [0, 3, 3] and t.tolist() == [1.0, 2.5, 30.0]
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP"])
+def test_signals_stop_a_real_deploy_as_ctrl_c_does(tmp_path, sig):
+    """A deploy process (walk gait to the firmware stand-in) gets the signal while streaming: it sends STOP,
+    which the board acknowledges, flushes frames.csv and writes deploy.json, as on Ctrl-C."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "cpgjax.cli", "deploy", "walk", "--simulate", "--no-keys",
+                          "--no-render", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 60
+        line = ""
+        while "connected to" not in line and time.monotonic() < t_end:
+            line = p.stderr.readline()
+            assert line or p.poll() is None, "deploy exited before streaming"
+        time.sleep(1.0)  # stream ~50 frames
+        p.send_signal(getattr(signal, sig))
+        stdout, stderr = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, stderr
+    assert f"{sig}: sending STOP" in stderr and "STOP acknowledged" in stderr
+    summ = json.loads((out / "deploy.json").read_text())
+    assert summ["stream"]["stopped_by"] == sig and summ["stream"]["sent"] > 20
+    rows = (out / "frames.csv").read_text().splitlines()
+    assert rows[0] == "t_s,dir,type,seq,info" and sum(",tx,SET_ANGLES," in r for r in rows) > 20
+    assert any(",tx,STOP," in r for r in rows)
+
+
+def test_a_port_that_fails_to_open_leaves_no_log(tmp_path, capsys):
+    rc, err = _run(capsys, ["deploy", "walk", "--port", str(tmp_path / "ttyNOPE"), "--seconds", "1", "--no-keys",
+                            "--out", str(tmp_path / "o")])
+    assert rc == 3 and "cannot open serial port" in err
+    assert not (tmp_path / "o" / "frames.csv").exists()

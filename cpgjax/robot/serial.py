@@ -79,23 +79,26 @@ class FrameLog:
 
     def __init__(self, path=None):
         self.t0 = time.monotonic()
-        self._f = open(path, "w", buffering=1 << 16) if path else None
+        self.path = path
+        self._f = None  # opened at the first line: a port that fails to open leaves no header-only file
         self._lock = threading.Lock()
-        if self._f:
-            self._f.write("t_s,dir,type,seq,info\n")
 
     def write(self, direction: str, ftype: str, seq, info="", t=None):
-        if not self._f:
+        if not self.path:
             return
         t = time.monotonic() if t is None else t
         with self._lock:
+            if self._f is None:
+                self._f = open(self.path, "w", buffering=1 << 16)
+                self._f.write("t_s,dir,type,seq,info\n")
             self._f.write(f"{t - self.t0:.6f},{direction},{ftype},{'' if seq is None else seq},{info}\n")
 
     def close(self):
-        if self._f:
-            with self._lock:
+        with self._lock:
+            if self._f:
                 self._f.close()
             self._f = None
+            self.path = None  # nothing is written after close
 
 
 # ---------------------------------------------------------------------------------------------- link
@@ -460,9 +463,11 @@ class Driver:
                 k += 1
             if self._stop.is_set() and not st.stopped_by:
                 st.stopped_by = "request"
-        except KeyboardInterrupt:
-            st.stopped_by = "Ctrl-C"
-            self._say("Ctrl-C: sending STOP")
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP under cpgjax.signals.as_interrupt
+            from ..signals import signame
+
+            st.stopped_by = signame(e)
+            self._say(f"{st.stopped_by}: sending STOP")
         finally:
             st.wall_s = time.monotonic() - t0
             self._drain(0.25)

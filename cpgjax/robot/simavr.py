@@ -6,12 +6,14 @@ servo pulse widths the harness measures on the 8 pins.
         Driver(board.port).stream(...)
         board.widths_us()            # the latest pulse width per servo
 
-``python -m cpgjax.robot.simavr`` starts one and prints its port, for ``cpgjax deploy --port``. Needs a
-checkout (``firmware/``) and Debian's gcc-avr, avr-libc, arduino-core-avr, arduino-mk, simavr,
+``python -m cpgjax.robot.simavr [--firmware DIR]`` starts one and prints its port, for ``cpgjax deploy --port``
+(SIGTERM, SIGHUP and Ctrl-C end it and its harness). Needs the firmware sources (the ``firmware/`` folder of a
+checkout; from an installed package point at one with ``--firmware`` or ``$CPGJAX_FIRMWARE``) and Debian's gcc-avr, avr-libc, arduino-core-avr, arduino-mk, simavr,
 libsimavr-dev, libelf-dev.
 """
 from __future__ import annotations
 
+import os
 import pathlib
 import shutil
 import subprocess
@@ -23,11 +25,21 @@ import numpy as np
 from . import allbot
 from .firmware import MEGA_PIN_PORTS, ROOT
 
-SKETCH = ROOT / "firmware" / "allbot_relay"
-HARNESS_DIR = ROOT / "firmware" / "simavr"
-ELF = SKETCH / "build-mega-atmega2560" / "allbot_relay.elf"
-HARNESS = HARNESS_DIR / "harness"
 TOOLS = ("avr-gcc", "simavr")
+
+
+def use_firmware(folder) -> None:
+    """Point the module at a firmware folder (``allbot_relay/`` and ``simavr/`` inside; the ``firmware/`` of a
+    cpgjax checkout). Default: ``$CPGJAX_FIRMWARE``, else the checkout this module runs from."""
+    global FIRMWARE, SKETCH, HARNESS_DIR, ELF, HARNESS
+    FIRMWARE = pathlib.Path(folder).expanduser().resolve()
+    SKETCH = FIRMWARE / "allbot_relay"
+    HARNESS_DIR = FIRMWARE / "simavr"
+    ELF = SKETCH / "build-mega-atmega2560" / "allbot_relay.elf"
+    HARNESS = HARNESS_DIR / "harness"
+
+
+use_firmware(os.environ.get("CPGJAX_FIRMWARE") or ROOT / "firmware")
 
 
 def missing_tools() -> list[str]:
@@ -38,8 +50,9 @@ def missing_tools() -> list[str]:
                       (pathlib.Path("/usr/include/simavr/sim_avr.h"), "libsimavr-dev")):
         if not path.exists():
             miss.append(pkg)
-    if not SKETCH.exists():
-        miss.append(f"{SKETCH} (a cpgjax checkout)")
+    if not SKETCH.exists() or not HARNESS_DIR.exists():
+        miss.append(f"the firmware sources in {FIRMWARE} (allbot_relay/ and simavr/: the firmware/ folder of a "
+                    "cpgjax checkout; point at it with --firmware DIR or $CPGJAX_FIRMWARE)")
     return miss
 
 
@@ -133,15 +146,27 @@ class SimAVR:
         self.close()
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m cpgjax.robot.simavr", description="run the relay firmware on "
+                                 "simavr and print its serial port", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--firmware", default=str(FIRMWARE), help="the firmware folder (allbot_relay/, simavr/) of a "
+                    "cpgjax checkout; also $CPGJAX_FIRMWARE")
+    a = ap.parse_args(argv)
+    use_firmware(a.firmware)
     miss = missing_tools()
     if miss:
-        print(f"cannot run the firmware in the loop: missing {', '.join(miss)}")
+        print(f"cannot run the firmware in the loop: missing {', '.join(miss)}", file=sys.stderr)
         return 2
-    with SimAVR() as b:
-        print(f"relay firmware running on simavr; serial port: {b.port}  (Ctrl-C to stop)", flush=True)
+    from ..signals import as_interrupt
+
+    with as_interrupt():  # SIGTERM / SIGHUP as Ctrl-C: the harness child is ended on the way out
         try:
-            b.proc.wait()
+            with SimAVR() as b:
+                print(f"relay firmware running on simavr; serial port: {b.port}  (Ctrl-C to stop)", flush=True)
+                b.proc.wait()
         except KeyboardInterrupt:
             pass
     return 0
