@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -279,11 +281,12 @@ class Simulator:
 
     def __init__(self, net: Network, inputs: Inputs | None = None, *, record_spikes="all", record_v=None,
                  x64: bool = False, key=None, chunk_steps: int = 5000, k_override: dict | None = None,
-                 block: int | None = None, bands: bool = False):
+                 block: int | None = None, bands: bool = False, memory_budget_gb: float | None = None):
         net.validate()
         self.net = net
         self.inputs = inputs or Inputs()
         self.x64 = bool(x64)
+        self.memory_budget = memory_budget(memory_budget_gb)
         self.chunk_steps = int(chunk_steps)
         if self.inputs.poisson and key is None:
             raise ValueError("Poisson drives need an explicit PRNG key: pass key=jax.random.key(seed)")
@@ -362,6 +365,12 @@ class Simulator:
         max_d = int(max(d.max(initial=1), max([b_[2] for b_ in bands], default=1)))
         R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
         C = 2 * n + 1
+        item = np.dtype(np.float64 if self.x64 else np.float32).itemsize
+        need = (R * C + R * sum(b_[1] for b_ in bands)) * item
+        if need > self.memory_budget:
+            raise ValueError(f"the ring buffer would need {need / 2**30:.1f} GiB (longest delay {max_d * h:g} ms = "
+                             f"{max_d} steps x {C} columns), over the memory budget of {self.memory_budget / 2**30:.1f} "
+                             "GiB (Simulator(memory_budget_gb=...) or $CPGJAX_MEMORY_BUDGET_GB); shorten the delays")
         trash = C - 1
         order = np.lexsort((col, d, pre))
         pre, col, w, d = pre[order], col[order], w[order], d[order]
@@ -489,6 +498,7 @@ class Simulator:
         (``t_ms + block * h``). ``times_ms`` must all lie at or after that; earlier spikes of the generator
         are kept; later ones are dropped first (``replace=False``: kept, the new spikes are added).
         """
+        self.inputs.horizon_ms = None  # the drive is now set by hand: no horizon to warn about
         if not 0 <= index < self.static.n_gen:
             raise ValueError(f"spike generator index {index} out of range [0, {self.static.n_gen})")
         h, m = self.static.resolution, self.static.block
@@ -558,7 +568,20 @@ class Simulator:
         to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
         """
         h, m = self.static.resolution, self.static.block
+        if isinstance(t_ms, bool) or not isinstance(t_ms, (int, float, np.integer, np.floating)) or not math.isfinite(t_ms):
+            raise ValueError(f"t_sim = {t_ms!r}: expected a finite number of ms")
         n_steps = int(round(t_ms / h))
+        n_v = len(self.rec_v_ids)
+        item = 8 if self.x64 else 4
+        if n_v and n_steps * n_v * item > self.memory_budget:
+            raise ValueError(f"recording V_m of {n_v} neurons for {t_ms:g} ms would need "
+                             f"{n_steps * n_v * item / 2**30:.1f} GiB, over the memory budget of "
+                             f"{self.memory_budget / 2**30:.1f} GiB; record fewer neurons or run in shorter spans")
+        hz = self.inputs.horizon_ms
+        if hz is not None and (self.t_ms + t_ms) > hz + 1e-9:
+            warnings.warn(f"the inputs were built for {hz:g} ms and this run goes to {self.t_ms + t_ms:g} ms: their "
+                          f"regular drive ends at {hz:g} ms (build them for the whole run, e.g. cpg.inputs(t_sim))",
+                          stacklevel=2)
         if n_steps < 0 or abs(n_steps * h - t_ms) > 1e-6 * max(1.0, t_ms):
             raise ValueError(f"t_sim = {t_ms} ms must be a non-negative multiple of the resolution {h} ms")
         if self._ragged:
@@ -626,6 +649,24 @@ def _tiers(K: int, n: int) -> list[int]:
     if K >= n:  # dense: one branch over everything
         return [n]
     return sorted({k for k in (16,) if k < K} | {K})
+
+
+def memory_budget(gb: float | None = None) -> int:
+    """Bytes a single buffer of a run may take: ``gb``, else ``$CPGJAX_MEMORY_BUDGET_GB``, else half of this
+    machine's memory."""
+    if gb is None and os.environ.get("CPGJAX_MEMORY_BUDGET_GB"):
+        try:
+            gb = float(os.environ["CPGJAX_MEMORY_BUDGET_GB"])
+        except ValueError:
+            raise ValueError(f"$CPGJAX_MEMORY_BUDGET_GB = {os.environ['CPGJAX_MEMORY_BUDGET_GB']!r}: expected GiB") from None
+    if gb is not None:
+        if not (isinstance(gb, (int, float)) and math.isfinite(gb) and gb > 0):
+            raise ValueError(f"memory_budget_gb = {gb!r}: expected a number of GiB > 0")
+        return int(gb * 2**30)
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2)
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 8 * 2**30
 
 
 def _switch_by_count(ring, cnt, tiers, make_branch):

@@ -148,6 +148,7 @@ class Inputs:
     spike_generators: list[SpikeGenerator] = field(default_factory=list)
     poisson: list[PoissonDrive] = field(default_factory=list)
     dc: list[DCInput] = field(default_factory=list)
+    horizon_ms: float | None = None  # regular drives were built up to this time (a longer run warns)
 
     def add_spike_generator(self, times_ms, targets, weight, delay_ms, resolution: float, *,
                             round_offgrid: bool = False) -> None:
@@ -161,6 +162,7 @@ class Inputs:
 
     def add_regular(self, schedule: RateSchedule, t_sim: float, targets, weight, delay_ms, resolution: float) -> None:
         """A regular drive (one generator) following ``schedule`` for ``t_sim`` ms."""
+        self.horizon_ms = float(t_sim) if self.horizon_ms is None else max(self.horizon_ms, float(t_sim))
         self.add_spike_generator(regular_spike_times(schedule, t_sim, resolution), targets, weight, delay_ms,
                                  resolution)
 

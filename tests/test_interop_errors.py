@@ -57,3 +57,36 @@ def test_generator_source_out_of_range():
          "weight": np.array([500.0]), "delay": np.array([1.0])}
     with pytest.raises(ValueError, match=r"source'\]\[0\] = 1 is out of range \[0, 1\)"):
         run(gens=g)
+
+
+@pytest.mark.parametrize("t_sim", [float("nan"), float("inf"), "100", None])
+def test_bad_t_sim_is_named(t_sim):
+    with pytest.raises(ValueError, match=r"t_sim = .*expected a finite number of ms"):
+        interop.simulate(N, C, None, t_sim)
+
+
+def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(monkeypatch):
+    """A delay of 1e7 ms (the ring buffer holds every pending step: 5.6 GB here) is refused with the figure it
+    would need, before anything is allocated, under a 1 GiB budget; so is a V_m recording that would not fit
+    (240 GB, over the default budget of half this machine's memory)."""
+    far = dict(C, delay=np.array([1.0, 1e7]))
+    monkeypatch.setenv("CPGJAX_MEMORY_BUDGET_GB", "1")
+    with pytest.raises(ValueError, match=r"ring buffer would need [0-9.]+ GiB .*longest delay 1e\+07 ms"):
+        interop.simulate(N, far, None, 10.0)
+    monkeypatch.delenv("CPGJAX_MEMORY_BUDGET_GB")
+    with pytest.raises(ValueError, match=r"recording V_m of 3 neurons for 1e\+09 ms would need [0-9.]+ GiB"):
+        interop.simulate(N, C, None, 1e9, record_v=[0, 1, 2])
+    from cpgjax.engine import memory_budget
+
+    assert memory_budget(2.0) == 2 * 2**30
+    with pytest.raises(ValueError, match="memory_budget_gb"):
+        memory_budget(-1.0)
+
+
+def test_inputs_shorter_than_the_run_warn():
+    from cpgjax import CPGConfig, Simulator, build_cpg
+
+    cpg = build_cpg(CPGConfig.npg_only())
+    sim = Simulator(cpg.net, cpg.inputs(100.0))
+    with pytest.warns(UserWarning, match="inputs were built for 100 ms and this run goes to 200 ms"):
+        sim.run(200.0)

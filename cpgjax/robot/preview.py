@@ -26,21 +26,6 @@ def commands_from_spikes(neurons, times, t_end_ms: float, code=None, smoothing: 
     return np.degrees(code.decode(neurons, times, n_w, smoothing=smoothing))
 
 
-class _Progress:
-    def __init__(self, total: int, label: str, stream=sys.stderr):
-        self.total, self.label, self.stream, self.last = max(total, 1), label, stream, -1
-
-    def __call__(self, k: int):
-        pct = int(100 * (k + 1) / self.total)
-        if pct != self.last:
-            bar = "#" * (pct // 4)
-            self.stream.write(f"\r{self.label} [{bar:<25}] {pct:3d}%")
-            if pct == 100:
-                self.stream.write("\n")
-            self.stream.flush()
-            self.last = pct
-
-
 def render(commands_deg, control_dt: float, out_dir: str, *, name: str = "preview", fps: int = 25,
            width: int = 480, height: int = 360, gif_width: int = 240, progress: bool = True) -> dict:
     """Replay and render to ``{name}.mp4``, ``{name}.gif``, ``{name}.png`` (figure) and ``{name}_frame.png``
@@ -56,12 +41,13 @@ def render(commands_deg, control_dt: float, out_dir: str, *, name: str = "previe
     n = len(commands_deg)
     frames, gif_frames = [], []
     renderer = mujoco.Renderer(m, height, width)
-    bar = _Progress(n, f"rendering {name}") if progress else None
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=n, desc=f"rendering {name}", unit="tick", disable=not progress, mininterval=0.5)
     stride = max(1, int(round(width / gif_width)))
 
     def on_frame(model, data, k):
-        if bar:
-            bar(k)
+        bar.update(1)
         if k % every == 0:
             renderer.update_scene(data, camera="track")
             img = renderer.render().copy()
@@ -73,6 +59,7 @@ def render(commands_deg, control_dt: float, out_dir: str, *, name: str = "previe
         roll = replay(commands_deg, control_dt, model=m, on_frame=on_frame)
     finally:
         renderer.close()
+        bar.close()
     paths = {k: os.path.join(out_dir, f"{name}{suf}") for k, suf in
              (("mp4", ".mp4"), ("gif", ".gif"), ("figure", ".png"), ("frame", "_frame.png"))}
     with imageio.get_writer(paths["mp4"], fps=fps, codec="libx264", quality=6, macro_block_size=8) as w:

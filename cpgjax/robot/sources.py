@@ -174,6 +174,7 @@ class CPGSource:
         self.h = cfg.resolution
         rate0 = cfg.tonic.rates[0] if rate_hz is None else float(rate_hz)
         inputs = self.cpg.inputs(0.0)  # tonic generator 0 (regular) is filled live; starter spike kept
+        inputs.horizon_ms = None  # the drive is extended live, tick by tick: no fixed horizon
         self.kind = cfg.tonic_kind
         if self.kind == "regular":
             self.drive = RegularDrive(rate0, self.h)
