@@ -68,8 +68,27 @@ def _run(a) -> int:
         json.dump(summ, f, indent=2)
     raster(res, cpg, os.path.join(a.out, "raster.png"))
     print(json.dumps(summ, indent=2))
+    for w in rhythm_warnings(summ, cfg):
+        print(f"cpgjax run: WARNING: {w}", file=sys.stderr)
     print(f"wrote {os.path.join(a.out, 'raster.png')} and {os.path.join(a.out, 'summary.json')}")
     return 0
+
+
+def rhythm_warnings(summ: dict, cfg) -> list:
+    """What is wrong with the rhythm of a run (its :func:`cpgjax.analysis.summary`): no complete cycle, phases
+    out of order, or phases that overlap by more than a chain link (a tonic rate outside the range where the
+    rhythm holds does this: 150 Hz stops it, 5000 Hz makes phases overlap by ~110 ms)."""
+    out = []
+    if summ["n_cycles"] < 1:
+        out.append(f"no complete cycle at {summ.get('tonic_rate_hz', '?')} Hz: the rhythm does not run (try 200-600 Hz)")
+    else:
+        if not summ["phases_in_order"]:
+            out.append("the phases do not follow each other in order: the rhythm is broken")
+        if summ["max_overlap_ms"] > cfg.chain_link_ms:
+            out.append(f"phases overlap by {summ['max_overlap_ms']:.0f} ms (more than a chain link, "
+                       f"{cfg.chain_link_ms:g} ms): at {summ.get('tonic_rate_hz', '?')} Hz the rhythm no longer "
+                       "holds (the paper's range is 200-600 Hz)")
+    return out
 
 
 def _preview(a) -> int:

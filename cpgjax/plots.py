@@ -42,8 +42,10 @@ def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, m
             ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.4")
     axes[-1].set_xlabel("time (ms)")
     axes[-1].set_xlim(0, t_max)
-    fig.suptitle(f"cpgjax CPG: {cpg.config.n_phases} phases {list(cpg.config.phase_durations)} ms, "
-                 f"{cpg.net.n} neurons, {cpg.net.n_synapses} synapses (shaded: active phases)")
+    measured = [f"{np.mean(i[:, 1] - i[:, 0]):.0f}" if len(i) else "-" for i in iv]
+    fig.suptitle(f"cpgjax CPG: {cpg.config.n_phases} phases, measured [{', '.join(measured)}] ms (configured "
+                 f"{list(cpg.config.phase_durations)}), {cpg.net.n} neurons, {cpg.net.n_synapses} synapses "
+                 "(shaded: active phases)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

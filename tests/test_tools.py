@@ -74,3 +74,18 @@ def test_deploy_benchmark_tiny():
     s = out["stream_walk_emulator"]
     assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["100"]["rtf_median"] > 0
     assert out["stream_live_cpg_100_emulator"]["lost"] == 0
+
+
+def test_rhythm_warnings_name_a_broken_rhythm():
+    """cpgjax run --rate 5000 broke the rhythm without a word (phases overlapping by 114 ms, measured with the
+    default CPG); the warnings come from the run's summary."""
+    from cpgjax import CPGConfig
+    from cpgjax.cli import rhythm_warnings
+
+    cfg = CPGConfig()
+    ok = {"n_cycles": 3, "phases_in_order": True, "max_overlap_ms": 0.0, "tonic_rate_hz": 250.0}
+    assert rhythm_warnings(ok, cfg) == []
+    broken = dict(ok, phases_in_order=False, max_overlap_ms=114.2, tonic_rate_hz=5000.0)
+    w = rhythm_warnings(broken, cfg)
+    assert len(w) == 2 and "not follow each other in order" in w[0] and "overlap by 114 ms" in w[1]
+    assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_rate_hz=150.0), cfg)[0]
