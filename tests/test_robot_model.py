@@ -64,3 +64,15 @@ def test_gait_benchmark_tiny():
     for k in ("nominal", "fast", "switch", "second_gait"):
         assert {"forward_cm_20s", "speed_cm_s", "fell", "heading_drift_deg", "max_roll_deg", "max_pitch_deg",
                 "joint_rmse_deg"} <= set(out[k])
+
+
+def test_forward_distance_is_measured_not_extrapolated():
+    """A 3 s rollout used to report forward_cm_20s extrapolated to 20 s; now it is None there, and over 20 s it
+    is the distance actually covered in the first 20 s."""
+    short = metrics(gait_rollout("walk", 1.6, 3.0))
+    assert short["forward_cm_20s"] is None and abs(short["duration_s"] - 3.0) < 1e-9 and short["forward_cm"] > 0
+    r = gait_rollout("walk", 1.6, 24.0)
+    long = metrics(r)
+    k = int(round(19.98 / 0.02))
+    assert abs(long["forward_cm_20s"] - 100 * (r.pos[k, 0] - r.pos[0, 0])) < 1e-9
+    assert long["forward_cm"] > long["forward_cm_20s"]

@@ -65,14 +65,21 @@ def gait_rollout(kind: str, schedule, t_end: float = 20.0, control_dt: float = 0
 
 
 def metrics(r: Rollout, body_length_m: float | None = None, period_s: float | None = None) -> dict:
-    """Forward distance and speed, drift, heading change, roll/pitch, falls, joint tracking error."""
+    """Forward distance (``forward_cm``; ``forward_cm_20s`` over the first 20 s, None for a shorter rollout) and
+    speed, drift, heading change, roll/pitch, falls, joint tracking error."""
     from . import allbot
 
     fwd = float(r.pos[-1, 0] - r.pos[0, 0])
     dur = float(r.t[-1] - r.t[0]) or 1.0
     yaw = np.unwrap(np.radians(r.rpy[:, 2]))
+    step = float(r.t[1] - r.t[0]) if len(r.t) > 1 else 0.0
+    span = dur + step  # the rollout covers this much time
+    k20 = int(np.searchsorted(r.t - r.t[0], 20.0 - step - 1e-9))  # the row 20 s after the start
     out = {
-        "forward_cm_20s": 100 * fwd * 20.0 / (dur + (r.t[1] - r.t[0] if len(r.t) > 1 else 0)),
+        "duration_s": span,
+        "forward_cm": 100 * fwd,
+        # measured, never extrapolated: None for a rollout shorter than 20 s
+        "forward_cm_20s": float(100 * (r.pos[k20, 0] - r.pos[0, 0])) if span >= 20.0 - 1e-9 and k20 < len(r.t) else None,
         "speed_cm_s": 100 * fwd / dur,
         "lateral_drift_cm": float(100 * (r.pos[-1, 1] - r.pos[0, 1])),
         "fell": bool((r.up_z < 0.5).any() or (r.pos[:, 2] < 0.02).any()),
