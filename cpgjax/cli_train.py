@@ -251,9 +251,19 @@ def instance_seeds(spec: str, base: int, n: int):
     raise UsageError(f"--instances {spec!r}: expected 'shared' or 'per-target'")
 
 
+def _check_out(out: str, flag: str = "--out") -> None:
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"{flag} {out!r} is a file; expected a folder (it is created if missing)")
+
+
 def main_train(a) -> int:
     from . import targets as T
 
+    if a.seed < 0:
+        raise UsageError(f"--seed {a.seed}: must be >= 0")
+    if a.checkpoint_every < 1:
+        raise UsageError(f"--checkpoint-every {a.checkpoint_every}: must be >= 1 epoch")
+    _check_out(a.out)
     cfg, tc = _load_config(a.config)
     over = {k: v for k, v in (("epochs", a.epochs), ("x64", a.x64 or None), ("motor_state", a.motor_state),
                               ("optimizer", a.optimizer), ("learning_rate", a.lr)) if v is not None}
@@ -297,8 +307,12 @@ def main_train(a) -> int:
 
 
 def main_eval(a) -> int:
+    import math
+
     if not os.path.isdir(a.dir):
         raise UsageError(f"{a.dir}: no such training folder")
+    if not (math.isfinite(a.rate) and 0 < a.rate <= 10000):
+        raise UsageError(f"--rate {a.rate}: expected a tonic rate in (0, 10000] Hz")
     s = eval_run(a.dir, cycles=_parse_cycles(a.cycles), rate=a.rate)
     rows = [{"target": r["target"], "pool": r["n_motor"], "learned": r["learned"], "mean shift ms": _fmt(r["mean_shift_ms"]),
              "neurons right": _fmt(r["share_right"], 3)} for r in s["per_target"]]
@@ -318,9 +332,16 @@ def main_plot(a) -> int:
 def main_demo(a) -> int:
     """The README's main job: random targets on the default-sized CPG, trained, judged, tabled, plotted."""
     cfg, tc = recommended()
+    if a.epochs < 1:
+        raise UsageError(f"--epochs {a.epochs}: must be >= 1")
     tc = tc.replace(epochs=a.epochs)
     if a.n_targets < 1:
         raise UsageError(f"--n-targets {a.n_targets}: must be >= 1")
+    if not 1 <= a.min_pool <= a.max_pool <= 10000:
+        raise UsageError(f"--min-pool {a.min_pool} / --max-pool {a.max_pool}: expected 1 <= min <= max <= 10000")
+    if a.seed < 0:
+        raise UsageError(f"--seed {a.seed}: must be >= 0")
+    _check_out(a.out)
     from .train import prepare
 
     print(f"cpgjax demo: {a.n_targets} random targets (pools {a.min_pool}-{a.max_pool} motor neurons, 1-3 spikes "

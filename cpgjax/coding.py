@@ -25,6 +25,16 @@ class PopulationCode:
     resolution: float = 0.1
 
     def __post_init__(self):
+        import math
+
+        for name in ("n_joints", "neurons_per_joint"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"PopulationCode.{name} = {v!r}: expected an integer >= 1")
+        for name in ("window_ms", "resolution"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"PopulationCode.{name} = {v!r}: expected a finite time in ms")
         if self.n_joints < 1 or self.neurons_per_joint < 1:
             raise ValueError(f"PopulationCode: n_joints = {self.n_joints} and neurons_per_joint = "
                              f"{self.neurons_per_joint} must be >= 1")

@@ -136,6 +136,7 @@ class CPGConfig:
         return cls(**base)
 
 
+MAX_WEIGHT_PA = 1e7  # no weight of the CPG comes near it (the largest is 20000 pA); float32 sums stay finite
 _INT_FIELDS = ("pfn_size", "n_joints", "neurons_per_joint", "seed", "pfn_indegree")
 _WEIGHT_FIELDS = ("w_autapse", "w_chain_to_q", "w_chain", "w_chain_back", "w_t_inhibit", "w_t_next", "w_t_to_in",
                   "w_q_inhibit", "w_tonic", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
@@ -159,15 +160,15 @@ def _check_config(c: "CPGConfig") -> None:
         bad("seed", "an integer in [0, 2**63)")
     for name in _WEIGHT_FIELDS:
         v = getattr(c, name)
-        if not (_is_num(v) and math.isfinite(v)):
-            bad(name, "a finite weight in pA")
+        if not (_is_num(v) and math.isfinite(v) and abs(v) <= MAX_WEIGHT_PA):
+            bad(name, f"a finite weight in pA, |w| <= {MAX_WEIGHT_PA:g}")
     r = c.resolution
     if not (_is_num(r) and math.isfinite(r) and 0.001 <= r <= 10):
         bad("resolution", "a step in [0.001, 10] ms")
     for name in ("delay", "d_chain"):
         v = getattr(c, name)
-        if not (_is_num(v) and math.isfinite(v)):
-            bad(name, "a finite delay in ms")
+        if not (_is_num(v) and math.isfinite(v) and v <= 1000):
+            bad(name, "a finite delay in ms, <= 1000")
         delay_to_steps([v], r, where=f"CPGConfig.{name}")  # on the grid, >= one step
     cl = c.chain_link_ms
     if not (_is_num(cl) and math.isfinite(cl) and cl > 0):
@@ -179,7 +180,7 @@ def _check_config(c: "CPGConfig") -> None:
         raise ValueError(f"CPGConfig.phase_durations {c.phase_durations}: at least 2 phases are needed")
     if (~np.isfinite(d)).any() or (d < 2 * cl).any():
         raise ValueError(f"CPGConfig.phase_durations {c.phase_durations}: each must be >= "
-                         f"{2 * cl} ms (two chain links)")
+                         f"{2 * cl} ms (two chain links of chain_link_ms = {cl})")
     if c.pfn_params not in ("paper", "nest"):
         raise ValueError(f"CPGConfig.pfn_params = {c.pfn_params!r}; expected 'paper' or 'nest'")
     if c.tonic_kind not in ("regular", "poisson"):
@@ -196,7 +197,8 @@ def _check_config(c: "CPGConfig") -> None:
     for name, lo_max, hi_min in (("w_drive", None, None), ("w_pfn_inhib", None, None),
                                  ("w_motor_inh", None, None), ("w_motor_exc", None, None)):
         v = getattr(c, name)
-        if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(_is_num(x) and math.isfinite(x) for x in v)
+        if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(_is_num(x) and math.isfinite(x) and
+                                                                       abs(x) <= MAX_WEIGHT_PA for x in v)
                 and v[0] <= v[1]):
             bad(name, "(lo, hi) finite weights in pA with lo <= hi")
     if c.w_pfn_inhib[1] > 0 or c.w_motor_inh[1] > 0:

@@ -38,6 +38,12 @@ class RateSchedule:
     rates: tuple[float, ...] = (250.0,)
 
     def __post_init__(self):
+        for name in ("times", "rates"):
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list, np.ndarray)) or not all(
+                    isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) for x in v):
+                raise ValueError(f"RateSchedule.{name} = {v!r}: expected a list of numbers (for a constant rate: "
+                                 "RateSchedule.constant(250.0))")
         t = np.asarray(self.times, np.float64)
         r = np.asarray(self.rates, np.float64)
         if t.shape != r.shape or t.ndim != 1 or t.size == 0:

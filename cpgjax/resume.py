@@ -85,7 +85,8 @@ class ReSuMe:
         v = self.pre_shift_ms
         if not (isinstance(v, (int, float)) and v == v and abs(v) < 50):
             raise ValueError(f"ReSuMe.pre_shift_ms = {v!r} must be a finite number of ms in (-50, 50)")
-        if self.discretise_ms is not None and not self.discretise_ms > 0:
+        d = self.discretise_ms
+        if d is not None and not (isinstance(d, (int, float)) and not isinstance(d, bool) and d == d and 0 < d < 1e3):
             raise ValueError(f"ReSuMe.discretise_ms = {self.discretise_ms} must be > 0 ms or None")
 
     def replace(self, **kw) -> "ReSuMe":

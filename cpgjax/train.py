@@ -101,6 +101,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} = {v!r} must be an integer >= 1")
         if not (isinstance(self.skip_cycles, (int, np.integer)) and self.skip_cycles >= 0):
             raise ValueError(f"TrainConfig.skip_cycles = {self.skip_cycles!r} must be an integer >= 0")
+        if not isinstance(self.tonic_rates, (tuple, list)):
+            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: expected a tuple of rates in Hz")
         rates = tuple(self.tonic_rates)
         if not rates or any(not (isinstance(r, (int, float)) and math.isfinite(r) and 0 < r <= 10000) for r in rates):
             raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: each must be in (0, 10000] Hz")
