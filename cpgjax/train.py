@@ -53,7 +53,8 @@ class TrainConfig:
     lr_floor: float = 0.0  # the decayed rate never falls below this fraction of learning_rate
     epochs: int = 300
     motor_state: str = "reset"  # or "carry"
-    tonic_rates: tuple = (250.0,)  # Hz; several: the epochs alternate between them
+    tonic_rates: tuple = (250.0,)  # Hz; several: the epochs alternate between them, and the targets (given in
+    # the first rate's cycle) are scaled to each rate's period (Problem.time_scale), as the pattern should be
     train_cycles: int = 8  # cycles of the upstream run trained on (after the first, the start-up cycle)
     skip_cycles: int = 1
     tol_ms: float = 3.0  # the authors' stopping tolerance
@@ -166,10 +167,13 @@ class Problem(NamedTuple):
     buckets: tuple  # per bucket: int64 array of target indices (sorted by pool size; a repeated last entry pads)
     m_pad: tuple  # per bucket: padded pool size
     d_pad: int
-    cycle_ms: float  # shortest training cycle of every instance (targets must lie inside it)
+    cycle_ms: float  # shortest training cycle at the first tonic rate, over every instance (targets lie inside it)
     instance_seeds: np.ndarray  # (B,) CPGConfig seed of each target's network instance
     seeds: np.ndarray  # (K,) the distinct seeds
     instance_of: np.ndarray  # (B,) index into seeds
+    time_scale: np.ndarray  # (R * train_cycles,) desired times are multiplied by this in each training span:
+    # the shortest cycle at that span's rate over the one at the first rate (1 at the first rate); a pattern is
+    # learned time-normalised, compressed with the period as the paper's Fig. 4 shows
 
     @property
     def shared(self) -> bool:
@@ -259,7 +263,10 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     K = seeds.size
     inputs = CycleInputs(*[np.stack([np.concatenate([getattr(p, f) for p in parts[k * R:(k + 1) * R]])
                                      for k in range(K)]) for f in CycleInputs._fields])
-    cycle_ms = float(lens.min() * h)
+    per_rate = [np.concatenate([upstreams[k][r].cycle_steps()[cyc] for k in range(seeds.size)]).min()
+                for r in range(R)]
+    cycle_ms = float(per_rate[0] * h)  # targets are given in the first rate's cycle
+    time_scale = np.repeat(np.asarray(per_rate, np.float64) / per_rate[0], tc.train_cycles)
     if targets is None:
         targets = targets_mod.random_targets(n_random, cycle_ms, seed=target_seed, pool_sizes=pool_sizes,
                                              spikes_per_neuron=spikes_per_neuron, resolution=h)
@@ -278,7 +285,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     d_pad = max(1, int(counts.max(initial=0)))
     sign = np.stack([np.where(c.pfn_inhibitory, -1, 1).astype(np.int32) for c in cpgs])
     return Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
-                   buckets, m_pad, d_pad, cycle_ms, seeds_b, seeds, instance_of.astype(np.int64))
+                   buckets, m_pad, d_pad, cycle_ms, seeds_b, seeds, instance_of.astype(np.int64), time_scale)
 
 
 def _pad_batch(x, n):
@@ -486,6 +493,8 @@ def make_epoch_fn(p: Problem, i: int):
     batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0))
     base_key = jax.random.key(tc.seed)
     carry = tc.motor_state == "carry"
+    multi_rate = len(tuple(tc.tonic_rates)) > 1
+    time_scale = jnp.asarray(p.time_scale, dtype)
 
     def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, inst, e):
         b = s.W.shape[0]
@@ -495,6 +504,8 @@ def make_epoch_fn(p: Problem, i: int):
         span = [x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
                                   inputs.ev_rows)]
         sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
+        if multi_rate:  # the pattern scaled to this span's period (exactly 1 at the first rate)
+            desired = desired * time_scale[c]
         dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
         dw = jnp.where(frozen, 0.0, dw)

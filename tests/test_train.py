@@ -292,3 +292,27 @@ def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance
         prepare(TEST_CPG, tc, targets3, instance_seeds=[1, -2, 3])
     with pytest.raises(ValueError, match="upstreams"):
         prepare(TEST_CPG, tc, targets3, instance_seeds=seeds, upstreams=p.upstreams[:1])
+
+
+def test_several_tonic_rates_train_the_time_normalised_pattern(targets3):
+    """tonic_rates=(250, 500): epochs alternate between the rates, and at 500 Hz the targets are scaled to that
+    rate's (shorter) cycle. The 500 Hz epoch reports what training at 500 Hz alone on the scaled targets reports
+    (reset state; a vanishing learning rate keeps the first epoch's change from moving the spikes)."""
+    tc = TEST_TRAIN.replace(x64=True, motor_state="reset", learning_rate=1e-12, tonic_rates=(250.0, 500.0),
+                            skip_cycles=4, train_cycles=2)
+    p = prepare(TEST_CPG, tc, targets3)
+    s500 = p.time_scale[2]
+    assert p.time_scale.tolist()[:2] == [1.0, 1.0] and 0.5 < s500 < 0.95 and p.time_scale[3] == s500
+    tr = Trainer(p)
+    tr.step()
+    r500 = tr.step()
+    assert r500["cycle"] == 2
+    scaled = targets3._replace(time_ms=targets3.time_ms * s500)
+    alone = Trainer(prepare(TEST_CPG, tc.replace(tonic_rates=(500.0,)), scaled,
+                            upstreams=tuple((u[1],) for u in p.upstreams)))
+    a = alone.step()
+    for k in ("share_neurons_right", "mean_shift_ms", "missed", "extra"):
+        assert a[k] == pytest.approx(r500[k], abs=1e-9), k
+    # unscaled, the targets would not even fit in the 500 Hz cycle
+    with pytest.raises(ValueError, match="outside"):
+        prepare(TEST_CPG, tc.replace(tonic_rates=(500.0,)), targets3, upstreams=tuple((u[1],) for u in p.upstreams))
