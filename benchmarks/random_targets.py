@@ -26,6 +26,43 @@ from cpgjax.train import fit, prepare  # noqa: E402
 from cpgjax.upstream import coverage  # noqa: E402
 
 
+def same_settings(saved: dict, now: dict, default: dict) -> bool:
+    """The saved settings are the current ones; a field added since (absent from ``saved``) must hold its
+    default, which the saved run then used too."""
+    for k, v in now.items():
+        if k not in saved:
+            if v != default.get(k):
+                return False
+        elif isinstance(v, dict) and isinstance(saved[k], dict):
+            if not same_settings(saved[k], v, default.get(k, {})):
+                return False
+        elif saved[k] != v:
+            return False
+    return not (set(saved) - set(now))
+
+
+def aim_stats(p, cfg, tc) -> dict:
+    """How many desired times the rule aims elsewhere (TrainConfig.aim_gap_ms, end_guard_ms), in the first
+    training cycle, in float64 (a move is one of at least 0.05 ms: float32 rounding is not a move)."""
+    if tc.aim_gap_ms is None and tc.end_guard_ms is None:
+        return {}
+    import jax
+
+    from cpgjax.train import aim_times
+
+    ci = p.inputs
+    with jax.enable_x64(True):
+        g = np.asarray(aim_times(p.targets.time_ms, ci.ev_time[0, 0], ci.ev_rows[0, 0] < p.pfn_sign.shape[1],
+                                 ci.n_steps[0, 0] * cfg.resolution, tc.aim_gap_ms, tc.aim_lag_ms, tc.end_guard_ms))
+    d = g - p.targets.time_ms
+    moved = np.abs(d) >= 0.05
+    return {"share_desired_aimed_elsewhere": float(np.mean(moved)),
+            "share_desired_aimed_later_gap": float(np.mean(d >= 0.05)),
+            "share_desired_aimed_earlier_end": float(np.mean(d <= -0.05)),
+            "aim_move_ms_mean": float(np.abs(d[moved]).mean()) if moved.any() else 0.0,
+            "aim_move_ms_max": float(np.abs(d).max())}
+
+
 def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
     t0 = time.perf_counter()
     p = prepare(cfg, tc, None, n_random=n_targets, pool_sizes=pools, spikes_per_neuron=spikes, target_seed=seed)
@@ -50,20 +87,9 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
             failed.append({"target": b, "n_motor": int(p.targets.n_motor[b]),
                            "wrong_neuron_cycles": int(sum(row[j].n_neurons - row[j].right for j in steady)),
                            "mean_shift_ms": float(sh.mean()) if sh.size else None})
-    aimed = {}
-    if tc.aim_gap_ms is not None or tc.end_guard_ms is not None:  # how many desired times the rule aims elsewhere
-        from cpgjax.train import aim_times
-
-        ci = p.inputs
-        g = np.asarray(aim_times(p.targets.time_ms, ci.ev_time[0, 0], ci.ev_rows[0, 0] < p.pfn_sign.shape[1],
-                                 ci.n_steps[0, 0] * cfg.resolution, tc.aim_gap_ms, tc.aim_lag_ms, tc.end_guard_ms))
-        d = g - p.targets.time_ms
-        aimed = {"share_desired_aimed_elsewhere": float(np.mean(d != 0)),
-                 "aim_move_ms_mean": float(np.abs(d[d != 0]).mean()) if (d != 0).any() else 0.0,
-                 "aim_move_ms_max": float(np.abs(d).max())}
     out = {
         "n_targets": p.targets.n_targets, "mean_shift_ms": s["mean_shift_ms"], "median_shift_ms": s["median_shift_ms"],
-        "share_learned": float(np.mean(learned_b)), "not_learned": failed, **aimed,
+        "share_learned": float(np.mean(learned_b)), "not_learned": failed, **aim_stats(p, cfg, tc),
         "share_learned_cycles_1_9": float(np.mean(ev.learned)),
         "startup_cycles_1_5": early,
         "share_neurons_right": s["share_neurons_right"], "share_spikes_within_1ms": s["share_spikes_within_1ms"],
@@ -87,6 +113,8 @@ def main():
     ap.add_argument("--density-targets", type=int, default=32)
     ap.add_argument("--density-only", action="store_true",
                     help="only the density sweep, written into the existing results file's 'density' entry")
+    ap.add_argument("--aim-stats-only", action="store_true",
+                    help="only recompute the aim figures (share of desired times aimed elsewhere) into the results file")
     ap.add_argument("--tiny", action="store_true", help="a tiny run that only keeps the script working (tests)")
     a = ap.parse_args()
     cfg, tc = recommended()
@@ -103,12 +131,32 @@ def main():
     from cpgjax.checkpoint import config_to_dict
 
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
+    if a.aim_stats_only:
+        import json
+
+        with open(path) as f:
+            out = json.load(f)
+        from cpgjax import CPGConfig
+        from cpgjax.train import TrainConfig
+
+        if not (same_settings(out.get("cpg_config", {}), config_to_dict(cfg), config_to_dict(CPGConfig())) and
+                same_settings(out.get("train_config", {}), config_to_dict(tc), config_to_dict(TrainConfig()))):
+            raise SystemExit(f"{path} was made with other settings; run the main experiment first")
+        p = prepare(cfg, tc, None, n_random=out["n_targets"], pool_sizes=pools, spikes_per_neuron=(1, 3),
+                    target_seed=a.seed)
+        out.update(aim_stats(p, cfg, tc))
+        report(out, path, write=True)
+        return
     if a.density_only:
         import json
 
         with open(path) as f:
             out = json.load(f)
-        if out.get("cpg_config") != config_to_dict(cfg) or out.get("train_config") != config_to_dict(tc):
+        from cpgjax import CPGConfig
+        from cpgjax.train import TrainConfig
+
+        if not (same_settings(out.get("cpg_config", {}), config_to_dict(cfg), config_to_dict(CPGConfig())) and
+                same_settings(out.get("train_config", {}), config_to_dict(tc), config_to_dict(TrainConfig()))):
             raise SystemExit(f"{path} was made with other settings; run the main experiment first")
         a.density = True
     else:

@@ -6,7 +6,8 @@ A pattern *survives* at a rate when, in every judged cycle, at least 95% of its 
 250 Hz and the mean normalised shift against the 250 Hz output is within 3 ms (against the 250 Hz output, so
 that learning errors do not count twice; the same figure against the desired pattern is reported too).
 
-    python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--tiny]
+    python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--train-rates 250,500]
+                                          [--out speed_modulation.json] [--tiny]
 
 Without ``--dir`` it trains ``--n-targets`` random targets first. Writes benchmarks/results/speed_modulation.json.
 """
@@ -75,11 +76,15 @@ def main():
     ap.add_argument("--n-targets", type=int, default=16)
     ap.add_argument("--rates", default="150,200,250,300,400,500,600")
     ap.add_argument("--cycles", type=int, default=3)
+    ap.add_argument("--train-rates", default="250", help="tonic rates trained on (comma list; the paper trained on "
+                    "several in rare cases: TrainConfig.tonic_rates, the pattern scaled to each rate's period)")
+    ap.add_argument("--out", default="speed_modulation.json", help="results file name under results/")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args()
     rates = [float(x) for x in a.rates.split(",")]
     if a.dir is None:
         cfg, tc = recommended()
+        tc = tc.replace(tonic_rates=tuple(float(x) for x in a.train_rates.split(",")))
         n, pools = a.n_targets, (5, 250)
         if a.tiny:
             from cpgjax import CPGConfig
@@ -114,10 +119,10 @@ def main():
         table[f"{r:g}"] = {"period_ms": float(np.median(periods[r])), "share_survives": float(np.mean(surv)),
                            "share_survives_vs_desired": float(np.mean(surv_des)),
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
-    out = {"training_dir": a.dir, "n_targets": tg.n_targets, "rates": table,
+    out = {"training_dir": a.dir, "n_targets": tg.n_targets, "train_rates": a.train_rates, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
-    report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "speed_modulation.json"),
+    report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out)),
            write=not a.tiny)
 
 
