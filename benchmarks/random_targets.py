@@ -41,6 +41,22 @@ def same_settings(saved: dict, now: dict, default: dict) -> bool:
     return not (set(saved) - set(now))
 
 
+def saved_results(path, cfg, tc) -> dict:
+    """The results file, which must hold a run with the current settings (for the --*-only modes)."""
+    import json
+
+    from cpgjax import CPGConfig
+    from cpgjax.checkpoint import config_to_dict
+    from cpgjax.train import TrainConfig
+
+    with open(path) as f:
+        out = json.load(f)
+    if not (same_settings(out.get("cpg_config", {}), config_to_dict(cfg), config_to_dict(CPGConfig())) and
+            same_settings(out.get("train_config", {}), config_to_dict(tc), config_to_dict(TrainConfig()))):
+        raise SystemExit(f"{path} was made with other settings; run the main experiment first")
+    return out
+
+
 def aim_stats(p, cfg, tc) -> dict:
     """How many desired times the rule aims elsewhere (TrainConfig.aim_gap_ms, end_guard_ms), in the first
     training cycle, in float64 (a move is one of at least 0.05 ms: float32 rounding is not a move)."""
@@ -132,32 +148,14 @@ def main():
 
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
     if a.aim_stats_only:
-        import json
-
-        with open(path) as f:
-            out = json.load(f)
-        from cpgjax import CPGConfig
-        from cpgjax.train import TrainConfig
-
-        if not (same_settings(out.get("cpg_config", {}), config_to_dict(cfg), config_to_dict(CPGConfig())) and
-                same_settings(out.get("train_config", {}), config_to_dict(tc), config_to_dict(TrainConfig()))):
-            raise SystemExit(f"{path} was made with other settings; run the main experiment first")
+        out = saved_results(path, cfg, tc)
         p = prepare(cfg, tc, None, n_random=out["n_targets"], pool_sizes=pools, spikes_per_neuron=(1, 3),
                     target_seed=a.seed)
         out.update(aim_stats(p, cfg, tc))
         report(out, path, write=True)
         return
     if a.density_only:
-        import json
-
-        with open(path) as f:
-            out = json.load(f)
-        from cpgjax import CPGConfig
-        from cpgjax.train import TrainConfig
-
-        if not (same_settings(out.get("cpg_config", {}), config_to_dict(cfg), config_to_dict(CPGConfig())) and
-                same_settings(out.get("train_config", {}), config_to_dict(tc), config_to_dict(TrainConfig()))):
-            raise SystemExit(f"{path} was made with other settings; run the main experiment first")
+        out = saved_results(path, cfg, tc)
         a.density = True
     else:
         out = run(cfg, tc, n_targets=a.n_targets, pools=pools, spikes=(1, 3), seed=a.seed, cycles=cycles,
