@@ -50,3 +50,25 @@ def test_preview_from_spikes(tmp_path):
     assert main(["preview", "--spikes", str(tmp_path / "s.npz"), "--seconds", "1", "--out", str(tmp_path),
                  "--width", "160", "--height", "120"]) == 0
     assert main(["preview", "--spikes", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+
+
+def test_far_floor_has_no_shadow_artefacts():
+    """Issue 11: every render had dark streaks on the far floor (the default shadow map stretched over the
+    whole plane). The floor's two checker shades are lit there at >= 200 of 255 now; before, streaks at 107."""
+    import mujoco
+
+    from cpgjax.robot.model import load_model
+
+    m = load_model()
+    d = mujoco.MjData(m)
+    for _ in range(200):  # settle on the floor
+        mujoco.mj_step(m, d)
+    r = mujoco.Renderer(m, 360, 480)
+    try:
+        r.update_scene(d, camera="track")
+        img = r.render().astype(float).mean(-1)
+    finally:
+        r.close()
+    far = img[:90]  # the far floor: the robot stands in the middle of the frame
+    assert far.min() > 180, far.min()
+    assert img.min() < 60  # the robot itself (black servo housings) is in the frame
