@@ -21,6 +21,19 @@ import sys
 import time
 
 
+def earlier_outputs(out: str, names) -> list:
+    """Which of the files a command writes (``names``; a name ending in ``/`` is a folder) already lie in
+    ``out``: a new run would overwrite them."""
+    if not os.path.isdir(out):
+        return []
+    return sorted(n for n in names if os.path.exists(os.path.join(out, n.rstrip("/"))))
+
+
+def overwrite_message(cmd: str, out: str, found: list) -> str:
+    return (f"cpgjax {cmd}: --out {out!r} already holds the results of an earlier run ({', '.join(found[:4])}"
+            f"{', ...' if len(found) > 4 else ''}); pass --force to overwrite them, or another --out")
+
+
 def _run(a) -> int:
     from . import analysis
     from .cpg import CPGConfig, build_cpg
@@ -45,6 +58,10 @@ def _run(a) -> int:
         return 2
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         print(f"cpgjax run: --out {a.out!r} is a file; expected a folder (it is created if missing)", file=sys.stderr)
+        return 2
+    found = earlier_outputs(a.out, ["summary.json", "raster.png"])
+    if found and not a.force:
+        print(overwrite_message("run", a.out, found), file=sys.stderr)
         return 2
     try:
         os.makedirs(a.out, exist_ok=True)
@@ -122,6 +139,10 @@ def _preview(a) -> int:
         return refuse("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
     if os.path.exists(a.out) and not os.path.isdir(a.out):
         return refuse(f"--out {a.out!r} is a file; expected a folder")
+    found = earlier_outputs(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")])
+    if found and not a.force and not a.interactive:
+        print(overwrite_message("preview", a.out, found), file=sys.stderr)
+        return 2
     try:
         if a.spikes:
             from .coding import PopulationCode
@@ -169,6 +190,9 @@ def _deploy(a) -> int:
             raise ValueError(f"--pfn-size must be >= 1 PFN neuron per phase (got {a.pfn_size})")
         if os.path.exists(a.out) and not os.path.isdir(a.out):
             raise ValueError(f"--out {a.out!r} is a file; expected a folder")
+        found = earlier_outputs(a.out, ["frames.csv", "deploy.json", "deploy.mp4"])
+        if found and not a.force:
+            raise ValueError(overwrite_message("deploy", a.out, found).split(": ", 1)[1])
         from .signals import as_interrupt, signame
 
         with as_interrupt():  # SIGTERM / SIGHUP stop the stream as Ctrl-C does: STOP sent, logs flushed
@@ -206,6 +230,7 @@ def main(argv=None) -> int:
     r.add_argument("--seed", type=int, default=0, help="network seed (PFN parameters and connections)")
     r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
     r.add_argument("--out", default="cpgjax-out", help="output folder")
+    r.add_argument("--force", action="store_true", help="overwrite the results of an earlier run in --out")
     p = sub.add_parser("preview", help="replay a gait (or decoded motor spikes) on the ALLBOT model; MP4, GIF, figure")
     p.add_argument("--gait", choices=["walk", "creep", "trot"], default="walk",
                    help="walk: the ALLBOT library's walkforward keyframes; creep, trot: phase-table gaits")
@@ -216,6 +241,7 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=10.0, help="length of the preview (s)")
     p.add_argument("--out", default="cpgjax-out", help="output folder")
     p.add_argument("--name", default="preview", help="base name of the files")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier preview of this --name in --out")
     p.add_argument("--fps", type=int, default=25, help="video frames per second")
     p.add_argument("--width", type=int, default=480, help="video width (pixels)")
     p.add_argument("--height", type=int, default=360, help="video height (pixels)")
@@ -240,6 +266,7 @@ def main(argv=None) -> int:
     d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
     d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")
     d.add_argument("--out", default="cpgjax-out", help="output folder: frames.csv, deploy.json (and previews)")
+    d.add_argument("--force", action="store_true", help="overwrite the logs of an earlier deploy in --out")
     from . import cli_train
 
     cli_train.add_parsers(sub)

@@ -256,6 +256,25 @@ def _check_out(out: str, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {out!r} is a file; expected a folder (it is created if missing)")
 
 
+TRAIN_OUTPUTS = ("weights.npz", "cpg_config.json", "train.json", "targets.npz", "checkpoints/", "eval.json")
+
+
+def _check_fresh(cmd: str, out: str, allowed: bool) -> None:
+    from .cli import earlier_outputs, overwrite_message
+
+    found = earlier_outputs(out, TRAIN_OUTPUTS)
+    if found and not allowed:
+        msg = overwrite_message(cmd, out, found).split(": ", 1)[1]
+        raise UsageError(msg + ("; or --resume to continue that training" if cmd == "train" else ""))
+
+
+def _clear_checkpoints(out: str) -> None:
+    """--force: the earlier run's checkpoints go, so that a later --resume cannot pick one of them up."""
+    import shutil
+
+    shutil.rmtree(os.path.join(out, "checkpoints"), ignore_errors=True)
+
+
 def main_train(a) -> int:
     from . import targets as T
 
@@ -264,6 +283,9 @@ def main_train(a) -> int:
     if a.checkpoint_every < 1:
         raise UsageError(f"--checkpoint-every {a.checkpoint_every}: must be >= 1 epoch")
     _check_out(a.out)
+    _check_fresh("train", a.out, a.force or a.resume)
+    if a.force and not a.resume:
+        _clear_checkpoints(a.out)
     cfg, tc = _load_config(a.config)
     over = {k: v for k, v in (("epochs", a.epochs), ("x64", a.x64 or None), ("motor_state", a.motor_state),
                               ("optimizer", a.optimizer), ("learning_rate", a.lr)) if v is not None}
@@ -342,6 +364,9 @@ def main_demo(a) -> int:
     if a.seed < 0:
         raise UsageError(f"--seed {a.seed}: must be >= 0")
     _check_out(a.out)
+    _check_fresh("demo", a.out, a.force)
+    if a.force:
+        _clear_checkpoints(a.out)
     from .train import prepare
 
     print(f"cpgjax demo: {a.n_targets} random targets (pools {a.min_pool}-{a.max_pool} motor neurons, 1-3 spikes "
@@ -380,6 +405,7 @@ def add_parsers(sub) -> None:
                    help="one network instance for every target (default), or one per target: target b trains on "
                         "the CPG of seed CPGConfig.seed + b, each instance's upstream simulated once")
     t.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    t.add_argument("--force", action="store_true", help="start afresh over an earlier training in --out")
     t.add_argument("--checkpoint-every", type=int, default=10, help="epochs between checkpoints")
     e = sub.add_parser("eval", help="re-simulate the full network with trained weights and report the errors")
     e.add_argument("dir")
@@ -390,6 +416,7 @@ def add_parsers(sub) -> None:
     p.add_argument("dir")
     d = sub.add_parser("demo", help="the main job: train random targets, print the errors, write the figures")
     d.add_argument("--out", default="cpgjax-out", help="output folder")
+    d.add_argument("--force", action="store_true", help="overwrite an earlier demo in --out")
     d.add_argument("--n-targets", type=int, default=16, help="random targets")
     d.add_argument("--min-pool", type=int, default=5, help="smallest motor pool")
     d.add_argument("--max-pool", type=int, default=100, help="largest motor pool")

@@ -89,3 +89,26 @@ def test_rhythm_warnings_name_a_broken_rhythm():
     w = rhythm_warnings(broken, cfg)
     assert len(w) == 2 and "not follow each other in order" in w[0] and "overlap by 114 ms" in w[1]
     assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_rate_hz=150.0), cfg)[0]
+
+
+def test_outputs_are_not_silently_overwritten(tmp_path, capsys):
+    """Issue 11: a second run into the same --out refuses (exit 2, naming the files) unless --force."""
+    from cpgjax.cli import main
+
+    (tmp_path / "summary.json").write_text("{}")
+    assert main(["run", "--t-sim", "100", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds the results of an earlier run (summary.json)" in err and "--force" in err
+    assert (tmp_path / "summary.json").read_text() == "{}"
+    (tmp_path / "preview.gif").write_text("x")
+    assert main(["preview", "--seconds", "1", "--out", str(tmp_path)]) == 2
+    assert "preview.gif" in capsys.readouterr().err
+    (tmp_path / "frames.csv").write_text("x")
+    assert main(["deploy", "walk", "--dry-run", "--seconds", "0.1", "--no-keys", "--out", str(tmp_path)]) == 2
+    assert "frames.csv" in capsys.readouterr().err
+    assert main(["deploy", "walk", "--dry-run", "--seconds", "0.1", "--no-keys", "--out", str(tmp_path), "--force"]) == 0
+    assert (tmp_path / "frames.csv").read_text().startswith("t_s,dir")
+    (tmp_path / "weights.npz").write_text("x")
+    for cmd in (["train", "--random", "1"], ["demo"]):
+        assert main(cmd + ["--out", str(tmp_path)]) == 2
+        assert "weights.npz" in capsys.readouterr().err
