@@ -75,7 +75,7 @@ def _run(a) -> int:
     t0 = time.perf_counter()
     cpg = build_cpg(cfg)
     sim = Simulator(cpg.net, cpg.inputs(a.t_sim, tonic=RateSchedule.constant(a.rate)), x64=a.x64)
-    res = sim.run(a.t_sim)
+    res = sim.run(a.t_sim, progress=True)
     wall = time.perf_counter() - t0
     summ = analysis.summary(res, cpg)
     summ.update(preset=a.preset, t_sim_ms=a.t_sim, tonic_rate_hz=a.rate, neurons=cpg.net.n,

@@ -561,8 +561,9 @@ class Simulator:
         self.carry = _PRIME_FNS[self.static](self.dev, self.carry, gen0)
         self._primed = True
 
-    def run(self, t_ms: float) -> SimResult:
+    def run(self, t_ms: float, *, progress: bool = False) -> SimResult:
         """Advance by ``t_ms`` (a whole number of steps) and return what was recorded in that span.
+        ``progress``: a tqdm bar over the simulated time (it also behaves in a redirected log).
 
         The engine advances in windows of ``m`` steps; a span that is not a multiple of ``m`` is simulated
         to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
@@ -591,7 +592,10 @@ class Simulator:
         total = -(-n_steps // m) * m
         chunk = max(m, (self.chunk_steps // m) * m)
         sp_steps, sp_ids, vs = [], [], []
-        with jax.enable_x64(self.x64):
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=round(total * h), unit="ms", desc="simulating", disable=not progress, mininterval=1.0)
+        with jax.enable_x64(self.x64), bar:
             if not self._primed:
                 self._prime()
             done = 0
@@ -626,6 +630,7 @@ class Simulator:
                 if self.rec_v_ids.size:
                     vs.append(np.asarray(v)[:keep])
                 done += L
+                bar.update(round(done * h) - bar.n)
         self._ragged = total != n_steps
         steps = np.concatenate(sp_steps) if sp_steps else np.zeros(0, np.int64)
         ids = np.concatenate(sp_ids) if sp_ids else np.zeros(0, np.int64)
