@@ -572,6 +572,10 @@ class Simulator:
         if isinstance(t_ms, bool) or not isinstance(t_ms, (int, float, np.integer, np.floating)) or not math.isfinite(t_ms):
             raise ValueError(f"t_sim = {t_ms!r}: expected a finite number of ms")
         n_steps = int(round(t_ms / h))
+        limit = 2**31 - 1 - 2 * self.static.block  # the step counter is int32
+        if n_steps > 0 and int(self.carry.t) + n_steps > limit:
+            raise ValueError(f"t_sim = {t_ms:g} ms is {n_steps:,} steps; the engine counts steps in int32 and a run "
+                             f"may reach {limit:,} steps in all ({limit * h / 1000:,.0f} s at {h} ms)")
         n_v = len(self.rec_v_ids)
         item = 8 if self.x64 else 4
         if n_v and n_steps * n_v * item > self.memory_budget:

@@ -68,14 +68,15 @@ def test_bad_t_sim_is_named(t_sim):
 def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(monkeypatch):
     """A delay of 1e7 ms (the ring buffer holds every pending step: 5.6 GB here) is refused with the figure it
     would need, before anything is allocated, under a 1 GiB budget; so is a V_m recording that would not fit
-    (240 GB, over the default budget of half this machine's memory)."""
+    (22 GiB for 1e8 ms)."""
     far = dict(C, delay=np.array([1.0, 1e7]))
     monkeypatch.setenv("CPGJAX_MEMORY_BUDGET_GB", "1")
     with pytest.raises(ValueError, match=r"ring buffer would need [0-9.]+ GiB .*longest delay 1e\+07 ms"):
         interop.simulate(N, far, None, 10.0)
-    monkeypatch.delenv("CPGJAX_MEMORY_BUDGET_GB")
-    with pytest.raises(ValueError, match=r"recording V_m of 3 neurons for 1e\+09 ms would need [0-9.]+ GiB"):
-        interop.simulate(N, C, None, 1e9, record_v=[0, 1, 2])
+    with pytest.raises(ValueError, match=r"recording V_m of 3 neurons for 1e\+08 ms would need [0-9.]+ GiB"):
+        interop.simulate(N, C, None, 1e8, record_v=[0, 1, 2])
+    with pytest.raises(ValueError, match=r"t_sim = 1e\+09 ms is 10,000,000,000 steps; the engine counts steps in int32"):
+        interop.simulate(N, C, None, 1e9)
     from cpgjax.engine import memory_budget
 
     assert memory_budget(2.0) == 2 * 2**30
