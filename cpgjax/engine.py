@@ -143,6 +143,12 @@ class SimResult:
         n_steps = int(round(self.t_sim / self.resolution)) - t0_step if n_steps is None else int(n_steps)
         pos = np.full(self.n_neurons, -1, np.int64)
         pos[idx] = np.arange(idx.size)
+        need = n_steps * idx.size
+        budget = memory_budget()
+        if need > budget:
+            raise ValueError(f"a raster of {n_steps:,} steps x {idx.size:,} neurons would need {need / 2**30:.1f} GiB, "
+                             f"over the memory budget of {budget / 2**30:.1f} GiB ($CPGJAX_MEMORY_BUDGET_GB); ask for "
+                             "fewer steps (t0_step, n_steps) or neurons, or use the spike lists (senders, times)")
         st = self.steps() - t0_step
         m = (pos[self.senders] >= 0) & (st >= 0) & (st < n_steps)
         out = np.zeros((n_steps, idx.size), bool)

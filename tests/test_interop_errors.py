@@ -77,7 +77,14 @@ def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(monkeypatch):
         interop.simulate(N, C, None, 1e8, record_v=[0, 1, 2])
     with pytest.raises(ValueError, match=r"t_sim = 1e\+09 ms is 10,000,000,000 steps; the engine counts steps in int32"):
         interop.simulate(N, C, None, 1e9)
+    from cpgjax import CPGConfig, Simulator, build_cpg
     from cpgjax.engine import memory_budget
+
+    cpg = build_cpg(CPGConfig.npg_only())
+    res = Simulator(cpg.net, cpg.inputs(100.0)).run(100.0)
+    assert res.raster("npg").shape == (1000, cpg.net.n)
+    with pytest.raises(ValueError, match=r"a raster of 100,000,000 steps x [0-9,]+ neurons would need"):
+        res.raster("npg", n_steps=10**8)
 
     assert memory_budget(2.0) == 2 * 2**30
     with pytest.raises(ValueError, match="memory_budget_gb"):
