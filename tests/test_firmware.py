@@ -252,7 +252,8 @@ def test_signals_end_the_simavr_helper_and_its_harness(sig):
     try:
         line = p.stdout.readline()
         assert "serial port" in line, p.stderr.read()
-        harness = [pid for pid in os.listdir("/proc") if pid.isdigit() and _cmd(pid).startswith(str(simavr.HARNESS))]
+        harness = [pid for pid in os.listdir("/proc") if pid.isdigit() and _ppid(pid) == p.pid
+                   and _cmd(pid).startswith(str(simavr.HARNESS))]  # its own child, not another test's board
         assert harness, "no harness child found"
         p.send_signal(getattr(signal, sig))
         assert p.wait(timeout=15) == 0
@@ -261,6 +262,14 @@ def test_signals_end_the_simavr_helper_and_its_harness(sig):
     finally:
         if p.poll() is None:
             p.kill()
+
+
+def _ppid(pid) -> int:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1
 
 
 def _cmd(pid) -> str:
