@@ -69,9 +69,15 @@ def make_params(n: int, **overrides) -> LIFParams:
     unknown = set(overrides) - set(PARAM_NAMES)
     if unknown:
         raise ValueError(f"unknown neuron parameter(s) {sorted(unknown)}; expected a subset of {PARAM_NAMES}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"make_params: n = {n!r}: expected an integer >= 0 (the number of neurons)")
     fields = {}
     for name in PARAM_NAMES:
-        value = np.asarray(overrides.get(name, NEST_DEFAULTS[name]), dtype=np.float64)
+        try:
+            value = np.asarray(overrides.get(name, NEST_DEFAULTS[name]), dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"make_params: {name} = {overrides[name]!r}: expected a number or an ({n},) array of "
+                             "numbers") from None
         fields[name] = np.broadcast_to(value, (n,)).copy() if value.ndim == 0 else value.copy()
     params = LIFParams(**fields)
     validate_params(params)

@@ -96,9 +96,24 @@ def _constructors():
                     "optimizer", "motor_state"]
     rule_fields = ["a_d", "a_l", "A_d", "A_l", "tau_d", "tau_l", "a_norm", "pre_time", "pre_shift_ms",
                    "discretise_ms"]
+    from cpgjax import make_params
+    from cpgjax.robot import RateLimiter
+    from cpgjax.robot.sources import GaitSource
+
+    def named(f, name):
+        f.__name__ = name
+        return f
+
     return ([(CPGConfig, f) for f in cpg_fields] + [(TrainConfig, f) for f in train_fields]
             + [(ReSuMe, f) for f in rule_fields]
-            + [(lambda **kw: RateSchedule(**kw), "rates"), (lambda **kw: PopulationCode(**kw), "window_ms")])
+            + [(named(lambda **kw: RateSchedule(**kw), "RateSchedule"), "rates"),
+               (named(lambda **kw: PopulationCode(**kw), "PopulationCode"), "window_ms"),
+               (named(lambda **kw: make_params(3, **kw), "make_params"), "tau_m"),
+               (named(lambda **kw: make_params(3, **kw), "make_params"), "t_ref"),
+               (named(lambda n: make_params(n), "make_params"), "n"),
+               (named(lambda max_deg_s: RateLimiter(max_deg_s), "RateLimiter"), "max_deg_s"),
+               (named(lambda period_s: GaitSource("walk", period_s), "GaitSource"), "period_s"),
+               (named(lambda kind: GaitSource(kind), "GaitSource"), "kind")])
 
 
 BAD_VALUES = [float("nan"), float("inf"), -float("inf"), -1, -7.25, 0, "abc", "", None, (), (1.0,), [float("nan")] * 2,
@@ -127,6 +142,6 @@ def test_public_constructors_refuse_generated_bad_values(ctor_field, value):
                  ("TrainConfig", "margin_mv", 0), ("TrainConfig", "skip_cycles", 0), ("TrainConfig", "weight_noise", 0),
                  ("TrainConfig", "aim_gap_ms", None), ("TrainConfig", "aim_gap_ms", 0), ("TrainConfig", "end_guard_ms", None),
                  ("TrainConfig", "end_guard_ms", 0), ("TrainConfig", "tonic_rates", (1.0,)), ("CPGConfig", "pfn_indegree", 0),
-                 ("<lambda>", "rates", (1.0,))}
+                 ("RateSchedule", "rates", (1.0,)), ("make_params", "t_ref", 0), ("make_params", "n", 0)}
         name = getattr(ctor, "__name__", "")
         assert (name, field, value) in legal, (name, field, value)

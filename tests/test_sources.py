@@ -141,7 +141,7 @@ def test_gait_source_matches_gaits_and_changes_period_continuously():
     assert np.abs(b[0] - a[-1]).max() < 15  # no jump at the change
     with pytest.raises(ValueError, match="period"):
         g.set_period(0.0)
-    with pytest.raises(ValueError, match="unknown gait"):
+    with pytest.raises(ValueError, match="is not a gait"):
         GaitSource("moonwalk")
 
 

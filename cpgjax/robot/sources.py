@@ -39,14 +39,15 @@ def _check_commands(c: np.ndarray, where: str) -> np.ndarray:
 
 class GaitSource:
     def __init__(self, kind: str = "walk", period_s: float = 1.6):
-        if kind not in gaits.GAITS:
-            raise ValueError(f"unknown gait {kind!r}; known: {list(gaits.GAITS)}")
+        if not isinstance(kind, str) or kind not in gaits.GAITS:
+            raise ValueError(f"GaitSource: kind = {kind!r} is not a gait; known: {list(gaits.GAITS)}")
         self.kind, self.phase = kind, 0.0
         self.set_period(period_s)
 
     def set_period(self, period_s: float):
-        if not (np.isfinite(period_s) and 0.2 <= period_s <= 60.0):
-            raise ValueError(f"gait period {period_s} s: expected 0.2 .. 60 s")
+        if isinstance(period_s, bool) or not isinstance(period_s, (int, float, np.integer, np.floating)) or not (
+                np.isfinite(period_s) and 0.2 <= period_s <= 60.0):
+            raise ValueError(f"GaitSource: period_s = {period_s!r} (the gait period): expected 0.2 .. 60 s")
         self.period_s = float(period_s)
 
     def speed_up(self, factor: float):
