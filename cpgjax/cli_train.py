@@ -149,6 +149,21 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
     return res, problem
 
 
+def _run_bar():
+    """A tqdm bar over evaluate's full-network runs: ``progress(i, n)`` after run i of n."""
+    from tqdm.auto import tqdm
+
+    bar = {}
+
+    def update(i, n):
+        if "b" not in bar:
+            bar["b"] = tqdm(total=n, desc="full-network runs", unit="run")
+        bar["b"].update(i - bar["b"].n)
+        if i == n:
+            bar["b"].close()
+    return update
+
+
 def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = True) -> dict:
     """Re-simulate the full network with the export in ``out``; writes ``eval.json`` and ``eval_spikes.npz``."""
     from . import targets as T
@@ -165,7 +180,7 @@ def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = T
         x64 = bool(json.load(open(tj)).get("train_config", {}).get("x64", False))
     t0 = time.perf_counter()
     ev = evaluate(cfg, tg, W, cycles=cycles, rate_hz=rate, x64=x64, instance_seeds=seeds,
-                  progress=(lambda i, n: print(f"  full-network run {i}/{n}", file=sys.stderr)) if progress else None)
+                  progress=_run_bar() if progress else None)
     s = ev.summary()
     per_target = []
     for b, row in enumerate(ev.errors):
