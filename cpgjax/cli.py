@@ -68,6 +68,8 @@ def _run(a) -> int:
     except OSError as e:
         print(f"cpgjax run: --out {a.out!r} cannot be created ({e.strerror})", file=sys.stderr)
         return 2
+    if rate_warning(a.rate):
+        print(f"cpgjax run: WARNING: {rate_warning(a.rate)}", file=sys.stderr)
     cfg = CPGConfig.authors() if a.preset == "authors" else CPGConfig()
     cfg = cfg.replace(seed=a.seed)
     print(f"cpgjax run: building the {cfg.n_phases}-phase CPG and simulating {a.t_sim:g} ms at {a.rate:g} Hz "
@@ -89,6 +91,19 @@ def _run(a) -> int:
         print(f"cpgjax run: WARNING: {w}", file=sys.stderr)
     print(f"wrote {os.path.join(a.out, 'raster.png')} and {os.path.join(a.out, 'summary.json')}")
     return 0
+
+
+#: tonic rates at which the default CPG's rhythm was measured to hold (benchmarks/README.md, speed modulation:
+#: no rhythm at 150 Hz; 1160 .. 640 ms periods at 200 .. 600 Hz; phases overlapping by 114 ms at 5000 Hz)
+RHYTHM_RATES_HZ = (200.0, 600.0)
+
+
+def rate_warning(rate: float) -> str | None:
+    lo, hi = RHYTHM_RATES_HZ
+    if lo <= rate <= hi:
+        return None
+    return (f"a tonic rate of {rate:g} Hz lies outside {lo:g}-{hi:g} Hz, where the CPG's rhythm was measured to "
+            "hold: it may stop (150 Hz) or its phases overlap (5000 Hz)")
 
 
 def rhythm_warnings(summ: dict, cfg) -> list:
@@ -193,6 +208,8 @@ def _deploy(a) -> int:
         found = earlier_outputs(a.out, ["frames.csv", "deploy.json", "deploy.mp4"])
         if found and not a.force:
             raise ValueError(overwrite_message("deploy", a.out, found).split(": ", 1)[1])
+        if a.source == "cpg" and a.tonic is not None and rate_warning(a.tonic):
+            print(f"cpgjax deploy: WARNING: {rate_warning(a.tonic)}", file=sys.stderr)
         from .signals import as_interrupt, signame
 
         with as_interrupt():  # SIGTERM / SIGHUP stop the stream as Ctrl-C does: STOP sent, logs flushed

@@ -89,6 +89,10 @@ def test_rhythm_warnings_name_a_broken_rhythm():
     w = rhythm_warnings(broken, cfg)
     assert len(w) == 2 and "not follow each other in order" in w[0] and "overlap by 114 ms" in w[1]
     assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_rate_hz=150.0), cfg)[0]
+    from cpgjax.cli import rate_warning
+
+    assert rate_warning(250.0) is None and rate_warning(600.0) is None
+    assert "outside 200-600 Hz" in rate_warning(5000.0) and "outside" in rate_warning(150.0)
 
 
 def test_outputs_are_not_silently_overwritten(tmp_path, capsys):
