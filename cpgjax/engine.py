@@ -291,13 +291,24 @@ class Simulator:
         net.validate()
         self.net = net
         self.inputs = inputs or Inputs()
+        for name, v in (("x64", x64), ("bands", bands)):
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"Simulator: {name} = {v!r}: expected True or False")
         self.x64 = bool(x64)
         self.memory_budget = memory_budget(memory_budget_gb)
+        for name, v in (("chunk_steps", chunk_steps), ("block", block)):
+            if v is None and name == "block":
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"Simulator: {name} = {v!r}: expected an integer >= 1 (steps)")
         self.chunk_steps = int(chunk_steps)
         if self.inputs.poisson and key is None:
             raise ValueError("Poisson drives need an explicit PRNG key: pass key=jax.random.key(seed)")
-        with jax.enable_x64(self.x64):
-            self._build(record_spikes, record_v, key, k_override or {}, block, bands)
+        try:
+            with jax.enable_x64(self.x64):
+                self._build(record_spikes, record_v, key, k_override or {}, block, bands)
+        except KeyError as e:  # an unknown population name in record_spikes / record_v
+            raise ValueError(f"Simulator: record_spikes / record_v: {e.args[0]}") from None
 
     # ------------------------------------------------------------------ compile
     def _idx(self, spec) -> np.ndarray:

@@ -98,3 +98,16 @@ def test_inputs_shorter_than_the_run_warn():
     sim = Simulator(cpg.net, cpg.inputs(100.0))
     with pytest.warns(UserWarning, match="inputs were built for 100 ms and this run goes to 200 ms"):
         sim.run(200.0)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(chunk_steps=0), "chunk_steps = 0: expected an integer >= 1"), (dict(chunk_steps="a"), "chunk_steps = 'a'"),
+    (dict(block=0), "block = 0: expected an integer >= 1"), (dict(x64="yes"), "x64 = 'yes': expected True or False"),
+    (dict(record_spikes="nope"), "record_spikes / record_v: unknown population 'nope'"),
+])
+def test_simulator_arguments_are_named(kw, msg):
+    from cpgjax import CPGConfig, Simulator, build_cpg
+
+    cpg = build_cpg(CPGConfig.npg_only())
+    with pytest.raises((ValueError, TypeError), match=msg):
+        Simulator(cpg.net, cpg.inputs(100.0), **kw)
