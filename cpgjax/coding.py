@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .values import is_finite, is_int
+
 
 @dataclass(frozen=True)
 class PopulationCode:
@@ -25,15 +27,13 @@ class PopulationCode:
     resolution: float = 0.1
 
     def __post_init__(self):
-        import math
-
         for name in ("n_joints", "neurons_per_joint"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            if not is_int(v):
                 raise ValueError(f"PopulationCode.{name} = {v!r}: expected an integer >= 1")
         for name in ("window_ms", "resolution"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+            if not is_finite(v):
                 raise ValueError(f"PopulationCode.{name} = {v!r}: expected a finite time in ms")
         if self.n_joints < 1 or self.neurons_per_joint < 1:
             raise ValueError(f"PopulationCode: n_joints = {self.n_joints} and neurons_per_joint = "

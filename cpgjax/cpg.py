@@ -39,6 +39,7 @@ import numpy as np
 from .inputs import Inputs, RateSchedule
 from .network import Network, NetworkBuilder, delay_to_steps
 from .neuron import NEST_DEFAULTS, make_params
+from .values import is_finite, is_int, is_real
 
 #: The paper's Table 1 ranges for PFN neurons (uniform), NEST names.
 PFN_PARAM_RANGES: dict[str, tuple[float, float]] = {
@@ -142,10 +143,6 @@ _WEIGHT_FIELDS = ("w_autapse", "w_chain_to_q", "w_chain", "w_chain_back", "w_t_i
                   "w_q_inhibit", "w_tonic", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
 
 
-def _is_num(v) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-
-
 def _check_config(c: "CPGConfig") -> None:
     """Every field's type and range, before anything is built (a wrong value names the field, its value and
     what is expected)."""
@@ -154,26 +151,26 @@ def _check_config(c: "CPGConfig") -> None:
 
     for name in _INT_FIELDS:
         v = getattr(c, name)
-        if not (isinstance(v, (int, np.integer)) and not isinstance(v, bool)) or v < 0:
+        if not is_int(v) or v < 0:
             bad(name, "an integer >= 0")
     if c.seed >= 2**63:
         bad("seed", "an integer in [0, 2**63)")
     for name in _WEIGHT_FIELDS:
         v = getattr(c, name)
-        if not (_is_num(v) and math.isfinite(v) and abs(v) <= MAX_WEIGHT_PA):
+        if not (is_finite(v) and abs(v) <= MAX_WEIGHT_PA):
             bad(name, f"a finite weight in pA, |w| <= {MAX_WEIGHT_PA:g}")
     r = c.resolution
-    if not (_is_num(r) and math.isfinite(r) and 0.001 <= r <= 10):
+    if not (is_finite(r) and 0.001 <= r <= 10):
         bad("resolution", "a step in [0.001, 10] ms")
     for name in ("delay", "d_chain"):
         v = getattr(c, name)
-        if not (_is_num(v) and math.isfinite(v) and v <= 1000):
+        if not (is_finite(v) and v <= 1000):
             bad(name, "a finite delay in ms, <= 1000")
         delay_to_steps([v], r, where=f"CPGConfig.{name}")  # on the grid, >= one step
     cl = c.chain_link_ms
-    if not (_is_num(cl) and math.isfinite(cl) and cl > 0):
+    if not (is_finite(cl) and cl > 0):
         bad("chain_link_ms", "a finite time > 0 ms (each phase has duration // chain_link_ms - 1 interneurons)")
-    if not isinstance(c.phase_durations, (tuple, list)) or not all(_is_num(x) for x in c.phase_durations):
+    if not isinstance(c.phase_durations, (tuple, list)) or not all(is_real(x) for x in c.phase_durations):
         bad("phase_durations", "a tuple of at least 2 durations in ms")
     d = np.asarray(c.phase_durations, np.float64)
     if d.ndim != 1 or d.size < 2:
@@ -189,16 +186,14 @@ def _check_config(c: "CPGConfig") -> None:
         bad("tonic", "a cpgjax.RateSchedule (for a constant rate: RateSchedule.constant(250.0))")
     for name in ("tonic_stop", "stop_time"):
         v = getattr(c, name)
-        if not (_is_num(v) and not math.isnan(v) and v >= 0):
+        if not (is_real(v) and not math.isnan(v) and v >= 0):
             bad(name, "a time >= 0 ms (inf: never)")
     ts = c.t_start
-    if not (_is_num(ts) and math.isfinite(ts) and ts >= r):
+    if not (is_finite(ts) and ts >= r):
         bad("t_start", f"a finite time >= one step ({r} ms): the starter spike must lie inside the run")
-    for name, lo_max, hi_min in (("w_drive", None, None), ("w_pfn_inhib", None, None),
-                                 ("w_motor_inh", None, None), ("w_motor_exc", None, None)):
+    for name in ("w_drive", "w_pfn_inhib", "w_motor_inh", "w_motor_exc"):
         v = getattr(c, name)
-        if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(_is_num(x) and math.isfinite(x) and
-                                                                       abs(x) <= MAX_WEIGHT_PA for x in v)
+        if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(is_finite(x) and abs(x) <= MAX_WEIGHT_PA for x in v)
                 and v[0] <= v[1]):
             bad(name, "(lo, hi) finite weights in pA with lo <= hi")
     if c.w_pfn_inhib[1] > 0 or c.w_motor_inh[1] > 0:
@@ -207,7 +202,7 @@ def _check_config(c: "CPGConfig") -> None:
         bad("w_motor_exc", "excitatory weights (0 <= lo <= hi pA)")
     if c.drive_delay is not None:
         dd = c.drive_delay
-        if not (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(_is_num(x) for x in dd)):
+        if not (isinstance(dd, (tuple, list)) and len(dd) == 2 and all(is_real(x) for x in dd)):
             raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected None or (lo, hi) ms")
         lo, hi = delay_to_steps(dd, r, where="CPGConfig.drive_delay")  # finite, on the grid, >= 1 step
         if not lo <= hi <= round(100.0 / r):
@@ -215,7 +210,7 @@ def _check_config(c: "CPGConfig") -> None:
     if c.drive_scaling not in ("none", "rheobase"):
         raise ValueError(f"CPGConfig.drive_scaling = {c.drive_scaling!r}; expected 'none' or 'rheobase'")
     m = c.motor_inh_fraction
-    if not (_is_num(m) and 0 <= m <= 1):
+    if not (is_real(m) and 0 <= m <= 1):
         raise ValueError(f"CPGConfig.motor_inh_fraction = {m} must be in [0, 1]")
 
 

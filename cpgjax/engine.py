@@ -46,6 +46,7 @@ from jax import lax
 from .inputs import Inputs, times_to_stamps
 from .network import Network
 from .neuron import LIFState, cast_propagators, lif_init, lif_step, propagators, ref_steps_of
+from .values import is_finite, is_int
 
 _CHUNK_FNS: dict = {}
 _PRIME_FNS: dict = {}
@@ -299,7 +300,7 @@ class Simulator:
         for name, v in (("chunk_steps", chunk_steps), ("block", block)):
             if v is None and name == "block":
                 continue
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            if not is_int(v) or v < 1:
                 raise ValueError(f"Simulator: {name} = {v!r}: expected an integer >= 1 (steps)")
         self.chunk_steps = int(chunk_steps)
         if self.inputs.poisson and key is None:
@@ -586,7 +587,7 @@ class Simulator:
         to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
         """
         h, m = self.static.resolution, self.static.block
-        if isinstance(t_ms, bool) or not isinstance(t_ms, (int, float, np.integer, np.floating)) or not math.isfinite(t_ms):
+        if not is_finite(t_ms):
             raise ValueError(f"t_sim = {t_ms!r}: expected a finite number of ms")
         n_steps = int(round(t_ms / h))
         limit = 2**31 - 1 - 2 * self.static.block  # the step counter is int32
@@ -686,7 +687,7 @@ def memory_budget(gb: float | None = None) -> int:
         except ValueError:
             raise ValueError(f"$CPGJAX_MEMORY_BUDGET_GB = {os.environ['CPGJAX_MEMORY_BUDGET_GB']!r}: expected GiB") from None
     if gb is not None:
-        if not (isinstance(gb, (int, float)) and math.isfinite(gb) and gb > 0):
+        if not (is_finite(gb) and gb > 0):
             raise ValueError(f"memory_budget_gb = {gb!r}: expected a number of GiB > 0")
         return int(gb * 2**30)
     try:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .network import delay_to_steps, to_grid
+from .values import is_real
 
 
 def times_to_stamps(times_ms, resolution: float, *, round_offgrid: bool = False, where: str = "spike_times"):
@@ -40,8 +41,7 @@ class RateSchedule:
     def __post_init__(self):
         for name in ("times", "rates"):
             v = getattr(self, name)
-            if not isinstance(v, (tuple, list, np.ndarray)) or not all(
-                    isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) for x in v):
+            if not isinstance(v, (tuple, list, np.ndarray)) or not all(is_real(x) for x in v):
                 raise ValueError(f"RateSchedule.{name} = {v!r}: expected a list of numbers (for a constant rate: "
                                  "RateSchedule.constant(250.0))")
         t = np.asarray(self.times, np.float64)

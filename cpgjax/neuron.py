@@ -24,6 +24,8 @@ import numpy as np
 
 import jax.numpy as jnp
 
+from .values import is_int
+
 #: NEST 3.x defaults of ``iaf_psc_alpha`` (models/iaf_psc_alpha.cpp, Parameters_ and State_ constructors).
 NEST_DEFAULTS: dict[str, float] = {
     "C_m": 250.0,  # pF
@@ -69,7 +71,7 @@ def make_params(n: int, **overrides) -> LIFParams:
     unknown = set(overrides) - set(PARAM_NAMES)
     if unknown:
         raise ValueError(f"unknown neuron parameter(s) {sorted(unknown)}; expected a subset of {PARAM_NAMES}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+    if not is_int(n) or n < 0:
         raise ValueError(f"make_params: n = {n!r}: expected an integer >= 0 (the number of neurons)")
     fields = {}
     for name in PARAM_NAMES:

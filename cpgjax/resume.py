@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 from jax import lax
 
+from .values import is_finite
+
 
 @dataclass(frozen=True)
 class ReSuMe:
@@ -86,7 +88,7 @@ class ReSuMe:
         if not (isinstance(v, (int, float)) and v == v and abs(v) < 50):
             raise ValueError(f"ReSuMe.pre_shift_ms = {v!r} must be a finite number of ms in (-50, 50)")
         d = self.discretise_ms
-        if d is not None and not (isinstance(d, (int, float)) and not isinstance(d, bool) and d == d and 0 < d < 1e3):
+        if d is not None and not (is_finite(d) and 0 < d < 1e3):
             raise ValueError(f"ReSuMe.discretise_ms = {self.discretise_ms} must be > 0 ms or None")
 
     def replace(self, **kw) -> "ReSuMe":

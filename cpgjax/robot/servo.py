@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import allbot
+from ..values import is_finite
 
 
 def _check(cmd) -> np.ndarray:
@@ -47,8 +48,7 @@ class RateLimiter:
     """
 
     def __init__(self, max_deg_s: float = allbot.SERVO_SPEED_DEG_S, start=None):
-        if isinstance(max_deg_s, bool) or not isinstance(max_deg_s, (int, float, np.integer, np.floating)) or not (
-                np.isfinite(max_deg_s) and max_deg_s > 0):
+        if not (is_finite(max_deg_s) and max_deg_s > 0):
             raise ValueError(f"RateLimiter: max_deg_s = {max_deg_s!r} must be a finite speed > 0 (deg/s)")
         self.max_deg_s = float(max_deg_s)
         self.state = _check(np.full(8, allbot.NEUTRAL_DEG) if start is None else start).copy()

@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import CPGConfig, PopulationCode, Simulator, build_cpg
 from ..inputs import RateSchedule, RegularDrive
+from ..values import is_finite
 from . import allbot, gaits
 
 
@@ -45,8 +46,7 @@ class GaitSource:
         self.set_period(period_s)
 
     def set_period(self, period_s: float):
-        if isinstance(period_s, bool) or not isinstance(period_s, (int, float, np.integer, np.floating)) or not (
-                np.isfinite(period_s) and 0.2 <= period_s <= 60.0):
+        if not (is_finite(period_s) and 0.2 <= period_s <= 60.0):
             raise ValueError(f"GaitSource: period_s = {period_s!r} (the gait period): expected 0.2 .. 60 s")
         self.period_s = float(period_s)
 
