@@ -214,6 +214,21 @@ def _check_config(c: "CPGConfig") -> None:
         raise ValueError(f"CPGConfig.motor_inh_fraction = {m} must be in [0, 1]")
 
 
+def check_instance_seeds(seeds, n: int, default: int) -> np.ndarray:
+    """``(n,)`` int64 network seeds, one per target: ``default`` (a ``CPGConfig.seed``) for every target when
+    ``seeds`` is None; else ``seeds``, checked (``n`` integers >= 0). Target b's network is
+    ``cfg.replace(seed=seeds[b])``."""
+    if seeds is None:
+        return np.full(n, default, np.int64)
+    a = np.asarray(seeds)
+    if a.ndim != 1 or a.size != n or (a.size and not np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"instance_seeds: expected {n} integers (one network seed per target), got shape "
+                         f"{a.shape} of {a.dtype}")
+    if (a < 0).any():
+        raise ValueError(f"instance_seeds[{int(np.argmax(a < 0))}] = {int(a[a < 0][0])}: seeds must be >= 0")
+    return a.astype(np.int64)
+
+
 @dataclass
 class CPG:
     """A built CPG: the network, its inputs for a given run length, and named index ranges.

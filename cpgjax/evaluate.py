@@ -15,7 +15,7 @@ import numpy as np
 
 from . import analysis
 from . import metrics as M
-from .cpg import CPGConfig, build_cpg
+from .cpg import CPGConfig, build_cpg, check_instance_seeds
 from .engine import Simulator, stamps_of
 from .inputs import RateSchedule
 from .targets import Targets
@@ -71,13 +71,7 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
     tonic = tonic or RateSchedule.constant(rate_hz)
     period = sum(cpg_config.phase_durations) * max(1.0, 250.0 / min(tonic.rates))
     t_sim = round((cycles.max() + 2.5) * period * 1.1 / cpg_config.resolution) * cpg_config.resolution
-    if instance_seeds is None:
-        seeds = np.full(B, cpg_config.seed, np.int64)
-    else:
-        seeds = np.asarray(instance_seeds)
-        if seeds.shape != (B,) or not np.issubdtype(seeds.dtype, np.integer) or (seeds < 0).any():
-            raise ValueError(f"instance_seeds: expected {B} integers >= 0 (one network seed per target), got "
-                             f"{seeds.shape} of {seeds.dtype}")
+    seeds = check_instance_seeds(instance_seeds, B, cpg_config.seed)
     groups = []  # (seed, targets): pools of one instance side by side, up to group_neurons per run
     for sd in np.unique(seeds):
         cur, size = [], 0

@@ -35,7 +35,7 @@ import optax
 from . import motor as motor_mod
 from . import resume as resume_mod
 from . import targets as targets_mod
-from .cpg import CPGConfig, build_cpg
+from .cpg import CPGConfig, build_cpg, check_instance_seeds
 from .inputs import RateSchedule
 from .upstream import CycleInputs, Upstream, cycle_inputs, simulate_upstream, upstream_config
 
@@ -168,12 +168,16 @@ class Problem(NamedTuple):
     m_pad: tuple  # per bucket: padded pool size
     d_pad: int
     cycle_ms: float  # shortest training cycle at the first tonic rate, over every instance (targets lie inside it)
-    instance_seeds: np.ndarray  # (B,) CPGConfig seed of each target's network instance
     seeds: np.ndarray  # (K,) the distinct seeds
     instance_of: np.ndarray  # (B,) index into seeds
     time_scale: np.ndarray  # (R * train_cycles,) desired times are multiplied by this in each training span:
     # the shortest cycle at that span's rate over the one at the first rate (1 at the first rate); a pattern is
     # learned time-normalised, compressed with the period as the paper's Fig. 4 shows
+
+    @property
+    def instance_seeds(self) -> np.ndarray:
+        """``(B,)`` the CPGConfig seed of each target's network instance."""
+        return self.seeds[self.instance_of]
 
     @property
     def shared(self) -> bool:
@@ -200,18 +204,6 @@ class TrainState(NamedTuple):
     history: dict  # name -> list per epoch (host)
 
 
-def _check_seeds(seeds, B: int, default: int) -> np.ndarray:
-    if seeds is None:
-        return np.full(B, default, np.int64)
-    a = np.asarray(seeds)
-    if a.ndim != 1 or a.size != B or (a.size and not np.issubdtype(a.dtype, np.integer)):
-        raise ValueError(f"instance_seeds: expected {B} integers (one network seed per target), got shape "
-                         f"{a.shape} of {a.dtype}")
-    if (a < 0).any():
-        raise ValueError(f"instance_seeds[{int(np.argmax(a < 0))}] = {int(a[a < 0][0])}: seeds must be >= 0")
-    return a.astype(np.int64)
-
-
 def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_mod.Targets | None = None, *,
             n_random: int = 16, pool_sizes=(5, 250), spikes_per_neuron=(1, 3), target_seed: int = 0,
             upstreams: tuple | None = None, instance_seeds=None) -> Problem:
@@ -224,7 +216,8 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     flat per-rate tuple is taken for one instance)."""
     tc = train_config
     h = cpg_config.resolution
-    seeds_b = _check_seeds(instance_seeds, targets.n_targets if targets is not None else n_random, cpg_config.seed)
+    seeds_b = check_instance_seeds(instance_seeds, targets.n_targets if targets is not None else n_random,
+                                   cpg_config.seed)
     seeds, instance_of = np.unique(seeds_b, return_inverse=True)
     cfgs = [cpg_config.replace(seed=int(s)) for s in seeds]
     R = len(tuple(tc.tonic_rates))
@@ -254,7 +247,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     chunk = sub * tc.chunk_subs
     cyc = np.arange(tc.skip_cycles, tc.skip_cycles + tc.train_cycles)
     flat = [up for per_rate in upstreams for up in per_rate]
-    lens = np.concatenate([up.cycle_steps()[cyc] for up in flat])
+    lens = np.array([[up.cycle_steps()[cyc] for up in per_rate] for per_rate in upstreams])  # (K, R, C) steps
     nch = int(-(-lens.max() // chunk))
     parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch) for up in flat]
     ec = max(p.chunk_rows.shape[2] for p in parts)
@@ -263,10 +256,9 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     K = seeds.size
     inputs = CycleInputs(*[np.stack([np.concatenate([getattr(p, f) for p in parts[k * R:(k + 1) * R]])
                                      for k in range(K)]) for f in CycleInputs._fields])
-    per_rate = [np.concatenate([upstreams[k][r].cycle_steps()[cyc] for k in range(seeds.size)]).min()
-                for r in range(R)]
-    cycle_ms = float(per_rate[0] * h)  # targets are given in the first rate's cycle
-    time_scale = np.repeat(np.asarray(per_rate, np.float64) / per_rate[0], tc.train_cycles)
+    shortest = lens.min(axis=(0, 2))  # (R,) the shortest training cycle per rate, over every instance
+    cycle_ms = float(shortest[0] * h)  # targets are given in the first rate's cycle
+    time_scale = np.repeat(shortest / shortest[0], tc.train_cycles)
     if targets is None:
         targets = targets_mod.random_targets(n_random, cycle_ms, seed=target_seed, pool_sizes=pool_sizes,
                                              spikes_per_neuron=spikes_per_neuron, resolution=h)
@@ -285,7 +277,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     d_pad = max(1, int(counts.max(initial=0)))
     sign = np.stack([np.where(c.pfn_inhibitory, -1, 1).astype(np.int32) for c in cpgs])
     return Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
-                   buckets, m_pad, d_pad, cycle_ms, seeds_b, seeds, instance_of.astype(np.int64), time_scale)
+                   buckets, m_pad, d_pad, cycle_ms, seeds, instance_of.astype(np.int64), time_scale)
 
 
 def _pad_batch(x, n):
@@ -493,7 +485,6 @@ def make_epoch_fn(p: Problem, i: int):
     batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0))
     base_key = jax.random.key(tc.seed)
     carry = tc.motor_state == "carry"
-    multi_rate = len(tuple(tc.tonic_rates)) > 1
     time_scale = jnp.asarray(p.time_scale, dtype)
 
     def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, inst, e):
@@ -504,8 +495,7 @@ def make_epoch_fn(p: Problem, i: int):
         span = [x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
                                   inputs.ev_rows)]
         sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
-        if multi_rate:  # the pattern scaled to this span's period (exactly 1 at the first rate)
-            desired = desired * time_scale[c]
+        desired = desired * time_scale[c]  # the pattern scaled to this span's period (exactly 1 at the first rate)
         dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
         dw = jnp.where(frozen, 0.0, dw)

@@ -105,10 +105,11 @@ def test_mismatched_checkpoint_is_refused(problem, trained):
         ck.restore(problem._replace(targets=tgt))
     with pytest.raises(CheckpointError, match=r"other training settings .*learning_rate"):
         ck.restore(problem._replace(train_config=problem.train_config.replace(learning_rate=3.0)))
-    seeds = np.array([0, 0, 4])  # one target moved to another network instance
+    moved = problem._replace(seeds=np.array([0, 4]), instance_of=np.array([0, 0, 1]))  # one target elsewhere
+    assert moved.instance_seeds.tolist() == [0, 0, 4]
     with pytest.raises(CheckpointError, match=r"other network instances \(instance seeds \[0, 0, 0\] saved vs "
                                               r"\[0, 0, 4\] now"):
-        ck.restore(problem._replace(instance_seeds=seeds))
+        ck.restore(moved)
 
 
 def test_bad_exports_are_refused(tmp_path, problem, trained):
