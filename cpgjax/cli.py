@@ -21,17 +21,17 @@ import sys
 import time
 
 
-def earlier_outputs(out: str, names) -> list:
-    """Which of the files a command writes (``names``; a name ending in ``/`` is a folder) already lie in
-    ``out``: a new run would overwrite them."""
-    if not os.path.isdir(out):
-        return []
-    return sorted(n for n in names if os.path.exists(os.path.join(out, n.rstrip("/"))))
-
-
-def overwrite_message(cmd: str, out: str, found: list) -> str:
-    return (f"cpgjax {cmd}: --out {out!r} already holds the results of an earlier run ({', '.join(found[:4])}"
-            f"{', ...' if len(found) > 4 else ''}); pass --force to overwrite them, or another --out")
+def out_refusal(out: str, names, force: bool, hint: str = "") -> str | None:
+    """Why a command may not write into the folder ``out`` (None: it may): a file lies in its place, or, unless
+    ``force``, it holds files the command writes (``names``; a name ending in ``/`` is a folder) from an earlier
+    run, which a new run would overwrite (``hint``: another way out, added to that message)."""
+    if os.path.exists(out) and not os.path.isdir(out):
+        return f"--out {out!r} is a file; expected a folder (it is created if missing)"
+    found = sorted(n for n in names if os.path.exists(os.path.join(out, n.rstrip("/")))) if os.path.isdir(out) else []
+    if found and not force:
+        return (f"--out {out!r} already holds the results of an earlier run ({', '.join(found[:4])}"
+                f"{', ...' if len(found) > 4 else ''}); pass --force to overwrite them, or another --out{hint}")
+    return None
 
 
 def _run(a) -> int:
@@ -43,7 +43,7 @@ def _run(a) -> int:
 
     import math
 
-    h = 0.1
+    h = CPGConfig.resolution  # both presets' grid
     if not (math.isfinite(a.t_sim) and 0 < a.t_sim <= 600_000):
         print(f"cpgjax run: --t-sim must be a finite time in (0, 600000] ms (got {a.t_sim})", file=sys.stderr)
         return 2
@@ -56,12 +56,9 @@ def _run(a) -> int:
     if a.seed < 0:
         print(f"cpgjax run: --seed must be >= 0 (got {a.seed})", file=sys.stderr)
         return 2
-    if os.path.exists(a.out) and not os.path.isdir(a.out):
-        print(f"cpgjax run: --out {a.out!r} is a file; expected a folder (it is created if missing)", file=sys.stderr)
-        return 2
-    found = earlier_outputs(a.out, ["summary.json", "raster.png"])
-    if found and not a.force:
-        print(overwrite_message("run", a.out, found), file=sys.stderr)
+    refusal = out_refusal(a.out, ["summary.json", "raster.png"], a.force)
+    if refusal:
+        print(f"cpgjax run: {refusal}", file=sys.stderr)
         return 2
     try:
         os.makedirs(a.out, exist_ok=True)
@@ -110,16 +107,16 @@ def rhythm_warnings(summ: dict, cfg) -> list:
     """What is wrong with the rhythm of a run (its :func:`cpgjax.analysis.summary`): no complete cycle, phases
     out of order, or phases that overlap by more than a chain link (a tonic rate outside the range where the
     rhythm holds does this: 150 Hz stops it, 5000 Hz makes phases overlap by ~110 ms)."""
-    out = []
+    out, (lo, hi) = [], RHYTHM_RATES_HZ
     if summ["n_cycles"] < 1:
-        out.append(f"no complete cycle at {summ.get('tonic_rate_hz', '?')} Hz: the rhythm does not run (try 200-600 Hz)")
+        out.append(f"no complete cycle at {summ.get('tonic_rate_hz', '?')} Hz: the rhythm does not run (try {lo:g}-{hi:g} Hz)")
     else:
         if not summ["phases_in_order"]:
             out.append("the phases do not follow each other in order: the rhythm is broken")
         if summ["max_overlap_ms"] > cfg.chain_link_ms:
             out.append(f"phases overlap by {summ['max_overlap_ms']:.0f} ms (more than a chain link, "
                        f"{cfg.chain_link_ms:g} ms): at {summ.get('tonic_rate_hz', '?')} Hz the rhythm no longer "
-                       "holds (the paper's range is 200-600 Hz)")
+                       f"holds (it was measured to hold at {lo:g}-{hi:g} Hz)")
     return out
 
 
@@ -152,12 +149,10 @@ def _preview(a) -> int:
             return refuse(f"--{name} must be in [16, 4096] pixels (got {v})")
     if a.interactive and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         return refuse("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
-    if os.path.exists(a.out) and not os.path.isdir(a.out):
-        return refuse(f"--out {a.out!r} is a file; expected a folder")
-    found = earlier_outputs(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")])
-    if found and not a.force and not a.interactive:
-        print(overwrite_message("preview", a.out, found), file=sys.stderr)
-        return 2
+    refusal = out_refusal(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")],
+                          a.force or a.interactive)  # the interactive viewer writes no files
+    if refusal:
+        return refuse(refusal)
     try:
         if a.spikes:
             from .coding import PopulationCode
@@ -203,11 +198,9 @@ def _deploy(a) -> int:
                              "rhythm and the servos would get 0 degrees")
         if a.pfn_size is not None and a.pfn_size < 1:
             raise ValueError(f"--pfn-size must be >= 1 PFN neuron per phase (got {a.pfn_size})")
-        if os.path.exists(a.out) and not os.path.isdir(a.out):
-            raise ValueError(f"--out {a.out!r} is a file; expected a folder")
-        found = earlier_outputs(a.out, ["frames.csv", "deploy.json", "deploy.mp4"])
-        if found and not a.force:
-            raise ValueError(overwrite_message("deploy", a.out, found).split(": ", 1)[1])
+        refusal = out_refusal(a.out, ["frames.csv", "deploy.json", "deploy.mp4"], a.force)
+        if refusal:
+            raise ValueError(refusal)
         if a.source == "cpg" and a.tonic is not None and rate_warning(a.tonic):
             print(f"cpgjax deploy: WARNING: {rate_warning(a.tonic)}", file=sys.stderr)
         from .signals import as_interrupt, signame

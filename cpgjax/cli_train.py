@@ -27,7 +27,15 @@ class UsageError(ValueError):
 
 def use_all_cores() -> None:
     """One XLA host device per core (at most 8), so that the batch axis is sharded over the CPU's cores
-    (measured: 4.4x faster stepping on 2 cores than one device). No effect once JAX has started."""
+    (measured: 4.4x faster stepping on 2 cores than one device). Nothing is set once JAX has started (a
+    ``cpgjax.cli.main`` called in a running program, as the tests do, leaves the environment alone)."""
+    try:  # once JAX has started the flag changes nothing here, and would only leak into child processes
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            return
+    except (ImportError, AttributeError):  # pragma: no cover - another JAX layout: set it as before
+        pass
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_force_host_platform_device_count" not in flags:
         n = max(1, min(os.cpu_count() or 1, 8))
@@ -266,21 +274,16 @@ def instance_seeds(spec: str, base: int, n: int):
     raise UsageError(f"--instances {spec!r}: expected 'shared' or 'per-target'")
 
 
-def _check_out(out: str, flag: str = "--out") -> None:
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise UsageError(f"{flag} {out!r} is a file; expected a folder (it is created if missing)")
-
-
 TRAIN_OUTPUTS = ("weights.npz", "cpg_config.json", "train.json", "targets.npz", "checkpoints/", "eval.json")
 
 
-def _check_fresh(cmd: str, out: str, allowed: bool) -> None:
-    from .cli import earlier_outputs, overwrite_message
+def _check_out(out: str, allowed: bool, hint: str = "") -> None:
+    """--out must be a folder free of an earlier training's files, unless ``allowed`` (--force, --resume)."""
+    from .cli import out_refusal
 
-    found = earlier_outputs(out, TRAIN_OUTPUTS)
-    if found and not allowed:
-        msg = overwrite_message(cmd, out, found).split(": ", 1)[1]
-        raise UsageError(msg + ("; or --resume to continue that training" if cmd == "train" else ""))
+    refusal = out_refusal(out, TRAIN_OUTPUTS, allowed, hint)
+    if refusal:
+        raise UsageError(refusal)
 
 
 def _clear_checkpoints(out: str) -> None:
@@ -297,8 +300,7 @@ def main_train(a) -> int:
         raise UsageError(f"--seed {a.seed}: must be >= 0")
     if a.checkpoint_every < 1:
         raise UsageError(f"--checkpoint-every {a.checkpoint_every}: must be >= 1 epoch")
-    _check_out(a.out)
-    _check_fresh("train", a.out, a.force or a.resume)
+    _check_out(a.out, a.force or a.resume, "; or --resume to continue that training")
     if a.force and not a.resume:
         _clear_checkpoints(a.out)
     cfg, tc = _load_config(a.config)
@@ -378,8 +380,7 @@ def main_demo(a) -> int:
         raise UsageError(f"--min-pool {a.min_pool} / --max-pool {a.max_pool}: expected 1 <= min <= max <= 10000")
     if a.seed < 0:
         raise UsageError(f"--seed {a.seed}: must be >= 0")
-    _check_out(a.out)
-    _check_fresh("demo", a.out, a.force)
+    _check_out(a.out, a.force)
     if a.force:
         _clear_checkpoints(a.out)
     from .train import prepare
