@@ -18,6 +18,10 @@ import numpy as np
 
 from .values import is_finite, is_int
 
+#: Time constant (in coding windows) of the moving average of decoded angles used to drive a robot: a new
+#: window weighs 1 - exp(-ln 2) = 0.5. Raw per-window angles flicker by a spike or two (7.2 degrees each).
+SMOOTHING_WINDOWS: float = 1.0 / np.log(2.0)
+
 
 @dataclass(frozen=True)
 class PopulationCode:
@@ -46,6 +50,12 @@ class PopulationCode:
             raise ValueError(f"PopulationCode.window_ms = {self.window_ms} ms is not a multiple of the grid "
                              f"step {self.resolution} ms")
 
+    @classmethod
+    def of(cls, cpg_config, **kw) -> "PopulationCode":
+        """The code of a CPG's motor pool: its joints, neurons per joint and grid (``kw``: e.g. ``window_ms``)."""
+        return cls(n_joints=cpg_config.n_joints, neurons_per_joint=cpg_config.neurons_per_joint,
+                   resolution=cpg_config.resolution, **kw)
+
     @property
     def n_neurons(self) -> int:
         return self.n_joints * self.neurons_per_joint
@@ -65,17 +75,44 @@ class PopulationCode:
             raise ValueError(f"angles[{w}, {j}] = {a[w, j]} rad is outside [0, pi]")
         return np.rint(a / np.pi * self.neurons_per_joint).astype(np.int64)
 
-    def encode(self, angles, *, seed: int = 0, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Target spikes ``(neurons, times)`` for a trajectory ``(n_windows, n_joints)``, sorted by time."""
+    def encode(self, angles, *, seed: int = 0, t0: float = 0.0, margin_ms: float = 0.0,
+               placement: str = "random") -> tuple[np.ndarray, np.ndarray]:
+        """Target spikes ``(neurons, times)`` for a trajectory ``(n_windows, n_joints)``, sorted by time.
+
+        ``margin_ms``: the random step of each spike is drawn at least this far from both edges of its window
+        (0: anywhere in it, as the paper). Decoding counts spikes per window, so a spike a little off its
+        desired time still decodes the same unless it crosses an edge; with a margin, two spikes of one neuron
+        in consecutive windows are also ``2 * margin_ms`` apart at least (past the refractory period).
+
+        ``placement="even"``: instead, the ``n`` spikes of a window lie evenly spaced in it (the k-th at
+        ``(k + 1/2) / n`` of the window, on the grid) and go to the joint's neurons in turn, in a seeded random
+        order that carries on from window to window. Any 20 ms span then holds the angle's count to within
+        one spike (a decoder need not be aligned to the windows), and each neuron fires every ``N`` spikes of
+        its joint."""
+        if placement not in ("random", "even"):
+            raise ValueError(f"placement = {placement!r}: expected 'random' or 'even'")
         counts = self.counts_of(angles)
+        if not (is_finite(margin_ms) and 0 <= 2 * margin_ms < self.window_ms):
+            raise ValueError(f"margin_ms = {margin_ms!r}: expected 0 <= margin < window_ms / 2 = "
+                             f"{self.window_ms / 2:g} ms")
         rng = np.random.default_rng(seed)
         N, S = self.neurons_per_joint, self.window_steps
         neurons, stamps = [], []
-        for w, row in enumerate(counts):
+        lo = int(round(margin_ms / self.resolution))
+        if placement == "even":
+            order = [rng.permutation(N) for _ in range(self.n_joints)]
+            nxt = np.zeros(self.n_joints, np.int64)
+            for w, row in enumerate(counts):
+                for j, c in enumerate(row):
+                    if c:
+                        neurons.append(j * N + order[j][(nxt[j] + np.arange(c)) % N])
+                        nxt[j] += c
+                        stamps.append(w * S + np.clip(np.rint((np.arange(c) + 0.5) / c * S), 1, S).astype(np.int64))
+        for w, row in enumerate(counts if placement == "random" else ()):
             for j, c in enumerate(row):
                 if c:
                     neurons.append(j * N + rng.choice(N, size=c, replace=False))
-                    stamps.append(w * S + 1 + rng.integers(0, S, size=c))
+                    stamps.append(w * S + 1 + lo + rng.integers(0, S - 2 * lo, size=c))
         if not neurons:
             return np.zeros(0, np.int64), np.zeros(0)
         nn, st = np.concatenate(neurons), np.concatenate(stamps)

@@ -11,6 +11,7 @@ SERVO_NAMES: tuple[str, ...] = (
     "hip_front_left", "hip_front_right", "hip_rear_left", "hip_rear_right",
     "knee_front_left", "knee_front_right", "knee_rear_left", "knee_rear_right",
 )
+N_SERVOS: int = len(SERVO_NAMES)
 #: Velleman ALLBOT library, VR408 example sketch: every joint starts at 45 degrees.
 NEUTRAL_DEG: float = 45.0
 #: VR408 example sketch: attach(..., flipped=true) for hip FR, hip RL, knee FL, knee RL.

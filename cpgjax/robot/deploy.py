@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from ..coding import SMOOTHING_WINDOWS
 from . import gaits
 from .serial import Driver, KeyReader
 from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weights
@@ -25,7 +26,7 @@ LIVE_PFN_SIZE = 150
 
 
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
-                readout_gait: str = "walk", x64: bool = False, smoothing: float | None = 1 / np.log(2),
+                readout_gait: str = "walk", x64: bool = False, smoothing: float | None = SMOOTHING_WINDOWS,
                 loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
     """The angle source named by ``spec`` (see the module docstring), ready to stream. ``smoothing``: the
     live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5)."""

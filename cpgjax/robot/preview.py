@@ -13,12 +13,15 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 import numpy as np  # noqa: E402
 
+from ..coding import SMOOTHING_WINDOWS  # noqa: E402
 from . import allbot, gaits  # noqa: E402
 from .sim import Rollout, metrics, replay  # noqa: E402
 
 
-def commands_from_spikes(neurons, times, t_end_ms: float, code=None, smoothing: float | None = 1.0) -> np.ndarray:
-    """Servo commands (degrees, one per coding window) decoded from motor spikes with the population code."""
+def commands_from_spikes(neurons, times, t_end_ms: float, code=None,
+                         smoothing: float | None = SMOOTHING_WINDOWS) -> np.ndarray:
+    """Servo commands (degrees, one per coding window) decoded from motor spikes with the population code,
+    smoothed as the live deployment smooths them (None: raw per-window angles)."""
     from ..coding import PopulationCode
 
     code = code or PopulationCode()

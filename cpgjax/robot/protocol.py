@@ -29,7 +29,7 @@ HELLO, SET_ANGLES, PING, STOP, STATUS = 0x01, 0x02, 0x03, 0x04, 0x05
 # device -> host
 HELLO_REPLY, ACK, NACK, STATUS_REPLY, EVENT = 0x81, 0x82, 0x83, 0x85, 0x86
 
-N_SERVOS = 8
+from .allbot import N_SERVOS  # noqa: E402  (one definition: the servo names)
 #: Payload length of every type.
 LENGTHS: dict[int, int] = {
     HELLO: 1, SET_ANGLES: 2 * N_SERVOS, PING: 4, STOP: 0, STATUS: 0,

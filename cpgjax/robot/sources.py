@@ -163,8 +163,7 @@ class CPGSource:
                  smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True):
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
         cfg = self.cpg.config
-        self.code = code or PopulationCode(n_joints=cfg.n_joints, neurons_per_joint=cfg.neurons_per_joint,
-                                           resolution=cfg.resolution)
+        self.code = code or PopulationCode.of(cfg)
         if (self.code.n_joints, self.code.neurons_per_joint) != (cfg.n_joints, cfg.neurons_per_joint):
             raise ValueError(f"population code {self.code.n_joints} x {self.code.neurons_per_joint} does not "
                              f"match the CPG's motor pool {cfg.n_joints} x {cfg.neurons_per_joint}")
@@ -353,7 +352,7 @@ def gait_readout_weights(cpg, kind: str = "walk", *, warmup_cycles: int = 2, wei
     pfn = cpg.indices("pfn")
     sel = (r.times > a) & (r.times <= b) & np.isin(r.senders, pfn)
     ids, ts = r.senders[sel], r.times[sel] - a
-    N, code_w = cfg.neurons_per_joint, 20.0
+    N, code_w = cfg.neurons_per_joint, PopulationCode.of(cfg).window_ms
     n_w = max(1, int(period // code_w))  # bursts exactly one coding window apart (the last window is shorter)
     target = gaits.commands_at_phase((np.arange(n_w) + 0.5) / (period / code_w), kind)
     counts = np.rint(np.radians(target) / np.pi * N).astype(int)
