@@ -78,6 +78,11 @@ class TrainConfig:
     aim_lag_ms: float = 0.5
     end_guard_ms: float | None = None  # aim no later than this before the cycle's end: a spike that comes out a
     # little late there belongs to the next cycle (wrong count in both). None: no guard
+    window_ms: float | None = None  # the targets are a rate code in windows of this length from the cycle's
+    # time 0 (:class:`~cpgjax.coding.PopulationCode`: only the count per window is decoded). A neuron with the
+    # right count whose actual spike lies in the same window as its desired one is on time there for the rule
+    # and for hold (the rule aims at the actual spike, a zero change); the errors, the stopping and the judge
+    # still measure against the desired times. Scaled with the period at other tonic rates. None: off
     max_spikes: int = 8  # actual spike times kept per neuron and cycle (the count is always exact)
     chunk_subs: int = 24  # sub-windows (of refractory + 1 steps) per input chunk
     bucket_size: int = 64  # targets per bucket (sorted by pool size)
@@ -124,6 +129,9 @@ class TrainConfig:
         if not (isinstance(self.aim_lag_ms, (int, float)) and math.isfinite(self.aim_lag_ms) and
                 0 <= self.aim_lag_ms < 20):
             raise ValueError(f"TrainConfig.aim_lag_ms = {self.aim_lag_ms!r} must be in [0, 20) ms")
+        if self.window_ms is not None and not (isinstance(self.window_ms, (int, float)) and
+                                               math.isfinite(self.window_ms) and 0 < self.window_ms <= 1000):
+            raise ValueError(f"TrainConfig.window_ms = {self.window_ms!r} must be in (0, 1000] ms or None")
         if self.lr_decay_epochs is not None and not self.lr_decay_epochs > 0:
             raise ValueError(f"TrainConfig.lr_decay_epochs = {self.lr_decay_epochs} must be > 0 or None")
 
@@ -370,14 +378,15 @@ class EpochStats(NamedTuple):
 
 
 def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, aim, prop, W, st, rows, offs,
-                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key):
+                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None):
     """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
 
     With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
     then has ``(2, M)`` fields, one state per run): the change is the mean of the two runs' changes and a
     neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
     within it of their desired ones get no change. ``aim``: ``(gap, lag, guard)`` of :func:`aim_times` (the
-    times the rule and hold aim at), or None."""
+    times the rule and hold aim at), or None. ``window``: () coding window (ms) or None (see
+    ``TrainConfig.window_ms``)."""
     dtype = W.dtype
     goal = desired if aim is None else aim_times(desired, ev_time.astype(dtype), ev_rows < n_pfn,
                                                  (n_steps * h).astype(dtype), *aim)
@@ -388,31 +397,38 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
         return motor_mod.run_span(prop._replace(theta=theta), Ws, s, rows, offs, n_steps, chunk=chunk, sub=sub,
                                   max_spikes=L, merged=merged)
 
+    n_d = jnp.sum(dok, axis=1)
+
     def change(rec):
         act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.upstream)
         aok = rec.steps >= 0
-        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, goal, dok, act, aok,
+        g = goal
+        if window is not None:  # on time in its window: aim at the actual spike (stamps in (w W, (w + 1) W])
+            a = act[:, : desired.shape[1]]
+            win = lambda t: jnp.floor((t - 0.5 * h) / window)  # noqa: E731
+            same = (rec.count == n_d)[:, None] & dok & aok[:, : desired.shape[1]] & (win(desired) == win(a))
+            g = jnp.where(same, a, goal)
+        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, g, dok, act, aok,
                               rec.count, delay_ms=delay_ms)
-        return dw, act, aok
+        return dw, act, aok, g
 
-    n_d = jnp.sum(dok, axis=1)
     if margin:
         thetas = prop.theta + jnp.asarray([margin, -margin], dtype)
         st_end, rec = jax.vmap(run)(thetas, st)
-        dw, act, aok = jax.vmap(change)(rec)
+        dw, act, aok, g = jax.vmap(change)(rec)
         dw = jnp.mean(dw, axis=0)
         right_v = (n_d[None] == rec.count) & mask[None]
         right = jnp.all(right_v, axis=0)
         diff_v = jnp.where(mask[None], rec.count - n_d[None], 0)
         diff = jnp.where(diff_v[0] < 0, diff_v[0], jnp.maximum(diff_v[1], 0))  # raised misses, lowered adds
-        max_dev = jnp.max(jax.vmap(lambda a, k: _max_dev(goal, dok, a, k))(act, aok), axis=0)
+        max_dev = jnp.max(jax.vmap(lambda gg, a, k: _max_dev(gg, dok, a, k))(g, act, aok), axis=0)
         act, aok = act[0], aok[0]  # the shift is reported from the raised-threshold run
     else:
         st_end, rec = run(prop.theta, st)
-        dw, act, aok = change(rec)
+        dw, act, aok, g = change(rec)
         right = (n_d == rec.count) & mask
         diff = jnp.where(mask, rec.count - n_d, 0)
-        max_dev = _max_dev(goal, dok, act, aok)
+        max_dev = _max_dev(g, dok, act, aok)
     dw = dw * mask[None, :]
     if hold is not None:
         dw = jnp.where((right & (max_dev <= hold))[None, :], 0.0, dw)
@@ -477,12 +493,12 @@ def make_epoch_fn(p: Problem, i: int):
     rule = tc.rule
     aim = None if tc.aim_gap_ms is None and tc.end_guard_ms is None else (tc.aim_gap_ms, tc.aim_lag_ms,
                                                                              tc.end_guard_ms)
-    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky: _one_target(  # noqa: E731
+    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win: _one_target(  # noqa: E731
         rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, aim,
-        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky)
+        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win)
     shared = p.shared  # one instance: its inputs broadcast; else each target gathers its instance's
     ax = None if shared else 0
-    batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0))
+    batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0, None))
     base_key = jax.random.key(tc.seed)
     carry = tc.motor_state == "carry"
     time_scale = jnp.asarray(p.time_scale, dtype)
@@ -496,7 +512,8 @@ def make_epoch_fn(p: Problem, i: int):
                                   inputs.ev_rows)]
         sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
         desired = desired * time_scale[c]  # the pattern scaled to this span's period (exactly 1 at the first rate)
-        dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys)
+        win = None if tc.window_ms is None else tc.window_ms * time_scale[c]
+        dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys, win)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
         dw = jnp.where(frozen, 0.0, dw)
         updates, opt_state = opt.update(resume_mod.as_gradient(dw), s.opt_state, s.W)
@@ -612,14 +629,16 @@ class FitResult(NamedTuple):
 
 
 def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int = 10, resume: bool = False,
-        progress: bool = True, stop_after: int | None = None, on_epoch=None) -> FitResult:
+        progress: bool = True, stop_after: int | None = None, on_epoch=None, monitor=None) -> FitResult:
     """Train until every target stopped or ``train_config.epochs`` epochs have run.
 
     ``out_dir``: checkpoints go to ``out_dir/checkpoints`` every ``checkpoint_every`` epochs and at the end;
     ``resume=True`` continues from the newest one (it must belong to the same network, settings and
     targets). Ctrl-C (SIGINT), SIGTERM or SIGHUP finishes the current epoch, writes a checkpoint and returns with
     ``interrupted=True``. ``stop_after``: return after that many epochs of this call (tests). ``on_epoch``:
-    called with each epoch's figures, after that epoch's checkpoint (if any) is complete.
+    called with each epoch's figures, after that epoch's checkpoint (if any) is complete. ``monitor``: called
+    with the :class:`Trainer` after each epoch; the dict of host numbers it returns joins that epoch's figures
+    and the history (checkpointed with it), e.g. the decoded angle error of a gait (:mod:`cpgjax.robot.walking`).
     """
     import signal
     import threading
@@ -653,6 +672,11 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
     try:
         while tr.state.epoch < tc.epochs and not tr.all_done and not stop["flag"]:
             rec = tr.step()
+            if monitor is not None:
+                extra = monitor(tr)
+                rec.update(extra)
+                for k, v in extra.items():
+                    tr.state.history.setdefault(k, []).append(v)
             ran += 1
             bar.update(1)
             bar.set_postfix(right=f"{rec['share_neurons_right']:.3f}", shift=f"{rec['mean_shift_ms']:.2f}ms",
