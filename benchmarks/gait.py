@@ -2,6 +2,11 @@
 
     python benchmarks/gait.py           # writes benchmarks/results/gait.json and prints the table
     python benchmarks/gait.py --tiny    # 2 s each, no file (keeps the script working in the tests)
+
+The ``cpg_*`` runs drive the model with the shipped learned walking CPG (``assets/walk_cpg``, made by
+``benchmarks/walk_cpg.py``): the whole network simulated by the engine in one continuous run per object, its
+motor spikes decoded every 20 ms (the window following the CPG's period at the tonic rate), after a 2 s
+warm-up. The replay keys compare them with the gait replayed at the CPG's own measured periods.
 """
 from __future__ import annotations
 
@@ -12,7 +17,9 @@ import numpy as np
 
 from common import report
 
-from cpgjax.robot.sim import gait_rollout, metrics
+from cpgjax.inputs import RateSchedule
+from cpgjax.robot import walking
+from cpgjax.robot.sim import gait_rollout, metrics, replay
 
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
 
@@ -46,7 +53,56 @@ def main(argv=None):
                                              if k in ("forward_cm_20s", "fell", "heading_drift_deg", "joint_rmse_deg")}
                                     for p in (0.8, 1.0, 1.2, 1.6, 2.0, 2.4, 3.0)}
         out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
+    out.update(cpg_walks(T))
     return report(out, a.out, write=not a.tiny)
+
+
+def _cpg_run(w, sched, T, period_s):
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T)
+    r = replay(net.commands, 0.02)
+    tot, per = walking.decoded_error(net)
+    p = np.diff(net.onsets_ms)
+    return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - walking.WARMUP_MS / 1000.0, float(x)]
+                                       for t, x in zip(sched.times, sched.rates)],
+                 "cpg_period_s": float(np.median(p[1:])) / 1000.0 if p.size > 1 else None,
+                 **metrics(r, period_s=period_s), "decoded_rmse_deg": tot,
+                 "decoded_rmse_deg_joint": [float(x) for x in per]}
+
+
+def cpg_walks(T: float) -> dict:
+    """The learned walking CPG at 250 Hz, 500 Hz and switched mid-phase, and the replay at the same periods."""
+    w = walking.load_walk_cpg()
+    out = {}
+    net250, out["cpg_250"] = _cpg_run(w, RateSchedule.constant(walking.SLOW_HZ), T, None)
+    P250 = out["cpg_250"]["cpg_period_s"]
+    out["cpg_250"]["body_lengths_per_cycle"] = None
+    net500, out["cpg_500"] = _cpg_run(w, RateSchedule.constant(walking.FAST_HZ), T, None)
+    P500 = out["cpg_500"]["cpg_period_s"]
+    # the switch: the middle of phase 1 of the cycle running 8.8 s into the walk (after the warm-up)
+    iv = net250.phase_intervals[1]
+    t_mid = iv.mean(axis=1)
+    t_sw = float(t_mid[np.argmin(np.abs(t_mid - (walking.WARMUP_MS + min(8800.0, 440.0 * T))))])
+    t_sw = round(t_sw, 1)
+    _, out["cpg_switch"] = _cpg_run(w, RateSchedule((0.0, t_sw), (walking.SLOW_HZ, walking.FAST_HZ)), T, None)
+    out["cpg_switch"]["switch_in_phase"] = 1
+    rep250 = metrics(gait_rollout("walk", P250, T)) if P250 else None
+    rep500 = metrics(gait_rollout("walk", P500, T)) if P500 else None
+    sp = lambda m: m["speed_cm_s"]  # noqa: E731
+    out["replay_at_cpg_periods"] = {"period_250_s": P250, "period_500_s": P500, "replay_250": rep250,
+                                    "replay_500": rep500}
+    out["cpg_speed_over_replay"] = sp(out["cpg_250"]) / sp(rep250) if rep250 else None
+    out["speed_ratio_500_over_250"] = sp(out["cpg_500"]) / sp(out["cpg_250"])
+    out["replay_speed_ratio_same_periods"] = sp(rep500) / sp(rep250) if rep250 and rep500 else None
+    out["decoded_rmse_deg"] = out["cpg_250"]["decoded_rmse_deg"]
+    g = out["replay_speed_ratio_same_periods"]
+    out["floors"] = {
+        "no_fall": not any(out[k]["fell"] for k in ("cpg_250", "cpg_500", "cpg_switch")),
+        "heading_drift_below_15deg": all(abs(out[k]["heading_drift_deg"]) < 15 for k in ("cpg_250", "cpg_500", "cpg_switch")),
+        "cpg_speed_over_replay_ge_0.8": bool(out["cpg_speed_over_replay"] and out["cpg_speed_over_replay"] >= 0.8),
+        "replay_gain_ge_1.25": bool(g and g >= 1.25),
+        "cpg_gain_ge_0.9_of_replay_gain": bool(g and out["speed_ratio_500_over_250"] - 1 >= 0.9 * (g - 1)),
+    }
+    return out
 
 
 if __name__ == "__main__":

@@ -61,9 +61,12 @@ def test_gait_benchmark_tiny():
     import gait
 
     out = gait.main(["--tiny"])
-    for k in ("nominal", "fast", "switch", "second_gait"):
+    for k in ("nominal", "fast", "switch", "second_gait", "cpg_250", "cpg_500", "cpg_switch"):
         assert {"forward_cm_20s", "speed_cm_s", "fell", "heading_drift_deg", "max_roll_deg", "max_pitch_deg",
                 "joint_rmse_deg"} <= set(out[k])
+    for k in ("cpg_speed_over_replay", "speed_ratio_500_over_250", "replay_speed_ratio_same_periods",
+              "decoded_rmse_deg"):
+        assert np.isfinite(out[k]), k
 
 
 def test_forward_distance_is_measured_not_extrapolated():

@@ -1,0 +1,71 @@
+"""Train the walking CPG (the library walk, learned by ReSuMe) and write the shipped export.
+
+    python benchmarks/walk_cpg.py                 # writes assets/walk_cpg/ and benchmarks/results/walk_cpg.json
+    python benchmarks/walk_cpg.py --tiny          # a few epochs, small PFN, into a temporary folder (the tests)
+
+Seeded end to end (the network instance, the encodings, the trainer): a rerun writes the same weights. The
+walking figures of the result: ``benchmarks/gait.py`` (objects cpg_250, cpg_500, cpg_switch).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+
+from common import report
+
+from cpgjax.checkpoint import config_to_dict, export_weights
+from cpgjax.robot import walking
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tiny", action="store_true")
+    ap.add_argument("--epochs", type=int, default=600)
+    ap.add_argument("--encodings", type=int, default=4)
+    ap.add_argument("--rates", default="250", help="tonic rates trained on (Hz, comma separated)")
+    ap.add_argument("--margin-ms", type=float, default=5.0)
+    ap.add_argument("--placement", default="random", choices=("random", "even"))
+    ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
+    ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
+    a = ap.parse_args(argv)
+    rates = tuple(float(x) for x in a.rates.split(","))
+    if a.tiny:
+        cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
+        tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_rates=rates)
+        out = a.out or tempfile.mkdtemp(prefix="walk-cpg-")
+        encodings = 2
+    else:
+        cfg = walking.walk_cpg_config(pfn_size=500, w_drive=(200.0, 1100.0))
+        tc = walking.train_config(epochs=a.epochs, tonic_rates=rates)
+        out = a.out or os.path.join(HERE, "..", "assets", "walk_cpg")
+        encodings = a.encodings
+    t0 = time.perf_counter()
+    tr = walking.train_walk(cfg, tc, encodings=encodings, margin_ms=a.margin_ms, placement=a.placement,
+                            progress=not a.tiny)
+    wall = time.perf_counter() - t0
+    curve = walking.period_curve(cfg, walking.CURVE_RATES_HZ if not a.tiny else (250.0, 500.0))
+    hist = tr.history.get("decoded_rmse_deg", [])
+    extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk",
+             "encoding_seed": tr.best, "margin_ms": a.margin_ms, "placement": a.placement,
+             "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
+             "decoded_rmse_deg_final": float(tr.final_rmse_deg[tr.best]),
+             "made_by": "python benchmarks/walk_cpg.py" + (" --tiny" if a.tiny else "")}
+    os.makedirs(out, exist_ok=True)
+    export_weights(out, cfg, tr.W[None], [cfg.n_motor], extra=extra)
+    res = {"export": os.path.relpath(out, os.path.join(HERE, "..")) if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,
+           "chosen_encoding": tr.best, "decoded_rmse_deg_final_per_encoding": tr.final_rmse_deg.tolist(),
+           "train_wall_s": wall, "epochs_run": len(hist), "period_curve_ms": extra["period_curve_ms"],
+           "per_epoch": {k: tr.history[k] for k in ("decoded_rmse_deg", "share_neurons_right", "missed", "extra")
+                         if k in tr.history},
+           "per_epoch_joint_rmse_deg_every_50": tr.history.get("decoded_rmse_deg_joint", [])[::50]}
+    return report(res, a.results, write=not a.tiny)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""The learned walking CPG: gait -> population-coded targets, the coding window in the rule, the decoder that
+follows the period, and the shipped walking CPG (it loads and walks)."""
+import numpy as np
+import pytest
+
+import jax
+
+from cpgjax import CPGConfig, PopulationCode
+from cpgjax import targets as T
+from cpgjax.robot import gaits, walking
+from cpgjax.train import TrainConfig, Trainer, prepare
+
+CODE = PopulationCode()
+
+
+@pytest.mark.parametrize("placement,margin", [("random", 5.0), ("random", 1.5), ("even", 0.0)])
+def test_gait_targets_decode_to_the_gait_within_half_a_spike(placement, margin):
+    """One walk period over a 1679.9 ms cycle (83 windows and a 19.9 ms one): every window decodes to the gait
+    at its middle within 180 / 50 degrees (rounding to a spike), the last, shorter one too (its count scaled);
+    the targets pass the trainer's checks (in the cycle, past the refractory period); spikes keep the margin."""
+    gt = walking.gait_targets("walk", 1679.9, seed=3, margin_ms=margin, placement=placement)
+    assert gt.window_ends_ms.size == 84 and gt.window_ends_ms[-1] == pytest.approx(1679.9)
+    T.validate(gt.targets, cycle_ms=1679.9)
+    dec = walking.decode_cycle(gt.targets.neuron, gt.targets.time_ms, gt.window_ends_ms)
+    assert np.abs(dec[:-1] - gt.angles_deg[:-1]).max() <= 180 / 50 + 1e-9
+    assert np.abs(dec[-1] - gt.angles_deg[-1]).max() <= 180 / 50 * 20 / 19.9 + 1e-9
+    mids = (gt.window_ends_ms - np.diff(np.append(0.0, gt.window_ends_ms)) / 2) / 1679.9
+    assert np.allclose(gt.angles_deg, gaits.commands_at_phase(mids, "walk"))
+    if placement == "random" and margin:
+        inner = np.mod(gt.targets.time_ms[gt.targets.time_ms <= 83 * 20], 20.0)
+        assert inner.min() >= margin - 1e-9 and inner.max() <= 20 - margin + 0.1 + 1e-9
+
+
+def test_random_placement_without_a_margin_is_refused_by_name():
+    """The paper's placement (anywhere in the window) can put a neuron's spikes of two windows 0.1 ms apart:
+    refused with the fix named, not handed to the trainer."""
+    with pytest.raises(ValueError, match="margin_ms > 1 ms"):
+        walking.gait_targets("walk", 1679.9, seed=3, margin_ms=0.0)
+
+
+def test_even_placement_holds_the_count_in_any_window():
+    """placement='even': a constant angle of n spikes per window reads n (+- 1) in a 20 ms window at any offset,
+    where the random placement with a margin swings further; each neuron fires every N spikes of its joint."""
+    n = np.full((50, 8), np.radians(60.0))  # 60 degrees: 8 of 25 spikes
+    worst = {}
+    for place, mg in (("even", 0.0), ("random", 5.0)):
+        nn, tt = CODE.encode(n, seed=1, placement=place, margin_ms=mg)
+        dec = walking.decode_sliding(nn, tt, 1.0, 960, 20.0, smoothing=None)[40:]  # ticks every 1 ms after 40 ms
+        worst[place] = np.abs(dec - 8 * 180 / 25).max()
+    assert worst["even"] <= 180 / 25 + 1e-9 < worst["random"]
+    nn, tt = CODE.encode(n, seed=1, placement="even")
+    j0 = nn < 25
+    assert np.all(np.bincount(nn[j0], minlength=25) == 16)  # 400 spikes of joint 0 over 25 neurons
+
+
+def test_window_follows_the_period():
+    curve = {250.0: 1680.0, 500.0: 1190.4, 350.0: 1450.0}
+    assert walking.window_for_rate(curve, 250.0) == pytest.approx(20.0)
+    assert walking.window_for_rate(curve, 500.0) == pytest.approx(20.0 * 1190.4 / 1680.0)
+    w = [walking.window_for_rate(curve, r) for r in (250, 300, 350, 420, 500, 900)]
+    assert np.all(np.diff(w) <= 0) and w[-1] == w[-2]  # clamped beyond the curve
+    with pytest.raises(ValueError, match="two rates"):
+        walking.window_for_rate({250.0: 1680.0, 500.0: None}, 300.0)
+
+
+SMALL = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=400, pfn_indegree=200, w_drive=(200.0, 1100.0),
+                  n_joints=1, neurons_per_joint=12)
+
+
+def test_window_rule_leaves_spikes_that_stay_in_their_coding_window():
+    """TrainConfig.window_ms: a pool whose spikes all lie in the coding windows of their desired ones (but not
+    on them) gets no change; without the window the same epoch changes it; a spike outside its desired
+    window changes only its own neuron's weights."""
+    import jax.numpy as jnp
+
+    from cpgjax import motor as mm
+
+    # tol_ms small: a 1 ms shift is not "learned" (a learned target keeps its weights, which would hide the rule)
+    tc = TrainConfig(motor_state="reset", skip_cycles=1, train_cycles=1, epochs=2, x64=True, tol_ms=0.01)
+    dummy = T.random_targets(1, 500.0, seed=0, pool_sizes=[12])
+    p = prepare(SMALL, tc, dummy)
+    rng = np.random.default_rng(0)
+    n_pfn = p.pfn_sign.shape[1]
+    W = np.zeros((n_pfn, 12))
+    for i in range(12):  # three strong synapses per neuron: about three spikes each
+        W[rng.choice(np.flatnonzero(p.pfn_sign[0] > 0), 3, replace=False), i] = 2500.0
+    h = SMALL.resolution
+    sub = mm.sub_steps(h)
+    with jax.enable_x64(True):
+        prop = mm.motor_propagators(h, jnp.float64)
+        _, rec = mm.run_span(prop, jnp.asarray(W), mm.motor_init(12, jnp.float64), p.inputs.chunk_rows[0, 0],
+                             p.inputs.chunk_offs[0, 0], p.inputs.n_steps[0, 0], chunk=sub * tc.chunk_subs, sub=sub,
+                             max_spikes=8)
+    steps = np.asarray(rec.steps)
+    nn, kk = np.nonzero(steps >= 0)
+    act = np.round(steps[nn, kk] * h, 1)
+    assert act.size >= 24
+    # desired: each actual spike moved 1 ms within its 20 ms window (stamps in (20 w, 20 (w + 1)])
+    win = np.floor((act - 0.05) / 20.0)
+    des = np.where(np.floor((act + 1.0 - 0.05) / 20.0) == win, act + 1.0, act - 1.0)
+
+    def one_epoch(times, window):
+        t = T.Targets(np.array([12]), np.zeros(times.size, np.int64), nn.astype(np.int64), times)
+        q = prepare(SMALL, tc.replace(window_ms=window), t, upstreams=p.upstreams)
+        q = q._replace(init_weights=(lambda n: W[:, :n],))
+        tr = Trainer(q)
+        tr.step()
+        return np.asarray(tr.state.buckets[0].W)[0, :, :12]
+
+    assert np.array_equal(one_epoch(des, 20.0), W)
+    assert not np.allclose(one_epoch(des, None), W)
+    far = des.copy()
+    k = int(np.flatnonzero(nn == nn[0])[0])
+    far[k] = des[k] + 25.0 if des[k] + 25.0 < 480 else des[k] - 25.0  # into another window
+    changed = np.any(one_epoch(far, 20.0) != W, axis=0)
+    assert changed[nn[0]] and changed.sum() == 1
+
+
+def test_walk_cpg_benchmark_tiny_reports_the_decoded_error_per_epoch_and_exports_a_loadable_cpg():
+    """benchmarks/walk_cpg.py --tiny (train_walk on a tiny walking CPG): decoded_rmse_deg for every epoch, per
+    joint too; the chosen encoding is the one decoding closest; the export loads as a walking CPG."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_cpg
+
+    res = walk_cpg.main(["--tiny"])
+    rm = res["per_epoch"]["decoded_rmse_deg"]
+    assert len(rm) == 3 and all(0 <= x <= 180 for x in rm)
+    assert len(res["per_epoch_joint_rmse_deg_every_50"][0]) == 8
+    finals = res["decoded_rmse_deg_final_per_encoding"]
+    assert len(finals) == 2 and res["chosen_encoding"] == int(np.argmin(finals))
+    w = walking.load_walk_cpg(res["export"])
+    assert w.W.shape == (4 * 60, 200) and set(w.period_curve) == {250.0, 500.0}
+    assert w.meta["decoded_rmse_deg_final"] == pytest.approx(min(finals))
+
+
+def test_shipped_walking_cpg_loads_and_walks():
+    """The shipped export (assets/walk_cpg): the weights load (digest checked), and 4 s of the whole network
+    at 250 Hz decode to the walk within 12 degrees RMS and move the model forward without a fall."""
+    from cpgjax.inputs import RateSchedule
+    from cpgjax.robot.sim import gait_rollout, metrics, replay
+
+    w = walking.load_walk_cpg()
+    assert w.W.shape == (w.cpg_config.n_phases * w.cpg_config.pfn_size, 200)
+    assert w.cpg_config.phase_durations == walking.WALK_PHASES_MS
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0)
+    tot, per = walking.decoded_error(net)
+    assert tot < 12.0 and per.shape == (8,)
+    m = metrics(replay(net.commands, 0.02))
+    P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
+    ref = metrics(gait_rollout("walk", P, 4.0))
+    assert not m["fell"] and m["forward_cm"] > 0.5 * ref["forward_cm"] > 0
