@@ -1,5 +1,9 @@
 """Train the walking CPG (the library walk, learned by ReSuMe) and write the shipped export.
 
+Two stages: 4 encodings of the walk trained side by side at 250 Hz (the best decoding one kept), then that
+one's weights trained on at 250 and 500 Hz in alternation (the targets time-normalised), which makes the
+pattern hold at both rates (from scratch at both rates it held at neither).
+
     python benchmarks/walk_cpg.py                 # writes assets/walk_cpg/ and benchmarks/results/walk_cpg.json
     python benchmarks/walk_cpg.py --tiny          # a few epochs, small PFN, into a temporary folder (the tests)
 
@@ -29,6 +33,10 @@ def main(argv=None):
     ap.add_argument("--epochs", type=int, default=600)
     ap.add_argument("--encodings", type=int, default=4)
     ap.add_argument("--rates", default="250", help="tonic rates trained on (Hz, comma separated)")
+    ap.add_argument("--finetune-rates", default="250,500", help="then continue from the chosen weights at these "
+                    "rates (Hz; empty: no second stage)")
+    ap.add_argument("--finetune-epochs", type=int, default=400)
+    ap.add_argument("--finetune-lr", type=float, default=0.5)
     ap.add_argument("--margin-ms", type=float, default=5.0)
     ap.add_argument("--placement", default="random", choices=("random", "even"))
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
@@ -48,22 +56,32 @@ def main(argv=None):
     t0 = time.perf_counter()
     tr = walking.train_walk(cfg, tc, encodings=encodings, margin_ms=a.margin_ms, placement=a.placement,
                             progress=not a.tiny)
+    W, hist2 = tr.W, {}
+    ft_rates = tuple(float(x) for x in a.finetune_rates.split(",") if x.strip())
+    if ft_rates:
+        tc2 = tc.replace(tonic_rates=ft_rates, learning_rate=a.finetune_lr,
+                         epochs=2 if a.tiny else a.finetune_epochs)
+        W, hist2 = walking.finetune_walk(cfg, tc2, tr.W, tr.best, margin_ms=a.margin_ms, placement=a.placement,
+                                         progress=not a.tiny)
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, walking.CURVE_RATES_HZ if not a.tiny else (250.0, 500.0))
     hist = tr.history.get("decoded_rmse_deg", [])
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk",
              "encoding_seed": tr.best, "margin_ms": a.margin_ms, "placement": a.placement,
              "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
+             "finetune_rates_hz": list(ft_rates), "finetune_train_config": config_to_dict(tc2) if ft_rates else None,
              "decoded_rmse_deg_final": float(tr.final_rmse_deg[tr.best]),
              "made_by": "python benchmarks/walk_cpg.py" + (" --tiny" if a.tiny else "")}
     os.makedirs(out, exist_ok=True)
-    export_weights(out, cfg, tr.W[None], [cfg.n_motor], extra=extra)
+    export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
     res = {"export": os.path.relpath(out, os.path.join(HERE, "..")) if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,
            "chosen_encoding": tr.best, "decoded_rmse_deg_final_per_encoding": tr.final_rmse_deg.tolist(),
            "train_wall_s": wall, "epochs_run": len(hist), "period_curve_ms": extra["period_curve_ms"],
            "per_epoch": {k: tr.history[k] for k in ("decoded_rmse_deg", "share_neurons_right", "missed", "extra")
                          if k in tr.history},
-           "per_epoch_joint_rmse_deg_every_50": tr.history.get("decoded_rmse_deg_joint", [])[::50]}
+           "per_epoch_joint_rmse_deg_every_50": tr.history.get("decoded_rmse_deg_joint", [])[::50],
+           "finetune_per_epoch": {k: hist2[k] for k in ("decoded_rmse_deg", "share_neurons_right", "missed", "extra")
+                                  if k in hist2}}
     return report(res, a.results, write=not a.tiny)
 
 

@@ -5,8 +5,9 @@
     cpgjax eval DIR | cpgjax plot DIR
     cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
+    cpgjax preview --cpg [--tonic HZ] [--switch-at S --tonic2 HZ] [--weights DIR]   the learned walking CPG
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
-                  [--tonic HZ] [--weights FILE] [--pfn-size N] [--out DIR]
+                  [--tonic HZ] [--weights FILE|DIR] [--readout learned|constructed] [--pfn-size N] [--out DIR]
 
 ``cpgjax run`` simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25
 motor neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``. ``cpgjax`` alone
@@ -153,8 +154,33 @@ def _preview(a) -> int:
                           a.force or a.interactive)  # the interactive viewer writes no files
     if refusal:
         return refuse(refusal)
+    if a.cpg and (a.spikes or a.period2 is not None):
+        return refuse("--cpg drives the model from the learned CPG: drop --spikes and --period2 (use --tonic2)")
+    if a.tonic2 is not None and (not a.cpg or a.switch_at is None):
+        return refuse("--tonic2 needs --cpg and --switch-at (when the tonic rate changes)")
+    for name in ("tonic", "tonic2"):
+        v = getattr(a, name)
+        if v is not None and not (math.isfinite(v) and 0 < v <= 10000):
+            return refuse(f"--{name} must be a rate in (0, 10000] Hz (got {v})")
     try:
-        if a.spikes:
+        if a.cpg:
+            from .checkpoint import CheckpointError
+            from .inputs import RateSchedule
+            from .robot import walking
+
+            try:
+                w = walking.load_walk_cpg(a.weights)
+            except CheckpointError as e:
+                return refuse(f"cannot load the learned walking CPG: {e}")
+            warm = walking.WARMUP_MS
+            sched = (RateSchedule.constant(a.tonic) if a.switch_at is None else
+                     RateSchedule((0.0, round(warm + 1000.0 * a.switch_at, 1)),
+                                  (a.tonic, 500.0 if a.tonic2 is None else a.tonic2)))
+            print(f"cpgjax preview: simulating the learned walking CPG ({w.cpg_config.n_phases} phases, "
+                  f"{w.cpg_config.pfn_size} PFN neurons per phase) for {a.seconds:g} s ...", file=sys.stderr)
+            cmd = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, a.seconds).commands
+            cmd = plausible_commands(cmd, "the learned CPG's decoded motor spikes", need_motion=True)
+        elif a.spikes:
             from .coding import PopulationCode
 
             neurons, times = load_spikes(a.spikes, PopulationCode().n_neurons, 1000.0 * a.seconds)
@@ -209,7 +235,7 @@ def _deploy(a) -> int:
             try:
                 src = deploy.make_source(a.source, period_s=a.period, tonic_hz=a.tonic, weights=a.weights,
                                          readout_gait=a.readout_gait, x64=a.x64, loop=not a.once,
-                                         pfn_size=a.pfn_size)
+                                         pfn_size=a.pfn_size, readout=a.readout)
                 summ = deploy.deploy(src, port=a.port, simulate=a.simulate, dry_run=a.dry_run, seconds=a.seconds,
                                      rate_hz=a.rate, out_dir=a.out, keys=not a.no_keys, render=not a.no_render)
             except KeyboardInterrupt as e:  # before streaming began (building, compiling): nothing was sent
@@ -248,6 +274,11 @@ def main(argv=None) -> int:
     p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
     p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
     p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")
+    p.add_argument("--cpg", action="store_true", help="drive the model with the learned walking CPG: the whole "
+                   "network simulated, its motor spikes decoded (--tonic sets the speed)")
+    p.add_argument("--weights", default=None, help="--cpg: a learned walking CPG's export folder (default: the shipped one)")
+    p.add_argument("--tonic", type=float, default=250.0, help="--cpg: tonic drive rate in Hz")
+    p.add_argument("--tonic2", type=float, default=None, help="--cpg: rate after --switch-at (default 500)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of the preview (s)")
     p.add_argument("--out", default="cpgjax-out", help="output folder")
     p.add_argument("--name", default="preview", help="base name of the files")
@@ -267,11 +298,16 @@ def main(argv=None) -> int:
     d.add_argument("--rate", type=float, default=50.0, help="control rate in Hz")
     d.add_argument("--period", type=float, default=None, help="gait period in s (gait sources; default 1.6)")
     d.add_argument("--tonic", type=float, default=None, help="tonic drive rate in Hz (cpg source; default 250)")
-    d.add_argument("--weights", default=None, help="cpg source: .npz with 'motor_weights' (n_pfn, n_motor)")
+    d.add_argument("--weights", default=None, help="cpg source: a learned walking CPG's export folder (default: "
+                   "the shipped one), or an .npz with 'motor_weights' (n_pfn, n_motor) for the default live CPG")
+    d.add_argument("--readout", default="learned", choices=["learned", "constructed"],
+                   help="cpg source without --weights: learned (the shipped walking CPG) or a constructed readout "
+                        "(not learned) that plays --readout-gait")
     d.add_argument("--readout-gait", default="walk", choices=["walk", "creep", "trot"],
-                   help="cpg source without --weights: the gait the constructed readout plays")
+                   help="the gait the constructed readout plays")
     d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")
-    d.add_argument("--pfn-size", type=int, default=None, help="cpg source: PFN neurons per phase (default 150, the paper's lower end)")
+    d.add_argument("--pfn-size", type=int, default=None, help="cpg source, constructed readout or --weights .npz: PFN "
+                   "neurons per phase (default 150, the paper's lower end)")
     d.add_argument("--once", action="store_true", help="trajectory source: play once instead of looping")
     d.add_argument("--no-keys", action="store_true", help="do not read +/-/q from the terminal")
     d.add_argument("--no-render", action="store_true", help="--simulate: metrics only, no video")

@@ -138,7 +138,7 @@ class PopulationCode:
         m = (w >= 0) & (w < n_windows)
         counts = np.zeros((n_windows, self.n_joints), np.int64)
         np.add.at(counts, (w[m], neurons[m] // self.neurons_per_joint), 1)
-        theta = np.minimum(counts, self.neurons_per_joint) / self.neurons_per_joint * np.pi
+        theta = self.angles_of(counts)
         alpha = self.smoothing_alpha(smoothing)
         if alpha is not None:
             out = np.empty_like(theta)
@@ -148,6 +148,17 @@ class PopulationCode:
                 out[k] = acc
             theta = out
         return theta
+
+    def angles_of(self, counts) -> np.ndarray:
+        """Angles (radians) of spike counts per joint (any shape): ``min(n, N) / N * pi``."""
+        return np.minimum(np.asarray(counts), self.neurons_per_joint) / self.neurons_per_joint * np.pi
+
+    def angles_in(self, neurons, times, t0: float, t1: float) -> np.ndarray:
+        """Angles ``(n_joints,)`` (radians) of the spikes with stamps in ``(t0, t1]``: a window of any length
+        (a decoder whose window follows the CPG's period)."""
+        neurons, times = np.asarray(neurons, np.int64), np.asarray(times, np.float64)
+        sel = (times > t0) & (times <= t1)
+        return self.angles_of(np.bincount(neurons[sel] // self.neurons_per_joint, minlength=self.n_joints))
 
     @staticmethod
     def smoothing_alpha(smoothing: float | None) -> float | None:

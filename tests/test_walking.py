@@ -138,7 +138,8 @@ def test_walk_cpg_benchmark_tiny_reports_the_decoded_error_per_epoch_and_exports
 
 def test_shipped_walking_cpg_loads_and_walks():
     """The shipped export (assets/walk_cpg): the weights load (digest checked), and 4 s of the whole network
-    at 250 Hz decode to the walk within 12 degrees RMS and move the model forward without a fall."""
+    at 250 Hz decode to the walk within 16 degrees RMS (raw 20 ms windows; the untrained pool: ~84) and move the
+    model forward without a fall, at least half as far as the walk replayed at the CPG's period."""
     from cpgjax.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
 
@@ -147,8 +148,74 @@ def test_shipped_walking_cpg_loads_and_walks():
     assert w.cpg_config.phase_durations == walking.WALK_PHASES_MS
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0)
     tot, per = walking.decoded_error(net)
-    assert tot < 12.0 and per.shape == (8,)
+    assert tot < 16.0 and per.shape == (8,)
     m = metrics(replay(net.commands, 0.02))
     P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
     ref = metrics(gait_rollout("walk", P, 4.0))
     assert not m["fell"] and m["forward_cm"] > 0.5 * ref["forward_cm"] > 0
+
+
+def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
+    """CPGSource with the shipped CPG's period curve, at 500 Hz: each tick's angles are the spikes of the last
+    20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_rate moves the
+    window with the rate."""
+    from cpgjax import Simulator, build_cpg
+    from cpgjax.inputs import RateSchedule
+    from cpgjax.robot.sources import CPGSource
+
+    w = walking.load_walk_cpg()
+    cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
+    src = CPGSource(cpg, rate_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve)
+    win = walking.window_for_rate(w.period_curve, 500.0)
+    assert src.window_ms == pytest.approx(win) and win < 16.0
+    n = 75
+    live = np.array([src.next(0.02) for _ in range(n)])
+    T = n * 20.0
+    r = Simulator(cpg.net, cpg.inputs(T, tonic=RateSchedule.constant(500.0)), record_spikes="motor").run(T)
+    batch = walking.decode_sliding(r.senders - cpg.indices("motor")[0], r.times, 20.0, n, win, smoothing=None)
+    assert np.allclose(live, batch) and live.max() > 30
+    src.set_rate(250.0)
+    assert src.window_ms == pytest.approx(20.0)
+
+
+def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
+    """``cpgjax deploy cpg`` runs the shipped learned CPG (its own PFN size; --pfn-size is refused with it), and
+    the constructed readout is there under --readout constructed, named as not learned."""
+    import json
+
+    from cpgjax.cli import main
+
+    rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.4", "--no-keys", "--out", str(tmp_path / "a")])
+    err = capsys.readouterr().err
+    assert rc == 0 and "learned walking CPG from" in err and "constructing" not in err
+    frames = np.genfromtxt(tmp_path / "a" / "frames.csv", delimiter=",", names=True)
+    assert frames.size >= 15
+    rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.1", "--no-keys", "--pfn-size", "150",
+               "--out", str(tmp_path / "b")])
+    assert rc == 2 and "learned weights belong to their own CPG" in capsys.readouterr().err
+    rc = main(["deploy", "cpg", "--readout", "constructed", "--pfn-size", "60", "--dry-run", "--seconds", "0.1",
+               "--no-keys", "--out", str(tmp_path / "c")])
+    assert rc == 0 and "not learned" in capsys.readouterr().err
+    assert json.loads((tmp_path / "c" / "deploy.json").read_text())
+
+
+def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
+    """``cpgjax preview --cpg`` renders the learned CPG's walk (a switch of tonic rate mid-run too);
+    benchmarks/walk_preview.py --tiny writes Fig. 6 and the side-by-side video."""
+    import os
+    import sys
+
+    from cpgjax.cli import main
+
+    rc = main(["preview", "--cpg", "--seconds", "1.5", "--switch-at", "0.7", "--width", "64", "--height", "48",
+               "--fps", "5", "--out", str(tmp_path)])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert (tmp_path / "preview.mp4").stat().st_size > 0 and "learned walking CPG" in out.err
+    assert main(["preview", "--tonic2", "400", "--out", str(tmp_path / "x")]) == 2
+    assert "--tonic2 needs --cpg and --switch-at" in capsys.readouterr().err
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_preview
+
+    res = walk_preview.main(["--tiny"])
+    assert all(os.path.getsize(f) > 0 for f in res["files"]) and set(res["metrics"]) >= {"cpg_250hz", "cpg_500hz"}

@@ -1,8 +1,10 @@
 """``cpgjax deploy``: stream an angle source to the ALLBOT (or to the firmware stand-in with ``simulate``).
 
 SOURCE is a gait name (``walk``, ``creep``, ``trot``), a trajectory file (``.npz``/``.csv``, see
-:func:`cpgjax.robot.sources.load_trajectory`) or ``cpg`` (a CPG simulated live; its PFN->motor weights from
-``weights`` (an ``.npz`` with ``motor_weights``) or constructed to play ``readout_gait``).
+:func:`cpgjax.robot.sources.load_trajectory`) or ``cpg`` (a CPG simulated live). The ``cpg`` source runs the
+shipped learned walking CPG (:func:`cpgjax.robot.walking.load_walk_cpg`) unless ``weights`` names another
+export folder (a learned walking CPG) or an ``.npz`` with ``motor_weights`` for the default live CPG, or
+``readout="constructed"`` asks for the readout built to play ``readout_gait`` (not learned).
 """
 from __future__ import annotations
 
@@ -27,7 +29,8 @@ LIVE_PFN_SIZE = 150
 
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
                 readout_gait: str = "walk", x64: bool = False, smoothing: float | None = SMOOTHING_WINDOWS,
-                loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr):
+                loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr,
+                readout: str = "learned"):
     """The angle source named by ``spec`` (see the module docstring), ready to stream. ``smoothing``: the
     live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5)."""
     if spec in gaits.GAITS:
@@ -39,21 +42,40 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             raise ValueError(f"tonic rate {tonic_hz} Hz: expected (0, 10000] Hz")
         if pfn_size is not None and not (isinstance(pfn_size, (int, np.integer)) and pfn_size >= 1):
             raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
-        cfg = CPGConfig(pfn_size=LIVE_PFN_SIZE if pfn_size is None else int(pfn_size))
-        cpg0 = build_cpg(cfg)
-        if weights:
+        if readout not in ("learned", "constructed"):
+            raise ValueError(f"readout {readout!r}: expected 'learned' or 'constructed'")
+        curve = None
+        if weights and os.path.isdir(weights) or (not weights and readout == "learned"):
+            from ..checkpoint import CheckpointError
+            from .walking import load_walk_cpg, shipped_dir
+
+            if pfn_size is not None:
+                raise ValueError(f"--pfn-size {pfn_size}: learned weights belong to their own CPG (its PFN size "
+                                 "is fixed); drop --pfn-size, or use --readout constructed")
             try:
-                with np.load(weights) as z:
-                    W = np.asarray(z["motor_weights"], np.float64)
-            except (OSError, KeyError, ValueError) as e:
-                raise ValueError(f"cannot read PFN->motor weights from {weights!r} (an .npz with array "
-                                 f"'motor_weights' of shape (n_pfn, n_motor)): {e}") from None
-        else:
+                w = load_walk_cpg(weights or None)
+            except CheckpointError as e:
+                raise ValueError(f"cannot load the learned walking CPG {weights or shipped_dir()!r}: {e}") from None
+            cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
             if out:
-                print(f"cpgjax deploy: constructing PFN->motor weights that play the {readout_gait!r} gait once "
-                      "per CPG cycle (not trained; pass --weights for trained ones) ...", file=out, flush=True)
-            W, _ = gait_readout_weights(cpg0, readout_gait)
-        src = CPGSource(build_cpg(cfg, motor_weights=W), rate_hz=tonic_hz, x64=x64, smoothing=smoothing)
+                print(f"cpgjax deploy: learned walking CPG from {weights or shipped_dir()} "
+                      f"({cfg.n_phases} phases, {cfg.pfn_size} PFN neurons per phase)", file=out, flush=True)
+        else:
+            cfg = CPGConfig(pfn_size=LIVE_PFN_SIZE if pfn_size is None else int(pfn_size))
+            if weights:
+                try:
+                    with np.load(weights) as z:
+                        W = np.asarray(z["motor_weights"], np.float64)
+                except (OSError, KeyError, ValueError) as e:
+                    raise ValueError(f"cannot read PFN->motor weights from {weights!r} (an export folder, or an "
+                                     f".npz with array 'motor_weights' of shape (n_pfn, n_motor)): {e}") from None
+            else:
+                if out:
+                    print(f"cpgjax deploy: constructing PFN->motor weights that play the {readout_gait!r} gait "
+                          "once per CPG cycle (not learned: --readout constructed) ...", file=out, flush=True)
+                W, _ = gait_readout_weights(build_cpg(cfg), readout_gait)
+        src = CPGSource(build_cpg(cfg, motor_weights=W), rate_hz=tonic_hz, x64=x64, smoothing=smoothing,
+                        period_curve=curve)
         if out:
             print(f"cpgjax deploy: compiling and warming the live CPG up ({warmup_ms:.0f} ms simulated) ...",
                   file=out, flush=True)

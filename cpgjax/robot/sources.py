@@ -156,11 +156,16 @@ class CPGSource:
         ``2 * lookahead_ms`` (the queue holds up to two chunks).
       background: simulate in a background thread, ahead of the driver (the engine releases the GIL, so it
         runs on the second core while the driver keeps its schedule); False: inline, when the queue is empty.
+      period_curve: ``{rate Hz: period ms}`` of the CPG (a learned walking CPG carries one,
+        :func:`cpgjax.robot.walking.load_walk_cpg`): the decoding window then follows the period at the tonic
+        rate (:func:`cpgjax.robot.walking.window_for_rate`, base 250 Hz), as the pattern is time-normalised.
+        None: a fixed ``code.window_ms``.
     ``rtf``: simulated time / compute time so far (the real-time factor); ``compute_s``, ``sim_ms``.
     """
 
     def __init__(self, cpg=None, *, rate_hz: float | None = None, code=None, x64: bool = False,
-                 smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True):
+                 smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True,
+                 period_curve: dict | None = None):
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
         cfg = self.cpg.config
         self.code = code or PopulationCode.of(cfg)
@@ -181,6 +186,8 @@ class CPGSource:
         else:
             self.drive = None
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))
+        self.period_curve = period_curve
+        self.window_ms = self._window(rate0)
         self.rate_hz = rate0
         self.sim = Simulator(self.cpg.net, inputs, record_spikes="motor", x64=x64,
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
@@ -203,6 +210,13 @@ class CPGSource:
         self._error = None
         self._closed = False
 
+    def _window(self, rate_hz: float) -> float:
+        if self.period_curve is None:
+            return self.code.window_ms
+        from .walking import window_for_rate
+
+        return window_for_rate(self.period_curve, rate_hz, window_ms=self.code.window_ms)
+
     def set_rate(self, rate_hz: float):
         """Tonic drive rate (Hz) from the next simulated chunk on (see ``lookahead_ms``); a regular drive's
         new rate acts one engine window (1 ms) into it, since the engine already holds the input spikes of
@@ -219,6 +233,7 @@ class CPGSource:
             sched = RateSchedule(tuple(s.times[i] for i in keep) + (t,), tuple(s.rates[i] for i in keep)
                                  + (rate_hz,)) if t > 0 else RateSchedule.constant(rate_hz)
             self.sim.inputs.poisson[0] = dataclasses.replace(p, schedule=sched)
+        self.window_ms = self._window(rate_hz)
         self.rate_hz = rate_hz
 
     def speed_up(self, factor: float):
@@ -255,14 +270,12 @@ class CPGSource:
         out = []
         for j in range(ticks):
             t_now = t0_chunk + (j + 1) * dt_ms
-            t0 = t_now - self.code.window_ms
-            sel = (ts > t0) & (ts <= t_now)
-            theta = self.code.decode(ids[sel], ts[sel], 1, t0=t0)[0]
+            theta = self.code.angles_in(ids, ts, t_now - self.window_ms, t_now)
             if self._alpha is not None and self._last is not None:
                 theta = self._last + self._alpha * (theta - self._last)
             self._last = theta
             out.append(np.degrees(theta))
-        keep = ts > self.sim.t_ms - self.code.window_ms
+        keep = ts > self.sim.t_ms - max(self.window_ms, self.code.window_ms)
         self._recent = (ids[keep], ts[keep])
         self.compute_s += time.perf_counter() - t_start
         self.sim_ms += dt_ms * ticks

@@ -2,9 +2,10 @@
 learned by ReSuMe (:mod:`cpgjax.train`), then decoded back into servo commands from a continuous run of the
 whole network (the engine), at any tonic rate.
 
-The CPG for the walk (:func:`walk_cpg_config`): four equal phases of 400 ms, two per diagonal pair of the
-library's walk (lift and swing, then stance). Its cycle is 1.68 s at 250 Hz (the library's nominal walk is
-1.6 s) and 1.19 s at 500 Hz: the model walks faster at the shorter period (benchmarks/README.md, the sweep).
+The CPG for the walk (:func:`walk_cpg_config`): four equal phases of 320 ms, two per diagonal pair of the
+library's walk (lift and swing, then stance). Its cycle is 1.38 s at 250 Hz and 0.98 s at 500 Hz, where the
+model's replayed walk is 1.35x faster at the shorter period (4 x 400 ms: 1.68 / 1.19 s, only 1.20x; the
+sweep is in benchmarks/README.md).
 The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms``, 20 ms) encodes the gait at
 phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
 that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
@@ -25,8 +26,8 @@ from ..cpg import CPGConfig
 from ..targets import REFRACTORY_MS, Targets, validate
 from . import allbot, gaits
 
-#: Phases of the walking CPG (ms): two per diagonal pair of the walk.
-WALK_PHASES_MS: tuple[float, ...] = (400.0, 400.0, 400.0, 400.0)
+#: Phases of the walking CPG (ms): two per diagonal pair of the walk (8 chain interneurons each).
+WALK_PHASES_MS: tuple[float, ...] = (320.0, 320.0, 320.0, 320.0)
 #: Tonic rates of the two walking speeds (Hz): the paper's Fig. 4 pair.
 SLOW_HZ, FAST_HZ = 250.0, 500.0
 #: Each desired spike lies at least this far inside its coding window (ms): two spikes of a neuron in
@@ -121,7 +122,7 @@ def decode_cycle(neurons, times, window_ends_ms, code: PopulationCode | None = N
     m = (times > 0) & (w < ends.size)
     np.add.at(counts, (w[m], neurons[m] // code.neurons_per_joint), 1)
     counts *= (code.window_ms / (ends - starts))[:, None]
-    return np.minimum(counts, code.neurons_per_joint) / code.neurons_per_joint * 180.0
+    return np.degrees(code.angles_of(counts))
 
 
 def rmse_deg(decoded, wanted) -> tuple[float, np.ndarray]:
@@ -236,7 +237,7 @@ def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code
     for i in range(code.n_joints):
         ti = np.sort(times[j == i])
         out[:, i] = np.searchsorted(ti, t + eps) - np.searchsorted(ti, t - w + eps)
-    theta = np.minimum(out, code.neurons_per_joint) / code.neurons_per_joint * 180.0
+    theta = np.degrees(code.angles_of(out))
     alpha = code.smoothing_alpha(smoothing)
     if alpha is not None:
         for k in range(1, n_ticks):
@@ -257,6 +258,8 @@ class NetworkWalk(NamedTuple):
     onsets_ms: np.ndarray  # cycle onsets of the run (from the run's t = 0)
     phase_intervals: list  # per phase: (n, 2) [start, end] ms
     window_ms: np.ndarray  # (n_ticks,) decoding window at each tick
+    neurons: np.ndarray  # (S,) motor spikes (relative to the motor pool), for rasters
+    times_ms: np.ndarray  # (S,) their stamps from the end of the warm-up (negative: during it)
 
 
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
@@ -283,7 +286,7 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
     on = analysis.cycle_onsets(r, cpg)
     wanted = gait_at_run(gait, on, ticks - win / 2)
-    return NetworkWalk(cmd, raw, wanted, on, analysis.phase_intervals(r, cpg), win)
+    return NetworkWalk(cmd, raw, wanted, on, analysis.phase_intervals(r, cpg), win, nn, sh)
 
 
 def decoded_error(walk: NetworkWalk) -> tuple[float, np.ndarray]:
@@ -388,3 +391,22 @@ def load_walk_cpg(path: str | None = None) -> WalkCPG:
         raise CheckpointError(f"{path}: cpg_config.json has no 'period_curve_ms' (two rates or more)")
     cfg = e.cpg_config.replace(seed=int(e.instance_seed[0]))
     return WalkCPG(cfg, e.W[0, :, : cfg.n_motor], curve, meta)
+
+
+def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = 5.0,
+                  placement: str = "random", progress: bool = True):
+    """Continue training one encoding's weights ``W`` ``(n_pfn, 200)`` under ``tc`` (e.g. at several tonic
+    rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``.
+    Returns ``(W, history)``."""
+    from .. import train as train_mod
+
+    probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))
+    gt = gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=encoding_seed, margin_ms=margin_ms,
+                      placement=placement)
+    p = train_mod.prepare(cfg, tc, gt.targets, upstreams=probe.upstreams)
+    W0 = np.asarray(W, np.float64)
+    if W0.shape != (p.pfn_sign.shape[1], gt.targets.n_motor[0]):
+        raise ValueError(f"W has shape {W0.shape}; expected ({p.pfn_sign.shape[1]}, {gt.targets.n_motor[0]})")
+    p = p._replace(init_weights=(lambda n: W0[:, :n],))  # start from the given weights, not the CPG's draw
+    fr = train_mod.fit(p, progress=progress, monitor=decoded_error_monitor(p, gt, code=PopulationCode.of(cfg)))
+    return fr.trainer.weights()[0], fr.trainer.state.history
