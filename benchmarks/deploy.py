@@ -101,6 +101,93 @@ def firmware_figures(stream_s: float) -> dict:
                 sim_us_vs_wall_us_last=sim_wall)
 
 
+class _Keys:
+    """Stand-in for a terminal: types ``keys`` once, at tick ``at`` (as a user pressing + or - would)."""
+
+    def __init__(self, keys: str, at: int):
+        self.keys, self.at, self.k = keys, at, 0
+
+    def poll(self):
+        self.k += 1
+        return list(self.keys) if self.k == self.at + 1 else []
+
+
+def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, dt: float = 0.02) -> dict:
+    """How closely the board's pulses follow what was sent: ``pulses`` ``(n, 3)`` (servo, rise us, width us) from
+    :meth:`SimAVR.snapshot`, ``sent`` ``(K, 8)`` the frames' angles. The expected pulse is the firmware's servo
+    semantics applied to the frames: the slew limit (``servo.RateLimiter``, one step per 20 ms frame), flips and
+    offsets (``written_angles``). Pulses and frames are aligned by the lag (whole frames) that fits best; a pulse
+    may lie anywhere between the expected values of the frame before and after it (one frame of timing)."""
+    from cpgjax.robot import allbot, servo
+
+    rl = servo.RateLimiter()
+    exp = np.array([servo.written_angles(rl.step(a, dt)) for a in sent])  # (K, 8) written degrees
+    lo, hi = allbot.PULSE_US
+    best = None
+    per_servo = [np.asarray(pulses[pulses[:, 0] == i][:, 2]) for i in range(8)]
+    for lag in range(-10, 60):
+        errs = []
+        for i, w in enumerate(per_servo):
+            a = (w - lo) / (hi - lo) * 180.0
+            k = np.arange(a.size) - lag
+            ok = (k >= 1) & (k < len(exp) - 1)
+            if ok.sum() < 10:
+                errs = None
+                break
+            k = k[ok]
+            band = np.stack([exp[k - 1, i], exp[k, i], exp[k + 1, i]])
+            errs.append(np.maximum(0, np.maximum(band.min(0) - a[ok], a[ok] - band.max(0))))
+        if errs is None:
+            continue
+        e = np.concatenate(errs)
+        if best is None or np.median(e) < best[1] or (np.median(e) == best[1] and e.max() < best[2]):
+            best = (lag, float(np.median(e)), float(e.max()), int(e.size))
+    if best is None:
+        return {"pulses_compared": 0}
+    return {"lag_frames": best[0], "follow_error_deg_median": best[1], "follow_error_deg_max": best[2],
+            "pulses_compared": best[3]}
+
+
+def learned_cpg_firmware(seconds: float) -> dict:
+    """``cpgjax deploy cpg`` as shipped (the learned walking CPG, live) streamed through the compiled firmware on
+    simavr, with ``+`` typed 7 times at half time (250 -> 487 Hz tonic): frames lost, how the pulse widths follow
+    the sent angles, and the decoded period before and after the key."""
+    from cpgjax.robot import simavr
+    from cpgjax.robot.deploy import make_source
+    from cpgjax.robot.serial import Driver
+
+    miss = simavr.missing_tools()
+    if miss:
+        return {"skipped": f"missing {miss}"}
+    src = make_source("cpg", out=None)
+    sent = []
+    n = int(round(seconds / 0.02))
+    rate0, win0 = src.rate_hz, src.window_ms
+    with simavr.SimAVR() as board:
+        with Driver(board.port, out=None) as d:
+            st = d.stream(src, seconds, on_tick=lambda k, t, a: sent.append(a.copy()), keys=_Keys("+" * 7, n // 2))
+        s = st.summary()
+        pulses = board.snapshot()
+    src.close()
+    sent = np.asarray(sent)
+
+    def period_ms(x):  # the knee front-left's autocorrelation peak, in ms (None: under 2.2 s of it)
+        if x.size < 110:
+            return None
+        x = x - x.mean()
+        ac = np.correlate(x, x, "full")[x.size - 1:]
+        return 20.0 * (25 + int(np.argmax(ac[25:100])))
+
+    half = len(sent) // 2
+    out = {k: s[k] for k in ("sent", "acked", "nacked", "lost", "late_ticks", "max_lag_ms", "latency_ms_median",
+                             "latency_ms_p99", "source_ms_median", "wall_s")}
+    out.update(follow_error_deg(pulses, sent))
+    out.update(tonic_before_hz=rate0, tonic_after_hz=src.rate_hz, window_before_ms=win0, window_after_ms=src.window_ms,
+               decoded_period_before_ms=period_ms(sent[25:half, 4]), decoded_period_after_ms=period_ms(sent[half + 25:, 4]),
+               rtf=src.rtf)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--tiny", action="store_true")
@@ -108,6 +195,8 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--stream-seconds", type=float, default=30.0)
     ap.add_argument("--no-firmware", action="store_true")
+    ap.add_argument("--learned-seconds", type=float, default=20.0, help="the learned CPG through the firmware")
+    ap.add_argument("--only-learned", action="store_true", help="only the learned CPG through the firmware; prints")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "deploy.json"))
     a = ap.parse_args(argv)
     if a.tiny:
@@ -115,6 +204,8 @@ def main(argv=None):
     from cpgjax.robot.emulator import Emulator
     from cpgjax.robot.sources import GaitSource
 
+    if a.only_learned:
+        return report({"learned_cpg_firmware_simavr": learned_cpg_firmware(a.learned_seconds)}, a.out, write=False)
     out = {}
     sizes = (100,) if a.tiny else (150, 250, 500)  # 150: the deploy default; 500: the paper's largest PFN
     srcs = {n: live_cpg_rtf(n, a.cpg_seconds, a.runs) for n in sizes}
@@ -132,6 +223,7 @@ def main(argv=None):
         src.close()
     if not a.no_firmware:
         out["firmware_simavr"] = firmware_figures(min(a.stream_seconds, 10.0))
+        out["learned_cpg_firmware_simavr"] = learned_cpg_firmware(2.0 if a.tiny else a.learned_seconds)
     return report(out, a.out, write=not a.tiny)
 
 

@@ -74,6 +74,13 @@ def test_deploy_benchmark_tiny():
     s = out["stream_walk_emulator"]
     assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["100"]["rtf_median"] > 0
     assert out["stream_live_cpg_100_emulator"]["lost"] == 0
+    fw = out["learned_cpg_firmware_simavr"]  # the shipped learned CPG, live, through the firmware on simavr
+    if "skipped" in fw:
+        assert not os.environ.get("CPGJAX_REQUIRE_FIRMWARE"), fw["skipped"]
+        pytest.skip(fw["skipped"])
+    assert fw["sent"] == 100 and fw["lost"] == 0 and fw["nacked"] == 0
+    assert fw["pulses_compared"] > 400 and fw["follow_error_deg_max"] < 1.0
+    assert fw["tonic_after_hz"] > 1.9 * fw["tonic_before_hz"] and fw["window_after_ms"] < 15.0
 
 
 def test_rhythm_warnings_name_a_broken_rhythm():

@@ -142,14 +142,14 @@ def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: 
     if emu is not None and emu.history:
         from . import preview
 
-        cmd = np.array([a for _, a in emu.history])
+        cmd = np.array([a for _, a in emu.history])  # the stand-in's servo frames: already slew-limited
         if render:
-            r = preview.render(cmd, 0.02, out_dir, name="deploy", progress=bool(out))
+            r = preview.render(cmd, 0.02, out_dir, name="deploy", progress=bool(out), rate_limit=False)
             summary["files"], summary["metrics"] = r["files"], r["metrics"]
         else:
             from .sim import metrics, replay
 
-            summary["metrics"] = metrics(replay(cmd, 0.02))
+            summary["metrics"] = metrics(replay(cmd, 0.02, rate_limit=False))
     with open(os.path.join(out_dir, "deploy.json"), "w") as f:
         json.dump(summary, f, indent=2, default=float)
     return summary

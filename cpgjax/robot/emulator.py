@@ -51,10 +51,9 @@ class RelayCore:
         self._now = now
         self.parser = P.Parser(accept=P.HOST_TYPES, frame_timeout=config.frame_timeout_ms / 1000.0,
                                clock=lambda: self._now)
-        self.neutral = int(round(config.neutral_deg * 10))  # tenths of a degree, as in the firmware
+        self.neutral = int(P.to_tenths(config.neutral_deg))  # tenths of a degree, as in the firmware
         self.target, self.current = np.full(P.N_SERVOS, self.neutral), np.full(P.N_SERVOS, self.neutral)
-        self.lo = np.array([int(round(a * 10)) for a, _ in config.limits_deg])
-        self.hi = np.array([int(round(b * 10)) for _, b in config.limits_deg])
+        self.lo, self.hi = P.to_tenths(config.limits_deg).T
         self.session, self.state = False, P.ST_IDLE
         self.last_valid = now
         self.next_frame = now
@@ -121,7 +120,7 @@ class RelayCore:
             if self.state == P.ST_STOPPED:
                 self._send(P.NACK, f.seq, P.nack_payload(P.STOPPED, 0, f.type))
                 return
-            a = np.frombuffer(f.payload, "<u2").astype(np.int64)
+            a = P.parse_tenths(f.payload)
             c = np.clip(a, self.lo, self.hi)
             flags = (P.ACK_CLAMPED if (c != a).any() else 0) | (P.ACK_RESUMED if self.state == P.ST_WATCHDOG else 0)
             self.target = c
@@ -132,7 +131,7 @@ class RelayCore:
         r = self.parser.rejects
         return P.Status(self.parser.frames_ok, self.parser.dropped_bytes, r.get(P.BAD_CRC, 0),
                         r.get(P.BAD_LENGTH, 0), r.get(P.BAD_TYPE, 0), r.get(P.TRUNCATED, 0), self.watchdog_trips,
-                        self.state, int(self.session), tuple(self.current / 10.0))
+                        self.state, int(self.session), tuple(P.from_tenths(self.current)))
 
     # ---------------------------------------------------------------- time
     def _advance(self, now: float):
@@ -151,16 +150,16 @@ class RelayCore:
         if self.parser.buf:  # a partial frame may have timed out
             self._process(self.parser.feed(b""), now)
         frames = []
-        step = int(self.cfg.slew_deg_s * 10 * self.cfg.servo_frame_s)
+        step = int(self.cfg.slew_deg_s * P.TENTHS_PER_DEG * self.cfg.servo_frame_s)
         while self.next_frame <= now:
             self.current = self.current + np.clip(self.target - self.current, -step, step)
-            frames.append((self.next_frame, self.current / 10.0))
+            frames.append((self.next_frame, P.from_tenths(self.current)))
             self.next_frame += self.cfg.servo_frame_s
         return self._flush(), frames
 
     def written(self) -> np.ndarray:
         """Angles written to the servos now (degrees, after flips and offsets)."""
-        return servo.written_angles(self.current / 10.0, flipped=np.array(self.cfg.flipped),
+        return servo.written_angles(P.from_tenths(self.current), flipped=np.array(self.cfg.flipped),
                                     offsets=np.array(self.cfg.offsets_deg))
 
     def pulses_us(self) -> np.ndarray:

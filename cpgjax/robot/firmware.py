@@ -39,11 +39,11 @@ def config_h(*, offsets_deg=None, limits_deg=None) -> str:
     for p in allbot.PINS:
         if p not in MEGA_PIN_PORTS:
             raise ValueError(f"allbot.PINS: pin {p} is not an Arduino Mega digital pin in 22..53")
-    lim = [(int(round(lo * 10)), int(round(hi * 10))) for lo, hi in limits_deg]
+    lim = [tuple(int(x) for x in protocol.to_tenths(lo_hi)) for lo_hi in limits_deg]
     for i, (lo, hi) in enumerate(lim):
         if not 0 <= lo <= hi <= 1800:
             raise ValueError(f"joint limits [{i}] = {tuple(limits_deg[i])}: expected 0 <= low <= high <= 180 degrees")
-    off = [int(round(o * 10)) for o in offsets_deg]
+    off = protocol.to_tenths(offsets_deg).tolist()
     if len(off) != 8 or len(lim) != 8 or any(abs(o) > 900 for o in off):
         raise ValueError("need 8 offsets within +-90 degrees and 8 joint limits")
     lo_us, hi_us = allbot.PULSE_US
@@ -58,7 +58,7 @@ def config_h(*, offsets_deg=None, limits_deg=None) -> str:
         + f"#define BAUD {allbot.BAUD}\n"
         + f"#define WATCHDOG_MS {allbot.WATCHDOG_MS}\n#define FRAME_TIMEOUT_MS {allbot.FRAME_TIMEOUT_MS}\n"
         + f"#define SLEW_DEG_S {allbot.SLEW_DEG_S}\n"
-        + f"#define NEUTRAL_TENTHS {int(round(allbot.NEUTRAL_DEG * 10))}\n"
+        + f"#define NEUTRAL_TENTHS {int(protocol.to_tenths(allbot.NEUTRAL_DEG))}\n"
         + f"#define PULSE_MIN_US {int(lo_us)}\n#define PULSE_MAX_US {int(hi_us)}\n"
         + f"#define SLOT_US {slots}  // 8 slots -> a pulse for every servo each {allbot.SERVO_FRAME_MS:g} ms\n\n"
         + "// library order: " + ", ".join(allbot.SERVO_NAMES) + "\n"

@@ -30,9 +30,11 @@ def commands_from_spikes(neurons, times, t_end_ms: float, code=None,
 
 
 def render(commands_deg, control_dt: float, out_dir: str, *, name: str = "preview", fps: int = 25,
-           width: int = 480, height: int = 360, gif_width: int = 240, progress: bool = True) -> dict:
+           width: int = 480, height: int = 360, gif_width: int = 240, progress: bool = True,
+           rate_limit: bool = True) -> dict:
     """Replay and render to ``{name}.mp4``, ``{name}.gif``, ``{name}.png`` (figure) and ``{name}_frame.png``
-    (mid-run still) in ``out_dir``. Returns the file paths and the walking metrics."""
+    (mid-run still) in ``out_dir``. Returns the file paths and the walking metrics. ``rate_limit=False`` for
+    commands that are servo frames already (the firmware stand-in's, slew-limited there)."""
     import imageio.v2 as imageio
     import mujoco
 
@@ -59,7 +61,7 @@ def render(commands_deg, control_dt: float, out_dir: str, *, name: str = "previe
                 gif_frames.append(img[::stride, ::stride])
 
     try:
-        roll = replay(commands_deg, control_dt, model=m, on_frame=on_frame)
+        roll = replay(commands_deg, control_dt, model=m, on_frame=on_frame, rate_limit=rate_limit)
     finally:
         renderer.close()
         bar.close()

@@ -174,6 +174,26 @@ def decode_all(data: bytes, accept=HOST_TYPES) -> list:
 
 
 # ---------------------------------------------------------------------------------------------- payloads
+#: The wire's and the firmware's angle unit: tenths of a degree.
+TENTHS_PER_DEG = 10
+
+
+def to_tenths(deg) -> np.ndarray:
+    """Degrees to the nearest whole tenths (int64, any shape): the one conversion the host, the stand-in and the
+    firmware's generated config share."""
+    return np.rint(np.asarray(deg, np.float64) * TENTHS_PER_DEG).astype(np.int64)
+
+
+def from_tenths(tenths) -> np.ndarray:
+    """Tenths of a degree to degrees (float64, any shape)."""
+    return np.asarray(tenths, np.float64) / TENTHS_PER_DEG
+
+
+def parse_tenths(payload: bytes) -> np.ndarray:
+    """The ``(8,)`` u16 tenths of a SET_ANGLES payload (int64)."""
+    return np.frombuffer(payload, "<u2").astype(np.int64)
+
+
 def angles_to_tenths(cmd) -> np.ndarray:
     """Servo commands (degrees, ``(8,)``) to the wire's u16 tenths, rounded; out-of-range values are an
     error here (the firmware clamps to the joint limits, but the wire cannot carry < 0 or > 6553.5)."""
@@ -183,7 +203,7 @@ def angles_to_tenths(cmd) -> np.ndarray:
     if (~np.isfinite(c)).any() or (c < 0).any() or (c > 6553.5).any():
         i = int(np.argmax(~np.isfinite(c) | (c < 0) | (c > 6553.5)))
         raise ValueError(f"servo command {i} = {c[i]} deg is not a finite angle in [0, 6553.5]")
-    return np.rint(c * 10.0).astype(np.uint16)
+    return to_tenths(c).astype(np.uint16)
 
 
 def set_angles_payload(cmd) -> bytes:
@@ -192,7 +212,7 @@ def set_angles_payload(cmd) -> bytes:
 
 def parse_angles(payload: bytes) -> np.ndarray:
     """Degrees ``(8,)`` of a SET_ANGLES payload."""
-    return np.frombuffer(payload, "<u2").astype(np.float64) / 10.0
+    return from_tenths(parse_tenths(payload))
 
 
 @dataclass(frozen=True)
@@ -213,10 +233,10 @@ class Hello:
 
     def pack(self) -> bytes:
         mask = sum(1 << i for i, f in enumerate(self.flipped) if f)
-        lim = [int(round(v * 10)) for lo_hi in self.limits_deg for v in lo_hi]
-        off = [int(round(v * 10)) for v in self.offsets_deg]
+        lim = to_tenths(self.limits_deg).ravel().tolist()
+        off = to_tenths(self.offsets_deg).tolist()
         return struct.pack(self._FMT, self.protocol, *self.firmware, self.n_servos, self.watchdog_ms,
-                           self.slew_deg_s, mask, int(round(self.neutral_deg * 10)), *lim, *off)
+                           self.slew_deg_s, mask, int(to_tenths(self.neutral_deg)), *lim, *off)
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Hello":
@@ -224,9 +244,9 @@ class Hello:
         n = v[3]
         lim = v[8:24]
         return cls(protocol=v[0], firmware=(v[1], v[2]), n_servos=n, watchdog_ms=v[4], slew_deg_s=v[5],
-                   flipped=tuple(bool(v[6] >> i & 1) for i in range(N_SERVOS)), neutral_deg=v[7] / 10,
-                   limits_deg=tuple((lim[2 * i] / 10, lim[2 * i + 1] / 10) for i in range(N_SERVOS)),
-                   offsets_deg=tuple(x / 10 for x in v[24:32]))
+                   flipped=tuple(bool(v[6] >> i & 1) for i in range(N_SERVOS)), neutral_deg=float(from_tenths(v[7])),
+                   limits_deg=tuple(tuple(float(x) for x in from_tenths(lim[2 * i: 2 * i + 2])) for i in range(N_SERVOS)),
+                   offsets_deg=tuple(float(x) for x in from_tenths(v[24:32])))
 
 
 @dataclass(frozen=True)
@@ -249,12 +269,12 @@ class Status:
     def pack(self) -> bytes:
         return struct.pack(self._FMT, self.frames_ok, self.dropped_bytes, self.bad_crc, self.bad_length,
                            self.bad_type, self.truncated, self.watchdog_trips, self.state, self.flags,
-                           *[int(round(a * 10)) for a in self.angles_deg])
+                           *to_tenths(self.angles_deg).tolist())
 
     @classmethod
     def unpack(cls, payload: bytes) -> "Status":
         v = struct.unpack(cls._FMT, payload)
-        return cls(*v[:9], angles_deg=tuple(x / 10 for x in v[9:]))
+        return cls(*v[:9], angles_deg=tuple(float(x) for x in from_tenths(v[9:])))
 
 
 def ack_payload(acked_type: int, flags: int, dropped: int) -> bytes:

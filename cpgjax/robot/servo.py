@@ -16,8 +16,8 @@ from ..values import is_finite
 
 def _check(cmd) -> np.ndarray:
     c = np.asarray(cmd, np.float64)
-    if c.shape[-1:] != (8,):
-        raise ValueError(f"servo commands must have a last axis of 8 (library order), got shape {c.shape}")
+    if c.shape[-1:] != (allbot.N_SERVOS,):
+        raise ValueError(f"servo commands must have a last axis of {allbot.N_SERVOS} (library order), got shape {c.shape}")
     if (~np.isfinite(c)).any():
         raise ValueError("servo commands must be finite")
     return c
@@ -51,7 +51,7 @@ class RateLimiter:
         if not (is_finite(max_deg_s) and max_deg_s > 0):
             raise ValueError(f"RateLimiter: max_deg_s = {max_deg_s!r} must be a finite speed > 0 (deg/s)")
         self.max_deg_s = float(max_deg_s)
-        self.state = _check(np.full(8, allbot.NEUTRAL_DEG) if start is None else start).copy()
+        self.state = _check(np.full(allbot.N_SERVOS, allbot.NEUTRAL_DEG) if start is None else start).copy()
 
     def step(self, target, dt_s: float) -> np.ndarray:
         t = _check(target)

@@ -27,8 +27,9 @@ from . import allbot, gaits
 
 
 def _check_commands(c: np.ndarray, where: str) -> np.ndarray:
-    if c.ndim != 2 or c.shape[1] != 8 or c.shape[0] < 1:
-        raise ValueError(f"{where}: servo commands must have shape (T >= 1, 8) in library order, got {c.shape}")
+    if c.ndim != 2 or c.shape[1] != allbot.N_SERVOS or c.shape[0] < 1:
+        raise ValueError(f"{where}: servo commands must have shape (T >= 1, {allbot.N_SERVOS}) in library order, "
+                         f"got {c.shape}")
     lo, hi = allbot.SERVO_RANGE_DEG
     bad = ~np.isfinite(c) | (c < lo) | (c > hi)
     if bad.any():
@@ -172,8 +173,8 @@ class CPGSource:
         if (self.code.n_joints, self.code.neurons_per_joint) != (cfg.n_joints, cfg.neurons_per_joint):
             raise ValueError(f"population code {self.code.n_joints} x {self.code.neurons_per_joint} does not "
                              f"match the CPG's motor pool {cfg.n_joints} x {cfg.neurons_per_joint}")
-        if cfg.n_joints != 8:
-            raise ValueError(f"the ALLBOT needs a CPG with 8 joints; this one has {cfg.n_joints}")
+        if cfg.n_joints != allbot.N_SERVOS:
+            raise ValueError(f"the ALLBOT needs a CPG with {allbot.N_SERVOS} joints; this one has {cfg.n_joints}")
         if np.isfinite(cfg.tonic_stop):
             raise ValueError("CPGSource drives the tonic input live: use a config without tonic_stop")
         self.h = cfg.resolution
