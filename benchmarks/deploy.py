@@ -112,40 +112,60 @@ class _Keys:
         return list(self.keys) if self.k == self.at + 1 else []
 
 
-def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, dt: float = 0.02) -> dict:
-    """How closely the board's pulses follow what was sent: ``pulses`` ``(n, 3)`` (servo, rise us, width us) from
-    :meth:`SimAVR.snapshot`, ``sent`` ``(K, 8)`` the frames' angles. The expected pulse is the firmware's servo
-    semantics applied to the frames: the slew limit (``servo.RateLimiter``, one step per 20 ms frame), flips and
-    offsets (``written_angles``). Pulses and frames are aligned by the lag (whole frames) that fits best; a pulse
-    may lie anywhere between the expected values of the frame before and after it (one frame of timing)."""
-    from cpgjax.robot import allbot, servo
+def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, sim_wall=(), jitter_s: float = 0.005) -> dict:
+    """How closely the board's pulses follow what was sent: ``pulses`` ``(n, 3)`` (servo, rise us, width us; the
+    board's simulated clock, paced to real time) from :meth:`SimAVR.snapshot`; ``sent`` ``(K, 8)`` the frames'
+    angles and ``sent_s`` ``(K,)`` when each left the host (``time.monotonic``). The expected pulse replays the
+    firmware on the frames: each frame sets the target when it arrives, and every 20 ms servo frame moves a
+    servo toward it by at most the slew limit (600 deg/s x 20 ms = 12 deg), in tenths as the firmware does; then
+    flips and offsets (``written_angles``). The one unknown, the offset between the two clocks (plus the link's
+    delay), is fitted (10 ms steps, then 0.5 ms); the two clocks' rates from ``sim_wall`` (the harness's
+    (simulated us, CLOCK_MONOTONIC us) pairs; 0.03% apart here, 6 ms over 20 s); a frame that arrives within ``jitter_s`` of a servo frame may have been
+    applied before it or after it (the error is then the distance to the nearer of the two); 5 ms: the link's
+    latency spread (p99 - median ~3 ms) plus the host's scheduling lag (1-4 ms)."""
+    from cpgjax.robot import allbot, protocol, servo
 
-    rl = servo.RateLimiter()
-    exp = np.array([servo.written_angles(rl.step(a, dt)) for a in sent])  # (K, 8) written degrees
     lo, hi = allbot.PULSE_US
-    best = None
-    per_servo = [np.asarray(pulses[pulses[:, 0] == i][:, 2]) for i in range(8)]
-    for lag in range(-10, 60):
+    step = int(allbot.SLEW_DEG_S * protocol.TENTHS_PER_DEG * allbot.SERVO_FRAME_MS / 1000)
+    tgt = protocol.to_tenths(sent)  # (K, 8)
+    meas = [(pulses[pulses[:, 0] == i][:, 1] / 1e6, (pulses[pulses[:, 0] == i][:, 2] - lo) / (hi - lo) * 180.0)
+            for i in range(allbot.N_SERVOS)]
+    t_first = min(t[0] for t, _ in meas if t.size)
+    t_last = max(t[-1] for t, _ in meas if t.size)
+    rate = 1.0
+    if len(sim_wall) >= 2:
+        sw = np.asarray(sim_wall, np.float64)
+        rate = float(np.polyfit(sw[:, 1], sw[:, 0], 1)[0])  # simulated us per wall us
+
+    def fit(off):
+        arr = rate * (sent_s - sent_s[0]) + t_first + off
         errs = []
-        for i, w in enumerate(per_servo):
-            a = (w - lo) / (hi - lo) * 180.0
-            k = np.arange(a.size) - lag
-            ok = (k >= 1) & (k < len(exp) - 1)
-            if ok.sum() < 10:
-                errs = None
-                break
-            k = k[ok]
-            band = np.stack([exp[k - 1, i], exp[k, i], exp[k + 1, i]])
-            errs.append(np.maximum(0, np.maximum(band.min(0) - a[ok], a[ok] - band.max(0))))
-        if errs is None:
-            continue
+        for i, (t, a) in enumerate(meas):
+            # the last frame in before each pulse, allowing a frame that arrives within jitter_s of the servo
+            # frame's start either side of it: the state is then an interval [s_lo, s_hi]
+            k1 = np.searchsorted(arr, t - jitter_s, side="right") - 1
+            k2 = np.searchsorted(arr, t + jitter_s, side="right") - 1
+            s_lo = s_hi = int(protocol.to_tenths(allbot.NEUTRAL_DEG))
+            lo_t, hi_t = np.empty(t.size), np.empty(t.size)
+            for j in range(t.size):
+                cand = [tgt[k, i] if k >= 0 else s_lo for k in {int(k1[j]), int(k2[j])}]
+                new = [x + int(np.clip(T - x, -step, step)) for x in (s_lo, s_hi) for T in cand]
+                s_lo, s_hi = min(new), max(new)
+                lo_t[j], hi_t[j] = s_lo, s_hi
+            w = [servo.written_angles(np.column_stack([protocol.from_tenths(x)] * allbot.N_SERVOS))[:, i]
+                 for x in (lo_t, hi_t)]
+            wl, wh = np.minimum(*w), np.maximum(*w)  # a flipped servo swaps the bounds
+            ok = (k1 >= 2) & (t < arr[-1])
+            errs.append(np.maximum(0.0, np.maximum(wl - a, a - wh))[ok])
         e = np.concatenate(errs)
-        if best is None or np.median(e) < best[1] or (np.median(e) == best[1] and e.max() < best[2]):
-            best = (lag, float(np.median(e)), float(e.max()), int(e.size))
-    if best is None:
-        return {"pulses_compared": 0}
-    return {"lag_frames": best[0], "follow_error_deg_median": best[1], "follow_error_deg_max": best[2],
-            "pulses_compared": best[3]}
+        return (float(off), float(np.median(e)), float(e.max()), int(e.size), int(np.sum(e > 1.0)))
+
+    # arrival (board clock) = send time - sent_s[0] + t_first + off: the board runs from before the handshake, so
+    # off is anywhere in the first seconds; coarse 10 ms steps (fewest pulses over 1 deg), then 0.5 ms around it
+    coarse = min((fit(o) for o in np.arange(0.0, min(3.0, t_last - t_first), 0.01)), key=lambda r: (r[4], r[2]))
+    best = min((fit(o) for o in np.arange(coarse[0] - 0.01, coarse[0] + 0.01, 0.0005)), key=lambda r: (r[4], r[2]))
+    return {"clock_offset_ms": 1e3 * best[0], "follow_error_deg_median": best[1], "follow_error_deg_max": best[2],
+            "pulses_compared": best[3], "pulses_over_1deg": best[4]}
 
 
 def learned_cpg_firmware(seconds: float) -> dict:
@@ -160,14 +180,19 @@ def learned_cpg_firmware(seconds: float) -> dict:
     if miss:
         return {"skipped": f"missing {miss}"}
     src = make_source("cpg", out=None)
-    sent = []
+    sent, sent_s = [], []
     n = int(round(seconds / 0.02))
     rate0, win0 = src.rate_hz, src.window_ms
     with simavr.SimAVR() as board:
         with Driver(board.port, out=None) as d:
-            st = d.stream(src, seconds, on_tick=lambda k, t, a: sent.append(a.copy()), keys=_Keys("+" * 7, n // 2))
+            def on_tick(k, t, a):
+                sent.append(a.copy())
+                sent_s.append(time.monotonic())
+
+            st = d.stream(src, seconds, on_tick=on_tick, keys=_Keys("+" * 7, n // 2))
         s = st.summary()
         pulses = board.snapshot()
+        sim_wall = list(board.sim_wall)
     src.close()
     sent = np.asarray(sent)
 
@@ -181,7 +206,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     half = len(sent) // 2
     out = {k: s[k] for k in ("sent", "acked", "nacked", "lost", "late_ticks", "max_lag_ms", "latency_ms_median",
                              "latency_ms_p99", "source_ms_median", "wall_s")}
-    out.update(follow_error_deg(pulses, sent))
+    out.update(follow_error_deg(pulses, sent, np.asarray(sent_s), sim_wall))
     out.update(tonic_before_hz=rate0, tonic_after_hz=src.rate_hz, window_before_ms=win0, window_after_ms=src.window_ms,
                decoded_period_before_ms=period_ms(sent[25:half, 4]), decoded_period_after_ms=period_ms(sent[half + 25:, 4]),
                rtf=src.rtf)

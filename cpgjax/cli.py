@@ -3,7 +3,7 @@
     cpgjax demo [--out DIR] [--n-targets N] [--epochs N]       the main job: ReSuMe on random targets
     cpgjax train --targets FILE --out DIR [--config TOML] ...  (see cpgjax.cli_train)
     cpgjax eval DIR | cpgjax plot DIR
-    cpgjax run [--preset default|authors] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
+    cpgjax run [--preset default|authors|self-sustaining] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
     cpgjax preview --cpg [--tonic HZ] [--switch-at S --tonic2 HZ] [--weights DIR]   the learned walking CPG
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
@@ -44,7 +44,7 @@ def _run(a) -> int:
 
     import math
 
-    h = CPGConfig.resolution  # both presets' grid
+    h = CPGConfig.resolution  # every preset's grid
     if not (math.isfinite(a.t_sim) and 0 < a.t_sim <= 600_000):
         print(f"cpgjax run: --t-sim must be a finite time in (0, 600000] ms (got {a.t_sim})", file=sys.stderr)
         return 2
@@ -68,7 +68,7 @@ def _run(a) -> int:
         return 2
     if rate_warning(a.rate):
         print(f"cpgjax run: WARNING: {rate_warning(a.rate)}", file=sys.stderr)
-    cfg = CPGConfig.authors() if a.preset == "authors" else CPGConfig()
+    cfg = {"authors": CPGConfig.authors, "self-sustaining": CPGConfig.self_sustaining}.get(a.preset, CPGConfig)()
     cfg = cfg.replace(seed=a.seed)
     print(f"cpgjax run: building the {cfg.n_phases}-phase CPG and simulating {a.t_sim:g} ms at {a.rate:g} Hz "
           f"(compiles first) ...", file=sys.stderr, flush=True)
@@ -259,8 +259,9 @@ def main(argv=None) -> int:
     ap.add_argument("--version", action="version", version=f"cpgjax {__version__}")
     sub = ap.add_subparsers(dest="cmd", parser_class=lambda **kw: argparse.ArgumentParser(formatter_class=fmt, **kw))
     r = sub.add_parser("run", help="simulate a CPG and write a raster plot and a summary")
-    r.add_argument("--preset", choices=["default", "authors"], default="default",
-                   help="default: the paper's CPG; authors: their NEST code as it ran")
+    r.add_argument("--preset", choices=["default", "authors", "self-sustaining"], default="default",
+                   help="default: the paper's CPG; authors: their NEST code as it ran; self-sustaining: chain 380 pA, "
+                        "the NPG runs on without the tonic input")
     r.add_argument("--t-sim", type=float, default=3000.0, help="simulated time in ms")
     r.add_argument("--rate", type=float, default=250.0, help="tonic drive rate in Hz")
     r.add_argument("--seed", type=int, default=0, help="network seed (PFN parameters and connections)")

@@ -139,15 +139,21 @@ class PopulationCode:
         counts = np.zeros((n_windows, self.n_joints), np.int64)
         np.add.at(counts, (w[m], neurons[m] // self.neurons_per_joint), 1)
         theta = self.angles_of(counts)
+        return self.smooth(theta, smoothing)[0]
+
+    def smooth(self, theta, smoothing: float | None, last=None):
+        """The exponential moving average of angles over windows (time-major ``(n, n_joints)``), with time
+        constant ``smoothing`` windows (None or 0: unchanged), starting from ``last`` (``(n_joints,)``; None: the
+        first row). Returns ``(smoothed, last row)``: pass the last row to continue a stream chunk by chunk."""
+        theta = np.array(theta, np.float64)
         alpha = self.smoothing_alpha(smoothing)
-        if alpha is not None:
-            out = np.empty_like(theta)
-            acc = theta[0] if len(theta) else None
-            for k in range(len(theta)):
-                acc = acc + alpha * (theta[k] - acc)
-                out[k] = acc
-            theta = out
-        return theta
+        if alpha is None or not len(theta):
+            return theta, (theta[-1] if len(theta) else last)
+        acc = theta[0] if last is None else np.asarray(last, np.float64)
+        for k in range(len(theta)):
+            acc = acc + alpha * (theta[k] - acc)
+            theta[k] = acc
+        return theta, acc
 
     def angles_of(self, counts) -> np.ndarray:
         """Angles (radians) of spike counts per joint (any shape): ``min(n, N) / N * pi``."""

@@ -130,6 +130,17 @@ class CPGConfig:
         return cls(**base)
 
     @classmethod
+    def self_sustaining(cls, **kw) -> "CPGConfig":
+        """The paper's claim that the NPG keeps oscillating without the tonic input: the chain weight raised from
+        the authors' 250 to 380 pA (DESIGN.md section 1). With the drive on, the period is shorter than the
+        default's (788 ms at 250 Hz against 1000); after the tonic input is cut (``tonic_stop``) the rhythm runs
+        on at its own period (1034 ms, whatever the rate before) until the stop input (``stop_time``) ends it
+        (measured and pinned in tests/test_cpg.py; the curve in benchmarks/README.md)."""
+        base = dict(w_chain=380.0)
+        base.update(kw)
+        return cls(**base)
+
+    @classmethod
     def npg_only(cls, **kw) -> "CPGConfig":
         """Only the rhythm generator (no PFN, IN or motor pool): fast to simulate."""
         base = dict(pfn_size=0, n_joints=0)

@@ -115,6 +115,30 @@ def test_tonic_cut_and_stop_input():
     assert (t < stop).sum() > 100 and (t > stop + 20).sum() == 0
 
 
+def test_self_sustaining_preset_runs_on_after_the_cut_until_the_stop_input():
+    """CPGConfig.self_sustaining (chain 380 pA): with the drive on the period is shorter than the default's and
+    still falls with the rate (pinned: 788.1 / 704.5 / 664.2 ms at 250 / 400 / 500 Hz); cut at 3 s, the rhythm
+    runs on, every phase in order, at its own 1034 ms period for the 6 s simulated after the cut; the stop
+    input at 6 s ends it within 2 ms. The default preset stops within 100 ms of the same cut (above)."""
+    from cpgjax import analysis
+
+    periods = {}
+    for rate in (250.0, 400.0, 500.0):
+        cpg, res = run(CPGConfig.self_sustaining(n_joints=0, pfn_size=0), 4000.0, tonic=RateSchedule.constant(rate))
+        periods[rate] = float(np.median(analysis.periods(res, cpg)[1:]))
+    assert periods[250.0] == pytest.approx(788.1, abs=3) and periods[400.0] == pytest.approx(704.5, abs=3)
+    assert periods[500.0] == pytest.approx(664.2, abs=3)
+    cut = 3000.0
+    cpg, res = run(CPGConfig.self_sustaining(n_joints=0, pfn_size=0, tonic_stop=cut), 9000.0)
+    on = analysis.cycle_onsets(res, cpg)
+    after = np.diff(on)[on[1:] > cut + 1100]  # the cycles wholly after the cut's transition
+    assert after.size >= 4 and np.allclose(after, 1034.0, atol=2.0)
+    assert analysis.in_order(analysis.phase_intervals(res, cpg)) and res.of("npg")[1].max() > 8900
+    cpg, res = run(CPGConfig.self_sustaining(n_joints=0, pfn_size=0, tonic_stop=cut, stop_time=6000.0), 9000.0)
+    _, t = res.of("npg")
+    assert (t > 3100).sum() > 100 and 6000.0 < t.max() < 6002.0
+
+
 def test_populations_are_named_and_cover_the_network():
     cpg = build_cpg(CPGConfig(pfn_size=40))
     pops = cpg.net.populations

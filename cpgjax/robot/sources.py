@@ -194,7 +194,8 @@ class CPGSource:
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
         self.motor0 = int(self.cpg.indices("motor")[0])
-        self._alpha = self.code.smoothing_alpha(smoothing)
+        self.code.smoothing_alpha(smoothing)  # checked here
+        self._smoothing = smoothing
         self._recent = (np.zeros(0, np.int64), np.zeros(0))
         self._last = None
         self.compute_s = 0.0
@@ -268,14 +269,10 @@ class CPGSource:
         self.motor_spikes += int(r.senders.size)
         ids = np.concatenate([self._recent[0], r.senders - self.motor0])
         ts = np.concatenate([self._recent[1], r.times])
-        out = []
-        for j in range(ticks):
-            t_now = t0_chunk + (j + 1) * dt_ms
-            theta = self.code.angles_in(ids, ts, t_now - self.window_ms, t_now)
-            if self._alpha is not None and self._last is not None:
-                theta = self._last + self._alpha * (theta - self._last)
-            self._last = theta
-            out.append(np.degrees(theta))
+        ends = t0_chunk + (np.arange(ticks) + 1) * dt_ms
+        raw = np.array([self.code.angles_in(ids, ts, t - self.window_ms, t) for t in ends])
+        theta, self._last = self.code.smooth(raw, self._smoothing, self._last)  # carried from chunk to chunk
+        out = list(np.degrees(theta))
         keep = ts > self.sim.t_ms - max(self.window_ms, self.code.window_ms)
         self._recent = (ids[keep], ts[keep])
         self.compute_s += time.perf_counter() - t_start

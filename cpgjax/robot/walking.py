@@ -237,12 +237,7 @@ def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code
     for i in range(code.n_joints):
         ti = np.sort(times[j == i])
         out[:, i] = np.searchsorted(ti, t + eps) - np.searchsorted(ti, t - w + eps)
-    theta = np.degrees(code.angles_of(out))
-    alpha = code.smoothing_alpha(smoothing)
-    if alpha is not None:
-        for k in range(1, n_ticks):
-            theta[k] = theta[k - 1] + alpha * (theta[k] - theta[k - 1])
-    return theta
+    return np.degrees(code.smooth(code.angles_of(out), smoothing)[0])
 
 
 #: Simulated before the robot is driven (ms): the CPG's start-up and first motor spikes (the robot stands).
