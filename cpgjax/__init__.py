@@ -4,20 +4,20 @@ Public API (small on purpose):
 
 * neurons and networks: :func:`make_params`, :class:`LIFParams`, :class:`Network`, :class:`NetworkBuilder`
 * inputs: :class:`Inputs`, :class:`RateSchedule`
-* simulation: :class:`Simulator`, :func:`simulate`, :class:`SimResult`
+* simulation: :class:`Simulator`, :func:`run_network`, :class:`SimResult`
 * the CPG: :class:`CPGConfig`, :func:`build_cpg`, :class:`CPG`, and :mod:`cpgjax.analysis`
 * NEST interchange: :mod:`cpgjax.interop`
 * spikes <-> joint angles: :class:`PopulationCode`; the robot: :mod:`cpgjax.robot`
 """
 from .coding import PopulationCode
 from .cpg import CPG, CPGConfig, build_cpg
-from .engine import SimResult, Simulator, simulate
+from .engine import SimResult, Simulator, run_network
 from .inputs import Inputs, RateSchedule
 from .network import Network, NetworkBuilder
 from .neuron import NEST_DEFAULTS, LIFParams, make_params
 
 __all__ = [
-    "CPG", "CPGConfig", "build_cpg", "SimResult", "Simulator", "simulate", "Inputs", "RateSchedule",
+    "CPG", "CPGConfig", "build_cpg", "SimResult", "Simulator", "run_network", "Inputs", "RateSchedule",
     "Network", "NetworkBuilder", "NEST_DEFAULTS", "LIFParams", "make_params", "PopulationCode",
 ]
 __version__ = "0.1.0"

@@ -888,6 +888,8 @@ def _make_chunk(st: Static):
     return chunk
 
 
-def simulate(net: Network, inputs: Inputs | None, t_sim: float, **kwargs) -> SimResult:
-    """Build a :class:`Simulator` and run it for ``t_sim`` ms. Keyword arguments as for ``Simulator``."""
+def run_network(net: Network, inputs: Inputs | None, t_sim: float, **kwargs) -> SimResult:
+    """Build a :class:`Simulator` and run it for ``t_sim`` ms: a :class:`SimResult`. Keyword arguments as for
+    ``Simulator``. (:func:`cpgjax.interop.simulate` is the other entry: NEST-named dictionaries in, NEST's
+    spike-recorder dictionary out.)"""
     return Simulator(net, inputs, **kwargs).run(t_sim)

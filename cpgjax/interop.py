@@ -44,8 +44,8 @@ def _neurons(neurons: dict) -> LIFParams:
             fields[k] = np.asarray(neurons[k], np.float64).copy()
         else:
             fields[k] = np.full(n, NEST_DEFAULTS[k])
-    if "V_m" not in neurons and "E_L" in neurons:
-        fields["V_m"] = fields["E_L"].copy()  # NEST starts V_m at E_L
+    # a missing V_m is NEST's default -70 mV even when E_L is given: NEST keeps V_m where it is when E_L changes
+    # (nest.Create("iaf_psc_alpha", params={"E_L": -80.0}) has V_m = -70), as make_params does
     p = LIFParams(**fields)
     validate_params(p, "neurons")
     return p
@@ -103,7 +103,9 @@ def _as_dict(res, record_v):
 
 def simulate(neurons: dict, connections: dict, generators: dict | None, t_sim: float, resolution: float = 0.1,
              x64: bool = True, *, record_v=None, round_offgrid: bool = False, chunk_steps: int = 1000) -> dict:
-    """Simulate a NEST-shaped network with cpgjax.
+    """Simulate a NEST-shaped network with cpgjax: NEST-named dictionaries in, NEST's spike-recorder dictionary
+    out (``{"senders", "times"}``). For a cpgjax :class:`~cpgjax.network.Network` and a :class:`SimResult`, see
+    :func:`cpgjax.run_network`.
 
     Args:
       neurons: per-neuron arrays named as NEST names them (``C_m, E_L, I_e, V_th, V_reset, tau_m, t_ref,

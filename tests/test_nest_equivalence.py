@@ -100,3 +100,25 @@ def test_delay_off_by_one_fails_comparison():
     bad = dict(conns, delay=conns["delay"] + 0.1)
     got = interop.simulate(neurons, bad, gens, 1000.0, x64=True)
     assert not _same(got, ref)
+
+
+def test_missing_v_m_follows_nests_rule_in_interop_and_make_params():
+    """NEST keeps V_m at its default -70 mV when only E_L is given (Create with {"E_L": -80} has V_m = -70), and
+    make_params and interop do the same: the membrane trace of a lone neuron with E_L = -80 (relaxing from -70)
+    equals NEST's, read from a NEST node created with E_L only."""
+    import nest
+
+    from cpgjax import make_params
+
+    assert make_params(1, E_L=-80.0).V_m[0] == -70.0
+    nest.set_verbosity("M_ERROR")
+    nest.ResetKernel()
+    node = nest.Create("iaf_psc_alpha", params={"E_L": -80.0})
+    assert node.get("V_m") == -70.0
+    neurons = {"E_L": np.array([-80.0]), "I_e": np.array([0.0])}
+    conns = {k: np.zeros(0) for k in ("pre", "post", "weight", "delay")}
+    got = interop.simulate(neurons, conns, None, 50.0, x64=True, record_v=[0])
+    assert got["V_m"][0, 0] > -70.1 and got["V_m"][-1, 0] < -79.0  # from -70 toward E_L
+    ref = interop.simulate_nest(neurons, conns, None, 50.0, record_v=[0])
+    common, ia, ib = np.intersect1d(np.round(got["V_times"], 4), np.round(ref["V_times"], 4), return_indices=True)
+    assert common.size > 400 and np.abs(got["V_m"][ia, 0] - ref["V_m"][ib, 0]).max() < 1e-9
