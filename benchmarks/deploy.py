@@ -158,6 +158,8 @@ def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, s
             ok = (k1 >= 2) & (t < arr[-1])
             errs.append(np.maximum(0.0, np.maximum(wl - a, a - wh))[ok])
         e = np.concatenate(errs)
+        if e.size < 10:  # this offset puts the frames past the board's pulses: no fit
+            return (float(off), np.inf, np.inf, int(e.size), 1 << 30)
         return (float(off), float(np.median(e)), float(e.max()), int(e.size), int(np.sum(e > 1.0)))
 
     # arrival (board clock) = send time - sent_s[0] + t_first + off: the board runs from before the handshake, so

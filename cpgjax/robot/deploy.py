@@ -29,10 +29,12 @@ LIVE_PFN_SIZE = 150
 
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
                 readout_gait: str = "walk", x64: bool = False, smoothing: float | None = SMOOTHING_WINDOWS,
-                loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out=sys.stderr,
+                loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out="stderr",
                 readout: str = "learned"):
     """The angle source named by ``spec`` (see the module docstring), ready to stream. ``smoothing``: the
-    live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5)."""
+    live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5). ``out``:
+    where progress goes ("stderr": ``sys.stderr`` at the time of the call; None: silent)."""
+    out = sys.stderr if out == "stderr" else out  # resolved per call (a test's captured stderr, a redirect)
     if spec in gaits.GAITS:
         return GaitSource(spec, 1.6 if period_s is None else period_s)
     if spec == "cpg":
@@ -101,9 +103,10 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
 
 def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: bool = False,
            seconds: float | None = None, rate_hz: float = 50.0, out_dir: str = "cpgjax-out", keys: bool = True,
-           render: bool = True, silence_s: float = 0.4, reconnect_s: float = 10.0, out=sys.stderr) -> dict:
+           render: bool = True, silence_s: float = 0.4, reconnect_s: float = 10.0, out="stderr") -> dict:
     """Stream ``source`` and return a summary (stream figures; with ``simulate``, the MuJoCo metrics of what
     the robot would have done, and rendered preview files). Writes ``frames.csv`` and ``deploy.json``."""
+    out = sys.stderr if out == "stderr" else out  # resolved per call (a test's captured stderr, a redirect)
     os.makedirs(out_dir, exist_ok=True)
     emu = None
     if simulate:
