@@ -1,6 +1,8 @@
-"""Shared by the benchmark scripts: print the results and write them to ``results/`` (not for --tiny runs)."""
+"""Shared by the benchmark scripts: print the results and write them to ``results/`` (not for --tiny runs), and
+time one network in cpgjax and in NEST the same way (simulate.py on the CPG, scaling.py on random networks)."""
 import json
 import os
+import time
 
 
 def report(out: dict, path: str, write: bool) -> dict:
@@ -10,3 +12,47 @@ def report(out: dict, path: str, write: bool) -> dict:
         with open(path, "w") as f:
             json.dump(out, f, indent=2, default=float)
     return out
+
+
+def cpgjax_runner(net, inp, t_sim, x64):
+    """Build and warm a :class:`cpgjax.Simulator` up (compile, settle the bucket capacities); returns
+    ``(run, build_s, first_s, result, memory_bytes)``: ``run()`` times one fresh run of ``t_sim`` ms (the
+    simulator built with the settled capacities, outside the timing), ``first_s`` the warm-up run (compilation
+    included), ``memory_bytes`` the network's device arrays."""
+    from cpgjax import Simulator
+
+    t0 = time.perf_counter()
+    warm = Simulator(net, inp, x64=x64)
+    build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = warm.run(t_sim)
+    first = time.perf_counter() - t0
+    k = warm.capacities()
+
+    def run():
+        sim = Simulator(net, inp, x64=x64, k_override=k)
+        t0 = time.perf_counter()
+        sim.run(t_sim)
+        return time.perf_counter() - t0
+
+    return run, build, first, res, warm.memory_bytes
+
+
+def nest_run(net, inp, t_sim, threads):
+    """Build the network in a fresh NEST kernel (``to_nest``) and time ``nest.Simulate`` only; returns
+    ``(simulate_s, spikes, build_s)``."""
+    import nest
+
+    from cpgjax.interop import to_nest
+
+    nest.set_verbosity("M_ERROR")
+    nest.ResetKernel()
+    nest.SetKernelStatus({"resolution": net.resolution, "local_num_threads": threads, "print_time": False})
+    t0 = time.perf_counter()
+    h = to_nest(net, inp)
+    sr = nest.Create("spike_recorder")
+    nest.Connect(h["neurons"], sr)
+    build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    nest.Simulate(t_sim)
+    return time.perf_counter() - t0, int(sr.get("n_events")), build

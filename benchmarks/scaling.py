@@ -23,15 +23,13 @@ import json
 import os
 import statistics
 import sys
-import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-import jax  # noqa: E402
-
-from cpgjax import CPGConfig, Network, Simulator, build_cpg, make_params  # noqa: E402
+from common import cpgjax_runner, nest_run  # noqa: E402
+from cpgjax import CPGConfig, Network, build_cpg, make_params  # noqa: E402
 from cpgjax.inputs import Inputs  # noqa: E402
 
 GEN_HZ = 80.0  # each input generator's rate; a neuron hears n / 50 of them
@@ -61,43 +59,6 @@ def random_case(n, k, min_delay, i_in, w_rec, t_sim, seed=0, h=0.1, gen_hz=GEN_H
         st = np.unique(rng.integers(1, steps, max(1, int(gen_hz * t_sim / 1000.0))))
         inp.add_spike_generator(st * h, rng.choice(n, n // 10, replace=False), w_in, 1.0, h)
     return net, inp
-
-
-def cpgjax_runner(net, inp, t_sim, x64):
-    t0 = time.perf_counter()
-    warm = Simulator(net, inp, x64=x64)
-    build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = warm.run(t_sim)
-    first = time.perf_counter() - t0
-    k = warm.capacities()
-    mem = warm.memory_bytes  # the network's device arrays (synapse tables, buckets, parameters)
-
-    def run():
-        sim = Simulator(net, inp, x64=x64, k_override=k)
-        t0 = time.perf_counter()
-        sim.run(t_sim)
-        return time.perf_counter() - t0
-
-    return run, build, first, res, mem
-
-
-def nest_run(net, inp, t_sim, threads):
-    import nest
-
-    from cpgjax.interop import to_nest
-
-    nest.set_verbosity("M_ERROR")
-    nest.ResetKernel()
-    nest.SetKernelStatus({"resolution": net.resolution, "local_num_threads": threads, "print_time": False})
-    t0 = time.perf_counter()
-    h = to_nest(net, inp)
-    sr = nest.Create("spike_recorder")
-    nest.Connect(h["neurons"], sr)
-    build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    nest.Simulate(t_sim)
-    return time.perf_counter() - t0, int(sr.get("n_events")), build
 
 
 def one_case(name, net, inp, t_sim, rounds, no_nest):
@@ -151,17 +112,15 @@ def main(argv=None):
             r = one_case("the CPG (CPGConfig(), 4 x 500 PFN)", cpg.net, cpg.inputs(a.t_sim), a.t_sim, a.rounds, a.no_nest)
             r.update(min_delay_ms=float(cpg.net.delay.min() * cpg.net.resolution), input="regular tonic drive")
             results.append(r)
-            continue
-        for n, k, dmin, i_in, w in CASES[group]:
-            net, inp = random_case(n, k, dmin, i_in, w, a.t_sim)
-            r = one_case(f"random {n} / {n * k}", net, inp, a.t_sim, a.rounds, a.no_nest)
-            r.update(min_delay_ms=dmin, input_current_pa=i_in, out_degree=k, w_rec_pa=w, input="spike generators")
-            results.append(r)
+        else:
+            for n, k, dmin, i_in, w in CASES[group]:
+                net, inp = random_case(n, k, dmin, i_in, w, a.t_sim)
+                r = one_case(f"random {n} / {n * k}", net, inp, a.t_sim, a.rounds, a.no_nest)
+                r.update(min_delay_ms=dmin, input_current_pa=i_in, out_degree=k, w_rec_pa=w, input="spike generators")
+                results.append(r)
         os.makedirs(os.path.dirname(a.out), exist_ok=True)
-        with open(a.out, "w") as f:
+        with open(a.out, "w") as f:  # after every group: a long study keeps what it measured
             json.dump(results, f, indent=1)
-    with open(a.out, "w") as f:
-        json.dump(results, f, indent=1)
     return results
 
 

@@ -16,49 +16,13 @@ import os
 import platform
 import statistics
 import sys
-import time
-
-import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import jax  # noqa: E402
 
-from cpgjax import CPGConfig, Simulator, build_cpg  # noqa: E402
-
-
-def cpgjax_runner(cpg, inp, t_sim, x64):
-    """Warm up (compile, settle capacities) and return (one timed run, compile seconds, result)."""
-    warm = Simulator(cpg.net, inp, x64=x64)
-    t0 = time.perf_counter()
-    res = warm.run(t_sim)
-    first = time.perf_counter() - t0
-    k = warm.capacities()
-
-    def run():
-        sim = Simulator(cpg.net, inp, x64=x64, k_override=k)
-        t0 = time.perf_counter()
-        sim.run(t_sim)
-        return time.perf_counter() - t0
-
-    return run, first, res
-
-
-def nest_run(cpg, inp, t_sim, threads):
-    """Build the network in a fresh NEST kernel and time nest.Simulate only; returns (seconds, spikes)."""
-    import nest
-
-    from cpgjax.interop import to_nest
-
-    nest.set_verbosity("M_ERROR")
-    nest.ResetKernel()
-    nest.SetKernelStatus({"resolution": cpg.net.resolution, "local_num_threads": threads, "print_time": False})
-    h = to_nest(cpg.net, inp)
-    sr = nest.Create("spike_recorder")
-    nest.Connect(h["neurons"], sr)
-    t0 = time.perf_counter()
-    nest.Simulate(t_sim)
-    return time.perf_counter() - t0, int(sr.get("n_events"))
+from common import cpgjax_runner, nest_run  # noqa: E402
+from cpgjax import CPGConfig, build_cpg  # noqa: E402
 
 
 def main(argv=None):
@@ -79,8 +43,8 @@ def main(argv=None):
            "platform": platform.platform(), "jax": jax.__version__}
     # The runs are interleaved (f32, f64, NEST 1 thread, NEST 2 threads, then again), so that drift in the
     # machine's speed over minutes reaches both simulators alike; medians over the repeats.
-    run32, c32, r32 = cpgjax_runner(cpg, inp, a.t_sim, False)
-    run64, c64, r64 = cpgjax_runner(cpg, inp, a.t_sim, True)
+    run32, _, c32, r32, _ = cpgjax_runner(cpg.net, inp, a.t_sim, False)
+    run64, _, c64, r64, _ = cpgjax_runner(cpg.net, inp, a.t_sim, True)
     times = {"cpgjax_f32": [], "cpgjax_f64": [], "nest_1thread": [], "nest_2threads": []}
     n_spikes = None
     for _ in range(a.repeats):
@@ -88,7 +52,7 @@ def main(argv=None):
         times["cpgjax_f64"].append(run64())
         if not a.no_nest:
             for thr, name in ((1, "nest_1thread"), (2, "nest_2threads")):
-                t, n_spikes = nest_run(cpg, inp, a.t_sim, thr)
+                t, n_spikes, _ = nest_run(cpg.net, inp, a.t_sim, thr)
                 times[name].append(t)
     for name, ts in times.items():
         if ts:
