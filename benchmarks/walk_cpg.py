@@ -36,7 +36,7 @@ def main(argv=None):
                     "rates (Hz; empty: no second stage)")
     ap.add_argument("--finetune-epochs", type=int, default=400)
     ap.add_argument("--finetune-lr", type=float, default=0.5)
-    ap.add_argument("--margin-ms", type=float, default=5.0)
+    ap.add_argument("--margin-ms", type=float, default=walking.MARGIN_MS)
     ap.add_argument("--placement", default="random", choices=("random", "even"))
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))

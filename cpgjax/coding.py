@@ -99,18 +99,17 @@ class PopulationCode:
         N, S = self.neurons_per_joint, self.window_steps
         neurons, stamps = [], []
         lo = int(round(margin_ms / self.resolution))
-        if placement == "even":
-            order = [rng.permutation(N) for _ in range(self.n_joints)]
-            nxt = np.zeros(self.n_joints, np.int64)
-            for w, row in enumerate(counts):
-                for j, c in enumerate(row):
-                    if c:
-                        neurons.append(j * N + order[j][(nxt[j] + np.arange(c)) % N])
-                        nxt[j] += c
-                        stamps.append(w * S + np.clip(np.rint((np.arange(c) + 0.5) / c * S), 1, S).astype(np.int64))
-        for w, row in enumerate(counts if placement == "random" else ()):
+        order = [rng.permutation(N) for _ in range(self.n_joints)] if placement == "even" else None
+        nxt = np.zeros(self.n_joints, np.int64)  # "even": the next neuron in turn, per joint
+        for w, row in enumerate(counts):
             for j, c in enumerate(row):
-                if c:
+                if not c:
+                    continue
+                if placement == "even":
+                    neurons.append(j * N + order[j][(nxt[j] + np.arange(c)) % N])
+                    nxt[j] += c
+                    stamps.append(w * S + np.clip(np.rint((np.arange(c) + 0.5) / c * S), 1, S).astype(np.int64))
+                else:
                     neurons.append(j * N + rng.choice(N, size=c, replace=False))
                     stamps.append(w * S + 1 + lo + rng.integers(0, S - 2 * lo, size=c))
         if not neurons:

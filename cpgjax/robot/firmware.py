@@ -44,10 +44,11 @@ def config_h(*, offsets_deg=None, limits_deg=None) -> str:
         if not 0 <= lo <= hi <= 1800:
             raise ValueError(f"joint limits [{i}] = {tuple(limits_deg[i])}: expected 0 <= low <= high <= 180 degrees")
     off = protocol.to_tenths(offsets_deg).tolist()
-    if len(off) != 8 or len(lim) != 8 or any(abs(o) > 900 for o in off):
-        raise ValueError("need 8 offsets within +-90 degrees and 8 joint limits")
+    n = protocol.N_SERVOS
+    if len(off) != n or len(lim) != n or any(abs(o) > 900 for o in off):
+        raise ValueError(f"need {n} offsets within +-90 degrees and {n} joint limits")
     lo_us, hi_us = allbot.PULSE_US
-    slots = int(round(allbot.SERVO_FRAME_MS * 1000 / 8))
+    slots = int(round(allbot.SERVO_FRAME_MS * 1000 / protocol.N_SERVOS))
     if hi_us + 50 > slots:
         raise ValueError(f"pulse of {hi_us} us does not fit a {slots} us servo slot")
     return (

@@ -31,8 +31,9 @@ WALK_PHASES_MS: tuple[float, ...] = (320.0, 320.0, 320.0, 320.0)
 #: Tonic rates of the two walking speeds (Hz): the paper's Fig. 4 pair.
 SLOW_HZ, FAST_HZ = 250.0, 500.0
 #: Each desired spike lies at least this far inside its coding window (ms): two spikes of a neuron in
-#: consecutive windows are then >= 5 ms apart, past the 2 ms refractory period.
-MARGIN_MS: float = 2.5
+#: consecutive windows are then >= 10 ms apart, past the 2 ms refractory period (the lever study in
+#: benchmarks/README.md: 5 ms decoded better than 2.5, about as well as 7).
+MARGIN_MS: float = 5.0
 
 
 def walk_cpg_config(**kw) -> CPGConfig:
@@ -131,16 +132,15 @@ def rmse_deg(decoded, wanted) -> tuple[float, np.ndarray]:
     return float(np.sqrt(np.mean(d ** 2))), np.sqrt(np.mean(d ** 2, axis=0))
 
 
-def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: PopulationCode | None = None):
-    """A :func:`cpgjax.train.fit` monitor: after each epoch, target 0's motor pool is simulated with the current
-    weights on training span ``cycle`` (from rest) and its spikes decoded; returns ``decoded_rmse_deg`` and
-    ``decoded_rmse_deg_joint`` (8 values) against the encoded gait."""
+def _pool_spikes(problem, *, cycle: int = 0):
+    """``f(W (n_pfn, M)) -> (neurons, times)``: target 0's motor pool simulated (from rest) on training span
+    ``cycle`` of ``problem`` with weights ``W``; times in ms from the span's time 0. One compilation serves every
+    pool of ``problem`` (they share the span and the size)."""
     import jax
     import jax.numpy as jnp
 
     from .. import motor as motor_mod
 
-    code = code or PopulationCode()
     tc = problem.train_config
     h = problem.cpg_config.resolution
     dtype = jnp.float64 if tc.x64 else jnp.float32
@@ -161,15 +161,29 @@ def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: Pop
                                     merged=dtype != jnp.float64)
         return rec.steps
 
-    def monitor(trainer) -> dict:
+    def spikes(W):
         with jax.enable_x64(tc.x64):
-            steps = np.asarray(run(jnp.asarray(trainer.weights(np.float64 if tc.x64 else np.float32)[0, :, :M])))
+            steps = np.asarray(run(jnp.asarray(np.asarray(W)[:, :M], dtype)))
         nn, kk = np.nonzero(steps >= 0)
-        dec = decode_cycle(nn, steps[nn, kk] * h, gt.window_ends_ms, code)
-        tot, per = rmse_deg(dec, gt.angles_deg)
-        return {"decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
+        return nn, steps[nn, kk] * h
 
-    return monitor
+    return spikes
+
+
+def _decoded_rmse(spikes, W, gt: GaitTargets, code) -> dict:
+    dec = decode_cycle(*spikes(W), gt.window_ends_ms, code)
+    tot, per = rmse_deg(dec, gt.angles_deg)
+    return {"decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
+
+
+def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: PopulationCode | None = None):
+    """A :func:`cpgjax.train.fit` monitor: after each epoch, target 0's motor pool is simulated with the current
+    weights on training span ``cycle`` (from rest) and its spikes decoded; returns ``decoded_rmse_deg`` and
+    ``decoded_rmse_deg_joint`` (8 values) against the encoded gait."""
+    code = code or PopulationCode()
+    spikes = _pool_spikes(problem, cycle=cycle)
+    dtype = np.float64 if problem.train_config.x64 else np.float32
+    return lambda trainer: _decoded_rmse(spikes, trainer.weights(dtype)[0], gt, code)
 
 
 def gait_at_run(gait, onsets_ms, t_ms) -> np.ndarray:
@@ -273,9 +287,9 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     nn, tt = r.senders[sel] - m0, r.times[sel]
     n_t = int(round(1000.0 * seconds / tick_ms))
     ticks = warmup_ms + (np.arange(n_t) + 1) * tick_ms
-    rate = np.asarray(schedule.rates)[np.searchsorted(np.asarray(schedule.times), ticks, side="right") - 1]
-    win = np.array([window_for_rate(curve, x, window_ms=PopulationCode.of(cfg).window_ms) for x in rate])
     code = PopulationCode.of(cfg)
+    seg = np.searchsorted(np.asarray(schedule.times), ticks, side="right") - 1  # the schedule segment of each tick
+    win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])[seg]
     sh = tt - warmup_ms
     cmd = decode_sliding(nn, sh, tick_ms, n_t, win, code)
     raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
@@ -313,41 +327,37 @@ class WalkTraining(NamedTuple):
     fit: object  # cpgjax.train.FitResult
 
 
-def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int = 0, margin_ms: float = 5.0,
+def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str):
+    """The training problem of ``gait`` encoded once per seed in ``seeds`` (one target each, side by side), on
+    the CPG's shortest training cycle (a first ``prepare`` measures it; its upstream run is reused)."""
+    from .. import train as train_mod
+
+    probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))  # the cycle length
+    gts = [gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=int(s), margin_ms=margin_ms,
+                        placement=placement) for s in seeds]
+    t = Targets(np.array([g.targets.n_motor[0] for g in gts]),
+                np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
+                np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
+    return train_mod.prepare(cfg, tc, t, upstreams=probe.upstreams), gts
+
+
+def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int = 0, margin_ms: float = MARGIN_MS,
                placement: str = "random", out_dir: str | None = None, resume: bool = False,
                progress: bool = True) -> WalkTraining:
     """Encode ``gait`` over the CPG's cycle ``encodings`` times (seeds ``seed, seed + 1, ...``: which neurons
     fire, and when in each window), train them side by side (one batch), and keep the one whose pool decodes
     closest to the gait on the first training cycle."""
     from .. import train as train_mod
-    from ..targets import Targets as T_
 
-    probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1), target_seed=seed)  # the cycle length
-    gts = [gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=seed + b, margin_ms=margin_ms,
-                        placement=placement) for b in range(encodings)]
-    t = T_(np.array([g.targets.n_motor[0] for g in gts]),
-           np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
-           np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
-    p = train_mod.prepare(cfg, tc, t, upstreams=probe.upstreams)
-    mon = decoded_error_monitor(p, gts[0], code=PopulationCode.of(cfg))
-    fr = train_mod.fit(p, out_dir=out_dir, resume=resume, progress=progress, monitor=mon)
+    p, gts = _gait_problem(cfg, tc, gait, range(seed, seed + encodings), margin_ms, placement)
+    code = PopulationCode.of(cfg)
+    fr = train_mod.fit(p, out_dir=out_dir, resume=resume, progress=progress,
+                       monitor=decoded_error_monitor(p, gts[0], code=code))
     Wall = fr.trainer.weights()
-    finals = []
-    for b in range(encodings):
-        m = decoded_error_monitor(p._replace(targets=p.targets.select([b])), gts[b], code=PopulationCode.of(cfg))
-        finals.append(m(_Fixed(Wall[b: b + 1]))["decoded_rmse_deg"])
+    spikes = _pool_spikes(p)  # every pool has the same span and size: one compilation for all of them
+    finals = [_decoded_rmse(spikes, Wall[b], gts[b], code)["decoded_rmse_deg"] for b in range(encodings)]
     best = int(np.argmin(finals))
     return WalkTraining(Wall[best], best, gts, fr.trainer.state.history, np.asarray(finals), p.cycle_ms, fr)
-
-
-class _Fixed:
-    """A stand-in trainer holding fixed weights, for :func:`decoded_error_monitor`."""
-
-    def __init__(self, W):
-        self._W = W
-
-    def weights(self, dtype=np.float32):
-        return np.asarray(self._W, dtype)
 
 
 def shipped_dir() -> str:
@@ -388,17 +398,14 @@ def load_walk_cpg(path: str | None = None) -> WalkCPG:
     return WalkCPG(cfg, e.W[0, :, : cfg.n_motor], curve, meta)
 
 
-def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = 5.0,
+def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = MARGIN_MS,
                   placement: str = "random", progress: bool = True):
     """Continue training one encoding's weights ``W`` ``(n_pfn, 200)`` under ``tc`` (e.g. at several tonic
     rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``.
     Returns ``(W, history)``."""
     from .. import train as train_mod
 
-    probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))
-    gt = gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=encoding_seed, margin_ms=margin_ms,
-                      placement=placement)
-    p = train_mod.prepare(cfg, tc, gt.targets, upstreams=probe.upstreams)
+    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement)
     W0 = np.asarray(W, np.float64)
     if W0.shape != (p.pfn_sign.shape[1], gt.targets.n_motor[0]):
         raise ValueError(f"W has shape {W0.shape}; expected ({p.pfn_sign.shape[1]}, {gt.targets.n_motor[0]})")
