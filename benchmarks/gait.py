@@ -57,33 +57,34 @@ def main(argv=None):
     return report(out, a.out, write=not a.tiny)
 
 
-def _cpg_run(w, sched, T, period_s):
+def _cpg_run(w, sched, T):
+    """One walk from the full network; ``body_lengths_per_cycle`` at the CPG's measured period (as the replayed
+    runs report it at theirs; None for a schedule with a switch, as for the replayed switch)."""
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T)
     r = replay(net.commands, 0.02)
     tot, per = walking.decoded_error(net)
     p = np.diff(net.onsets_ms)
+    period = float(np.median(p[1:])) / 1000.0 if p.size > 1 else None
     return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - walking.WARMUP_MS / 1000.0, float(x)]
                                        for t, x in zip(sched.times, sched.rates)],
-                 "cpg_period_s": float(np.median(p[1:])) / 1000.0 if p.size > 1 else None,
-                 **metrics(r, period_s=period_s), "decoded_rmse_deg": tot,
-                 "decoded_rmse_deg_joint": [float(x) for x in per]}
+                 "cpg_period_s": period, **metrics(r, period_s=period if len(sched.rates) == 1 else None),
+                 "decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
 
 
 def cpg_walks(T: float) -> dict:
     """The learned walking CPG at 250 Hz, 500 Hz and switched mid-phase, and the replay at the same periods."""
     w = walking.load_walk_cpg()
     out = {}
-    net250, out["cpg_250"] = _cpg_run(w, RateSchedule.constant(walking.SLOW_HZ), T, None)
+    net250, out["cpg_250"] = _cpg_run(w, RateSchedule.constant(walking.SLOW_HZ), T)
     P250 = out["cpg_250"]["cpg_period_s"]
-    out["cpg_250"]["body_lengths_per_cycle"] = None
-    net500, out["cpg_500"] = _cpg_run(w, RateSchedule.constant(walking.FAST_HZ), T, None)
+    _, out["cpg_500"] = _cpg_run(w, RateSchedule.constant(walking.FAST_HZ), T)
     P500 = out["cpg_500"]["cpg_period_s"]
     # the switch: the middle of phase 1 of the cycle running 8.8 s into the walk (after the warm-up)
     iv = net250.phase_intervals[1]
     t_mid = iv.mean(axis=1)
     t_sw = float(t_mid[np.argmin(np.abs(t_mid - (walking.WARMUP_MS + min(8800.0, 440.0 * T))))])
     t_sw = round(t_sw, 1)
-    _, out["cpg_switch"] = _cpg_run(w, RateSchedule((0.0, t_sw), (walking.SLOW_HZ, walking.FAST_HZ)), T, None)
+    _, out["cpg_switch"] = _cpg_run(w, RateSchedule((0.0, t_sw), (walking.SLOW_HZ, walking.FAST_HZ)), T)
     out["cpg_switch"]["switch_in_phase"] = 1
     rep250 = metrics(gait_rollout("walk", P250, T)) if P250 else None
     rep500 = metrics(gait_rollout("walk", P500, T)) if P500 else None
