@@ -51,10 +51,29 @@ def main(argv=None):
     if not a.tiny:  # how speed depends on the period: it saturates where the servos stop tracking
         out["walk_period_sweep"] = {str(p): {k: v for k, v in metrics(gait_rollout("walk", p, T)).items()
                                              if k in ("forward_cm_20s", "fell", "heading_drift_deg", "joint_rmse_deg")}
-                                    for p in (0.8, 1.0, 1.2, 1.6, 2.0, 2.4, 3.0)}
+                                    for p in (0.8, 0.88, 0.92, 0.96, 1.0, 1.04, 1.08, 1.1, 1.19, 1.2, 1.25, 1.3,
+                                              1.4, 1.45, 1.5, 1.6, 1.68, 1.8, 2.0, 2.2, 2.4, 3.0)}
+        out["walk_layouts"] = layout_study(T)
         out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
     out.update(cpg_walks(T))
     return report(out, a.out, write=not a.tiny)
+
+
+def layout_study(T: float) -> dict:
+    """Which CPG phase layout to walk with: each layout's NPG period at 250 and 500 Hz, and the walk replayed at
+    those periods and at +-1 and +-2% around them (the replay's speed varies that much with the exact period):
+    the mean forward distance at each, and their ratio, the gain the CPG could show at best."""
+    out = {}
+    for name, durs in (("4x400", (400.0,) * 4), ("4x300", (300.0,) * 4), ("4x320", (320.0,) * 4)):
+        curve = walking.period_curve(walking.walk_cpg_config(phase_durations=durs), (walking.SLOW_HZ, walking.FAST_HZ))
+        fwd = {}
+        for rate, per_ms in curve.items():
+            P = per_ms / 1000.0
+            fwd[str(rate)] = [metrics(gait_rollout("walk", P * f, T))["forward_cm_20s"] for f in (0.98, 0.99, 1.0, 1.01, 1.02)]
+        m = {r: float(np.mean(v)) for r, v in fwd.items()}
+        out[name] = {"period_ms": {str(r): v for r, v in curve.items()}, "forward_cm_20s_at_0.98_to_1.02": fwd,
+                     "mean_forward_cm_20s": m, "gain_500_over_250": m[str(walking.FAST_HZ)] / m[str(walking.SLOW_HZ)]}
+    return out
 
 
 def _cpg_run(w, sched, T):
