@@ -164,8 +164,12 @@ def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, s
 
     # arrival (board clock) = send time - sent_s[0] + t_first + off: the board runs from before the handshake, so
     # off is anywhere in the first seconds; coarse 10 ms steps (fewest pulses over 1 deg), then 0.5 ms around it
-    coarse = min((fit(o) for o in np.arange(0.0, min(3.0, t_last - t_first), 0.01)), key=lambda r: (r[4], r[2]))
-    best = min((fit(o) for o in np.arange(coarse[0] - 0.01, coarse[0] + 0.01, 0.0005)), key=lambda r: (r[4], r[2]))
+    def pick(fits, key):  # among the offsets that compare at least half the most pulses any offset compares
+        most = max(r[3] for r in fits)
+        return min((r for r in fits if r[3] >= most / 2), key=key)
+
+    coarse = pick([fit(o) for o in np.arange(0.0, min(3.0, t_last - t_first), 0.01)], lambda r: (r[4], r[2]))
+    best = pick([fit(o) for o in np.arange(coarse[0] - 0.01, coarse[0] + 0.01, 0.0005)], lambda r: (r[4], r[2]))
     return {"clock_offset_ms": 1e3 * best[0], "follow_error_deg_median": best[1], "follow_error_deg_max": best[2],
             "pulses_compared": best[3], "pulses_over_1deg": best[4]}
 
