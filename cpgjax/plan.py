@@ -211,29 +211,11 @@ def record_indices(net: Network, spec) -> np.ndarray:
     return idx
 
 
-def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
-              k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
-              budget: int | None = None, propagators=nest_propagators) -> Plan:
-    """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
-    buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
-    propagators, NEST's by default). Host work only; call inside ``jax.enable_x64(x64)``."""
-    k_override = k_override or {}
-    budget = memory_budget() if budget is None else budget
-    n, h = net.n, net.resolution
-    dtype = jnp.float64 if x64 else jnp.float32
-    gens = inp.spike_generators
-    for kind, items in (("spike generator", gens), ("poisson drive", inp.poisson), ("dc input", inp.dc)):
-        for i, g in enumerate(items):
-            _check_targets(g.targets, n, f"{kind} {i}")
-    # Merge neuron->neuron synapses; the window size m is the smallest delay (capped).
-    epre, ecol, ew, ed, _ = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
-                                   net.delay.astype(np.int64), n, n_src=n)
-    m = int(min(_MAX_BLOCK, ed.min(initial=_MAX_BLOCK))) if block is None else int(block)
-    if ed.size and m > ed.min():
-        raise ValueError(f"block = {m} steps exceeds the smallest neuron->neuron delay {ed.min()} steps")
-    m = max(m, 1)
-    # Bands: runs of consecutive sources mapped one-to-one onto consecutive columns with one delay
-    # (a multiple of m), e.g. PFN->IN, IN->PFN, IN autapses: delivered as one 2-D slice-add per window.
+def _renumber(epre, ecol, ew, ed, m: int, n: int, use_bands: bool):
+    """The internal numbering of the merged neuron->neuron synapses (and, with ``use_bands``, the bands).
+    Returns ``perm`` (user index of each internal neuron), ``inv``, ``cls_int`` (bucket class of each internal
+    neuron, -1: none), the mask of band synapses and the bands ``(first source, length, delay, first column,
+    weights)`` in internal numbering."""
     band_mask, bands_ext = _find_bands(epre, ecol, ew, ed, m, n) if use_bands else \
         (np.zeros(epre.size, bool), [])
     for attempt in range(2):
@@ -261,6 +243,83 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         band_mask[:] = False  # a band would not stay contiguous: deliver everything through buckets
         bands_ext = []
     cls_int = cls_ext[perm]  # bucket class of each internal neuron (-1: no bucketed synapses)
+    return perm, inv, cls_int, band_mask, bands
+
+
+def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, C: int, m: int, ref_int, k_override: dict,
+            n_gen: int, dtype):
+    """One bucket: the sources ``srcs`` (internal ids; generators from ``N``) of out-degree class ``c``, their
+    merged synapses (``starts[s]:starts[s + 1]`` of ``d``, ``col``, ``w``, sorted by source) as padded rows of
+    flat ring offsets. Returns ``(Bucket, K, blocks, slice or None, once_per_window, info)``."""
+    trash = C - 1
+    D = int(deg[srcs].max())
+    B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
+    nblk = -(-srcs.size // B)
+    off = np.full((nblk + 1, B, D), trash, np.int64)
+    ww = np.zeros((nblk + 1, B, D), np.float64)
+    for r, s_ in enumerate(srcs):
+        a_, b_ = starts[s_], starts[s_ + 1]
+        off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
+        ww[r // B, r % B, : b_ - a_] = w[a_:b_]
+    # a source spikes at most once per window when its refractory time is >= m - 1 steps
+    once = bool(contiguous and (ref_int[srcs] >= m - 1).all())
+    kind = "neurons" if contiguous else "generators"
+    K = int(k_override.get((kind, c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
+    if contiguous:
+        assert (np.diff(srcs) == 1).all()
+        sl = (int(srcs[0]), int(srcs[-1]) + 1, B)
+        src_arr = jnp.zeros(0, jnp.int32)
+    else:  # generator columns of the (m, G + 1) raster; G is an always-zero padding column
+        sl = None
+        src_pad = np.full(nblk * B, n_gen, np.int64)
+        src_pad[: srcs.size] = srcs - (C - 1) // 2  # generator g is source N + g; C = 2N + 1
+        src_arr = jnp.asarray(src_pad, jnp.int32)
+    bucket = Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
+                    jnp.asarray(ww.reshape(nblk + 1, B * D), dtype))
+    info = {"class": c, "sources": int(srcs.size), "degree": D, "block": B, "blocks": int(nblk), "K": K,
+            "generators": not contiguous, "once_per_window": once}
+    return bucket, K, int(nblk), sl, once, info
+
+
+def _generator_events(gens):
+    """Spike-generator events ``(step, generator)``, int64 ``(E,)`` each, sorted by emission step (stamp - 1);
+    stamps <= 0 are never emitted (NEST)."""
+    ev_step, ev_gen = [], []
+    for i, g in enumerate(gens):
+        s = g.stamps[g.stamps >= 1]
+        ev_step.append(s - 1)
+        ev_gen.append(np.full(s.shape, i))
+    ev_step = np.concatenate(ev_step).astype(np.int64) if ev_step else np.zeros(0, np.int64)
+    ev_gen = np.concatenate(ev_gen).astype(np.int64) if ev_gen else np.zeros(0, np.int64)
+    o = np.argsort(ev_step, kind="stable")
+    ev_step, ev_gen = ev_step[o], ev_gen[o]
+    return ev_step, ev_gen
+
+
+def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
+              k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
+              budget: int | None = None, propagators=nest_propagators) -> Plan:
+    """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
+    buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
+    propagators, NEST's by default). Host work only; call inside ``jax.enable_x64(x64)``."""
+    k_override = k_override or {}
+    budget = memory_budget() if budget is None else budget
+    n, h = net.n, net.resolution
+    dtype = jnp.float64 if x64 else jnp.float32
+    gens = inp.spike_generators
+    for kind, items in (("spike generator", gens), ("poisson drive", inp.poisson), ("dc input", inp.dc)):
+        for i, g in enumerate(items):
+            _check_targets(g.targets, n, f"{kind} {i}")
+    # Merge neuron->neuron synapses; the window size m is the smallest delay (capped).
+    epre, ecol, ew, ed, _ = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
+                                   net.delay.astype(np.int64), n, n_src=n)
+    m = int(min(_MAX_BLOCK, ed.min(initial=_MAX_BLOCK))) if block is None else int(block)
+    if ed.size and m > ed.min():
+        raise ValueError(f"block = {m} steps exceeds the smallest neuron->neuron delay {ed.min()} steps")
+    m = max(m, 1)
+    # Bands: runs of consecutive sources mapped one-to-one onto consecutive columns with one delay
+    # (a multiple of m), e.g. PFN->IN, IN->PFN, IN autapses: delivered as one 2-D slice-add per window.
+    perm, inv, cls_int, band_mask, bands = _renumber(epre, ecol, ew, ed, m, n, use_bands)
     band_info = [{"sources": b_[1], "delay": b_[2]} for b_ in bands]
     keep = ~band_mask
     chan = ecol[keep] >= n
@@ -280,7 +339,6 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         raise ValueError(f"the ring buffer would need {need / 2**30:.1f} GiB (longest delay {max_d * h:g} ms = "
                          f"{max_d} steps x {C} columns), over the memory budget of {budget / 2**30:.1f} "
                          "GiB (Simulator(memory_budget_gb=...) or $CPGJAX_MEMORY_BUDGET_GB); shorten the delays")
-    trash = C - 1
     order = np.lexsort((col, d, pre))
     pre, col, w, d = pre[order], col[order], w[order], d[order]
     starts = np.concatenate([[0], np.cumsum(deg)])
@@ -295,36 +353,14 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
         groups.append((c, n + np.nonzero(classes[n:] == c)[0], False))
     for c, srcs, contiguous in groups:
-        D = int(deg[srcs].max())
-        B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
-        nblk = -(-srcs.size // B)
-        off = np.full((nblk + 1, B, D), trash, np.int64)
-        ww = np.zeros((nblk + 1, B, D), np.float64)
-        for r, s_ in enumerate(srcs):
-            a_, b_ = starts[s_], starts[s_ + 1]
-            off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
-            ww[r // B, r % B, : b_ - a_] = w[a_:b_]
-        # a source spikes at most once per window when its refractory time is >= m - 1 steps
-        once = bool(contiguous and (ref_int[srcs] >= m - 1).all())
-        kind = "neurons" if contiguous else "generators"
-        K = int(k_override.get((kind, c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
-        onces.append(once)
-        if contiguous:
-            assert (np.diff(srcs) == 1).all()
-            slices.append((int(srcs[0]), int(srcs[-1]) + 1, B))
-            src_arr = jnp.zeros(0, jnp.int32)
-        else:  # generator columns of the (m, G + 1) raster; G is an always-zero padding column
-            slices.append(None)
-            src_pad = np.full(nblk * B, len(gens), np.int64)
-            src_pad[: srcs.size] = srcs - n
-            src_arr = jnp.asarray(src_pad, jnp.int32)
-        buckets.append(Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
-                              jnp.asarray(ww.reshape(nblk + 1, B * D), dtype)))
+        bk, K, nblk, sl, once, info = _bucket(c, srcs, contiguous, deg, starts, d, col, w, C, m, ref_int,
+                                              k_override, len(gens), dtype)
+        buckets.append(bk)
         Ks.append(K)
-        rows.append(int(nblk))
-        bucket_info.append({"class": c, "sources": int(srcs.size), "degree": D, "block": B,
-                            "blocks": int(nblk), "K": K, "generators": not contiguous,
-                            "once_per_window": once})
+        rows.append(nblk)
+        slices.append(sl)
+        onces.append(once)
+        bucket_info.append(info)
     pois_off, pois_w, pois_gen = [], [], []
     for i, p in enumerate(inp.poisson):
         if p.delays.size and (p.delays != p.delays[0]).any():
@@ -364,16 +400,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
                     n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
     memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(dev))
                        + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
-    # generator events sorted by emission step (stamp - 1); stamps <= 0 are never emitted (NEST).
-    ev_step, ev_gen = [], []
-    for i, g in enumerate(gens):
-        s = g.stamps[g.stamps >= 1]
-        ev_step.append(s - 1)
-        ev_gen.append(np.full(s.shape, i))
-    ev_step = np.concatenate(ev_step).astype(np.int64) if ev_step else np.zeros(0, np.int64)
-    ev_gen = np.concatenate(ev_gen).astype(np.int64) if ev_gen else np.zeros(0, np.int64)
-    o = np.argsort(ev_step, kind="stable")
-    ev_step, ev_gen = ev_step[o], ev_gen[o]
+    ev_step, ev_gen = _generator_events(gens)
     key = jax.random.key(0) if key is None else key
     carry = Carry(
         lif=lif_init(iparams, dtype),
@@ -384,6 +411,5 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         maxcount=jnp.zeros(len(buckets), jnp.int32),
         key=key,
     )
-
     return Plan(dev, static, carry, dtype, perm, inv, rec_spike_ids, rec_v_ids, ev_step, ev_gen, bucket_info,
                 band_info, memory_bytes)
