@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .delivery import bucket_act, deliver, deliver_generators
-from .neuron import lif_step
+from .neuron import lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
 _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
@@ -50,7 +50,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
     def inner(c, x):
         lif, key = c
         row, pois_rate, dc_amp, t = x
-        w_ex, w_in = row[:N], row[N: 2 * N]
+        w_ex, w_in = (row[:N], None) if st.merged else (row[:N], row[N: 2 * N])
         i0 = jnp.zeros((N,), dtype)  # DC arrives through dc_amp (see _chunk_xs), not through the ring
         if st.n_pois_gen:
             lam = pois_rate[dev.pois_gen] * (h / 1000.0)
@@ -62,11 +62,17 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
                 count = count + (u > cdf)
                 term = term * lam / k
                 cdf = cdf + term
-            extra = jnp.zeros((2 * N,), dtype).at[dev.pois_off].add(count * dev.pois_w)
-            w_ex, w_in = w_ex + extra[:N], w_in + extra[N:]
+            extra = jnp.zeros((C - 1,), dtype).at[dev.pois_off].add(count * dev.pois_w)
+            if st.merged:
+                w_ex = w_ex + extra
+            else:
+                w_ex, w_in = w_ex + extra[:N], w_in + extra[N:]
         if st.n_dc_gen:
             i0 = i0 + jnp.zeros((N,), dtype).at[dev.dc_col].add(dc_amp[dev.dc_gen])
-        lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
+        if st.merged:
+            lif, spiked = lif_step_merged(dev.prop, lif, w_ex, i0)
+        else:
+            lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
         rec_s = jnp.zeros((0,), bool) if st.record_all_spikes else spiked[dev.rec_spikes]
         rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
         return (lif, key), (spiked, rec_s, rec_v)

@@ -132,16 +132,20 @@ class Simulator:
         degree class alone; they only trade speed (overflow re-runs a chunk with more).
       block: steps per window (default: the smallest neuron->neuron delay, at most 20).
       bands: deliver long one-to-one projections as slice-adds (exact; not faster on XLA:CPU here).
+      merge_channels: one synaptic channel instead of two (:func:`cpgjax.neuron.lif_step_merged`); None (the
+        default): in float32 where every neuron has ``tau_syn_ex == tau_syn_in``; never in float64 (NEST's
+        arithmetic). ``self.static.merged`` says which ran.
     """
 
     def __init__(self, net: Network, inputs: Inputs | None = None, *, record_spikes="all", record_v=None,
                  x64: bool = False, key=None, chunk_steps: int = 5000, k_override: dict | None = None,
-                 block: int | None = None, bands: bool = False, memory_budget_gb: float | None = None):
+                 block: int | None = None, bands: bool = False, memory_budget_gb: float | None = None,
+                 merge_channels: bool | None = None):
         net.validate()
         self.net = net
         self.inputs = inputs or Inputs()
-        for name, v in (("x64", x64), ("bands", bands)):
-            if not isinstance(v, (bool, np.bool_)):
+        for name, v in (("x64", x64), ("bands", bands), ("merge_channels", merge_channels)):
+            if not isinstance(v, (bool, np.bool_)) and not (name == "merge_channels" and v is None):
                 raise TypeError(f"Simulator: {name} = {v!r}: expected True or False")
         self.x64 = bool(x64)
         self.memory_budget = memory_budget(memory_budget_gb)
@@ -157,7 +161,7 @@ class Simulator:
             with jax.enable_x64(self.x64):
                 p = make_plan(net, self.inputs, record_spikes=record_spikes, record_v=record_v, x64=self.x64, key=key,
                               k_override=k_override, block=block, use_bands=bands, budget=self.memory_budget,
-                              propagators=propagators)
+                              propagators=propagators, merge_channels=merge_channels)
         except KeyError as e:  # an unknown population name in record_spikes / record_v
             raise ValueError(f"Simulator: record_spikes / record_v: {e.args[0]}") from None
         self.dev, self.static, self.carry, self.dtype = p.dev, p.static, p.carry, p.dtype

@@ -274,6 +274,19 @@ def lif_step(prop: Propagators, state: LIFState, w_ex, w_in, i0) -> tuple[LIFSta
     return LIFState(y3=y3, y0=i0, dI_ex=dI_ex, I_ex=I_ex, dI_in=dI_in, I_in=I_in, r=r), spiked
 
 
+def lif_step_merged(prop: Propagators, state: LIFState, w, i0) -> tuple[LIFState, jnp.ndarray]:
+    """:func:`lif_step` with the two synaptic channels merged, for neurons with ``tau_syn_ex == tau_syn_in``
+    (then every ex propagator equals its in twin): ``w`` ``(N,)`` all weights arriving this step (pA, either
+    sign); ``dI = dI_ex + dI_in`` and ``I = I_ex + I_in`` are kept in the ex fields, the in fields stay 0.
+    The same equations summed in another order: the engine's float32 speed mode, not NEST's arithmetic."""
+    s = state
+    y3_free = prop.P30 * (s.y0 + prop.I_e) + prop.P31_ex * s.dI_ex + prop.P32_ex * s.I_ex + prop.expm1_tm * s.y3 + s.y3
+    I_ex = prop.P21_ex * s.dI_ex + prop.P11_ex * s.I_ex
+    dI_ex = s.dI_ex * prop.P11_ex + prop.psc_ex * w
+    y3, r, spiked = threshold(prop, s, y3_free)
+    return s._replace(y3=y3, y0=i0, dI_ex=dI_ex, I_ex=I_ex, r=r), spiked
+
+
 def threshold(prop: Propagators, s: LIFState, y3_free):
     """Steps 1 (clamp, refractory hold) and 3 (spike, reset) of the update around a free membrane value:
     returns ``(y3, r, spiked)``."""

@@ -12,7 +12,9 @@ Connection storage (no ``(time x synapses)`` array is ever built):
 * neurons are renumbered internally so that the sources of each out-degree class (powers of two) are one
   contiguous range; a class forms a bucket of padded rows ``(blocks + 1, B * D)`` of flat ring offsets
   ``delay * C + column`` and weights (the last row is padding). ``C = 2N + 1`` columns: excitatory,
-  inhibitory, and one trash column for padding. Spike generators form buckets of their own.
+  inhibitory, and one trash column for padding; ``C = N + 1`` with merged channels (float32, where every
+  neuron has ``tau_syn_ex == tau_syn_in``: one synaptic current per neuron). Spike generators form buckets
+  of their own.
 * the window size ``m`` is the smallest neuron->neuron delay (at most 20 steps); each bucket's capacity ``K``
   (active items per window) starts at :func:`_default_k` and is doubled by the host layer on overflow.
 """
@@ -79,6 +81,7 @@ class Static:
     n_pois_gen: int
     n_dc_gen: int
     record_all_spikes: bool
+    merged: bool = False  # one synaptic channel (C = N + 1 columns): float32, every tau_syn_ex == tau_syn_in
 
 
 
@@ -246,9 +249,9 @@ def _renumber(epre, ecol, ew, ed, m: int, n: int, use_bands: bool):
     return perm, inv, cls_int, band_mask, bands
 
 
-def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, C: int, m: int, ref_int, k_override: dict,
-            n_gen: int, dtype):
-    """One bucket: the sources ``srcs`` (internal ids; generators from ``N``) of out-degree class ``c``, their
+def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, n: int, C: int, m: int, ref_int,
+            k_override: dict, n_gen: int, dtype):
+    """One bucket: the sources ``srcs`` (internal ids; generators from ``n``) of out-degree class ``c``, their
     merged synapses (``starts[s]:starts[s + 1]`` of ``d``, ``col``, ``w``, sorted by source) as padded rows of
     flat ring offsets. Returns ``(Bucket, K, blocks, slice or None, once_per_window, info)``."""
     trash = C - 1
@@ -272,7 +275,7 @@ def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, C: int, m: i
     else:  # generator columns of the (m, G + 1) raster; G is an always-zero padding column
         sl = None
         src_pad = np.full(nblk * B, n_gen, np.int64)
-        src_pad[: srcs.size] = srcs - (C - 1) // 2  # generator g is source N + g; C = 2N + 1
+        src_pad[: srcs.size] = srcs - n  # generator g is source n + g
         src_arr = jnp.asarray(src_pad, jnp.int32)
     bucket = Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
                     jnp.asarray(ww.reshape(nblk + 1, B * D), dtype))
@@ -296,14 +299,28 @@ def _generator_events(gens):
     return ev_step, ev_gen
 
 
+def merged_applies(net: Network, x64: bool) -> bool:
+    """Whether the engine merges the two synaptic channels by default: in float32, when every neuron has
+    ``tau_syn_ex == tau_syn_in`` (NEST's default, and every neuron of the CPG). The update is then the same
+    equations summed in another order (:func:`cpgjax.neuron.lif_step_merged`); float64 keeps NEST's."""
+    p = net.params
+    return (not x64) and bool(np.all(np.asarray(p.tau_syn_ex) == np.asarray(p.tau_syn_in)))
+
+
 def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
               k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
-              budget: int | None = None, propagators=nest_propagators) -> Plan:
+              budget: int | None = None, propagators=nest_propagators, merge_channels: bool | None = None) -> Plan:
     """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
     buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
-    propagators, NEST's by default). Host work only; call inside ``jax.enable_x64(x64)``."""
+    propagators, NEST's by default; ``merge_channels``: one synaptic channel, None: where it applies, see
+    :func:`merged_applies`). Host work only; call inside ``jax.enable_x64(x64)``."""
     k_override = k_override or {}
     budget = memory_budget() if budget is None else budget
+    merged = merged_applies(net, x64) if merge_channels is None else bool(merge_channels)
+    if merged and not merged_applies(net, x64):
+        why = ("float64 is NEST's arithmetic, two channels" if x64 else
+               "some neuron has tau_syn_ex != tau_syn_in")
+        raise ValueError(f"merge_channels=True: {why}; leave merge_channels=None (merged where it applies)")
     n, h = net.n, net.resolution
     dtype = jnp.float64 if x64 else jnp.float32
     gens = inp.spike_generators
@@ -320,6 +337,8 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     # Bands: runs of consecutive sources mapped one-to-one onto consecutive columns with one delay
     # (a multiple of m), e.g. PFN->IN, IN->PFN, IN autapses: delivered as one 2-D slice-add per window.
     perm, inv, cls_int, band_mask, bands = _renumber(epre, ecol, ew, ed, m, n, use_bands)
+    if merged:  # a band's columns: the one channel
+        bands = [(s0, ln, dd, c0 % n, wb) for s0, ln, dd, c0, wb in bands]
     band_info = [{"sources": b_[1], "delay": b_[2]} for b_ in bands]
     keep = ~band_mask
     chan = ecol[keep] >= n
@@ -329,10 +348,10 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     w = np.concatenate([ew[keep]] + [g.weights for g in gens])
     d = np.concatenate([ed[keep]] + [g.delays for g in gens]).astype(np.int64)
     n_src = n + len(gens)
-    pre, col, w, d, deg = _merge(pre, post, w, d, n, n_src=n_src)
+    pre, col, w, d, deg = _merge(pre, post, w, d, 0 if merged else n, n_src=n_src)
     max_d = int(max(d.max(initial=1), max([b_[2] for b_ in bands], default=1)))
     R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
-    C = 2 * n + 1
+    C = (n if merged else 2 * n) + 1
     item = np.dtype(np.float64 if x64 else np.float32).itemsize
     need = (R * C + R * sum(b_[1] for b_ in bands)) * item
     if need > budget:
@@ -353,7 +372,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
         groups.append((c, n + np.nonzero(classes[n:] == c)[0], False))
     for c, srcs, contiguous in groups:
-        bk, K, nblk, sl, once, info = _bucket(c, srcs, contiguous, deg, starts, d, col, w, C, m, ref_int,
+        bk, K, nblk, sl, once, info = _bucket(c, srcs, contiguous, deg, starts, d, col, w, n, C, m, ref_int,
                                               k_override, len(gens), dtype)
         buckets.append(bk)
         Ks.append(K)
@@ -365,7 +384,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     for i, p in enumerate(inp.poisson):
         if p.delays.size and (p.delays != p.delays[0]).any():
             raise ValueError(f"poisson drive {i}: all its connections must share one delay")
-        c = inv[p.targets] + np.where(p.weights <= 0, n, 0)
+        c = inv[p.targets] + np.where(p.weights <= 0, 0 if merged else n, 0)
         pois_off.append(c)
         pois_w.append(p.weights)
         pois_gen.append(np.full(p.targets.shape, i))
@@ -397,7 +416,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, K=tuple(Ks),
                     bucket_rows=tuple(rows), bucket_slices=tuple(slices), bucket_once=tuple(onces),
                     bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h,
-                    n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all)
+                    n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all, merged=merged)
     memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(dev))
                        + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
     ev_step, ev_gen = _generator_events(gens)
