@@ -21,8 +21,11 @@ def cpgjax_runner(net, inp, t_sim, x64):
     included), ``memory_bytes`` the network's device arrays."""
     from cpgjax import Simulator
 
+    import jax
+
+    kw = {"key": jax.random.key(0)} if inp.poisson else {}  # Poisson drives: an explicit key, the same each run
     t0 = time.perf_counter()
-    warm = Simulator(net, inp, x64=x64)
+    warm = Simulator(net, inp, x64=x64, **kw)
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
     res = warm.run(t_sim)
@@ -30,7 +33,7 @@ def cpgjax_runner(net, inp, t_sim, x64):
     k = warm.capacities()
 
     def run():
-        sim = Simulator(net, inp, x64=x64, k_override=k)
+        sim = Simulator(net, inp, x64=x64, k_override=k, **kw)
         t0 = time.perf_counter()
         sim.run(t_sim)
         return time.perf_counter() - t0

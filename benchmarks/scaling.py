@@ -5,6 +5,8 @@ Each case is a random network of NEST-default ``iaf_psc_alpha`` neurons:
 - delays uniform on the grid in [min_delay, min_delay + 2 ms];
 - input from N / 5 spike generators, each holding a Poisson train and reaching N / 10 neurons.
   The same spikes reach cpgjax and NEST, so both runs simulate identical dynamics and their spike counts are compared.
+  One case instead has a Poisson drive into every neuron (NEST's poisson_generator; each simulator draws its
+  own trains, so only the rates compare).
 - The mean input current sets the firing rate (the measured rate is reported).
 
 In one process, interleaved round by round: cpgjax float32 and float64 (the time of ``Simulator.run`` after
@@ -38,12 +40,16 @@ GEN_HZ = 80.0  # each input generator's rate; a neuron hears n / 50 of them
 # rate (340 pA: ~10-18 Hz, 520 pA: higher); the measured rate is what the table reports
 CASES = {
     "small": [(1000, 100, 0.1, 340.0, 20.0), (1000, 100, 1.0, 340.0, 20.0), (1000, 100, 1.0, 520.0, 20.0),
+              (1000, 100, 1.0, 250.0, 20.0), (1000, 100, 1.0, 340.0, 20.0, "poisson"),
               (3000, 300, 0.1, 340.0, 5.0), (3000, 300, 1.0, 340.0, 5.0)],
     "large": [(10000, 1000, 1.0, 340.0, 1.0)],
 }
 
 
-def random_case(n, k, min_delay, i_in, w_rec, t_sim, seed=0, h=0.1, gen_hz=GEN_HZ):
+def random_case(n, k, min_delay, i_in, w_rec, t_sim, seed=0, h=0.1, gen_hz=GEN_HZ, drive="generators"):
+    """One random network and its input: ``drive`` "generators" (the same Poisson trains to both simulators)
+    or "poisson" (one Poisson drive into every neuron, independent per target as NEST's poisson_generator:
+    cpgjax and NEST then draw different trains, so only the statistics compare)."""
     rng = np.random.default_rng(seed)
     n_exc = int(0.8 * n)
     pre = np.repeat(np.arange(n, dtype=np.int32), k)
@@ -54,6 +60,11 @@ def random_case(n, k, min_delay, i_in, w_rec, t_sim, seed=0, h=0.1, gen_hz=GEN_H
     inp = Inputs()
     steps = int(round(t_sim / h))
     # input weight: a mean drive of i_in pA (alpha PSC charge w e tau_syn, tau_syn 2 ms; rheobase 375 pA)
+    if drive == "poisson":  # 20 pA input synapses at the rate that gives the mean current i_in
+        from cpgjax.inputs import RateSchedule
+
+        inp.add_poisson(RateSchedule.constant(i_in / (20.0 * np.e * 2e-3)), np.arange(n), 20.0, 1.0, h)
+        return net, inp
     w_in = i_in / ((n / 50) * gen_hz * np.e * 2e-3)
     for g in range(n // 5):  # Poisson trains at gen_hz (on the grid), each into n / 10 neurons
         st = np.unique(rng.integers(1, steps, max(1, int(gen_hz * t_sim / 1000.0))))
@@ -113,10 +124,12 @@ def main(argv=None):
             r.update(min_delay_ms=float(cpg.net.delay.min() * cpg.net.resolution), input="regular tonic drive")
             results.append(r)
         else:
-            for n, k, dmin, i_in, w in CASES[group]:
-                net, inp = random_case(n, k, dmin, i_in, w, a.t_sim)
+            for n, k, dmin, i_in, w, *drive in CASES[group]:
+                drive = drive[0] if drive else "generators"
+                net, inp = random_case(n, k, dmin, i_in, w, a.t_sim, drive=drive)
                 r = one_case(f"random {n} / {n * k}", net, inp, a.t_sim, a.rounds, a.no_nest)
-                r.update(min_delay_ms=dmin, input_current_pa=i_in, out_degree=k, w_rec_pa=w, input="spike generators")
+                r.update(min_delay_ms=dmin, input_current_pa=i_in, out_degree=k, w_rec_pa=w,
+                         input="Poisson drive (independent per target)" if drive == "poisson" else "spike generators")
                 results.append(r)
         os.makedirs(os.path.dirname(a.out), exist_ok=True)
         with open(a.out, "w") as f:  # after every group: a long study keeps what it measured
