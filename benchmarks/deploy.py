@@ -126,7 +126,7 @@ def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, s
     from cpgjax.robot import allbot, protocol, servo
 
     lo, hi = allbot.PULSE_US
-    step = int(allbot.SLEW_DEG_S * protocol.TENTHS_PER_DEG * allbot.SERVO_FRAME_MS / 1000)
+    step = servo.slew_step_tenths()
     tgt = protocol.to_tenths(sent)  # (K, 8)
     meas = [(pulses[pulses[:, 0] == i][:, 1] / 1e6, (pulses[pulses[:, 0] == i][:, 2] - lo) / (hi - lo) * 180.0)
             for i in range(allbot.N_SERVOS)]
@@ -149,7 +149,7 @@ def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, s
             lo_t, hi_t = np.empty(t.size), np.empty(t.size)
             for j in range(t.size):
                 cand = [tgt[k, i] if k >= 0 else s_lo for k in {int(k1[j]), int(k2[j])}]
-                new = [x + int(np.clip(T - x, -step, step)) for x in (s_lo, s_hi) for T in cand]
+                new = [int(servo.slew_tenths(x, T, step)) for x in (s_lo, s_hi) for T in cand]
                 s_lo, s_hi = min(new), max(new)
                 lo_t[j], hi_t[j] = s_lo, s_hi
             w = [servo.written_angles(np.column_stack([protocol.from_tenths(x)] * allbot.N_SERVOS))[:, i]

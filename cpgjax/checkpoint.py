@@ -226,12 +226,13 @@ def _atomic_write(path: str, write) -> None:
 class Export(NamedTuple):
     """A read export: the network, the weights ``(B, n_pfn, max n_motor)`` float32, the pool sizes ``(B,)`` and
     each target's network instance seed ``(B,)`` (``cpg_config.seed`` for every target when it was trained on
-    one shared instance)."""
+    one shared instance), and the whole ``cpg_config.json`` (``meta``: what else the export recorded)."""
 
     cpg_config: CPGConfig
     W: np.ndarray
     n_motor: np.ndarray
     instance_seed: np.ndarray
+    meta: dict | None = None
 
 
 def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: dict | None = None,
@@ -289,7 +290,7 @@ def load_export(out_dir: str) -> Export:
     elif seeds.shape != n_motor.shape or not np.issubdtype(seeds.dtype, np.integer) or (seeds < 0).any():
         raise CheckpointError(f"{path}: instance_seed must hold {n_motor.size} integers >= 0, has {seeds.shape} "
                               f"of {seeds.dtype}")
-    return Export(cfg, W, n_motor, seeds.astype(np.int64))
+    return Export(cfg, W, n_motor, seeds.astype(np.int64), meta)
 
 
 def load_weights(out_dir: str):

@@ -12,7 +12,6 @@ override it. A training folder holds ``weights.npz`` + ``cpg_config.json`` (the 
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import sys

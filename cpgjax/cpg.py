@@ -38,7 +38,7 @@ import numpy as np
 
 from .inputs import Inputs, RateSchedule
 from .network import Network, NetworkBuilder, delay_to_steps
-from .neuron import NEST_DEFAULTS, make_params
+from .neuron import make_params
 from .values import is_finite, is_int, is_real
 
 #: The paper's Table 1 ranges for PFN neurons (uniform), NEST names.

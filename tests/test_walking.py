@@ -155,6 +155,27 @@ def test_shipped_walking_cpg_loads_and_walks():
     assert not m["fell"] and m["forward_cm"] > 0.5 * ref["forward_cm"] > 0
 
 
+def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_aligned():
+    """benchmarks/walk_gap.py --tiny: the training targets themselves (a perfect ReSuMe), evenly placed and read
+    in the cycle's own windows, decode to the gait within a spike's worth (180 / 25 deg: the run's cycle is
+    not the training cycle, so windows shift a little); read in the sliding windows the robot uses, the
+    paper's random placement decodes worse (windows straddle two coding windows); every walk is reported."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_gap
+
+    out = walk_gap.main(["--tiny"])
+    even, rnd = out["ideal_code_even"], out["ideal_code_random"]
+    assert even["aligned_raw_rmse_deg"] < 180 / 25
+    assert rnd["sliding_raw_rmse_deg"] > even["aligned_raw_rmse_deg"]
+    assert out["cpg"]["raw_rmse_deg"] > 0
+    for k in ("sliding_smoothed", "sliding_raw", "aligned_smoothed", "aligned_raw"):
+        assert set(even[k]) == {"forward_cm", "heading_drift_deg", "fell"}
+    assert len(out["noise"]["3_deg"]["forward_cm"]) == 2
+
+
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     """CPGSource with the shipped CPG's period curve, at 500 Hz: each tick's angles are the spikes of the last
     20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_rate moves the

@@ -150,9 +150,9 @@ class RelayCore:
         if self.parser.buf:  # a partial frame may have timed out
             self._process(self.parser.feed(b""), now)
         frames = []
-        step = int(self.cfg.slew_deg_s * P.TENTHS_PER_DEG * self.cfg.servo_frame_s)
+        step = servo.slew_step_tenths(self.cfg.slew_deg_s, self.cfg.servo_frame_s)
         while self.next_frame <= now:
-            self.current = self.current + np.clip(self.target - self.current, -step, step)
+            self.current = servo.slew_tenths(self.current, self.target, step)
             frames.append((self.next_frame, P.from_tenths(self.current)))
             self.next_frame += self.cfg.servo_frame_s
         return self._flush(), frames

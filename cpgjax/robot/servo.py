@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import allbot
+from . import allbot, protocol
 from ..values import is_finite
 
 
@@ -58,6 +58,18 @@ class RateLimiter:
         lim = self.max_deg_s * dt_s
         self.state = self.state + np.clip(t - self.state, -lim, lim)
         return self.state.copy()
+
+
+def slew_step_tenths(slew_deg_s: float = allbot.SLEW_DEG_S, frame_s: float = allbot.SERVO_FRAME_MS / 1000.0) -> int:
+    """The firmware's slew limit per servo frame, in integer tenths of a degree (600 deg/s x 20 ms: 120)."""
+    return int(slew_deg_s * protocol.TENTHS_PER_DEG * frame_s)
+
+
+def slew_tenths(current, target, step: int):
+    """One servo frame of the firmware's slew rule, in integer tenths of a degree: every servo moves toward its
+    target by at most ``step`` (:func:`slew_step_tenths`). The firmware (``firmware/``), the stand-in
+    (:class:`cpgjax.robot.emulator.RelayCore`) and the pulse check of ``benchmarks/deploy.py`` all use this."""
+    return current + np.clip(target - current, -step, step)
 
 
 def animate(start, target, duration_ms: float, dt_ms: float) -> np.ndarray:

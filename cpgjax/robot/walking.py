@@ -380,14 +380,11 @@ class WalkCPG(NamedTuple):
 
 def load_walk_cpg(path: str | None = None) -> WalkCPG:
     """The learned walking CPG of an export folder (default: the shipped one), checked (digest, shapes)."""
-    import json
-    import os
-
     from ..checkpoint import CheckpointError, load_export
 
     path = path or shipped_dir()
     e = load_export(path)
-    meta = json.load(open(os.path.join(path, "cpg_config.json")))
+    meta = e.meta
     if e.W.shape[0] != 1 or int(e.n_motor[0]) != e.cpg_config.n_motor or e.cpg_config.n_joints != allbot.N_SERVOS:
         raise CheckpointError(f"{path}: not a walking CPG (one pool of {allbot.N_SERVOS} joints x N motor neurons; "
                               f"has {e.W.shape[0]} pool(s) of {e.n_motor.tolist()} for {e.cpg_config.n_joints} joints)")

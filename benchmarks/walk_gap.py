@@ -1,0 +1,102 @@
+"""Why the learned walking CPG walks slower than the replayed gait (issue 9, point 3): what a perfect ReSuMe
+would walk, and how much the model's speed moves with small changes of the commands.
+
+    python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 2 minutes)
+    python benchmarks/walk_gap.py --tiny   # 2 s walks, no file (keeps the script working in the tests)
+
+Every walk is the shipped learned CPG's run at 250 Hz (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
+or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 20 s:
+
+* ``cpg``: the network's motor spikes, decoded (smoothed: what drives the robot; and raw);
+* ``ideal_code``: the encoded targets themselves (the spikes a perfect ReSuMe would produce), laid on the
+  run's cycles and decoded the same way; with the paper's random placement and with evenly spaced spikes
+  (``placement='even'``), each decoded with the sliding windows the robot uses and with windows aligned to
+  the cycle (the encoder's own windows: no straddling);
+* ``gait``: the gait itself at the run's phase (no code), raw and through the same smoothing;
+* ``noise``: the replayed gait at the CPG's period with Gaussian noise added to every command (0.5 and 3 deg,
+  8 draws each): the spread of the model's speed and heading under small command changes.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from common import report
+
+from cpgjax.coding import SMOOTHING_WINDOWS, PopulationCode
+from cpgjax.inputs import RateSchedule
+from cpgjax.robot import gaits, walking
+from cpgjax.robot.sim import metrics, replay
+
+
+def _walk(cmd) -> dict:
+    m = metrics(replay(cmd, 0.02))
+    return {k: m[k] for k in ("forward_cm", "heading_drift_deg", "fell")}
+
+
+def aligned_decode(neurons, times_ms, onsets_ms, window_ms, n_ticks, code: PopulationCode, tick_ms=20.0):
+    """Commands ``(n_ticks, 8)``: at each tick the last complete window of the cycle's own grid (windows of
+    ``window_ms`` from the current cycle's onset; causal: only onsets before the tick), else the sliding one."""
+    j = np.asarray(neurons) // code.neurons_per_joint
+    t_sp = np.asarray(times_ms, np.float64)
+    out = np.zeros((n_ticks, code.n_joints))
+    for k in range(n_ticks):
+        t, w = (k + 1) * tick_ms, float(window_ms[k])
+        c = np.searchsorted(onsets_ms, t, side="right") - 1
+        q = np.floor((t - onsets_ms[c]) / w) if c >= 0 else 0
+        a, b = (onsets_ms[c] + (q - 1) * w, onsets_ms[c] + q * w) if q >= 1 else (t - w, t)
+        sel = (t_sp > a + 1e-6) & (t_sp <= b + 1e-6)
+        out[k] = np.bincount(j[sel], minlength=code.n_joints)
+    return np.degrees(code.angles_of(out))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tiny", action="store_true")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "walk_gap.json"))
+    a = ap.parse_args(argv)
+    T = 2.0 if a.tiny else 20.0
+    w = walking.load_walk_cpg()
+    code = PopulationCode.of(w.cpg_config)
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T)
+    on = net.onsets_ms - walking.WARMUP_MS  # from the start of the drive
+    n_t = net.commands.shape[0]
+    ok = ~np.isnan(net.wanted[:, 0])
+    smooth = lambda x: code.smooth(x, SMOOTHING_WINDOWS)[0]  # noqa: E731
+    rmse = lambda x: walking.rmse_deg(x[ok], net.wanted[ok])[0] if ok.any() else None  # noqa: E731
+    out = {"cpg_period_ms": float(np.median(np.diff(on)[1:])) if on.size > 2 else None,
+           "cpg": {"smoothed": _walk(net.commands), "raw": _walk(net.raw), "raw_rmse_deg": rmse(net.raw)}}
+    cyc = float(w.meta["cycle_ms"])  # the training cycle: these are the very targets ReSuMe was given
+    for placement, margin in (("random", walking.MARGIN_MS), ("even", 0.0)):
+        gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), margin_ms=margin,
+                                  placement=placement)
+        nn = np.concatenate([gt.targets.neuron for _ in on[:-1]])
+        tt = np.concatenate([a0 + gt.targets.time_ms * (b0 - a0) / gt.cycle_ms for a0, b0 in zip(on[:-1], on[1:])])
+        sl = walking.decode_sliding(nn, tt, 20.0, n_t, net.window_ms, code, smoothing=None)
+        al = aligned_decode(nn, tt, on, net.window_ms, n_t, code)
+        out[f"ideal_code_{placement}"] = {
+            "sliding_raw_rmse_deg": rmse(sl), "aligned_raw_rmse_deg": rmse(al),
+            "sliding_smoothed": _walk(smooth(sl)), "sliding_raw": _walk(sl),
+            "aligned_smoothed": _walk(smooth(al)), "aligned_raw": _walk(al)}
+    ticks = walking.WARMUP_MS + (np.arange(n_t) + 1) * 20.0
+    g = walking.gait_at_run("walk", net.onsets_ms, ticks)
+    g = np.where(np.isnan(g), np.nanmean(g, axis=0), g)
+    out["gait_at_run_phase"] = {"raw": _walk(g), "smoothed": _walk(smooth(g))}
+    P = (out["cpg_period_ms"] or 1379.9) / 1000.0
+    t = np.arange(n_t) * 0.02
+    base = gaits.commands(t, P, "walk")
+    rng = np.random.default_rng(0)
+    out["noise"] = {"replay": _walk(base)}
+    for sd in (0.5, 3.0):
+        runs = [_walk(base + rng.normal(0, sd, base.shape)) for _ in range(2 if a.tiny else 8)]
+        f, h = np.array([r["forward_cm"] for r in runs]), np.array([r["heading_drift_deg"] for r in runs])
+        out["noise"][f"{sd:g}_deg"] = {"forward_cm": f.tolist(), "heading_drift_deg": h.tolist(),
+                                       "forward_cm_min_median_max": [f.min(), float(np.median(f)), f.max()],
+                                       "fell": sum(r["fell"] for r in runs)}
+    return report(out, a.out, write=not a.tiny)
+
+
+if __name__ == "__main__":
+    main()
