@@ -1,8 +1,19 @@
 """Shared by the benchmark scripts: print the results and write them to ``results/`` (not for --tiny runs), and
 time one network in cpgjax and in NEST the same way (simulate.py on the CPG, scaling.py on random networks)."""
+import argparse
 import json
 import os
 import time
+
+
+def walk_args(argv, name: str):
+    """The arguments of a walking benchmark: ``--tiny`` (2 s walks, no file) and ``--out`` (default
+    ``results/<name>.json``). Returns ``(args, seconds per walk)``."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tiny", action="store_true")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", f"{name}.json"))
+    a = ap.parse_args(argv)
+    return a, (2.0 if a.tiny else 20.0)
 
 
 def report(out: dict, path: str, write: bool) -> dict:

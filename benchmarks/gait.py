@@ -10,12 +10,9 @@ warm-up. The replay keys compare them with the gait replayed at the CPG's own me
 """
 from __future__ import annotations
 
-import argparse
-import os
-
 import numpy as np
 
-from common import report
+from common import report, walk_args
 
 from cpgjax.inputs import RateSchedule
 from cpgjax.robot import walking
@@ -25,11 +22,7 @@ NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforwa
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--tiny", action="store_true")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "gait.json"))
-    a = ap.parse_args(argv)
-    T = 2.0 if a.tiny else 20.0
+    a, T = walk_args(argv, "gait")
     switch_t = 5.5 * NOMINAL_S  # the middle of the sixth cycle
     runs = {
         "nominal": ("walk", NOMINAL_S, NOMINAL_S),

@@ -18,12 +18,9 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
 """
 from __future__ import annotations
 
-import argparse
-import os
-
 import numpy as np
 
-from common import report
+from common import report, walk_args
 
 from cpgjax.coding import SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.inputs import RateSchedule
@@ -53,11 +50,7 @@ def aligned_decode(neurons, times_ms, onsets_ms, window_ms, n_ticks, code: Popul
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--tiny", action="store_true")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "walk_gap.json"))
-    a = ap.parse_args(argv)
-    T = 2.0 if a.tiny else 20.0
+    a, T = walk_args(argv, "walk_gap")
     w = walking.load_walk_cpg()
     code = PopulationCode.of(w.cpg_config)
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T)

@@ -177,7 +177,8 @@ def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = T
     from .checkpoint import load_export
     from .evaluate import evaluate
 
-    cfg, W, n_motor, seeds = load_export(out)
+    e = load_export(out)
+    cfg, W, n_motor, seeds = e.cpg_config, e.W, e.n_motor, e.instance_seed
     tg = T.load(os.path.join(out, "targets.npz"))
     if not np.array_equal(tg.n_motor, n_motor):
         raise UsageError(f"{out}: targets.npz and weights.npz disagree on the pool sizes")
@@ -247,7 +248,8 @@ def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cy
     from .evaluate import run_full
     from .inputs import RateSchedule
 
-    cfg, W, n_motor, seeds = load_export(out)
+    e = load_export(out)
+    cfg, W, n_motor, seeds = e.cpg_config, e.W, e.n_motor, e.instance_seed
     b = int(np.argsort(n_motor)[len(n_motor) // 4]) if target is None else target
     runs = []
     for r in rates:
