@@ -15,6 +15,8 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
 * ``gait``: the gait itself at the run's phase (no code), raw and through the same smoothing;
 * ``noise``: the replayed gait at the CPG's period with Gaussian noise added to every command (0.5 and 3 deg,
   8 draws each): the spread of the model's speed and heading under small command changes.
+
+Each walk also reports which geoms touch the floor and for what share of the control ticks.
 """
 from __future__ import annotations
 
@@ -29,8 +31,19 @@ from cpgjax.robot.sim import metrics, replay
 
 
 def _walk(cmd) -> dict:
-    m = metrics(replay(cmd, 0.02))
-    return {k: m[k] for k in ("forward_cm", "heading_drift_deg", "fell")}
+    """Forward distance, heading drift, fall, and each geom's share of control ticks in contact with the floor
+    (``contact_share``: the feet's stance shares; any other geom touching would show here too)."""
+    touch: dict = {}
+
+    def count(m, d, k):
+        for g in {m.geom(c.geom1).name if m.geom(c.geom2).name == "floor" else m.geom(c.geom2).name
+                  for c in d.contact[: d.ncon]}:
+            touch[g] = touch.get(g, 0) + 1
+
+    m = metrics(replay(cmd, 0.02, on_frame=count))
+    out = {k: m[k] for k in ("forward_cm", "heading_drift_deg", "fell")}
+    out["contact_share"] = {g: n / len(cmd) for g, n in sorted(touch.items())}
+    return out
 
 
 def aligned_decode(neurons, times_ms, onsets_ms, window_ms, n_ticks, code: PopulationCode, tick_ms=20.0):

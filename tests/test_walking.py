@@ -172,7 +172,9 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
     assert rnd["sliding_raw_rmse_deg"] > even["aligned_raw_rmse_deg"]
     assert out["cpg"]["raw_rmse_deg"] > 0
     for k in ("sliding_smoothed", "sliding_raw", "aligned_smoothed", "aligned_raw"):
-        assert set(even[k]) == {"forward_cm", "heading_drift_deg", "fell"}
+        assert set(even[k]) == {"forward_cm", "heading_drift_deg", "fell", "contact_share"}
+    assert all(0 <= s <= 1 for s in out["cpg"]["smoothed"]["contact_share"].values())
+    assert {"foot_front_left", "foot_rear_right"} <= set(out["noise"]["replay"]["contact_share"])
     assert len(out["noise"]["3_deg"]["forward_cm"]) == 2
 
 
