@@ -23,12 +23,14 @@ _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 t
 @partial(jax.jit, static_argnums=0)
 def prime(st: Static, dev: DeviceNet, carry: Carry, gen0) -> Carry:
     """Before the first window: deliver the first window's generator spikes (``gen0`` ``(m, G)``), read its
-    rows."""
+    rows. ``maxcount`` says how many items each bucket had, as after a chunk: the host re-runs the prime with
+    more capacity where a bucket overflowed."""
     m, R, C = st.block, st.ring_rows, st.cols
     counts = [jnp.int32(0)] * len(st.K)
     ring = deliver_generators(carry.ring, gen0, dev, st, carry.t, counts)
     rows = lax.dynamic_slice(ring, ((carry.t % R) * C,), (m * C,)).reshape(m, C)
-    return carry._replace(ring=ring, rows=rows)
+    maxc = jnp.maximum(carry.maxcount, jnp.stack(counts)) if counts else carry.maxcount
+    return carry._replace(ring=ring, rows=rows, maxcount=maxc)
 
 
 @partial(jax.jit, static_argnums=0)

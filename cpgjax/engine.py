@@ -241,9 +241,28 @@ class Simulator:
         return (sh(gen), sh(pois), sh(dc))
 
     # ------------------------------------------------------------------ compiled chunk
+    def _fits(self, carry) -> bool:
+        """Whether no bucket overflowed its capacity in ``carry``'s span; if one did, the capacities grow (the
+        span is then re-run from its saved start: results never depend on the capacities)."""
+        mc = np.asarray(carry.maxcount)
+        if not (mc > np.asarray(self.static.K)).any():
+            return True
+        self.retries += 1
+        m = self.static.block
+        K = tuple(int(min(m * r, max(2 * k, c))) for k, c, r in zip(self.static.K, mc, self.static.bucket_rows))
+        self.static = dataclasses.replace(self.static, K=K)
+        for bi, kk in zip(self.bucket_info, K):
+            bi["K"] = kk
+        return False
+
     def _prime(self):
         gen0 = jnp.asarray(self._gen_raster(0, self.static.block), self.dtype)
-        self.carry = chunk_mod.prime(self.static, self.dev, self.carry, gen0)
+        while True:  # the first window's generator spikes may overflow a bucket as any window's can
+            start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
+            carry = chunk_mod.prime(self.static, self.dev, start, gen0)
+            if self._fits(carry):
+                break
+        self.carry = carry
         self._primed = True
 
     def run(self, t_ms: float, *, progress: bool = False) -> SimResult:
@@ -294,16 +313,8 @@ class Simulator:
                 while True:
                     start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
                     carry, (spk, v) = chunk_mod.chunk(self.static, self.dev, start, xs)
-                    mc = np.asarray(carry.maxcount)
-                    over = mc > np.asarray(self.static.K)
-                    if not over.any():
+                    if self._fits(carry):
                         break
-                    self.retries += 1
-                    K = tuple(int(min(m * r, max(2 * k, c)))
-                              for k, c, r in zip(self.static.K, mc, self.static.bucket_rows))
-                    self.static = dataclasses.replace(self.static, K=K)
-                    for bi, kk in zip(self.bucket_info, K):
-                        bi["K"] = kk
                 self.carry = carry
                 keep = min(L, n_steps - done)
                 spk = np.asarray(spk)[:keep]

@@ -122,3 +122,31 @@ def test_missing_v_m_follows_nests_rule_in_interop_and_make_params():
     ref = interop.simulate_nest(neurons, conns, None, 50.0, record_v=[0])
     common, ia, ib = np.intersect1d(np.round(got["V_times"], 4), np.round(ref["V_times"], 4), return_indices=True)
     assert common.size > 400 and np.abs(got["V_m"][ia, 0] - ref["V_m"][ib, 0]).max() < 1e-9
+
+
+def test_first_window_generator_overflow_is_exact():
+    """Found by benchmarks/scaling.py: when the first window's spike-generator events overflowed a bucket's
+    capacity, the prime step (which delivers them before the first window) dropped the excess silently, and
+    float64 runs of generator-driven networks differed from NEST from the first milliseconds. The prime now
+    re-runs with more capacity like any chunk: identical to NEST and to a run sized for everything."""
+    from cpgjax import Inputs, Network, make_params
+
+    rng = np.random.default_rng(0)
+    n = 400
+    pre = rng.integers(0, n, 4000).astype(np.int32)
+    post = rng.integers(0, n, 4000).astype(np.int32)
+    net = Network(make_params(n), pre, post, np.where(rng.random(4000) < 0.8, 40.0, -120.0),
+                  rng.integers(10, 21, 4000).astype(np.int32), 0.1, {"all": (0, n)})
+    inp = Inputs()
+    for g in range(200):  # 200 generators of out-degree 300 firing in the first 1 ms window: over its capacity
+        inp.add_spike_generator(0.1 * np.unique(rng.integers(1, 100, 8)), rng.choice(n, 300, replace=False),
+                                60.0, 1.0, 0.1)
+    sim = Simulator(net, inp, x64=True)
+    gen_k = [b["K"] for b in sim.bucket_info if b["generators"]]
+    res = sim.run(100.0)
+    assert sim.retries >= 1 and [b["K"] for b in sim.bucket_info if b["generators"]] > gen_k
+    big = Simulator(net, inp, x64=True, k_override={k: 10**6 for k in sim.capacities()}).run(100.0)
+    ref = interop.run_in_nest(net, inp, 100.0)
+    got = {"senders": res.senders + 1, "times": res.times}
+    assert len(ref["times"]) > 200
+    assert _same(got, ref) and _same(got, {"senders": big.senders + 1, "times": big.times})
