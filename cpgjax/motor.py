@@ -54,7 +54,9 @@ def merged_step(prop, st: LIFState, w, zeros):
     """NEST's update with the two synaptic channels merged, for neurons with ``tau_syn_ex == tau_syn_in`` and no
     current input (the motor pool): ``dI = dI_ex + dI_in``, ``I = I_ex + I_in`` (kept in the ex fields; the in
     fields stay 0). The same equations, summed in another order: for float32 training only (the float64 path
-    is the engine's two-channel update, spike for spike)."""
+    is the engine's two-channel update, spike for spike). Kept apart from :func:`cpgjax.neuron.lif_step_merged`
+    on purpose: that one's current term (zero here) changes how XLA contracts the float32 sums, and with it the
+    trained weights' bits (measured: the shipped walking CPG then no longer regenerates bit for bit)."""
     y3_free = prop.P31_ex * st.dI_ex + prop.P32_ex * st.I_ex + prop.expm1_tm * st.y3 + st.y3
     I = prop.P21_ex * st.dI_ex + prop.P11_ex * st.I_ex
     dI = st.dI_ex * prop.P11_ex + prop.psc_ex * w

@@ -316,8 +316,9 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     :func:`merged_applies`). Host work only; call inside ``jax.enable_x64(x64)``."""
     k_override = k_override or {}
     budget = memory_budget() if budget is None else budget
-    merged = merged_applies(net, x64) if merge_channels is None else bool(merge_channels)
-    if merged and not merged_applies(net, x64):
+    applies = merged_applies(net, x64)
+    merged = applies if merge_channels is None else bool(merge_channels)
+    if merged and not applies:
         why = ("float64 is NEST's arithmetic, two channels" if x64 else
                "some neuron has tau_syn_ex != tau_syn_in")
         raise ValueError(f"merge_channels=True: {why}; leave merge_channels=None (merged where it applies)")

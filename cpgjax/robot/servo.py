@@ -67,8 +67,9 @@ def slew_step_tenths(slew_deg_s: float = allbot.SLEW_DEG_S, frame_s: float = all
 
 def slew_tenths(current, target, step: int):
     """One servo frame of the firmware's slew rule, in integer tenths of a degree: every servo moves toward its
-    target by at most ``step`` (:func:`slew_step_tenths`). The firmware (``firmware/``), the stand-in
-    (:class:`cpgjax.robot.emulator.RelayCore`) and the pulse check of ``benchmarks/deploy.py`` all use this."""
+    target by at most ``step`` (:func:`slew_step_tenths`). The firmware (``firmware/``, C) applies the same rule;
+    the stand-in (:class:`cpgjax.robot.emulator.RelayCore`) and the pulse check of ``benchmarks/deploy.py`` call
+    this."""
     return current + np.clip(target - current, -step, step)
 
 

@@ -176,12 +176,14 @@ def _decoded_rmse(spikes, W, gt: GaitTargets, code) -> dict:
     return {"decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
 
 
-def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: PopulationCode | None = None):
+def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: PopulationCode | None = None,
+                          spikes=None):
     """A :func:`cpgjax.train.fit` monitor: after each epoch, target 0's motor pool is simulated with the current
     weights on training span ``cycle`` (from rest) and its spikes decoded; returns ``decoded_rmse_deg`` and
-    ``decoded_rmse_deg_joint`` (8 values) against the encoded gait."""
+    ``decoded_rmse_deg_joint`` (8 values) against the encoded gait. ``spikes``: a :func:`_pool_spikes` runner of
+    ``problem`` on that span to reuse (None: one is compiled)."""
     code = code or PopulationCode()
-    spikes = _pool_spikes(problem, cycle=cycle)
+    spikes = spikes or _pool_spikes(problem, cycle=cycle)
     dtype = np.float64 if problem.train_config.x64 else np.float32
     return lambda trainer: _decoded_rmse(spikes, trainer.weights(dtype)[0], gt, code)
 
@@ -351,10 +353,10 @@ def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int
 
     p, gts = _gait_problem(cfg, tc, gait, range(seed, seed + encodings), margin_ms, placement)
     code = PopulationCode.of(cfg)
+    spikes = _pool_spikes(p)  # every pool has the same span and size: one compilation for the monitor and all
     fr = train_mod.fit(p, out_dir=out_dir, resume=resume, progress=progress,
-                       monitor=decoded_error_monitor(p, gts[0], code=code))
+                       monitor=decoded_error_monitor(p, gts[0], code=code, spikes=spikes))
     Wall = fr.trainer.weights()
-    spikes = _pool_spikes(p)  # every pool has the same span and size: one compilation for all of them
     finals = [_decoded_rmse(spikes, Wall[b], gts[b], code)["decoded_rmse_deg"] for b in range(encodings)]
     best = int(np.argmin(finals))
     return WalkTraining(Wall[best], best, gts, fr.trainer.state.history, np.asarray(finals), p.cycle_ms, fr)
