@@ -2,9 +2,20 @@
 
 ``theta_i = n_i / N * pi``: in each window of ``window_ms`` the angle of joint i is the number ``n_i`` of
 spikes of its ``N`` motor neurons (paper: N = 25, one spike per neuron at most when encoding), times
-``pi / N``. Encoding a trajectory draws, in each window, ``n_i = round(theta_i N / pi)`` distinct neurons of
-the joint at random (seeded) and gives each one spike at a random step of the window, as the paper
-describes. Round trip error <= pi / (2N) per window.
+``pi / N``. Encoding a trajectory draws, in each window, ``n_i`` distinct neurons of the joint at random
+(seeded) and gives each one spike at a random step of the window, as the paper describes.
+
+The count ``n_i`` of each window comes from a quantizer:
+
+* ``"nearest"``: ``n_i = round(theta_i N / pi)``. Round trip error <= pi / (2N) per window, but a slowly
+  moving angle is held on one level for many windows: a staircase whose levels are biased (45 deg reads
+  43.2 for as long as the angle stays near 45).
+* ``"diffuse"``: error diffusion along the windows (first-order sigma-delta): each window rounds the angle
+  plus the rounding error carried from the window before. Error <= pi / N per window, and the running sum
+  of the decoded angles stays within pi / (2N) of the true running sum: any average over windows (the
+  robot's moving average) has no bias. The walking CPG's targets use it (``benchmarks/README.md``: on the
+  MuJoCo model the nearest-level staircase cost up to 36% of the walk's speed; the diffused code walks as
+  fast as the gait).
 
 Conventions: time-major arrays; ``angles`` ``(n_windows, n_joints)`` in radians in [0, pi]. Spike times are
 NEST stamps in ms; window w holds stamps in ``(t0 + w W, t0 + (w+1) W]``. Motor neuron j of joint i is
@@ -21,6 +32,8 @@ from .values import is_finite, is_int
 #: Time constant (in coding windows) of the moving average of decoded angles used to drive a robot: a new
 #: window weighs 1 - exp(-ln 2) = 0.5. Raw per-window angles flicker by a spike or two (7.2 degrees each).
 SMOOTHING_WINDOWS: float = 1.0 / np.log(2.0)
+#: How a window's angle becomes a spike count (:meth:`PopulationCode.counts_of`).
+QUANTIZERS: tuple[str, ...] = ("nearest", "diffuse")
 
 
 @dataclass(frozen=True)
@@ -64,8 +77,12 @@ class PopulationCode:
     def window_steps(self) -> int:
         return int(round(self.window_ms / self.resolution))
 
-    def counts_of(self, angles) -> np.ndarray:
-        """Spike counts ``(n_windows, n_joints)`` encoding ``angles`` (validated, rounded to the nearest)."""
+    def counts_of(self, angles, quantizer: str = "nearest") -> np.ndarray:
+        """Spike counts ``(n_windows, n_joints)`` encoding ``angles`` (validated), by ``quantizer``:
+        ``"nearest"`` (each window rounded to the nearest count) or ``"diffuse"`` (error diffusion along the
+        windows, joint by joint; counts stay in ``[0, N]``)."""
+        if quantizer not in QUANTIZERS:
+            raise ValueError(f"quantizer = {quantizer!r}: expected one of {list(QUANTIZERS)}")
         a = np.asarray(angles, np.float64)
         if a.ndim != 2 or a.shape[1] != self.n_joints:
             raise ValueError(f"angles must have shape (n_windows, {self.n_joints}), got {a.shape}")
@@ -73,10 +90,19 @@ class PopulationCode:
         if bad.any():
             w, j = np.argwhere(bad)[0]
             raise ValueError(f"angles[{w}, {j}] = {a[w, j]} rad is outside [0, pi]")
-        return np.rint(a / np.pi * self.neurons_per_joint).astype(np.int64)
+        x = a / np.pi * self.neurons_per_joint
+        if quantizer == "nearest":
+            return np.rint(x).astype(np.int64)
+        out = np.empty(x.shape, np.int64)
+        err = np.zeros(self.n_joints)
+        for w in range(x.shape[0]):  # the carried error is within +-1/2, so counts stay in [0, N]
+            v = x[w] + err
+            out[w] = np.clip(np.rint(v), 0, self.neurons_per_joint)
+            err = v - out[w]
+        return out
 
     def encode(self, angles, *, seed: int = 0, t0: float = 0.0, margin_ms: float = 0.0,
-               placement: str = "random") -> tuple[np.ndarray, np.ndarray]:
+               placement: str = "random", quantizer: str = "nearest") -> tuple[np.ndarray, np.ndarray]:
         """Target spikes ``(neurons, times)`` for a trajectory ``(n_windows, n_joints)``, sorted by time.
 
         ``margin_ms``: the random step of each spike is drawn at least this far from both edges of its window
@@ -84,14 +110,18 @@ class PopulationCode:
         desired time still decodes the same unless it crosses an edge; with a margin, two spikes of one neuron
         in consecutive windows are also ``2 * margin_ms`` apart at least (past the refractory period).
 
-        ``placement="even"``: instead, the ``n`` spikes of a window lie evenly spaced in it (the k-th at
-        ``(k + 1/2) / n`` of the window, on the grid) and go to the joint's neurons in turn, in a seeded random
-        order that carries on from window to window. Any 20 ms span then holds the angle's count to within
-        one spike (a decoder need not be aligned to the windows), and each neuron fires every ``N`` spikes of
-        its joint."""
+        ``placement="even"``: instead, the ``n`` spikes of a window lie evenly spaced in it, inside its margins
+        (the k-th at ``(k + 1/2) / n`` of the span from ``margin_ms`` to ``window_ms - margin_ms``, on the grid),
+        and go to the joint's neurons in turn, in a seeded random order that carries on from window to window.
+        Any span of one window's length then holds the angle's count to within about one spike (a decoder need
+        not be aligned to the windows: the random placement's count in a span straddling two windows is a
+        draw, frozen into the target and so repeated every cycle), and each neuron fires every ``N`` spikes of
+        its joint.
+
+        ``quantizer``: how each window's count is chosen (:meth:`counts_of`)."""
         if placement not in ("random", "even"):
             raise ValueError(f"placement = {placement!r}: expected 'random' or 'even'")
-        counts = self.counts_of(angles)
+        counts = self.counts_of(angles, quantizer)
         if not (is_finite(margin_ms) and 0 <= 2 * margin_ms < self.window_ms):
             raise ValueError(f"margin_ms = {margin_ms!r}: expected 0 <= margin < window_ms / 2 = "
                              f"{self.window_ms / 2:g} ms")
@@ -108,7 +138,8 @@ class PopulationCode:
                 if placement == "even":
                     neurons.append(j * N + order[j][(nxt[j] + np.arange(c)) % N])
                     nxt[j] += c
-                    stamps.append(w * S + np.clip(np.rint((np.arange(c) + 0.5) / c * S), 1, S).astype(np.int64))
+                    span = S - 2 * lo
+                    stamps.append(w * S + lo + np.clip(np.rint((np.arange(c) + 0.5) / c * span), 1, span).astype(np.int64))
                 else:
                     neurons.append(j * N + rng.choice(N, size=c, replace=False))
                     stamps.append(w * S + 1 + lo + rng.integers(0, S - 2 * lo, size=c))

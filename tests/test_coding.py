@@ -57,3 +57,33 @@ def test_bad_angles():
         code.encode(a)
     with pytest.raises(ValueError, match="shape"):
         code.encode(np.zeros((3, 7)))
+
+
+def test_diffuse_quantizer_tracks_every_running_average_without_bias():
+    """quantizer='diffuse' (error diffusion): each window within one spike of the angle, and the running sum of
+    decoded angles within half a spike of the true one at every window, so a slow angle is not held on a
+    biased level as 'nearest' holds it (45 deg is 6.25 spikes: 'nearest' reads 43.2 deg for ever)."""
+    code = PopulationCode()
+    step = np.pi / 25
+    t = np.arange(400)
+    angles = np.pi / 4 + 0.4 * np.sin(2 * np.pi * t / 69.0)[:, None] * np.linspace(0.2, 1.0, 8)[None]
+    for q in ("nearest", "diffuse"):
+        n, tt = code.encode(angles, seed=2, quantizer=q)
+        back = code.decode(n, tt, 400)
+        lag = np.abs(np.cumsum(back - angles, axis=0)).max()
+        if q == "nearest":
+            assert np.abs(back - angles).max() <= step / 2 + 1e-12
+            assert lag > 10 * step  # the staircase's bias adds up
+        else:
+            assert np.abs(back - angles).max() <= step + 1e-12
+            assert lag <= step / 2 + 1e-9
+    flat = np.full((100, 8), np.pi / 4)
+    c_near, c_diff = code.counts_of(flat), code.counts_of(flat, "diffuse")
+    assert (c_near == 6).all() and set(np.unique(c_diff)) == {6, 7} and c_diff.mean() == pytest.approx(6.25)
+    ends = code.counts_of(np.array([[0.0] * 8, [np.pi] * 8] * 5), "diffuse")
+    assert ends.min() == 0 and ends.max() == 25  # the extremes stay exact, inside [0, N]
+
+
+def test_unknown_quantizer_is_refused_by_name():
+    with pytest.raises(ValueError, match="quantizer = 'floor': expected one of"):
+        PopulationCode().counts_of(np.zeros((2, 8)), "floor")
