@@ -1,20 +1,25 @@
 """Why the learned walking CPG walks slower than the replayed gait (issue 9, point 3): what a perfect ReSuMe
 would walk, and how much the model's speed moves with small changes of the commands.
 
-    python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 2 minutes)
+    python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 1.5 minutes)
     python benchmarks/walk_gap.py --tiny   # 2 s walks, no file (keeps the script working in the tests)
 
 Every walk is the shipped learned CPG's run at 250 Hz (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
 or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 20 s:
 
 * ``cpg``: the network's motor spikes, decoded (smoothed: what drives the robot; and raw);
-* ``ideal_code``: the encoded targets themselves (the spikes a perfect ReSuMe would produce), laid on the
-  run's cycles and decoded the same way; with the paper's random placement and with evenly spaced spikes
-  (``placement='even'``), each decoded with the sliding windows the robot uses and with windows aligned to
-  the cycle (the encoder's own windows: no straddling);
+* ``ideal_code_<quantizer>_<placement>``: the encoded targets themselves (the spikes a perfect ReSuMe would
+  produce), laid on the run's cycles (carried on at the median period past the last onset) and decoded the
+  same way; each window's count rounded to the nearest level or error-diffused (``cpgjax.coding``); with
+  the paper's random placement and with evenly spaced spikes (``placement='even'``), each decoded with the
+  sliding windows the robot uses and with windows aligned to the cycle (the encoder's own windows: no
+  straddling);
 * ``gait``: the gait itself at the run's phase (no code), raw and through the same smoothing;
 * ``noise``: the replayed gait at the CPG's period with Gaussian noise added to every command (0.5 and 3 deg,
-  8 draws each): the spread of the model's speed and heading under small command changes.
+  8 draws each): the spread of the model's speed and heading under small command changes;
+* ``start_spread``: 40 s of the network at 250 and at 500 Hz, and its 20 s stretches starting every 2 s, each
+  walked from a standing start (and the replay's the same way): how much one 20 s walk's heading drift is
+  the luck of when it starts.
 
 Each walk also reports which geoms touch the floor and for what share of the control ticks.
 """
@@ -24,7 +29,7 @@ import numpy as np
 
 from common import report, walk_args
 
-from cpgjax.coding import SMOOTHING_WINDOWS, PopulationCode
+from cpgjax.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.inputs import RateSchedule
 from cpgjax.robot import gaits, walking
 from cpgjax.robot.sim import metrics, replay
@@ -75,19 +80,25 @@ def main(argv=None):
     out = {"cpg_period_ms": float(np.median(np.diff(on)[1:])) if on.size > 2 else None,
            "cpg": {"smoothed": _walk(net.commands), "raw": _walk(net.raw), "raw_rmse_deg": rmse(net.raw)}}
     cyc = float(w.meta["cycle_ms"])  # the training cycle: these are the very targets ReSuMe was given
-    for placement, margin in (("random", walking.MARGIN_MS), ("even", 0.0)):
+    # The run's cycles, carried on past its last onset at the median period, so that the stand-ins cover the
+    # whole walk (without this their last 1.3 s held no spike: every command 0 deg).
+    per = float(np.median(np.diff(on)[1:])) if on.size > 2 else cyc
+    ext = np.append(on, on[-1] + per * np.arange(1, int(np.ceil((n_t * 20.0 - on[-1]) / per)) + 2))
+    for quantizer, placement, margin in [(q, p, m) for q in QUANTIZERS
+                                         for p, m in (("random", walking.MARGIN_MS), ("even", walking.MARGIN_MS))]:
         gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), margin_ms=margin,
-                                  placement=placement)
-        nn = np.concatenate([gt.targets.neuron for _ in on[:-1]])
-        tt = np.concatenate([a0 + gt.targets.time_ms * (b0 - a0) / gt.cycle_ms for a0, b0 in zip(on[:-1], on[1:])])
+                                  placement=placement, quantizer=quantizer)
+        nn = np.concatenate([gt.targets.neuron for _ in ext[:-1]])
+        tt = np.concatenate([a0 + gt.targets.time_ms * (b0 - a0) / gt.cycle_ms for a0, b0 in zip(ext[:-1], ext[1:])])
         sl = walking.decode_sliding(nn, tt, 20.0, n_t, net.window_ms, code, smoothing=None)
-        al = aligned_decode(nn, tt, on, net.window_ms, n_t, code)
-        out[f"ideal_code_{placement}"] = {
+        al = aligned_decode(nn, tt, ext, net.window_ms, n_t, code)
+        out[f"ideal_code_{quantizer}_{placement}"] = {
             "sliding_raw_rmse_deg": rmse(sl), "aligned_raw_rmse_deg": rmse(al),
+            "silent_ticks": int(((sl == 0).all(1) | (al == 0).all(1)).sum()),  # every joint at 0: no spike
             "sliding_smoothed": _walk(smooth(sl)), "sliding_raw": _walk(sl),
             "aligned_smoothed": _walk(smooth(al)), "aligned_raw": _walk(al)}
     ticks = walking.WARMUP_MS + (np.arange(n_t) + 1) * 20.0
-    g = walking.gait_at_run("walk", net.onsets_ms, ticks)
+    g = walking.gait_at_run("walk", ext + walking.WARMUP_MS, ticks)
     g = np.where(np.isnan(g), np.nanmean(g, axis=0), g)
     out["gait_at_run_phase"] = {"raw": _walk(g), "smoothed": _walk(smooth(g))}
     P = (out["cpg_period_ms"] or 1379.9) / 1000.0
@@ -101,7 +112,30 @@ def main(argv=None):
         out["noise"][f"{sd:g}_deg"] = {"forward_cm": f.tolist(), "heading_drift_deg": h.tolist(),
                                        "forward_cm_min_median_max": [f.min(), float(np.median(f)), f.max()],
                                        "fell": sum(r["fell"] for r in runs)}
+    out["start_spread"] = start_spread(w, T, windows=2 if a.tiny else 11)
     return report(out, a.out, write=not a.tiny)
+
+
+def start_spread(w, T: float, windows: int) -> dict:
+    """How much one 20 s walk's figures depend on when it starts: one run of the network of ``2 T`` seconds per
+    rate, and its 20 s stretches starting every ``T / (windows - 1)`` s replayed each from a standing start;
+    the gait replayed at the CPG's period the same way. Per rate: every stretch's forward distance and heading
+    drift, and the share of stretches with ``|drift| < 15 deg`` (the issue's floor)."""
+    out = {}
+    n = int(round(T / 0.02))
+    offs = np.linspace(0, n, windows).astype(int)
+    for rate in (walking.SLOW_HZ, walking.FAST_HZ):
+        net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T)
+        P = float(np.median(np.diff(net.onsets_ms)[1:])) / 1000.0
+        base = gaits.commands(np.arange(2 * n) * 0.02, P, "walk")
+        row = {"cpg_period_s": P, "starts_s": (offs * 0.02).tolist()}
+        for name, cmd in (("cpg", net.commands), ("replay", base)):
+            ms = [metrics(replay(cmd[o:o + n], 0.02)) for o in offs]
+            f, h = [m["forward_cm"] for m in ms], [m["heading_drift_deg"] for m in ms]
+            row[name] = {"forward_cm": f, "heading_drift_deg": h, "fell": sum(m["fell"] for m in ms),
+                         "share_drift_below_15deg": float(np.mean(np.abs(h) < 15))}
+        out[f"{rate:g}_hz"] = row
+    return out
 
 
 if __name__ == "__main__":
