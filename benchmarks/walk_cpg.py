@@ -21,6 +21,7 @@ import time
 from common import report
 
 from cpgjax.checkpoint import config_to_dict, export_weights
+from cpgjax.coding import QUANTIZERS
 from cpgjax.robot import walking
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -35,9 +36,13 @@ def main(argv=None):
     ap.add_argument("--finetune-rates", default="250,500", help="then continue from the chosen weights at these "
                     "rates (Hz; empty: no second stage)")
     ap.add_argument("--finetune-epochs", type=int, default=400)
-    ap.add_argument("--finetune-lr", type=float, default=0.5)
+    ap.add_argument("--finetune-lr", type=float, default=0.25)
+    ap.add_argument("--finetune-lr-decay", type=float, default=200.0,
+                    help="stage 2's learning rate e-folds every this many epochs (0: constant)")
     ap.add_argument("--margin-ms", type=float, default=walking.MARGIN_MS)
     ap.add_argument("--placement", default="random", choices=("random", "even"))
+    ap.add_argument("--quantizer", default="diffuse", choices=QUANTIZERS,
+                    help="how a window's angle becomes a count (cpgjax.coding)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
@@ -54,19 +59,20 @@ def main(argv=None):
         encodings = a.encodings
     t0 = time.perf_counter()
     tr = walking.train_walk(cfg, tc, encodings=encodings, margin_ms=a.margin_ms, placement=a.placement,
-                            progress=not a.tiny)
+                            quantizer=a.quantizer, progress=not a.tiny)
     W, hist2 = tr.W, {}
     ft_rates = tuple(float(x) for x in a.finetune_rates.split(",") if x.strip())
     if ft_rates:
         tc2 = tc.replace(tonic_rates=ft_rates, learning_rate=a.finetune_lr,
-                         epochs=2 if a.tiny else a.finetune_epochs)
+                         lr_decay_epochs=a.finetune_lr_decay or None, epochs=2 if a.tiny else a.finetune_epochs)
         W, hist2 = walking.finetune_walk(cfg, tc2, tr.W, tr.best, margin_ms=a.margin_ms, placement=a.placement,
-                                         progress=not a.tiny)
+                                         quantizer=a.quantizer, progress=not a.tiny)
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, walking.CURVE_RATES_HZ if not a.tiny else (250.0, 500.0))
     hist = tr.history.get("decoded_rmse_deg", [])
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk",
              "encoding_seed": tr.best, "margin_ms": a.margin_ms, "placement": a.placement,
+             "quantizer": a.quantizer,
              "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
              "finetune_rates_hz": list(ft_rates), "finetune_train_config": config_to_dict(tc2) if ft_rates else None,
              "decoded_rmse_deg_final": float(tr.final_rmse_deg[tr.best]),

@@ -13,7 +13,7 @@ from cpgjax.train import TrainConfig, Trainer, prepare
 CODE = PopulationCode()
 
 
-@pytest.mark.parametrize("placement,margin", [("random", 5.0), ("random", 1.5), ("even", 0.0)])
+@pytest.mark.parametrize("placement,margin", [("random", 5.0), ("random", 1.5), ("even", 0.0), ("even", 5.0)])
 def test_gait_targets_decode_to_the_gait_within_half_a_spike(placement, margin):
     """One walk period over a 1679.9 ms cycle (83 windows and a 19.9 ms one): every window decodes to the gait
     at its middle within 180 / 50 degrees (rounding to a spike), the last, shorter one too (its count scaled);
@@ -26,7 +26,7 @@ def test_gait_targets_decode_to_the_gait_within_half_a_spike(placement, margin):
     assert np.abs(dec[-1] - gt.angles_deg[-1]).max() <= 180 / 50 * 20 / 19.9 + 1e-9
     mids = (gt.window_ends_ms - np.diff(np.append(0.0, gt.window_ends_ms)) / 2) / 1679.9
     assert np.allclose(gt.angles_deg, gaits.commands_at_phase(mids, "walk"))
-    if placement == "random" and margin:
+    if margin:
         inner = np.mod(gt.targets.time_ms[gt.targets.time_ms <= 83 * 20], 20.0)
         assert inner.min() >= margin - 1e-9 and inner.max() <= 20 - margin + 0.1 + 1e-9
 
@@ -39,15 +39,18 @@ def test_random_placement_without_a_margin_is_refused_by_name():
 
 
 def test_even_placement_holds_the_count_in_any_window():
-    """placement='even': a constant angle of n spikes per window reads n (+- 1) in a 20 ms window at any offset,
-    where the random placement with a margin swings further; each neuron fires every N spikes of its joint."""
+    """placement='even' (with or without a margin): a constant angle of n spikes per window reads n (+- 1) in a
+    20 ms window at any offset, where the random placement with a margin swings further; each neuron fires
+    every N spikes of its joint."""
     n = np.full((50, 8), np.radians(60.0))  # 60 degrees: 8 of 25 spikes
     worst = {}
-    for place, mg in (("even", 0.0), ("random", 5.0)):
+    for place, mg in (("even", 0.0), ("even", 5.0), ("random", 5.0)):
         nn, tt = CODE.encode(n, seed=1, placement=place, margin_ms=mg)
         dec = walking.decode_sliding(nn, tt, 1.0, 960, 20.0, smoothing=None)[40:]  # ticks every 1 ms after 40 ms
-        worst[place] = np.abs(dec - 8 * 180 / 25).max()
-    assert worst["even"] <= 180 / 25 + 1e-9 < worst["random"]
+        worst[place, mg] = np.abs(dec - 8 * 180 / 25).max()
+        inner = np.mod(tt, 20.0)
+        assert inner.min() >= mg and inner.max() <= 20 - mg + 1e-9
+    assert max(worst["even", 0.0], worst["even", 5.0]) <= 180 / 25 + 1e-9 < worst["random", 5.0]
     nn, tt = CODE.encode(n, seed=1, placement="even")
     j0 = nn < 25
     assert np.all(np.bincount(nn[j0], minlength=25) == 16)  # 400 spikes of joint 0 over 25 neurons
@@ -138,8 +141,10 @@ def test_walk_cpg_benchmark_tiny_reports_the_decoded_error_per_epoch_and_exports
 
 def test_shipped_walking_cpg_loads_and_walks():
     """The shipped export (assets/walk_cpg): the weights load (digest checked), and 4 s of the whole network
-    at 250 Hz decode to the walk within 16 degrees RMS (raw 20 ms windows; the untrained pool: ~84) and move the
-    model forward without a fall, at least half as far as the walk replayed at the CPG's period."""
+    at 250 Hz decode to the walk within 18 degrees RMS in raw 20 ms windows (the untrained pool: ~84; the
+    diffused code's counts alternate by a spike, 7.2 deg, by design) and within 10 smoothed (what drives the
+    robot: 7.3 measured), and move the model forward without a fall, at least half as far as the walk replayed
+    at the CPG's period."""
     from cpgjax.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
 
@@ -148,7 +153,8 @@ def test_shipped_walking_cpg_loads_and_walks():
     assert w.cpg_config.phase_durations == walking.WALK_PHASES_MS
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0)
     tot, per = walking.decoded_error(net)
-    assert tot < 16.0 and per.shape == (8,)
+    ok = ~np.isnan(net.wanted[:, 0])
+    assert tot < 18.0 and per.shape == (8,) and walking.rmse_deg(net.commands[ok], net.wanted[ok])[0] < 10.0
     m = metrics(replay(net.commands, 0.02))
     P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
     ref = metrics(gait_rollout("walk", P, 4.0))
@@ -167,15 +173,21 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
     import walk_gap
 
     out = walk_gap.main(["--tiny"])
-    even, rnd = out["ideal_code_even"], out["ideal_code_random"]
+    even, rnd = out["ideal_code_nearest_even"], out["ideal_code_nearest_random"]
+    assert out["ideal_code_diffuse_even"]["silent_ticks"] == 0
     assert even["aligned_raw_rmse_deg"] < 180 / 25
     assert rnd["sliding_raw_rmse_deg"] > even["aligned_raw_rmse_deg"]
     assert out["cpg"]["raw_rmse_deg"] > 0
+    assert even["silent_ticks"] == rnd["silent_ticks"] == 0  # the stand-ins cover the whole walk, to its end
     for k in ("sliding_smoothed", "sliding_raw", "aligned_smoothed", "aligned_raw"):
         assert set(even[k]) == {"forward_cm", "heading_drift_deg", "fell", "contact_share"}
     assert all(0 <= s <= 1 for s in out["cpg"]["smoothed"]["contact_share"].values())
     assert {"foot_front_left", "foot_rear_right"} <= set(out["noise"]["replay"]["contact_share"])
     assert len(out["noise"]["3_deg"]["forward_cm"]) == 2
+    for rate in ("250_hz", "500_hz"):
+        row = out["start_spread"][rate]
+        assert row["starts_s"] == [0.0, 2.0] and len(row["cpg"]["heading_drift_deg"]) == 2
+        assert 0 <= row["replay"]["share_drift_below_15deg"] <= 1
 
 
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():

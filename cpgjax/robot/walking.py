@@ -9,7 +9,10 @@ sweep is in benchmarks/README.md).
 The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms``, 20 ms) encodes the gait at
 phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
 that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
-to the cycle, then count the same).
+to the cycle, then count the same). The shipped CPG's counts are error-diffused along the windows
+(``quantizer="diffuse"``, :mod:`cpgjax.coding`): rounded to the nearest level, the walk's slow stretches sit
+on biased levels (45 deg read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the
+targets themselves; diffused, the same targets walk 1.02-1.18x (``benchmarks/walk_gap.py``).
 
 Conventions: angles in servo degrees (library order, ``theta = n / N * 180``), time-major ``(n_windows, 8)``;
 spike times in ms (NEST stamps); motor neuron ``j`` of joint ``i`` is ``i * N + j``.
@@ -71,7 +74,8 @@ class GaitTargets(NamedTuple):
 
 
 def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, seed: int = 0,
-                 margin_ms: float = MARGIN_MS, placement: str = "random") -> GaitTargets:
+                 margin_ms: float = MARGIN_MS, placement: str = "random",
+                 quantizer: str = "nearest") -> GaitTargets:
     """Encode one period of ``gait`` over a CPG cycle of ``cycle_ms`` into motor targets (the trainer's format).
 
     ``seed`` draws which neurons fire and when in each window (the paper: random neurons; any draw decodes the
@@ -91,9 +95,7 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     enc = np.radians(ang)
     if part:  # fewer spikes in the shorter window, in proportion; placed in it below
         enc[-1] *= rest / W
-    if placement == "even":
-        margin_ms = 0.0
-    neurons, times = code.encode(enc, seed=seed, margin_ms=margin_ms, placement=placement)
+    neurons, times = code.encode(enc, seed=seed, margin_ms=margin_ms, placement=placement, quantizer=quantizer)
     if part:
         last = times > n_full * W
         x = (times[last] - n_full * W - margin_ms) / (W - 2 * margin_ms)  # (0, 1] within the margins
@@ -329,14 +331,14 @@ class WalkTraining(NamedTuple):
     fit: object  # cpgjax.train.FitResult
 
 
-def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str):
+def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str, quantizer: str):
     """The training problem of ``gait`` encoded once per seed in ``seeds`` (one target each, side by side), on
     the CPG's shortest training cycle (a first ``prepare`` measures it; its upstream run is reused)."""
     from .. import train as train_mod
 
     probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))  # the cycle length
     gts = [gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=int(s), margin_ms=margin_ms,
-                        placement=placement) for s in seeds]
+                        placement=placement, quantizer=quantizer) for s in seeds]
     t = Targets(np.array([g.targets.n_motor[0] for g in gts]),
                 np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
                 np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
@@ -344,14 +346,14 @@ def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: 
 
 
 def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int = 0, margin_ms: float = MARGIN_MS,
-               placement: str = "random", out_dir: str | None = None, resume: bool = False,
-               progress: bool = True) -> WalkTraining:
+               placement: str = "random", quantizer: str = "nearest", out_dir: str | None = None,
+               resume: bool = False, progress: bool = True) -> WalkTraining:
     """Encode ``gait`` over the CPG's cycle ``encodings`` times (seeds ``seed, seed + 1, ...``: which neurons
     fire, and when in each window), train them side by side (one batch), and keep the one whose pool decodes
     closest to the gait on the first training cycle."""
     from .. import train as train_mod
 
-    p, gts = _gait_problem(cfg, tc, gait, range(seed, seed + encodings), margin_ms, placement)
+    p, gts = _gait_problem(cfg, tc, gait, range(seed, seed + encodings), margin_ms, placement, quantizer)
     code = PopulationCode.of(cfg)
     spikes = _pool_spikes(p)  # every pool has the same span and size: one compilation for the monitor and all
     fr = train_mod.fit(p, out_dir=out_dir, resume=resume, progress=progress,
@@ -398,13 +400,13 @@ def load_walk_cpg(path: str | None = None) -> WalkCPG:
 
 
 def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = MARGIN_MS,
-                  placement: str = "random", progress: bool = True):
+                  placement: str = "random", quantizer: str = "nearest", progress: bool = True):
     """Continue training one encoding's weights ``W`` ``(n_pfn, 200)`` under ``tc`` (e.g. at several tonic
     rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``.
     Returns ``(W, history)``."""
     from .. import train as train_mod
 
-    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement)
+    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement, quantizer)
     W0 = np.asarray(W, np.float64)
     if W0.shape != (p.pfn_sign.shape[1], gt.targets.n_motor[0]):
         raise ValueError(f"W has shape {W0.shape}; expected ({p.pfn_sign.shape[1]}, {gt.targets.n_motor[0]})")
