@@ -61,7 +61,7 @@ def proxy(W, cycles=range(0, 10)):
     for i in range(0, W.shape[0], 8):
         recs = f(jnp.asarray(W[i:i+8]))
         res.append([(np.asarray(r.steps), np.asarray(r.count)) for r in recs])
-    learned, right, nn, worst = [], 0, 0, []
+    learned, right, nn = [], 0, 0
     for b in range(W.shape[0]):
         g, j = divmod(b, 8)
         desired = p.targets.of(b); n = int(p.targets.n_motor[b]); ok = True

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from cpgjax import CPGConfig, Simulator, build_cpg
+from cpgjax import Simulator, build_cpg
 from cpgjax import targets as T
 from cpgjax.checkpoint import CheckpointError, Checkpointer, export_weights, load_export, load_weights
 from cpgjax.train import fit, prepare
