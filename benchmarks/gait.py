@@ -75,8 +75,7 @@ def _cpg_run(w, sched, T):
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T)
     r = replay(net.commands, 0.02)
     tot, per = walking.decoded_error(net)
-    p = np.diff(net.onsets_ms)
-    period = float(np.median(p[1:])) / 1000.0 if p.size > 1 else None
+    period = net.period_ms / 1000.0 if net.period_ms else None
     return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - walking.WARMUP_MS / 1000.0, float(x)]
                                        for t, x in zip(sched.times, sched.rates)],
                  "cpg_period_s": period, **metrics(r, period_s=period if len(sched.rates) == 1 else None),

@@ -77,17 +77,16 @@ def main(argv=None):
     ok = ~np.isnan(net.wanted[:, 0])
     smooth = lambda x: code.smooth(x, SMOOTHING_WINDOWS)[0]  # noqa: E731
     rmse = lambda x: walking.rmse_deg(x[ok], net.wanted[ok])[0] if ok.any() else None  # noqa: E731
-    out = {"cpg_period_ms": float(np.median(np.diff(on)[1:])) if on.size > 2 else None,
+    out = {"cpg_period_ms": net.period_ms,
            "cpg": {"smoothed": _walk(net.commands), "raw": _walk(net.raw), "raw_rmse_deg": rmse(net.raw)}}
     cyc = float(w.meta["cycle_ms"])  # the training cycle: these are the very targets ReSuMe was given
     # The run's cycles, carried on past its last onset at the median period, so that the stand-ins cover the
     # whole walk (without this their last 1.3 s held no spike: every command 0 deg).
-    per = float(np.median(np.diff(on)[1:])) if on.size > 2 else cyc
+    per = net.period_ms or cyc
     ext = np.append(on, on[-1] + per * np.arange(1, int(np.ceil((n_t * 20.0 - on[-1]) / per)) + 2))
-    for quantizer, placement, margin in [(q, p, m) for q in QUANTIZERS
-                                         for p, m in (("random", walking.MARGIN_MS), ("even", walking.MARGIN_MS))]:
-        gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), margin_ms=margin,
-                                  placement=placement, quantizer=quantizer)
+    for quantizer, placement in [(q, p) for q in QUANTIZERS for p in ("random", "even")]:
+        gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), placement=placement,
+                                  quantizer=quantizer)  # the default margin (walking.MARGIN_MS), as trained
         nn = np.concatenate([gt.targets.neuron for _ in ext[:-1]])
         tt = np.concatenate([a0 + gt.targets.time_ms * (b0 - a0) / gt.cycle_ms for a0, b0 in zip(ext[:-1], ext[1:])])
         sl = walking.decode_sliding(nn, tt, 20.0, n_t, net.window_ms, code, smoothing=None)
@@ -126,7 +125,7 @@ def start_spread(w, T: float, windows: int) -> dict:
     offs = np.linspace(0, n, windows).astype(int)
     for rate in (walking.SLOW_HZ, walking.FAST_HZ):
         net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T)
-        P = float(np.median(np.diff(net.onsets_ms)[1:])) / 1000.0
+        P = net.period_ms / 1000.0
         base = gaits.commands(np.arange(2 * n) * 0.02, P, "walk")
         row = {"cpg_period_s": P, "starts_s": (offs * 0.02).tolist()}
         for name, cmd in (("cpg", net.commands), ("replay", base)):

@@ -274,6 +274,12 @@ class NetworkWalk(NamedTuple):
     neurons: np.ndarray  # (S,) motor spikes (relative to the motor pool), for rasters
     times_ms: np.ndarray  # (S,) their stamps from the end of the warm-up (negative: during it)
 
+    @property
+    def period_ms(self) -> float | None:
+        """The run's CPG period: the median cycle after the start-up one (None with fewer than two)."""
+        p = np.diff(self.onsets_ms)
+        return float(np.median(p[1:])) if p.size > 1 else None
+
 
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
                  tick_ms: float = 20.0, x64: bool = False, warmup_ms: float = WARMUP_MS) -> NetworkWalk:
