@@ -1,7 +1,7 @@
 """Why the learned walking CPG walks slower than the replayed gait (issue 9, point 3): what a perfect ReSuMe
 would walk, and how much the model's speed moves with small changes of the commands.
 
-    python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 1.5 minutes)
+    python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 3 minutes)
     python benchmarks/walk_gap.py --tiny   # 2 s walks, no file (keeps the script working in the tests)
 
 Every walk is the shipped learned CPG's run at 250 Hz (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
@@ -19,7 +19,11 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
   8 draws each): the spread of the model's speed and heading under small command changes;
 * ``start_spread``: 40 s of the network at 250 and at 500 Hz, and its 20 s stretches starting every 2 s, each
   walked from a standing start (and the replay's the same way): how much one 20 s walk's heading drift is
-  the luck of when it starts.
+  the luck of when it starts;
+* ``frame_parity``: the gait replayed at periods of an odd and an even number of 20 ms control frames (and at
+  the CPG's own periods), three 20 s stretches each, on 20 ms frames and, for the odd ones, on 10 ms frames:
+  at an odd number the walk's second half (the other diagonal pair) is read half a frame later than the
+  first, and the model turns; the shipped CPG's periods are odd numbers (69.0 and 49.0 frames).
 
 Each walk also reports which geoms touch the floor and for what share of the control ticks.
 """
@@ -112,7 +116,31 @@ def main(argv=None):
                                        "forward_cm_min_median_max": [f.min(), float(np.median(f)), f.max()],
                                        "fell": sum(r["fell"] for r in runs)}
     out["start_spread"] = start_spread(w, T, windows=2 if a.tiny else 11)
+    out["frame_parity"] = frame_parity(w, T)
     return report(out, a.out, write=not a.tiny)
+
+
+def frame_parity(w, T: float) -> dict:
+    """The replayed gait's heading drift and forward distance over three ``T`` s stretches (starting at 0, 1/3
+    and 2/3 of a ``2 T`` s replay) at periods of 49 frames (0.98 s) and 69 frames (1.38 s: the periods of the
+    CPG with the authors' chain delay), of 48 and 50 frames, and at the shipped CPG's periods; the odd ones
+    also on 10 ms frames (an even number of those). Per period and frame: drifts, distances and the largest
+    ``|drift|``."""
+    per = {"odd_49_frames": 0.98, "even_48_frames": 0.96, "even_50_frames": 1.0, "odd_69_frames": 1.38}
+    for rate in (walking.SLOW_HZ, walking.FAST_HZ):
+        per[f"cpg_{rate:g}_hz"] = w.period_curve[rate] / 1000.0
+    out = {}
+    for name, P in per.items():
+        row = {"period_s": P, "frames_per_period": P / 0.02}
+        for dt in ((0.02, 0.01) if name.startswith("odd") else (0.02,)):
+            n = int(round(T / dt))
+            base = gaits.commands(np.arange(2 * n) * dt, P, "walk")
+            ms = [metrics(replay(base[o:o + n], dt)) for o in (0, n // 3, 2 * n // 3)]
+            h = [m["heading_drift_deg"] for m in ms]
+            row[f"frame_{1000 * dt:g}_ms"] = {"heading_drift_deg": h, "forward_cm": [m["forward_cm"] for m in ms],
+                                               "max_abs_drift_deg": float(np.max(np.abs(h)))}
+        out[name] = row
+    return out
 
 
 def start_spread(w, T: float, windows: int) -> dict:

@@ -188,6 +188,10 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
         row = out["start_spread"][rate]
         assert row["starts_s"] == [0.0, 2.0] and len(row["cpg"]["heading_drift_deg"]) == 2
         assert 0 <= row["replay"]["share_drift_below_15deg"] <= 1
+    fp = out["frame_parity"]
+    assert fp["odd_49_frames"]["frames_per_period"] == pytest.approx(49.0)
+    assert set(fp["odd_49_frames"]) >= {"frame_20_ms", "frame_10_ms"} and "frame_10_ms" not in fp["even_50_frames"]
+    assert len(fp["cpg_500_hz"]["frame_20_ms"]["heading_drift_deg"]) == 3
 
 
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
