@@ -194,6 +194,20 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
     assert len(fp["cpg_500_hz"]["frame_20_ms"]["heading_drift_deg"]) == 3
 
 
+def test_a_period_of_an_odd_number_of_frames_turns_the_model_and_half_frames_do_not():
+    """At 0.98 s (49 control frames of 20 ms) the walk's two diagonal pairs are read half a frame apart and the
+    model turns (-16.9 deg in this 20 s stretch, benchmarks/walk_gap.py's frame_parity); the same commands on
+    10 ms frames (98 per period) walk straight (+1.4 deg)."""
+    from cpgjax.robot.sim import metrics, replay
+
+    drift = {}
+    for dt in (0.02, 0.01):
+        n = int(round(20.0 / dt))
+        base = gaits.commands(np.arange(2 * n) * dt, 0.98, "walk")
+        drift[dt] = metrics(replay(base[n // 3: n // 3 + n], dt))["heading_drift_deg"]
+    assert abs(drift[0.02]) > 12.0 and abs(drift[0.01]) < 6.0, drift
+
+
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     """CPGSource with the shipped CPG's period curve, at 500 Hz: each tick's angles are the spikes of the last
     20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_rate moves the
