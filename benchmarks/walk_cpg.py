@@ -21,7 +21,7 @@ import time
 from common import report
 
 from cpgjax.checkpoint import config_to_dict, export_weights
-from cpgjax.coding import PLACEMENTS, QUANTIZERS
+from cpgjax.coding import QUANTIZERS
 from cpgjax.robot import walking
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -40,7 +40,7 @@ def main(argv=None):
     ap.add_argument("--finetune-lr-decay", type=float, default=200.0,
                     help="stage 2's learning rate e-folds every this many epochs (0: constant)")
     ap.add_argument("--margin-ms", type=float, default=walking.MARGIN_MS)
-    ap.add_argument("--placement", default="random", choices=PLACEMENTS)
+    ap.add_argument("--placement", default="random", choices=("random", "even"))
     ap.add_argument("--quantizer", default="diffuse", choices=QUANTIZERS,
                     help="how a window's angle becomes a count (cpgjax.coding)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")

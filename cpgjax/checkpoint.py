@@ -107,15 +107,6 @@ def targets_digest(t: Targets) -> str:
     return _digest([np.asarray(x) for x in t])
 
 
-def problem_targets_digest(problem) -> str:
-    """SHA-256 of a training problem's targets: :func:`targets_digest` of ``problem.targets``, or with per-rate
-    targets (``problem.rate_targets``) of all of them in rate order."""
-    per = getattr(problem, "rate_targets", None)
-    if not per:
-        return targets_digest(problem.targets)
-    return _digest([np.asarray(x) for t in per for x in t])
-
-
 # ----------------------------------------------------------------------------------- training checkpoints
 class Checkpointer:
     """Saves and restores training states in ``directory`` (keeps the newest ``keep``)."""
@@ -143,7 +134,7 @@ class Checkpointer:
             "epoch": int(state.epoch),
             "cpg_config": config_to_dict(problem.cpg_config),
             "train_config": config_to_dict(problem.train_config),
-            "targets_sha256": problem_targets_digest(problem),
+            "targets_sha256": targets_digest(problem.targets),
             "instance_seeds": [int(x) for x in problem.instance_seeds],
             "arrays_sha256": _digest(arrays),
             "history": state.history,
@@ -179,7 +170,7 @@ class Checkpointer:
         if meta.get("train_config") != config_to_dict(problem.train_config):
             diff = _diff(meta.get("train_config", {}), config_to_dict(problem.train_config))
             raise CheckpointError(f"{where}: it used other training settings (TrainConfig differs: {diff})")
-        if meta.get("targets_sha256") != problem_targets_digest(problem):
+        if meta.get("targets_sha256") != targets_digest(problem.targets):
             raise CheckpointError(f"{where}: it was trained on other targets (their SHA-256 differs)")
         saved_seeds = meta.get("instance_seeds", [problem.cpg_config.seed] * problem.targets.n_targets)
         if list(saved_seeds) != [int(x) for x in problem.instance_seeds]:

@@ -34,8 +34,6 @@ from .values import is_finite, is_int
 SMOOTHING_WINDOWS: float = 1.0 / np.log(2.0)
 #: How a window's angle becomes a spike count (:meth:`PopulationCode.counts_of`).
 QUANTIZERS: tuple[str, ...] = ("nearest", "diffuse")
-#: Where a window's spikes go (:meth:`PopulationCode.encode`).
-PLACEMENTS: tuple[str, ...] = ("random", "nested", "even")
 
 
 @dataclass(frozen=True)
@@ -120,15 +118,9 @@ class PopulationCode:
         draw, frozen into the target and so repeated every cycle), and each neuron fires every ``N`` spikes of
         its joint.
 
-        ``placement="nested"``: random like ``"random"`` (the paper's), but drawn once per window and joint for all
-        ``N`` neurons (an order and a time each, from a generator seeded by ``seed``, the window and the joint);
-        a count of ``n`` fires the first ``n``. A window's spikes for ``n + 1`` are then those for ``n`` and one
-        more, whatever the other windows' counts: two trajectories that differ in a few windows share every
-        other spike (targets corrected per tonic rate stay one pattern where they agree).
-
         ``quantizer``: how each window's count is chosen (:meth:`counts_of`)."""
-        if placement not in PLACEMENTS:
-            raise ValueError(f"placement = {placement!r}: expected one of {PLACEMENTS}")
+        if placement not in ("random", "even"):
+            raise ValueError(f"placement = {placement!r}: expected 'random' or 'even'")
         counts = self.counts_of(angles, quantizer)
         if not (is_finite(margin_ms) and 0 <= 2 * margin_ms < self.window_ms):
             raise ValueError(f"margin_ms = {margin_ms!r}: expected 0 <= margin < window_ms / 2 = "
@@ -148,11 +140,6 @@ class PopulationCode:
                     nxt[j] += c
                     span = S - 2 * lo
                     stamps.append(w * S + lo + np.clip(np.rint((np.arange(c) + 0.5) / c * span), 1, span).astype(np.int64))
-                elif placement == "nested":
-                    g = np.random.default_rng((seed, w, j))
-                    who, when = g.permutation(N), g.integers(0, S - 2 * lo, size=N)
-                    neurons.append(j * N + who[:c])
-                    stamps.append(w * S + 1 + lo + when[:c])
                 else:
                     neurons.append(j * N + rng.choice(N, size=c, replace=False))
                     stamps.append(w * S + 1 + lo + rng.integers(0, S - 2 * lo, size=c))

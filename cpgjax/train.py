@@ -181,8 +181,6 @@ class Problem(NamedTuple):
     time_scale: np.ndarray  # (R * train_cycles,) desired times are multiplied by this in each training span:
     # the shortest cycle at that span's rate over the one at the first rate (1 at the first rate); a pattern is
     # learned time-normalised, compressed with the period as the paper's Fig. 4 shows
-    rate_targets: tuple | None = None  # None: ``targets`` at every tonic rate; else one Targets per tonic rate
-    # (``rate_targets[0] is targets``), each given in the first rate's cycle and time-scaled like ``targets``
 
     @property
     def instance_seeds(self) -> np.ndarray:
@@ -214,16 +212,11 @@ class TrainState(NamedTuple):
     history: dict  # name -> list per epoch (host)
 
 
-def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets=None, *,
+def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_mod.Targets | None = None, *,
             n_random: int = 16, pool_sizes=(5, 250), spikes_per_neuron=(1, 3), target_seed: int = 0,
             upstreams: tuple | None = None, instance_seeds=None) -> Problem:
     """Simulate the upstream once per network instance and tonic rate and lay out the batch. With
     ``targets=None``, ``n_random`` random targets are drawn over the shortest training cycle.
-
-    ``targets``: a :class:`~cpgjax.targets.Targets` (trained at every tonic rate), or a tuple of them, one per
-    rate of ``train_config.tonic_rates`` (the same targets and pool sizes, the desired spikes may differ: e.g. a
-    pattern corrected for what each rate's network does); each is given in the first rate's cycle and
-    time-scaled to its rate's period. The first is :attr:`Problem.targets`.
 
     ``instance_seeds``: None (every target trains on the one instance of ``cpg_config``) or ``(B,)`` integers:
     target b trains on ``cpg_config.replace(seed=instance_seeds[b])`` (each distinct seed's upstream is
@@ -231,18 +224,6 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets=None, *,
     flat per-rate tuple is taken for one instance)."""
     tc = train_config
     h = cpg_config.resolution
-    rate_targets = None
-    if isinstance(targets, (tuple, list)) and not isinstance(targets, targets_mod.Targets):
-        rate_targets, targets = tuple(targets), (targets[0] if len(targets) else None)
-        R0 = len(tuple(tc.tonic_rates))
-        if len(rate_targets) != R0 or not all(isinstance(t, targets_mod.Targets) for t in rate_targets):
-            raise ValueError(f"targets: a tuple of {len(rate_targets)} entries; expected one Targets per tonic rate "
-                             f"of TrainConfig.tonic_rates = {tuple(tc.tonic_rates)} ({R0})")
-        for r, t in enumerate(rate_targets[1:], 1):
-            if t.n_targets != targets.n_targets or not np.array_equal(t.n_motor, targets.n_motor):
-                raise ValueError(f"targets[{r}] (at {tc.tonic_rates[r]} Hz): {t.n_targets} targets with pools "
-                                 f"{t.n_motor.tolist()}; expected those of targets[0]: {targets.n_targets} with "
-                                 f"{targets.n_motor.tolist()}")
     seeds_b = check_instance_seeds(instance_seeds, targets.n_targets if targets is not None else n_random,
                                    cpg_config.seed)
     seeds, instance_of = np.unique(seeds_b, return_inverse=True)
@@ -290,9 +271,6 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets=None, *,
         targets = targets_mod.random_targets(n_random, cycle_ms, seed=target_seed, pool_sizes=pool_sizes,
                                              spikes_per_neuron=spikes_per_neuron, resolution=h)
     targets = targets_mod.validate(targets, cycle_ms=cycle_ms)
-    if rate_targets is not None:
-        rate_targets = (targets,) + tuple(targets_mod.validate(t, cycle_ms=cycle_ms, where=f"targets[{r}]")
-                                          for r, t in enumerate(rate_targets[1:], 1))
     n_max = int(targets.n_motor.max())
     cpgs = [build_cpg(upstream_config(c)) for c in cfgs]  # no motor pool: signs and the initial draw need none
     order = np.argsort(targets.n_motor, kind="stable")
@@ -302,14 +280,12 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets=None, *,
     buckets = tuple(_pad_batch(order[i: i + bs], -(-min(bs, order.size - i) // n_dev) * n_dev)
                     for i in range(0, order.size, bs))
     m_pad = tuple(int(targets.n_motor[b].max()) for b in buckets)
-    d_pad = 1
-    for t in rate_targets or (targets,):
-        counts = np.zeros((t.n_targets, n_max), np.int64)
-        np.add.at(counts, (t.target, t.neuron), 1)
-        d_pad = max(d_pad, int(counts.max(initial=0)))
+    counts = np.zeros((targets.n_targets, n_max), np.int64)
+    np.add.at(counts, (targets.target, targets.neuron), 1)
+    d_pad = max(1, int(counts.max(initial=0)))
     sign = np.stack([np.where(c.pfn_inhibitory, -1, 1).astype(np.int32) for c in cpgs])
     return Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
-                   buckets, m_pad, d_pad, cycle_ms, seeds, instance_of.astype(np.int64), time_scale, rate_targets)
+                   buckets, m_pad, d_pad, cycle_ms, seeds, instance_of.astype(np.int64), time_scale)
 
 
 def _pad_batch(x, n):
@@ -328,15 +304,13 @@ def _pads(idx) -> np.ndarray:
 
 
 def _bucket_arrays(p: Problem, i: int):
-    """Host arrays of bucket ``i``: desired times/ok ``(b, R', M, D)`` (``R'``: 1, or the tonic rates with
-    per-rate targets), neuron mask ``(b, M)``, initial W, instance index ``(b,)``; padding entries (repeats of
-    the last target, see :func:`_pads`) copy its arrays."""
+    """Host arrays of bucket ``i``: desired times/ok ``(b, M, D)``, neuron mask ``(b, M)``, initial W, instance
+    index ``(b,)``; padding entries (repeats of the last target, see :func:`_pads`) copy its arrays."""
     idx = p.buckets[i]
     real = idx[~_pads(idx)]
     M = p.m_pad[i]
     sub = p.targets.select(real)
-    per = [targets_mod.padded(t.select(real), M, p.d_pad)[:2] for t in (p.rate_targets or (p.targets,))]
-    times, ok = np.stack([x for x, _ in per], axis=1), np.stack([y for _, y in per], axis=1)
+    times, ok, _ = targets_mod.padded(sub, M, p.d_pad)
     mask = np.arange(M)[None, :] < sub.n_motor[:, None]
     inst = p.instance_of[real]
     W0 = np.zeros((real.size, p.pfn_sign.shape[1], M))
@@ -537,11 +511,7 @@ def make_epoch_fn(p: Problem, i: int):
         span = [x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
                                   inputs.ev_rows)]
         sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
-        # this span's rate's pattern (one for all rates unless per-rate targets), scaled to the span's period
-        # (exactly 1 at the first rate)
-        r = jnp.minimum(c // tc.train_cycles, desired.shape[1] - 1)
-        desired, dok = desired[:, r], dok[:, r]
-        desired = desired * time_scale[c]
+        desired = desired * time_scale[c]  # the pattern scaled to this span's period (exactly 1 at the first rate)
         win = None if tc.window_ms is None else tc.window_ms * time_scale[c]
         dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys, win)
         frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]

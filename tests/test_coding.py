@@ -87,26 +87,3 @@ def test_diffuse_quantizer_tracks_every_running_average_without_bias():
 def test_unknown_quantizer_is_refused_by_name():
     with pytest.raises(ValueError, match="quantizer = 'floor': expected one of"):
         PopulationCode().counts_of(np.zeros((2, 8)), "floor")
-
-
-def test_nested_placement_adds_one_spike_per_extra_count_and_keeps_the_rest():
-    """placement='nested': a window's spikes for n + 1 are its spikes for n and one more, whatever the other
-    windows hold (the paper's 'random' draws anew after any change); counts decode exactly; an unknown
-    placement is refused by name."""
-    code = PopulationCode()
-    n = np.full((6, 8), 10)
-    m = n.copy()
-    m[2, 3] += 1  # one more spike in one window of one joint
-    m[4, 0] -= 3  # and three fewer in another
-    a = set(zip(*code.encode(code.angles_of(n), seed=4, margin_ms=5.0, placement="nested")))
-    b = set(zip(*code.encode(code.angles_of(m), seed=4, margin_ms=5.0, placement="nested")))
-    assert len(b - a) == 1 and len(a - b) == 3
-    (nn, tt), = b - a
-    assert nn // 25 == 3 and 40 < tt <= 60
-    r1 = set(zip(*code.encode(code.angles_of(n), seed=4, margin_ms=5.0)))
-    r2 = set(zip(*code.encode(code.angles_of(m), seed=4, margin_ms=5.0)))
-    assert len(r2 - r1) > 100  # the paper's draw: everything after the changed window moves
-    nb, tb = code.encode(code.angles_of(m), seed=4, margin_ms=5.0, placement="nested")
-    assert np.array_equal(np.rint(np.degrees(code.decode(nb, tb, 6)) / 7.2), m)
-    with pytest.raises(ValueError, match="placement = 'grid': expected one of"):
-        code.encode(code.angles_of(n), placement="grid")

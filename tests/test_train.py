@@ -294,35 +294,6 @@ def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance
         prepare(TEST_CPG, tc, targets3, instance_seeds=seeds, upstreams=p.upstreams[:1])
 
 
-def test_per_rate_targets_train_each_rate_on_its_own_pattern(targets3, upstream64):
-    """targets=(A, B) with tonic_rates=(250, 500): the 250 Hz epochs train on A and the 500 Hz epochs on B
-    (time-scaled): the 500 Hz epoch reports what B alone at 500 Hz reports; (A, A) trains exactly as A does; a
-    tuple of the wrong length or with other pools is refused by name."""
-    tc = TEST_TRAIN.replace(x64=True, motor_state="reset", learning_rate=1e-12, tonic_rates=(250.0, 500.0),
-                            skip_cycles=4, train_cycles=2)
-    other = T.random_targets(3, 590.0, seed=5, pool_sizes=[4, 7, 10], spikes_per_neuron=(1, 3))
-    p = prepare(TEST_CPG, tc, (targets3, other))
-    assert p.targets is p.rate_targets[0] and p.rate_targets[1].time_ms.tolist() == other.time_ms.tolist()
-    tr = Trainer(p)
-    r250 = tr.step()
-    r500 = tr.step()
-    s500 = p.time_scale[2]
-    for t, rates, ref in ((targets3, (250.0,), r250), (other._replace(time_ms=other.time_ms * s500), (500.0,), r500)):
-        ups = tuple((u[0 if rates == (250.0,) else 1],) for u in p.upstreams)
-        a = Trainer(prepare(TEST_CPG, tc.replace(tonic_rates=rates), t, upstreams=ups)).step()
-        for k in ("share_neurons_right", "mean_shift_ms", "missed", "extra"):
-            assert a[k] == pytest.approx(ref[k], abs=1e-9), (rates, k)
-    same = tc.replace(learning_rate=1.0)
-    w_one = weights_after(same, targets3, p.upstreams, 4).weights(np.float64)
-    w_two = weights_after(same, (targets3, targets3), p.upstreams, 4).weights(np.float64)
-    assert np.array_equal(w_one, w_two) and not np.array_equal(w_one, Trainer(p).weights(np.float64))
-    with pytest.raises(ValueError, match="one Targets per tonic rate"):
-        prepare(TEST_CPG, tc, (targets3,), upstreams=p.upstreams)
-    with pytest.raises(ValueError, match=r"targets\[1\] \(at 500.0 Hz\).*pools"):
-        prepare(TEST_CPG, tc, (targets3, T.random_targets(3, 590.0, seed=5, pool_sizes=[4, 7, 11])),
-                upstreams=p.upstreams)
-
-
 def test_several_tonic_rates_train_the_time_normalised_pattern(targets3):
     """tonic_rates=(250, 500): epochs alternate between the rates, and at 500 Hz the targets are scaled to that
     rate's (shorter) cycle. The 500 Hz epoch reports what training at 500 Hz alone on the scaled targets reports

@@ -13,8 +13,7 @@ from cpgjax.train import TrainConfig, Trainer, prepare
 CODE = PopulationCode()
 
 
-@pytest.mark.parametrize("placement,margin", [("random", 5.0), ("random", 1.5), ("nested", 5.0), ("even", 0.0),
-                                              ("even", 5.0)])
+@pytest.mark.parametrize("placement,margin", [("random", 5.0), ("random", 1.5), ("even", 0.0), ("even", 5.0)])
 def test_gait_targets_decode_to_the_gait_within_half_a_spike(placement, margin):
     """One walk period over a 1679.9 ms cycle (83 windows and a 19.9 ms one): every window decodes to the gait
     at its middle within 180 / 50 degrees (rounding to a spike), the last, shorter one too (its count scaled);

@@ -190,22 +190,15 @@ def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: Pop
     return lambda trainer: _decoded_rmse(spikes, trainer.weights(dtype)[0], gt, code)
 
 
-def phase_at_run(onsets_ms, t_ms) -> tuple[np.ndarray, np.ndarray]:
-    """The CPG phase in [0, 1) at times ``t_ms`` ``(T,)`` of a run whose cycles start at ``onsets_ms`` (running
-    linearly within each cycle), and ``(T,)`` whether each time lies in a complete cycle (phase 0 elsewhere)."""
+def gait_at_run(gait, onsets_ms, t_ms) -> np.ndarray:
+    """The gait's commands ``(T, 8)`` at times ``t_ms`` of a run whose cycles start at ``onsets_ms``: one gait
+    period per CPG cycle (the phase runs linearly within each cycle; NaN outside the complete cycles)."""
     t = np.asarray(t_ms, np.float64)
     on = np.asarray(onsets_ms, np.float64)
     c = np.searchsorted(on, t, side="right") - 1
     ok = (c >= 0) & (c < on.size - 1)
     ci = np.clip(c, 0, max(on.size - 2, 0))
     phi = np.where(ok, (t - on[ci]) / (on[np.minimum(ci + 1, on.size - 1)] - on[ci]), 0.0)
-    return phi, ok
-
-
-def gait_at_run(gait, onsets_ms, t_ms) -> np.ndarray:
-    """The gait's commands ``(T, 8)`` at times ``t_ms`` of a run whose cycles start at ``onsets_ms``: one gait
-    period per CPG cycle (the phase runs linearly within each cycle; NaN outside the complete cycles)."""
-    phi, ok = phase_at_run(onsets_ms, t_ms)
     out = gait_angles(gait, phi)
     out[~ok] = np.nan
     return out
@@ -270,8 +263,7 @@ WARMUP_MS: float = 2000.0
 
 
 class NetworkWalk(NamedTuple):
-    """A walk driven by the full network: the decoded commands and the run's rhythm (tick ``k`` at
-    ``warmup_ms + (k + 1) tick_ms`` of the run; :func:`network_walk`'s defaults)."""
+    """A walk driven by the full network: the decoded commands and the run's rhythm."""
 
     commands: np.ndarray  # (n_ticks, 8) degrees, every 20 ms from the end of the warm-up, smoothed
     raw: np.ndarray  # (n_ticks, 8) the same unsmoothed
@@ -287,30 +279,6 @@ class NetworkWalk(NamedTuple):
         """The run's CPG period: the median cycle after the start-up one (None with fewer than two)."""
         p = np.diff(self.onsets_ms)
         return float(np.median(p[1:])) if p.size > 1 else None
-
-    def systematic_error(self, n_bins: int | None = None, *, tick_ms: float = 20.0,
-                         warmup_ms: float = WARMUP_MS) -> np.ndarray:
-        """The decoded angles' error that repeats every cycle: ``(n_bins, 8)`` degrees, the raw decoded minus the
-        gait averaged over the complete cycles in ``n_bins`` equal bins of the CPG phase (of each raw window's
-        middle, as :attr:`wanted`); bins no tick fell in are interpolated around the cycle. ``n_bins`` None:
-        the ticks per period (each cycle then puts about one tick in each bin)."""
-        n = self.raw.shape[0]
-        if n_bins is None:
-            n_bins = max(2, int(round((self.period_ms or tick_ms * n) / tick_ms)))
-        ticks = warmup_ms + (np.arange(n) + 1) * tick_ms - self.window_ms / 2
-        phi, ok = phase_at_run(self.onsets_ms, ticks)
-        ok &= ~np.isnan(self.wanted[:, 0])
-        if not ok.any():
-            raise ValueError("systematic_error: the walk holds no complete CPG cycle")
-        b = np.minimum((phi[ok] * n_bins).astype(int), n_bins - 1)
-        d = (self.raw - self.wanted)[ok]
-        cnt = np.bincount(b, minlength=n_bins)
-        e = np.stack([np.bincount(b, d[:, j], minlength=n_bins) for j in range(d.shape[1])], axis=1)
-        have = cnt > 0
-        e = e[have] / cnt[have][:, None]
-        mids = (np.flatnonzero(have) + 0.5) / n_bins
-        at = (np.arange(n_bins) + 0.5) / n_bins
-        return np.stack([np.interp(at, mids, e[:, j], period=1.0) for j in range(e.shape[1])], axis=1)
 
 
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
@@ -369,31 +337,17 @@ class WalkTraining(NamedTuple):
     fit: object  # cpgjax.train.FitResult
 
 
-def _side_by_side(gts) -> Targets:
-    return Targets(np.array([g.targets.n_motor[0] for g in gts]),
-                   np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
-                   np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
-
-
-def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str, quantizer: str,
-                  rate_gaits=None):
+def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str, quantizer: str):
     """The training problem of ``gait`` encoded once per seed in ``seeds`` (one target each, side by side), on
-    the CPG's shortest training cycle (a first ``prepare`` measures it; its upstream run is reused).
-    ``rate_gaits``: None, or one gait per tonic rate of ``tc`` to train that rate on instead (the same seeds:
-    the same neurons and spike positions where the counts agree); the returned GaitTargets are ``gait``'s."""
+    the CPG's shortest training cycle (a first ``prepare`` measures it; its upstream run is reused)."""
     from .. import train as train_mod
 
     probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))  # the cycle length
-    enc = lambda g: [gait_targets(g, probe.cycle_ms, code=PopulationCode.of(cfg), seed=int(s),  # noqa: E731
-                                  margin_ms=margin_ms, placement=placement, quantizer=quantizer) for s in seeds]
-    gts = enc(gait)
-    if rate_gaits is None:
-        t = _side_by_side(gts)
-    else:
-        if len(rate_gaits) != len(tc.tonic_rates):
-            raise ValueError(f"rate_gaits: {len(rate_gaits)} gaits for the {len(tc.tonic_rates)} tonic rates "
-                             f"{tuple(tc.tonic_rates)} of the training settings")
-        t = tuple(_side_by_side(enc(g)) for g in rate_gaits)
+    gts = [gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=int(s), margin_ms=margin_ms,
+                        placement=placement, quantizer=quantizer) for s in seeds]
+    t = Targets(np.array([g.targets.n_motor[0] for g in gts]),
+                np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
+                np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
     return train_mod.prepare(cfg, tc, t, upstreams=probe.upstreams), gts
 
 
@@ -452,77 +406,16 @@ def load_walk_cpg(path: str | None = None) -> WalkCPG:
 
 
 def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = MARGIN_MS,
-                  placement: str = "random", quantizer: str = "nearest", progress: bool = True, rate_gaits=None):
+                  placement: str = "random", quantizer: str = "nearest", progress: bool = True):
     """Continue training one encoding's weights ``W`` ``(n_pfn, 200)`` under ``tc`` (e.g. at several tonic
-    rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``;
-    with ``rate_gaits`` (one gait per tonic rate, e.g. :func:`corrected_gait`), each rate trains on its own,
-    drawn with the same seed. The monitor decodes against ``gait``. Returns ``(W, history)``."""
+    rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``.
+    Returns ``(W, history)``."""
     from .. import train as train_mod
 
-    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement, quantizer, rate_gaits)
+    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement, quantizer)
     W0 = np.asarray(W, np.float64)
     if W0.shape != (p.pfn_sign.shape[1], gt.targets.n_motor[0]):
         raise ValueError(f"W has shape {W0.shape}; expected ({p.pfn_sign.shape[1]}, {gt.targets.n_motor[0]})")
     p = p._replace(init_weights=(lambda n: W0[:, :n],))  # start from the given weights, not the CPG's draw
     fr = train_mod.fit(p, progress=progress, monitor=decoded_error_monitor(p, gt, code=PopulationCode.of(cfg)))
     return fr.trainer.weights()[0], fr.trainer.state.history
-
-
-def corrected_gait(gait, correction_deg, *, rows: int = 690) -> np.ndarray:
-    """One period ``(rows, 8)`` (degrees, rows evenly spaced in phase, for :func:`gait_targets`) of ``gait``
-    minus ``correction_deg`` ``(n_bins, 8)`` (bins of equal phase, as :meth:`NetworkWalk.systematic_error`;
-    interpolated around the cycle), clipped to the servo range. Learned at a rate whose network decodes
-    ``gait`` with that systematic error, the pattern should decode to ``gait`` itself."""
-    c = np.asarray(correction_deg, np.float64)
-    if c.ndim != 2 or c.shape[1] != allbot.N_SERVOS or c.shape[0] < 2:
-        raise ValueError(f"correction_deg must have shape (n_bins >= 2, {allbot.N_SERVOS}), got {c.shape}")
-    phi = np.arange(rows) / rows
-    mids = (np.arange(c.shape[0]) + 0.5) / c.shape[0]
-    corr = np.stack([np.interp(phi, mids, c[:, j], period=1.0) for j in range(c.shape[1])], axis=1)
-    return np.clip(gait_angles(gait, phi) - corr, *allbot.SERVO_RANGE_DEG)
-
-
-def correct_walk(cfg: CPGConfig, tc, W, encoding_seed: int, curve: dict, *, iterations: int = 3,
-                 gain: float = 0.7, seconds: float = 40.0, gait="walk", margin_ms: float = MARGIN_MS,
-                 placement: str = "nested", quantizer: str = "diffuse", progress: bool = True):
-    """Iterative learning control of the decoded walk, one pattern per tonic rate of ``tc``.
-
-    Each iteration runs the whole network (:func:`network_walk`, ``seconds`` at each rate) with ``W``, measures
-    the decoded angles' error that repeats every cycle (:meth:`NetworkWalk.systematic_error`: what the learned
-    pool, the sliding decoder and the rate together add), adds ``gain`` times it to that rate's correction, and
-    trains on (:func:`finetune_walk` under ``tc``, from the current weights) with each rate's targets encoding
-    the gait minus its correction (:func:`corrected_gait`; ``placement="nested"`` keeps the spikes of the
-    windows a correction leaves alone). Nothing but the decoded error against the gait is measured: no walk.
-
-    Returns ``(W, history, corrections)``: ``history`` per iteration (the last one measured after the last
-    training) and rate: ``decoded_rmse_deg`` (raw, as :func:`decoded_error`), ``systematic_rms_deg``,
-    ``systematic_bias_deg`` (8: its mean over the cycle per joint); ``corrections`` per rate ``(n_bins, 8)``."""
-    from ..inputs import RateSchedule
-
-    if not (isinstance(iterations, int) and iterations >= 0):
-        raise ValueError(f"iterations = {iterations!r}: expected an integer >= 0")
-    if not (math.isfinite(gain) and 0 < gain <= 1):
-        raise ValueError(f"gain = {gain!r}: expected a number in (0, 1]")
-    rates = tuple(float(r) for r in tc.tonic_rates)
-    corr: list = [None] * len(rates)
-    history = []
-    for k in range(iterations + 1):
-        row, errs = {}, []
-        for r in rates:
-            net = network_walk(cfg, W, curve, RateSchedule.constant(r), seconds, gait=gait)
-            errs.append(net.systematic_error())
-            tot, _ = decoded_error(net)
-            row[str(r)] = {"decoded_rmse_deg": tot, "systematic_rms_deg": float(np.sqrt(np.mean(errs[-1] ** 2))),
-                           "systematic_bias_deg": [float(x) for x in errs[-1].mean(axis=0)]}
-        history.append(row)
-        if progress:
-            print(f"correct_walk iteration {k}: " + ", ".join(
-                f"{r} Hz {v['decoded_rmse_deg']:.2f} deg (systematic {v['systematic_rms_deg']:.2f})"
-                for r, v in row.items()), flush=True)
-        if k == iterations:
-            break
-        corr = [gain * e if c is None else c + gain * e for c, e in zip(corr, errs)]
-        W, _ = finetune_walk(cfg, tc, W, encoding_seed, gait=gait, margin_ms=margin_ms, placement=placement,
-                             quantizer=quantizer, progress=False,
-                             rate_gaits=tuple(corrected_gait(gait, c) for c in corr))
-    return np.asarray(W), history, corr
