@@ -15,7 +15,7 @@ import numpy as np
 from common import report, walk_args
 
 from cpgjax.inputs import RateSchedule
-from cpgjax.robot import walking
+from cpgjax.robot import gaits, walking
 from cpgjax.robot.sim import gait_rollout, metrics, replay
 
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
@@ -53,18 +53,28 @@ def main(argv=None):
 
 
 def layout_study(T: float) -> dict:
-    """Which CPG phase layout to walk with: each layout's NPG period at 250 and 500 Hz, and the walk replayed at
-    those periods and at +-1 and +-2% around them (the replay's speed varies that much with the exact period):
-    the mean forward distance at each, and their ratio, the gain the CPG could show at best."""
+    """Which CPG phase layout to walk with: each layout's NPG period at 250 and 500 Hz (and in 20 ms control
+    frames: at an odd number the model turns, see walk_gap.py's frame_parity), the walk replayed at those periods
+    and at +-1 and +-2% around them (the replay's speed varies that much with the exact period): the mean
+    forward distance at each, and their ratio, the gain the CPG could show at best; and the replay's heading
+    drift at each period over three 20 s stretches."""
     out = {}
-    for name, durs in (("4x400", (400.0,) * 4), ("4x300", (300.0,) * 4), ("4x320", (320.0,) * 4)):
+    for name, durs in (("4x400", (400.0,) * 4), ("4x300", (300.0,) * 4), ("4x320", (320.0,) * 4),
+                       ("4x350", (350.0,) * 4), ("320_350_320_350", (320.0, 350.0, 320.0, 350.0))):
         curve = walking.period_curve(walking.walk_cpg_config(phase_durations=durs), (walking.SLOW_HZ, walking.FAST_HZ))
         fwd = {}
         for rate, per_ms in curve.items():
             P = per_ms / 1000.0
             fwd[str(rate)] = [metrics(gait_rollout("walk", P * f, T))["forward_cm_20s"] for f in (0.98, 0.99, 1.0, 1.01, 1.02)]
         m = {r: float(np.mean(v)) for r, v in fwd.items()}
-        out[name] = {"period_ms": {str(r): v for r, v in curve.items()}, "forward_cm_20s_at_0.98_to_1.02": fwd,
+        drift = {}  # the heading at the period itself, three 20 s stretches (benchmarks/walk_gap.py's frame_parity)
+        for rate, per_ms in curve.items():
+            base = gaits.commands(np.arange(int(round(2 * T / 0.02))) * 0.02, per_ms / 1000.0, "walk")
+            n = int(round(T / 0.02))
+            drift[str(rate)] = [metrics(replay(base[o:o + n], 0.02))["heading_drift_deg"] for o in (0, n // 3, 2 * n // 3)]
+        out[name] = {"period_ms": {str(r): v for r, v in curve.items()}, "frames_per_period": {
+                         str(r): v / 20.0 for r, v in curve.items()}, "heading_drift_deg_3_starts": drift,
+                     "forward_cm_20s_at_0.98_to_1.02": fwd,
                      "mean_forward_cm_20s": m, "gain_500_over_250": m[str(walking.FAST_HZ)] / m[str(walking.SLOW_HZ)]}
     return out
 

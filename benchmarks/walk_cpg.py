@@ -35,9 +35,9 @@ def main(argv=None):
     ap.add_argument("--rates", default="250", help="tonic rates trained on (Hz, comma separated)")
     ap.add_argument("--finetune-rates", default="250,500", help="then continue from the chosen weights at these "
                     "rates (Hz; empty: no second stage)")
-    ap.add_argument("--finetune-epochs", type=int, default=400)
+    ap.add_argument("--finetune-epochs", type=int, default=800)
     ap.add_argument("--finetune-lr", type=float, default=0.25)
-    ap.add_argument("--finetune-lr-decay", type=float, default=200.0,
+    ap.add_argument("--finetune-lr-decay", type=float, default=400.0,
                     help="stage 2's learning rate e-folds every this many epochs (0: constant)")
     ap.add_argument("--margin-ms", type=float, default=walking.MARGIN_MS)
     ap.add_argument("--placement", default="random", choices=("random", "even"))

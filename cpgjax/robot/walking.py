@@ -2,17 +2,21 @@
 learned by ReSuMe (:mod:`cpgjax.train`), then decoded back into servo commands from a continuous run of the
 whole network (the engine), at any tonic rate.
 
-The CPG for the walk (:func:`walk_cpg_config`): four equal phases of 320 ms, two per diagonal pair of the
-library's walk (lift and swing, then stance). Its cycle is 1.38 s at 250 Hz and 0.98 s at 500 Hz, where the
-model's replayed walk is 1.35x faster at the shorter period (4 x 400 ms: 1.68 / 1.19 s, only 1.20x; the
-sweep is in benchmarks/README.md).
+The CPG for the walk (:func:`walk_cpg_config`): four phases of 320, 350, 320 and 350 ms (8, 9, 8 and 9 chain
+interneurons), two per diagonal pair of the library's walk. Its cycle is 1.448 s at 250 Hz and 1.035 s at
+500 Hz, where the model's replayed walk is 1.34x faster at the shorter period. Four equal phases of 320 ms
+gave 1.38 / 0.98 s: 49.0 of the 20 ms control frames at 500 Hz, an odd number, at which the walk's two
+diagonal pairs are read half a frame apart and the model turns even on the exact gait (-14 to -17 deg in
+20 s; benchmarks/walk_gap.py's frame_parity). Here the two halves of the cycle are alike and last 36.2 and 25.9
+frames, within 0.2 frames of a whole number (the replay drifts within 4.5 deg at both periods). 4 x 400 ms:
+1.68 / 1.19 s, only 1.20x faster; the layouts are compared in benchmarks/README.md.
 The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms``, 20 ms) encodes the gait at
 phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
 that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
 to the cycle, then count the same). The shipped CPG's counts are error-diffused along the windows
 (``quantizer="diffuse"``, :mod:`cpgjax.coding`): rounded to the nearest level, the walk's slow stretches sit
 on biased levels (45 deg read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the
-targets themselves; diffused, the same targets walk 1.02-1.18x (``benchmarks/walk_gap.py``).
+targets themselves; diffused, the same targets walk faster than the gait (``benchmarks/walk_gap.py``).
 
 Conventions: angles in servo degrees (library order, ``theta = n / N * 180``), time-major ``(n_windows, 8)``;
 spike times in ms (NEST stamps); motor neuron ``j`` of joint ``i`` is ``i * N + j``.
@@ -29,8 +33,9 @@ from ..cpg import CPGConfig
 from ..targets import REFRACTORY_MS, Targets, validate
 from . import allbot, gaits
 
-#: Phases of the walking CPG (ms): two per diagonal pair of the walk (8 chain interneurons each).
-WALK_PHASES_MS: tuple[float, ...] = (320.0, 320.0, 320.0, 320.0)
+#: Phases of the walking CPG (ms): two per diagonal pair of the walk (8, 9, 8, 9 chain interneurons; the module
+#: docstring says why not four of 320).
+WALK_PHASES_MS: tuple[float, ...] = (320.0, 350.0, 320.0, 350.0)
 #: Tonic rates of the two walking speeds (Hz): the paper's Fig. 4 pair.
 SLOW_HZ, FAST_HZ = 250.0, 500.0
 #: Each desired spike lies at least this far inside its coding window (ms): two spikes of a neuron in
