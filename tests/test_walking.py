@@ -141,9 +141,9 @@ def test_walk_cpg_benchmark_tiny_reports_the_decoded_error_per_epoch_and_exports
 
 def test_shipped_walking_cpg_loads_and_walks():
     """The shipped export (assets/walk_cpg): the weights load (digest checked), and 4 s of the whole network
-    at 250 Hz decode to the walk within 18 degrees RMS in raw 20 ms windows (the untrained pool: ~84; the
-    diffused code's counts alternate by a spike, 7.2 deg, by design) and within 10 smoothed (what drives the
-    robot: 7.3 measured), and move the model forward without a fall, at least half as far as the walk replayed
+    at 250 Hz decode to the walk within 18 degrees RMS in raw 20 ms windows (15.7 measured; the untrained pool:
+    ~84; the diffused code's counts alternate by a spike, 7.2 deg, by design) and within 10 smoothed (what
+    drives the robot: 8.1 measured), and move the model forward without a fall, at least half as far as the walk replayed
     at the CPG's period."""
     from cpgjax.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
