@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import report, walk_args
+from common import replay_stretches, report, walk_args
 
 from cpgjax.inputs import RateSchedule
-from cpgjax.robot import gaits, walking
+from cpgjax.robot import walking
 from cpgjax.robot.sim import gait_rollout, metrics, replay
 
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
@@ -69,9 +69,7 @@ def layout_study(T: float) -> dict:
         m = {r: float(np.mean(v)) for r, v in fwd.items()}
         drift = {}  # the heading at the period itself, three 20 s stretches (benchmarks/walk_gap.py's frame_parity)
         for rate, per_ms in curve.items():
-            base = gaits.commands(np.arange(int(round(2 * T / 0.02))) * 0.02, per_ms / 1000.0, "walk")
-            n = int(round(T / 0.02))
-            drift[str(rate)] = [metrics(replay(base[o:o + n], 0.02))["heading_drift_deg"] for o in (0, n // 3, 2 * n // 3)]
+            drift[str(rate)] = [m["heading_drift_deg"] for m in replay_stretches(per_ms / 1000.0, T)]
         out[name] = {"period_ms": {str(r): v for r, v in curve.items()}, "frames_per_period": {
                          str(r): v / 20.0 for r, v in curve.items()}, "heading_drift_deg_3_starts": drift,
                      "forward_cm_20s_at_0.98_to_1.02": fwd,

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import report, walk_args
+from common import replay_stretches, report, walk_args
 
 from cpgjax.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.inputs import RateSchedule
@@ -133,9 +133,7 @@ def frame_parity(w, T: float) -> dict:
     for name, P in per.items():
         row = {"period_s": P, "frames_per_period": P / 0.02}
         for dt in ((0.02, 0.01) if name.startswith("odd") else (0.02,)):
-            n = int(round(T / dt))
-            base = gaits.commands(np.arange(2 * n) * dt, P, "walk")
-            ms = [metrics(replay(base[o:o + n], dt)) for o in (0, n // 3, 2 * n // 3)]
+            ms = replay_stretches(P, T, dt)
             h = [m["heading_drift_deg"] for m in ms]
             row[f"frame_{1000 * dt:g}_ms"] = {"heading_drift_deg": h, "forward_cm": [m["forward_cm"] for m in ms],
                                                "max_abs_drift_deg": float(np.max(np.abs(h)))}
