@@ -15,7 +15,7 @@ import numpy as np
 from common import replay_stretches, report, walk_args
 
 from cpgjax.inputs import RateSchedule
-from cpgjax.robot import walking
+from cpgjax.robot import allbot, walking
 from cpgjax.robot.sim import gait_rollout, metrics, replay
 
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
@@ -62,16 +62,14 @@ def layout_study(T: float) -> dict:
     for name, durs in (("4x400", (400.0,) * 4), ("4x300", (300.0,) * 4), ("4x320", (320.0,) * 4),
                        ("4x350", (350.0,) * 4), ("320_350_320_350", (320.0, 350.0, 320.0, 350.0))):
         curve = walking.period_curve(walking.walk_cpg_config(phase_durations=durs), (walking.SLOW_HZ, walking.FAST_HZ))
-        fwd = {}
+        fwd, drift = {}, {}  # drift: the heading at the period itself, three stretches (walk_gap's frame_parity)
         for rate, per_ms in curve.items():
             P = per_ms / 1000.0
             fwd[str(rate)] = [metrics(gait_rollout("walk", P * f, T))["forward_cm_20s"] for f in (0.98, 0.99, 1.0, 1.01, 1.02)]
+            drift[str(rate)] = [x["heading_drift_deg"] for x in replay_stretches(P, T)]
         m = {r: float(np.mean(v)) for r, v in fwd.items()}
-        drift = {}  # the heading at the period itself, three 20 s stretches (benchmarks/walk_gap.py's frame_parity)
-        for rate, per_ms in curve.items():
-            drift[str(rate)] = [m["heading_drift_deg"] for m in replay_stretches(per_ms / 1000.0, T)]
         out[name] = {"period_ms": {str(r): v for r, v in curve.items()}, "frames_per_period": {
-                         str(r): v / 20.0 for r, v in curve.items()}, "heading_drift_deg_3_starts": drift,
+                         str(r): v / allbot.SERVO_FRAME_MS for r, v in curve.items()}, "heading_drift_deg_3_starts": drift,
                      "forward_cm_20s_at_0.98_to_1.02": fwd,
                      "mean_forward_cm_20s": m, "gain_500_over_250": m[str(walking.FAST_HZ)] / m[str(walking.SLOW_HZ)]}
     return out

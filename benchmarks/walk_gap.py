@@ -23,7 +23,8 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
 * ``frame_parity``: the gait replayed at periods of an odd and an even number of 20 ms control frames (and at
   the CPG's own periods), three 20 s stretches each, on 20 ms frames and, for the odd ones, on 10 ms frames:
   at an odd number the walk's second half (the other diagonal pair) is read half a frame later than the
-  first, and the model turns; the shipped CPG's periods are odd numbers (69.0 and 49.0 frames).
+  first, and the model turns (the 4 x 320 ms CPG's periods were 69.0 and 49.0 frames; the shipped one's are
+  72.4 and 51.7, with half-periods within 0.2 frames of a whole number).
 
 Each walk also reports which geoms touch the floor and for what share of the control ticks.
 """
@@ -35,7 +36,7 @@ from common import replay_stretches, report, walk_args
 
 from cpgjax.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.inputs import RateSchedule
-from cpgjax.robot import gaits, walking
+from cpgjax.robot import allbot, gaits, walking
 from cpgjax.robot.sim import metrics, replay
 
 
@@ -123,7 +124,7 @@ def main(argv=None):
 def frame_parity(w, T: float) -> dict:
     """The replayed gait's heading drift and forward distance over three ``T`` s stretches (starting at 0, 1/3
     and 2/3 of a ``2 T`` s replay) at periods of 49 frames (0.98 s) and 69 frames (1.38 s: the periods of the
-    CPG with the authors' chain delay), of 48 and 50 frames, and at the shipped CPG's periods; the odd ones
+    4 x 320 ms CPG), of 48 and 50 frames, and at the shipped CPG's periods; the odd ones
     also on 10 ms frames (an even number of those). Per period and frame: drifts, distances and the largest
     ``|drift|``."""
     per = {"odd_49_frames": 0.98, "even_48_frames": 0.96, "even_50_frames": 1.0, "odd_69_frames": 1.38}
@@ -131,7 +132,7 @@ def frame_parity(w, T: float) -> dict:
         per[f"cpg_{rate:g}_hz"] = w.period_curve[rate] / 1000.0
     out = {}
     for name, P in per.items():
-        row = {"period_s": P, "frames_per_period": P / 0.02}
+        row = {"period_s": P, "frames_per_period": 1000.0 * P / allbot.SERVO_FRAME_MS}
         for dt in ((0.02, 0.01) if name.startswith("odd") else (0.02,)):
             ms = replay_stretches(P, T, dt)
             h = [m["heading_drift_deg"] for m in ms]

@@ -6,7 +6,7 @@ The CPG for the walk (:func:`walk_cpg_config`): four phases of 320, 350, 320 and
 interneurons), two per diagonal pair of the library's walk. Its cycle is 1.448 s at 250 Hz and 1.035 s at
 500 Hz, where the model's replayed walk is 1.34x faster at the shorter period. Four equal phases of 320 ms
 gave 1.38 / 0.98 s: 49.0 of the 20 ms control frames at 500 Hz, an odd number, at which the walk's two
-diagonal pairs are read half a frame apart and the model turns even on the exact gait (-14 to -17 deg in
+diagonal pairs are read half a frame apart and the model turns even on the exact gait (-13.5 to -16.9 deg in
 20 s; benchmarks/walk_gap.py's frame_parity). Here the two halves of the cycle are alike and last 36.2 and 25.9
 frames, within 0.2 frames of a whole number (the replay drifts within 4.5 deg at both periods). 4 x 400 ms:
 1.68 / 1.19 s, only 1.20x faster; the layouts are compared in benchmarks/README.md.
