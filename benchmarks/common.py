@@ -55,8 +55,8 @@ def cpgjax_runner(net, inp, t_sim, x64):
     res = warm.run(t_sim)
     first = time.perf_counter() - t0
     k = warm.capacities()
-    # a second, untimed run with the settled capacities: the prime step (compiled for the capacities a run
-    # starts with) is compiled here, not inside the first timed run (it was: ~0.25 s in the CPG's first round)
+    # a second, untimed run with the settled capacities: whatever a run compiles for them at its start is
+    # compiled here, not inside the first timed run (the prime step once was: ~0.25 s in the CPG's first round)
     Simulator(net, inp, x64=x64, k_override=k, **kw).run(min(t_sim, 10 * net.resolution))
 
     def run():

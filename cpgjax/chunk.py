@@ -1,9 +1,10 @@
 """The compiled chunk: ``lax.scan`` over windows of ``m`` steps (time-major), at module level.
 
-:func:`chunk` and :func:`prime` are jitted with the static sizes (:class:`cpgjax.plan.Static`, hashable) as a
-static argument, so every simulator of the same static shape shares one compilation (jax's own cache; the
-chunk length is the leading axis of ``xs``). Their array arguments are a plan's :class:`~cpgjax.plan.DeviceNet`
-and :class:`~cpgjax.plan.Carry`.
+:func:`chunk` (and :func:`prime`, before the first window) is jitted with the static sizes
+(:class:`cpgjax.plan.Static`, hashable) as a static argument, so every simulator of the same static shape
+shares one compilation (jax's own cache; the chunk length is the leading axis of ``xs``, the generator event
+capacity that of ``gen_events``). Its array arguments are a plan's :class:`~cpgjax.plan.DeviceNet` and
+:class:`~cpgjax.plan.Carry`.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .delivery import bucket_act, deliver, deliver_generators
+from .delivery import bucket_act, deliver
 from .neuron import lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
@@ -21,41 +22,70 @@ _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 t
 
 
 @partial(jax.jit, static_argnums=0)
-def prime(st: Static, dev: DeviceNet, carry: Carry, gen0) -> Carry:
-    """Before the first window: deliver the first window's generator spikes (``gen0`` ``(m, G)``), read its
-    rows. ``maxcount`` says how many items each bucket had, as after a chunk: the host re-runs the prime with
-    more capacity where a bucket overflowed."""
-    m, R, C = st.block, st.ring_rows, st.cols
-    counts = [jnp.int32(0)] * len(st.K)
-    ring = deliver_generators(carry.ring, gen0, dev, st, carry.t, counts)
-    rows = lax.dynamic_slice(ring, ((carry.t % R) * C,), (m * C,)).reshape(m, C)
-    maxc = jnp.maximum(carry.maxcount, jnp.stack(counts)) if counts else carry.maxcount
-    return carry._replace(ring=ring, rows=rows, maxcount=maxc)
+def prime(st: Static, dev: DeviceNet, carry: Carry, gen_events) -> Carry:
+    """Before the first window: add its generator arrivals (events relative to step 0) to ``carry.rows``."""
+    return carry._replace(rows=carry.rows + generator_input(st, dev, gen_events, st.block, carry.rows.dtype)[0])
+
+
+def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
+    """The spike-generator arrivals of a chunk's ``L`` steps, ``(L // m, m, C)`` (time-major, by window).
+
+    Generator spikes are known before the chunk runs, so all of them are scattered at once into a table of
+    the chunk's steps, instead of by the window loop. ``gen_events``: per :class:`~cpgjax.plan.GenTable`,
+    ``(row, step)`` int32 ``(E,)`` each: the generator's row (padding: the table's last row) and its emission
+    step relative to the chunk's first step (from ``-gen_max_delay`` on: earlier spikes still arriving). An
+    event of step ``s`` over delay ``d`` arrives in step ``s + d``; arrivals outside the chunk are dropped
+    (the chunk before or after counts them).
+    """
+    C, m = st.cols, st.block
+    buf = jnp.zeros((L * C,), dtype)
+    for tab, (row, step) in zip(dev.gen_tables, gen_events):
+        off = tab.off[row]  # (E, D)
+        d = off // C
+        arrive = step[:, None] + d
+        idx = jnp.where((arrive >= 0) & (arrive < L), arrive * C + (off - d * C), L * C)  # L * C: dropped
+        buf = buf.at[idx.ravel()].add(tab.w[row].ravel(), mode="drop")
+    return buf.reshape(L // m, m, C)
 
 
 @partial(jax.jit, static_argnums=0)
-def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
+def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     """One chunk: ``lax.scan`` over windows of ``m = st.block`` steps (``m`` <= the smallest neuron->neuron delay).
 
     No spike emitted inside a window reaches a neuron inside the same window, so the window's arrivals are
-    read up front (``rows``, carried from the previous window), its ``m`` LIF steps run in an inner scan,
-    and then all its spikes are delivered at once; spike-generator events are delivered one window ahead.
-    The ring only ever sees a chain of writes followed by one read per window, so XLA updates it in place.
+    read up front (``rows``, carried from the previous window, which added its rows of the generator table,
+    :func:`generator_input`), its ``m`` LIF steps run in an inner scan, and then all its spikes are
+    delivered at once. The ring only ever sees a chain of writes followed by one read per window, so XLA
+    updates it in place.
 
-    ``xs``: per-window inputs ``(n_windows, m, ...)`` (:meth:`cpgjax.Simulator._chunk_xs`). Returns ``(carry,
-    (spikes (L, ...), V_m (L, n_v)))``, ``L = n_windows * m`` steps, time-major.
+    ``xs``: per-window inputs ``(n_windows, m, ...)`` (:meth:`cpgjax.Simulator._chunk_xs`); ``gen_events``:
+    the generator events for the arrivals of steps ``t + m`` to ``t + m + L - 1`` (one window ahead: each
+    window adds the next one's rows to ``rows``), relative to ``t + m`` (see :func:`generator_input`; the
+    first window's arrivals are added by :func:`prime`). Returns ``(carry, (spikes (L, ...), V_m (L, n_v)))``,
+    ``L = n_windows * m`` steps, time-major.
     """
     N, R, C, m = st.n, st.ring_rows, st.cols, st.block
     h = st.resolution
     dtype = carry.ring.dtype
 
-    def inner(c, x):
-        lif, key = c
-        row, pois_rate, dc_amp, t = x
+    def inner(lif, x):
+        row, i0 = x  # (C,) this step's arrivals (ring, generators, Poisson drives), (N,) DC current
         w_ex, w_in = (row[:N], None) if st.merged else (row[:N], row[N: 2 * N])
-        i0 = jnp.zeros((N,), dtype)  # DC arrives through dc_amp (see _chunk_xs), not through the ring
-        if st.n_pois_gen:
-            lam = pois_rate[dev.pois_gen] * (h / 1000.0)
+        if st.merged:
+            lif, spiked = lif_step_merged(dev.prop, lif, w_ex, i0)
+        else:
+            lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
+        rec_s = jnp.zeros((0,), bool) if st.record_all_spikes else spiked[dev.rec_spikes]
+        rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
+        return lif, (spiked, rec_s, rec_v)
+
+    def window(carry: Carry, x):
+        gen_next, pois_rate, dc_amp = x  # (m, C) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
+        lif, ring, rows, band_rings, t, maxc, key = carry
+
+        ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
+        if st.n_pois_gen:  # the window's Poisson counts at once, (m, P), by inverting the CDF
+            lam = pois_rate[:, dev.pois_gen] * (h / 1000.0)
             u = jax.random.uniform(jax.random.fold_in(key, t), lam.shape, dtype)
             term = jnp.exp(-lam)
             cdf = term
@@ -64,27 +94,13 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
                 count = count + (u > cdf)
                 term = term * lam / k
                 cdf = cdf + term
-            extra = jnp.zeros((C - 1,), dtype).at[dev.pois_off].add(count * dev.pois_w)
-            if st.merged:
-                w_ex = w_ex + extra
-            else:
-                w_ex, w_in = w_ex + extra[:N], w_in + extra[N:]
-        if st.n_dc_gen:
-            i0 = i0 + jnp.zeros((N,), dtype).at[dev.dc_col].add(dc_amp[dev.dc_gen])
-        if st.merged:
-            lif, spiked = lif_step_merged(dev.prop, lif, w_ex, i0)
-        else:
-            lif, spiked = lif_step(dev.prop, lif, w_ex, w_in, i0)
-        rec_s = jnp.zeros((0,), bool) if st.record_all_spikes else spiked[dev.rec_spikes]
-        rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
-        return (lif, key), (spiked, rec_s, rec_v)
-
-    def window(carry: Carry, x):
-        gen_next, pois_rate, dc_amp = x  # (m, G) events of the NEXT window; (m, Gp), (m, Gd) this window
-        lif, ring, rows, band_rings, t, maxc, key = carry
-        ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
-        (lif, key), (spiked, rec_s, rec_v) = lax.scan(
-            inner, (lif, key), (rows, pois_rate, dc_amp, t + jnp.arange(m, dtype=jnp.int32)), unroll=True)
+            rows = rows + jnp.zeros((m, C), dtype).at[:, dev.pois_off].add(count * dev.pois_w)
+        # DC arrives through dc_amp (see _chunk_xs), not through the ring
+        i0 = jnp.zeros((m, N), dtype).at[:, dev.dc_col].add(dc_amp[:, dev.dc_gen]) if st.n_dc_gen else \
+            jnp.zeros((m, N), dtype)
+        # rolled (one-step windows: unrolled): unrolled, XLA fused each step's update with all the steps
+        # before it and recomputed them (10 steps: ~5x the work)
+        lif, (spiked, rec_s, rec_v) = lax.scan(inner, lif, (rows, i0), unroll=m == 1)
         counts = [jnp.int32(0)] * len(st.K)
         mult = spiked.astype(dtype)  # (m, N)
         # Bands: the rows of steps t+d .. t+d+m-1 of a band are written by this window only, so each band
@@ -96,14 +112,14 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
                            for br, v, (slo, ln, dd, c0) in zip(band_rings, vals, st.bands))
         for i, (b, K, nblk, sl, once) in enumerate(
                 zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices, st.bucket_once)):
-            if sl is not None:
-                ring, counts[i] = deliver(ring, bucket_act(mult, b, nblk, sl, dtype), b, K, nblk, t, st, once)
-        ring = deliver_generators(ring, gen_next, dev, st, t + m, counts)
+            ring, counts[i] = deliver(ring, bucket_act(mult, nblk, sl, dtype), b, K, nblk, t, st, once)
         if st.record_all_spikes:
             rec_s = jnp.packbits(spiked, axis=1)  # (m, ceil(N/8)) uint8: 8x less to write and copy out
         if counts:
             maxc = jnp.maximum(maxc, jnp.stack(counts))
         rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
+        if st.n_gen:  # here, not at the start of the window: added there, XLA fused it into every LIF step of
+            rows = rows + gen_next  # the window and recomputed them (the CPG ran 2.7x slower)
         if st.bands:
             # One concatenate of column pieces: per-band .at[].add lowers to a (slow) scatter, and
             # dynamic_update_slice into rows makes XLA copy rows once per band.
@@ -118,6 +134,9 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs):
             rows = jnp.concatenate(pieces + [rows[:, at:]], axis=1)
         return Carry(lif, ring, rows, band_rings, t + m, maxc, key), (rec_s, rec_v)
 
-    carry, (rec_s, rec_v) = lax.scan(window, carry, xs)
+    pois, dc = xs
+    n_w = pois.shape[0]
+    gen = generator_input(st, dev, gen_events, n_w * m, dtype) if st.n_gen else jnp.zeros((n_w, m, 0), dtype)
+    carry, (rec_s, rec_v) = lax.scan(window, carry, (gen, pois, dc))
     L = rec_s.shape[0] * m
     return carry, (rec_s.reshape((L,) + rec_s.shape[2:]), rec_v.reshape((L,) + rec_v.shape[2:]))

@@ -9,15 +9,17 @@ Where the work lives:
   (merged synapses, internal numbering, out-degree buckets, Poisson/DC tables, recording, propagators);
 * :mod:`cpgjax.chunk` (device): the jitted window loop, ``m`` LIF steps then one delivery per window;
 * :mod:`cpgjax.delivery` (device): the scatter kernels that write a window's spikes into the ring buffer;
-* here: per-chunk host inputs (generator rasters, Poisson rates, DC), the capacity retry, and the
+* here: per-chunk host inputs (generator events, Poisson rates, DC), the capacity retry, and the
   unpacking of recorded spikes into a :class:`SimResult`.
 
 Time advances in windows of ``m`` steps, ``m`` = the smallest neuron->neuron delay (at most 20): no spike
 emitted inside a window reaches a neuron inside it. So each window reads its ``m`` rows of the ring once
 (at the end of the previous window, after every write: reading and writing the ring within one step made
 XLA copy all of it every step), runs its ``m`` LIF steps in an unrolled inner scan, then delivers all its
-spikes bucket by bucket. Generator spikes are delivered one window ahead. ``bands=True`` also delivers long
-one-to-one projections as slice-adds (exact; not faster on XLA:CPU here, so off by default).
+spikes bucket by bucket. Spike-generator events are known ahead: each chunk scatters all of its generator
+arrivals into one table first, which the windows then read row by row (on a 1k-neuron network with one-step
+windows, 3.5x faster than delivering them window by window). ``bands=True`` also delivers long one-to-one
+projections as slice-adds (exact; not faster on XLA:CPU here, so off by default).
 
 If more sources spike in one window than a bucket's capacity ``K``, the chunk is re-run from its saved
 start state with ``K`` doubled: results are always exact; ``K`` only trades speed.
@@ -34,7 +36,6 @@ from dataclasses import dataclass
 import numpy as np
 
 import jax
-import jax.numpy as jnp
 
 from . import chunk as chunk_mod
 from .inputs import Inputs, times_to_stamps
@@ -43,7 +44,12 @@ from .neuron import propagators
 from .plan import make_plan, memory_budget
 from .values import is_finite, is_int
 
-__all__ = ["SimResult", "Simulator", "memory_budget", "run_network", "stamp_ms", "stamps_of"]
+__all__ = ["GEN_TABLE_BYTES", "SimResult", "Simulator", "memory_budget", "run_network", "stamp_ms", "stamps_of"]
+
+#: at most this many bytes for a chunk's table of spike-generator arrivals (steps x columns); it bounds the
+#: chunk length of networks with spike generators (1k neurons, float32: 4,000 steps)
+GEN_TABLE_BYTES = 16 * 2**20
+_GEN_EVENTS_DENSE = 2**16  # scatter entries of a generator table sized for a spike in every step (live drives)
 
 
 @dataclass
@@ -127,7 +133,8 @@ class Simulator:
       record_v: None, population names or neuron indices whose V_m is traced each step.
       x64: float64 mode (NEST arithmetic); float32 otherwise.
       key: PRNG key, required when ``inputs`` has Poisson drives.
-      chunk_steps: steps per compiled ``lax.scan`` call.
+      chunk_steps: steps per compiled ``lax.scan`` call (at most; with spike generators, also at most what
+        keeps the chunk's generator table, ``steps x (columns)``, within :data:`GEN_TABLE_BYTES`).
       k_override: initial bucket capacities, keyed by ``(kind, degree class)`` (see :meth:`capacities`) or by
         degree class alone; they only trade speed (overflow re-runs a chunk with more).
       block: steps per window (default: the smallest neuron->neuron delay, at most 20).
@@ -168,15 +175,26 @@ class Simulator:
         self.perm, self.inv = p.perm, p.inv
         self.rec_spike_ids, self.rec_v_ids = p.rec_spike_ids, p.rec_v_ids
         self._ev_step, self._ev_gen = p.ev_step, p.ev_gen
-        self.bucket_info, self.band_info, self.memory_bytes = p.bucket_info, p.band_info, p.memory_bytes
+        self._gen_table, self._gen_row, self._gen_max_delay = p.gen_table, p.gen_row, p.gen_max_delay
+        self._gen_cap = [0] * len(p.gen_info)  # events per generator table and chunk the program was built for
+        self.bucket_info, self.gen_info, self.band_info = p.bucket_info, p.gen_info, p.band_info
+        self.memory_bytes = p.memory_bytes
+        item = 8 if self.x64 else 4
+        self._chunk_max = self.chunk_steps
+        if self.static.n_gen:
+            m = self.static.block
+            self._chunk_max = max(m, min(self.chunk_steps, GEN_TABLE_BYTES // (self.static.cols * item)) // m * m)
+        #: bytes of the generator table a chunk allocates (0 without spike generators); not in memory_bytes,
+        #: which counts what lives for the whole run
+        self.gen_table_bytes = self._chunk_max * self.static.cols * item if self.static.n_gen else 0
         self.retries = 0
-        self._primed = False
+        self._primed = not self.static.n_gen  # the first window's generator arrivals are in carry.rows
         self._ragged = False  # a run ended inside a window: the state is past its end
 
     def capacities(self) -> dict:
         """Per-bucket capacities reached so far, as ``k_override`` for a new simulator of the same network
         (it then compiles the same program as this one, and never needs a retry where this one did not)."""
-        return {("generators" if bi["generators"] else "neurons", bi["class"]): bi["K"] for bi in self.bucket_info}
+        return {("neurons", bi["class"]): bi["K"] for bi in self.bucket_info}
 
     # ------------------------------------------------------------------ per-chunk host inputs
     @property
@@ -209,22 +227,52 @@ class Simulator:
         o = np.argsort(ev_step, kind="stable")
         self._ev_step, self._ev_gen = ev_step[o], ev_gen[o]
 
-    def _gen_raster(self, t0: int, L: int) -> np.ndarray:
-        """Spike-generator events emitted in steps ``t0 .. t0+L-1``: counts ``(L, G)``."""
-        gen = np.zeros((L, self.static.n_gen), np.float64)
-        a, b = np.searchsorted(self._ev_step, [t0, t0 + L])
-        np.add.at(gen, (self._ev_step[a:b] - t0, self._ev_gen[a:b]), 1.0)
-        return gen
+    def _gen_slice(self, t0: int, L: int):
+        """The generator events a chunk of steps ``t0 .. t0+L-1`` needs: those emitted from ``t0 -
+        gen_max_delay`` on (earlier ones arrive before ``t0``); ``(step - t0, generator, table)``."""
+        a, b = np.searchsorted(self._ev_step, [t0 - self._gen_max_delay, t0 + L])
+        gen = self._ev_gen[a:b]
+        return self._ev_step[a:b] - t0, gen, self._gen_table[gen]
+
+    def _size_gen_caps(self, counts) -> None:
+        """Grow the event capacity of each generator table to hold ``counts`` ``(tables,)`` events: a power of
+        two with room for twice the busiest chunk so far, or for a spike of every generator in every step
+        where that is at most ``_GEN_EVENTS_DENSE`` scatter entries (a live drive that speeds up then does not
+        recompile). A new capacity recompiles the chunk."""
+        for i, (gt, k) in enumerate(zip(self.dev.gen_tables, counts)):
+            k = int(k)
+            if k <= self._gen_cap[i]:
+                continue
+            cap = max(16, 1 << (2 * k - 1).bit_length())
+            bound = (gt.off.shape[0] - 1) * (self._chunk_max + self._gen_max_delay)  # one spike per step each
+            if bound * gt.off.shape[1] <= _GEN_EVENTS_DENSE and bound >= k:
+                cap = max(cap, 1 << (bound - 1).bit_length())
+            self._gen_cap[i] = cap
+
+    def _gen_events(self, t0: int, L: int):
+        """:meth:`_gen_slice` per generator table as ``(row, step - t0)`` int32, padded to the table's capacity
+        (padding: the table's last row, an all-zero one)."""
+        step, gen, tab = self._gen_slice(t0, L)
+        self._size_gen_caps(np.bincount(tab[tab >= 0], minlength=len(self._gen_cap)))
+        out = []
+        for i, gt in enumerate(self.dev.gen_tables):
+            sel = tab == i
+            k = int(sel.sum())
+            row = np.full(self._gen_cap[i], gt.off.shape[0] - 1, np.int32)
+            rel = np.zeros(self._gen_cap[i], np.int32)
+            row[:k], rel[:k] = self._gen_row[gen[sel]], step[sel]
+            out.append((row, rel))
+        return tuple(out)
 
     def _chunk_xs(self, t0: int, L: int):
-        """Per-window inputs of steps ``t0 .. t0+L-1`` (``L`` a multiple of ``m``), each ``(L/m, m, ...)``.
+        """Per-window inputs of steps ``t0 .. t0+L-1`` (``L`` a multiple of ``m``), each ``(L/m, m, ...)``:
+        Poisson rates and DC amplitudes.
 
-        Generator events are those of the *next* window. Poisson rates and DC amplitudes are given for the
-        step in which the input arrives: a drive of delay ``d`` arriving in step ``n`` was emitted in step
-        ``n - d`` at the rate in force then (none before step ``d``); DC arrives with a delay of one step.
+        They are given for the step in which the input arrives: a drive of delay ``d`` arriving in step ``n``
+        was emitted in step ``n - d`` at the rate in force then (none before step ``d``); DC arrives with a
+        delay of one step.
         """
         st, h, m = self.static, self.static.resolution, self.static.block
-        gen = self._gen_raster(t0 + m, L)
         n_arr = np.arange(t0, t0 + L)
         cols = []
         for p in self.inputs.poisson:
@@ -238,7 +286,7 @@ class Simulator:
                        for c in self.inputs.dc], 1) if st.n_dc_gen else np.zeros((L, 0))
         dt = np.dtype(self.dtype)  # host arrays: jit transfers them (a jnp conversion per array cost ~0.2 ms)
         sh = lambda x: np.ascontiguousarray(x.reshape((L // m, m) + x.shape[1:]), dt)  # noqa: E731
-        return (sh(gen), sh(pois), sh(dc))
+        return (sh(pois), sh(dc))
 
     # ------------------------------------------------------------------ compiled chunk
     def _fits(self, carry) -> bool:
@@ -254,16 +302,6 @@ class Simulator:
         for bi, kk in zip(self.bucket_info, K):
             bi["K"] = kk
         return False
-
-    def _prime(self):
-        gen0 = jnp.asarray(self._gen_raster(0, self.static.block), self.dtype)
-        while True:  # the first window's generator spikes may overflow a bucket as any window's can
-            start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
-            carry = chunk_mod.prime(self.static, self.dev, start, gen0)
-            if self._fits(carry):
-                break
-        self.carry = carry
-        self._primed = True
 
     def run(self, t_ms: float, *, progress: bool = False) -> SimResult:
         """Advance by ``t_ms`` (a whole number of steps) and return what was recorded in that span.
@@ -298,21 +336,27 @@ class Simulator:
                                f"{m} steps; continue only from runs that are multiples of {m * h} ms")
         t_start = int(self.carry.t)
         total = -(-n_steps // m) * m
-        chunk = max(m, (self.chunk_steps // m) * m)
+        chunk = max(m, (self._chunk_max // m) * m)
         sp_steps, sp_ids, vs = [], [], []
         from tqdm.auto import tqdm
 
         bar = tqdm(total=round(total * h), unit="ms", desc="simulating", disable=not progress, mininterval=1.0)
         with jax.enable_x64(self.x64), bar:
             if not self._primed:
-                self._prime()
+                self.carry = chunk_mod.prime(self.static, self.dev, self.carry, self._gen_events(0, m))
+                self._primed = True
+            if self._gen_cap:  # size the generator tables for the whole run up front: one compilation
+                for t0 in range(t_start, t_start + total, chunk):
+                    tab = self._gen_slice(t0 + m, min(chunk, t_start + total - t0))[2]
+                    self._size_gen_caps(np.bincount(tab[tab >= 0], minlength=len(self._gen_cap)))
             done = 0
             while done < total:
                 L = min(chunk, total - done)
                 xs = self._chunk_xs(t_start + done, L)
+                gen_ev = self._gen_events(t_start + done + m, L)  # the next window's, see chunk.chunk
                 while True:
                     start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
-                    carry, (spk, v) = chunk_mod.chunk(self.static, self.dev, start, xs)
+                    carry, (spk, v) = chunk_mod.chunk(self.static, self.dev, start, xs, gen_ev)
                     if self._fits(carry):
                         break
                 self.carry = carry

@@ -13,8 +13,10 @@ Connection storage (no ``(time x synapses)`` array is ever built):
   contiguous range; a class forms a bucket of padded rows ``(blocks + 1, B * D)`` of flat ring offsets
   ``delay * C + column`` and weights (the last row is padding). ``C = 2N + 1`` columns: excitatory,
   inhibitory, and one trash column for padding; ``C = N + 1`` with merged channels (float32, where every
-  neuron has ``tau_syn_ex == tau_syn_in``: one synaptic current per neuron). Spike generators form buckets
-  of their own.
+  neuron has ``tau_syn_ex == tau_syn_in``: one synaptic current per neuron).
+* spike generators: one :class:`GenTable` per out-degree class, a padded row of flat offsets per generator.
+  Their events are known ahead, so each chunk scatters all of them into a table of the chunk's arrivals at
+  once (:func:`cpgjax.chunk.generator_input`) instead of delivering them window by window.
 * the window size ``m`` is the smallest neuron->neuron delay (at most 20 steps); each bucket's capacity ``K``
   (active items per window) starts at :func:`_default_k` and is doubled by the host layer on overflow.
 """
@@ -36,15 +38,22 @@ from .values import is_finite
 
 
 class Bucket(NamedTuple):
-    src: jnp.ndarray  # (blocks * B,) int32 generator columns (generator buckets); (0,) for neuron buckets
     off: jnp.ndarray  # (blocks + 1, B * D) int32 flat offsets delay * C + column; the last row is padding
     w: jnp.ndarray  # (blocks + 1, B * D) weights (pA), padding 0
+
+
+class GenTable(NamedTuple):
+    """The synapses of the spike generators of one out-degree class, one row per generator."""
+
+    off: jnp.ndarray  # (generators + 1, D) int32 flat offsets delay * C + column; the last row is padding
+    w: jnp.ndarray  # (generators + 1, D) weights (pA), padding 0
 
 
 class DeviceNet(NamedTuple):
     prop: tuple  # Propagators, device arrays (N,)
     E_L: jnp.ndarray  # (N,)
-    buckets: tuple  # of Bucket
+    buckets: tuple  # of Bucket (neuron sources)
+    gen_tables: tuple  # of GenTable (spike-generator sources)
     bands: tuple  # per band: weights (length,)
     pois_off: jnp.ndarray  # (P,) int32
     pois_w: jnp.ndarray  # (P,)
@@ -76,7 +85,7 @@ class Static:
     bucket_rows: tuple  # blocks per bucket
     bucket_once: tuple  # per bucket: every source spikes at most once per window (compact over sources)
     bands: tuple  # per band: (first internal source, length, delay steps, first ring column)
-    bucket_slices: tuple  # per bucket: (lo, hi, B) contiguous internal neuron range and block size, or None (generators: gather)
+    bucket_slices: tuple  # per bucket: (lo, hi, B) contiguous internal neuron range and block size
     resolution: float
     n_pois_gen: int
     n_dc_gen: int
@@ -153,7 +162,7 @@ def _find_bands(pre, col, w, d, m: int, n: int):
 _MAX_BLOCK = 20  # steps per window at most
 
 
-_DENSE_ELEMS = 50_000  # a bucket whose whole window is at most this many entries is scattered densely
+_DENSE_ELEMS = 4096  # a bucket whose whole window is at most this many entries (one delivery group) is scattered densely
 
 
 def _default_k(rows: int, width: int, m: int) -> int:
@@ -195,7 +204,11 @@ class Plan(NamedTuple):
     rec_v_ids: np.ndarray  # (n_v,) user ids whose V_m is traced
     ev_step: np.ndarray  # (E,) spike-generator events: emission step, sorted
     ev_gen: np.ndarray  # (E,) their generator
-    bucket_info: list  # per bucket: class, sources, degree, block, blocks, K, generators, once_per_window
+    gen_table: np.ndarray  # (G,) the GenTable of each generator (-1: it has no targets)
+    gen_row: np.ndarray  # (G,) its row in that table
+    gen_max_delay: int  # longest generator delay (steps)
+    bucket_info: list  # per bucket: class, sources, degree, block, blocks, K, once_per_window
+    gen_info: list  # per generator table: class, generators, degree
     band_info: list  # per band: sources, delay
     memory_bytes: int  # device arrays and ring buffers
 
@@ -249,11 +262,10 @@ def _renumber(epre, ecol, ew, ed, m: int, n: int, use_bands: bool):
     return perm, inv, cls_int, band_mask, bands
 
 
-def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, n: int, C: int, m: int, ref_int,
-            k_override: dict, n_gen: int, dtype):
-    """One bucket: the sources ``srcs`` (internal ids; generators from ``n``) of out-degree class ``c``, their
+def _bucket(c: int, srcs, deg, starts, d, col, w, C: int, m: int, ref_int, k_override: dict, dtype):
+    """One bucket: the neurons ``srcs`` (internal ids, one contiguous range) of out-degree class ``c``, their
     merged synapses (``starts[s]:starts[s + 1]`` of ``d``, ``col``, ``w``, sorted by source) as padded rows of
-    flat ring offsets. Returns ``(Bucket, K, blocks, slice or None, once_per_window, info)``."""
+    flat ring offsets. Returns ``(Bucket, K, blocks, slice, once_per_window, info)``."""
     trash = C - 1
     D = int(deg[srcs].max())
     B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
@@ -265,23 +277,29 @@ def _bucket(c: int, srcs, contiguous: bool, deg, starts, d, col, w, n: int, C: i
         off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
         ww[r // B, r % B, : b_ - a_] = w[a_:b_]
     # a source spikes at most once per window when its refractory time is >= m - 1 steps
-    once = bool(contiguous and (ref_int[srcs] >= m - 1).all())
-    kind = "neurons" if contiguous else "generators"
-    K = int(k_override.get((kind, c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
-    if contiguous:
-        assert (np.diff(srcs) == 1).all()
-        sl = (int(srcs[0]), int(srcs[-1]) + 1, B)
-        src_arr = jnp.zeros(0, jnp.int32)
-    else:  # generator columns of the (m, G + 1) raster; G is an always-zero padding column
-        sl = None
-        src_pad = np.full(nblk * B, n_gen, np.int64)
-        src_pad[: srcs.size] = srcs - n  # generator g is source n + g
-        src_arr = jnp.asarray(src_pad, jnp.int32)
-    bucket = Bucket(src_arr, jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
+    once = bool((ref_int[srcs] >= m - 1).all())
+    K = int(k_override.get(("neurons", c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
+    assert (np.diff(srcs) == 1).all()
+    sl = (int(srcs[0]), int(srcs[-1]) + 1, B)
+    bucket = Bucket(jnp.asarray(off.reshape(nblk + 1, B * D), jnp.int32),
                     jnp.asarray(ww.reshape(nblk + 1, B * D), dtype))
     info = {"class": c, "sources": int(srcs.size), "degree": D, "block": B, "blocks": int(nblk), "K": K,
-            "generators": not contiguous, "once_per_window": once}
+            "once_per_window": once}
     return bucket, K, int(nblk), sl, once, info
+
+
+def _gen_table(c: int, srcs, deg, starts, d, col, w, C: int, dtype):
+    """The generators ``srcs`` (sources ``n + g``) of out-degree class ``c`` as a :class:`GenTable`: row ``r``
+    holds the synapses of ``srcs[r]``, padded with the trash column; the last row is all padding."""
+    D = int(deg[srcs].max())
+    off = np.full((srcs.size + 1, D), C - 1, np.int64)
+    ww = np.zeros((srcs.size + 1, D), np.float64)
+    for r, s_ in enumerate(srcs):
+        a_, b_ = starts[s_], starts[s_ + 1]
+        off[r, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
+        ww[r, : b_ - a_] = w[a_:b_]
+    return GenTable(jnp.asarray(off, jnp.int32), jnp.asarray(ww, dtype)), \
+        {"class": c, "generators": int(srcs.size), "degree": D}
 
 
 def _generator_events(gens):
@@ -350,7 +368,8 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     d = np.concatenate([ed[keep]] + [g.delays for g in gens]).astype(np.int64)
     n_src = n + len(gens)
     pre, col, w, d, deg = _merge(pre, post, w, d, 0 if merged else n, n_src=n_src)
-    max_d = int(max(d.max(initial=1), max([b_[2] for b_ in bands], default=1)))
+    # the ring holds neuron->neuron arrivals only (generators arrive through each chunk's input table)
+    max_d = int(max(d[pre < n].max(initial=1), max([b_[2] for b_ in bands], default=1)))
     R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
     C = (n if merged else 2 * n) + 1
     item = np.dtype(np.float64 if x64 else np.float32).itemsize
@@ -367,20 +386,25 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     buckets, Ks, rows, slices, onces = [], [], [], [], []
     ref_int = ref_steps_of(net.params.t_ref, h)[perm]
     bucket_info = []
-    groups = []
     for c in sorted(set(classes[:n][classes[:n] >= 0].tolist())):
-        groups.append((c, np.nonzero(classes[:n] == c)[0], True))
-    for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
-        groups.append((c, n + np.nonzero(classes[n:] == c)[0], False))
-    for c, srcs, contiguous in groups:
-        bk, K, nblk, sl, once, info = _bucket(c, srcs, contiguous, deg, starts, d, col, w, n, C, m, ref_int,
-                                              k_override, len(gens), dtype)
+        bk, K, nblk, sl, once, info = _bucket(c, np.nonzero(classes[:n] == c)[0], deg, starts, d, col, w, C, m,
+                                              ref_int, k_override, dtype)
         buckets.append(bk)
         Ks.append(K)
         rows.append(nblk)
         slices.append(sl)
         onces.append(once)
         bucket_info.append(info)
+    gen_tables, gen_info = [], []
+    gen_table = np.full(len(gens), -1, np.int64)
+    gen_row = np.zeros(len(gens), np.int64)
+    for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
+        srcs = n + np.nonzero(classes[n:] == c)[0]
+        gen_table[srcs - n], gen_row[srcs - n] = len(gen_tables), np.arange(srcs.size)
+        tab, info = _gen_table(c, srcs, deg, starts, d, col, w, C, dtype)
+        gen_tables.append(tab)
+        gen_info.append(info)
+    gen_max_delay = int(d[pre >= n].max(initial=0))
     pois_off, pois_w, pois_gen = [], [], []
     for i, p in enumerate(inp.poisson):
         if p.delays.size and (p.delays != p.delays[0]).any():
@@ -405,6 +429,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         prop=cast_propagators(prop, dtype),
         E_L=jnp.asarray(iparams.E_L, dtype),
         buckets=tuple(buckets),
+        gen_tables=tuple(gen_tables),
         bands=tuple(jnp.asarray(b_[4], dtype) for b_ in bands),
         pois_off=cat(pois_off, jnp.int32),
         pois_w=cat(pois_w, dtype),
@@ -431,5 +456,5 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         maxcount=jnp.zeros(len(buckets), jnp.int32),
         key=key,
     )
-    return Plan(dev, static, carry, dtype, perm, inv, rec_spike_ids, rec_v_ids, ev_step, ev_gen, bucket_info,
-                band_info, memory_bytes)
+    return Plan(dev, static, carry, dtype, perm, inv, rec_spike_ids, rec_v_ids, ev_step, ev_gen, gen_table,
+                gen_row, gen_max_delay, bucket_info, gen_info, band_info, memory_bytes)

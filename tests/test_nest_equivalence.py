@@ -124,11 +124,13 @@ def test_missing_v_m_follows_nests_rule_in_interop_and_make_params():
     assert common.size > 400 and np.abs(got["V_m"][ia, 0] - ref["V_m"][ib, 0]).max() < 1e-9
 
 
-def test_first_window_generator_overflow_is_exact():
+def test_first_window_generator_spikes_and_chunk_crossing_arrivals_are_exact():
     """Found by benchmarks/scaling.py: when the first window's spike-generator events overflowed a bucket's
-    capacity, the prime step (which delivers them before the first window) dropped the excess silently, and
-    float64 runs of generator-driven networks differed from NEST from the first milliseconds. The prime now
-    re-runs with more capacity like any chunk: identical to NEST and to a run sized for everything."""
+    capacity, the step that delivered them before the first window dropped the excess silently, and float64
+    runs of generator-driven networks differed from NEST from the first milliseconds. Generators now arrive
+    through each chunk's table of arrivals (no capacity to overflow); this network floods the first window
+    and, with 3 ms chunks and delays of 1 and 2.5 ms, sends many spikes whose arrival lies in the next chunk:
+    identical to NEST, and a run in 3 ms chunks identical to one in 5000-step chunks."""
     from cpgjax import Inputs, Network, make_params
 
     rng = np.random.default_rng(0)
@@ -138,15 +140,13 @@ def test_first_window_generator_overflow_is_exact():
     net = Network(make_params(n), pre, post, np.where(rng.random(4000) < 0.8, 40.0, -120.0),
                   rng.integers(10, 21, 4000).astype(np.int32), 0.1, {"all": (0, n)})
     inp = Inputs()
-    for g in range(200):  # 200 generators of out-degree 300 firing in the first 1 ms window: over its capacity
-        inp.add_spike_generator(0.1 * np.unique(rng.integers(1, 100, 8)), rng.choice(n, 300, replace=False),
-                                60.0, 1.0, 0.1)
+    for g in range(200):  # 200 generators of out-degree 300 firing in the first 1 ms window, then later
+        inp.add_spike_generator(0.1 * np.unique(np.r_[rng.integers(1, 100, 8), rng.integers(100, 1000, 4)]),
+                                rng.choice(n, 300, replace=False), 60.0, 1.0 if g % 2 else 2.5, 0.1)
     sim = Simulator(net, inp, x64=True)
-    gen_k = [b["K"] for b in sim.bucket_info if b["generators"]]
     res = sim.run(100.0)
-    assert sim.retries >= 1 and [b["K"] for b in sim.bucket_info if b["generators"]] > gen_k
-    big = Simulator(net, inp, x64=True, k_override={k: 10**6 for k in sim.capacities()}).run(100.0)
+    short = Simulator(net, inp, x64=True, chunk_steps=30).run(100.0)
     ref = interop.run_in_nest(net, inp, 100.0)
     got = {"senders": res.senders + 1, "times": res.times}
     assert len(ref["times"]) > 200
-    assert _same(got, ref) and _same(got, {"senders": big.senders + 1, "times": big.times})
+    assert _same(got, ref) and _same(got, {"senders": short.senders + 1, "times": short.times})
