@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .delivery import bucket_act, deliver
-from .neuron import lif_step, lif_step_merged
+from .neuron import LIFState, lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
 _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
@@ -68,8 +68,22 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     h = st.resolution
     dtype = carry.ring.dtype
 
-    def inner(lif, x):
-        row, i0 = x  # (C,) this step's arrivals (ring, generators, Poisson drives), (N,) DC current
+    # The inner loop carries the LIF state packed, ((k, N) floats, (N,) refractory counts): carried as
+    # seven arrays, XLA copied each of them in every step (merged: the inhibitory fields stay 0, not carried)
+    fields = ("y3", "y0", "dI_ex", "I_ex") if st.merged else ("y3", "y0", "dI_ex", "I_ex", "dI_in", "I_in")
+
+    def pack(lif):
+        return jnp.stack([getattr(lif, f) for f in fields]), lif.r
+
+    def unpack(c):
+        F, r = c
+        zero = jnp.zeros((N,), dtype)
+        return LIFState(r=r, **{f: F[fields.index(f)] if f in fields else zero
+                                for f in LIFState._fields if f != "r"})
+
+    def step(lif, x):
+        row, i0 = x if st.n_dc_gen else (x, jnp.zeros((N,), dtype))
+        # row (C,): this step's arrivals (ring, generators, Poisson drives); i0 (N,): the DC current
         w_ex, w_in = (row[:N], None) if st.merged else (row[:N], row[N: 2 * N])
         if st.merged:
             lif, spiked = lif_step_merged(dev.prop, lif, w_ex, i0)
@@ -79,10 +93,13 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
         rec_v = (lif.y3 + dev.E_L)[dev.rec_v]
         return lif, (spiked, rec_s, rec_v)
 
+    def inner(c, x):
+        lif, ys = step(unpack(c), x)
+        return pack(lif), ys
+
     def window(carry: Carry, x):
         gen_next, pois_rate, dc_amp = x  # (m, C) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
         lif, ring, rows, band_rings, t, maxc, key = carry
-
         ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
         if st.n_pois_gen:  # the window's Poisson counts at once, (m, P), by inverting the CDF
             lam = pois_rate[:, dev.pois_gen] * (h / 1000.0)
@@ -95,12 +112,17 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
                 term = term * lam / k
                 cdf = cdf + term
             rows = rows + jnp.zeros((m, C), dtype).at[:, dev.pois_off].add(count * dev.pois_w)
-        # DC arrives through dc_amp (see _chunk_xs), not through the ring
-        i0 = jnp.zeros((m, N), dtype).at[:, dev.dc_col].add(dc_amp[:, dev.dc_gen]) if st.n_dc_gen else \
-            jnp.zeros((m, N), dtype)
-        # rolled (one-step windows: unrolled): unrolled, XLA fused each step's update with all the steps
-        # before it and recomputed them (10 steps: ~5x the work)
-        lif, (spiked, rec_s, rec_v) = lax.scan(inner, lif, (rows, i0), unroll=m == 1)
+        # DC arrives through dc_amp (see _chunk_xs), not through the ring: (m, N) per step
+        xs_in = (rows, jnp.zeros((m, N), dtype).at[:, dev.dc_col].add(dc_amp[:, dev.dc_gen])) if st.n_dc_gen \
+            else rows
+        # The steps: a rolled loop. Unrolled, XLA fused each step's update with all the steps before it and
+        # recomputed them (10 steps: ~5x the work).
+        if m == 1:  # one step: no loop, nothing to pack
+            lif, ys = step(lif, jax.tree_util.tree_map(lambda a: a[0], xs_in))
+            spiked, rec_s, rec_v = (y[None] for y in ys)
+        else:
+            c, (spiked, rec_s, rec_v) = lax.scan(inner, pack(lif), xs_in)
+            lif = unpack(c)
         counts = [jnp.int32(0)] * len(st.K)
         mult = spiked.astype(dtype)  # (m, N)
         # Bands: the rows of steps t+d .. t+d+m-1 of a band are written by this window only, so each band
