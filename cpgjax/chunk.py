@@ -18,6 +18,7 @@ from .delivery import bucket_act, deliver
 from .neuron import LIFState, lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
+_UNROLL_STATE_BYTES = 128 * 1024  # see chunk(): above this, two-channel windows unroll their steps
 _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
 
 
@@ -72,6 +73,8 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     # seven arrays, XLA copied each of them in every step (merged: the inhibitory fields stay 0, not carried)
     fields = ("y3", "y0", "dI_ex", "I_ex") if st.merged else ("y3", "y0", "dI_ex", "I_ex", "dI_in", "I_in")
 
+    unrolled = (not st.merged) and len(fields) * N * jnp.dtype(dtype).itemsize > _UNROLL_STATE_BYTES
+
     def pack(lif):
         return jnp.stack([getattr(lif, f) for f in fields]), lif.r
 
@@ -116,12 +119,15 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
         xs_in = (rows, jnp.zeros((m, N), dtype).at[:, dev.dc_col].add(dc_amp[:, dev.dc_gen])) if st.n_dc_gen \
             else rows
         # The steps: a rolled loop. Unrolled, XLA fused each step's update with all the steps before it and
-        # recomputed them (10 steps: ~5x the work).
+        # recomputed them (10 steps: ~5x the work). But a rolled loop copies its carried state every step,
+        # which costs more than the recomputation where that state is large and the update is not the merged
+        # one: unrolled where two channels carry over _UNROLL_STATE_BYTES (float64: the CPG 1.75 -> 1.28 s,
+        # 10k neurons 11.1 -> 10.0 s; float32 merged stays rolled: the CPG 0.56 s rolled, 0.69 unrolled).
         if m == 1:  # one step: no loop, nothing to pack
             lif, ys = step(lif, jax.tree_util.tree_map(lambda a: a[0], xs_in))
             spiked, rec_s, rec_v = (y[None] for y in ys)
         else:
-            c, (spiked, rec_s, rec_v) = lax.scan(inner, pack(lif), xs_in)
+            c, (spiked, rec_s, rec_v) = lax.scan(inner, pack(lif), xs_in, unroll=m if unrolled else 1)
             lif = unpack(c)
         counts = [jnp.int32(0)] * len(st.K)
         mult = spiked.astype(dtype)  # (m, N)

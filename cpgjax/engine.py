@@ -15,11 +15,12 @@ Where the work lives:
 Time advances in windows of ``m`` steps, ``m`` = the smallest neuron->neuron delay (at most 20): no spike
 emitted inside a window reaches a neuron inside it. So each window reads its ``m`` rows of the ring once
 (at the end of the previous window, after every write: reading and writing the ring within one step made
-XLA copy all of it every step), runs its ``m`` LIF steps in an unrolled inner scan, then delivers all its
+XLA copy all of it every step), runs its ``m`` LIF steps in a rolled inner scan, then delivers all its
 spikes bucket by bucket. Spike-generator events are known ahead: each chunk scatters all of its generator
-arrivals into one table first, which the windows then read row by row (on a 1k-neuron network with one-step
-windows, 3.5x faster than delivering them window by window). ``bands=True`` also delivers long one-to-one
-projections as slice-adds (exact; not faster on XLA:CPU here, so off by default).
+arrivals into one table first, and each window adds the next window's rows of it to the rows it carries
+(before, generators were delivered window by window like neurons; see benchmarks/README.md for what that
+cost). ``bands=True`` also delivers long one-to-one projections as slice-adds (exact; not faster on XLA:CPU
+here, so off by default).
 
 If more sources spike in one window than a bucket's capacity ``K``, the chunk is re-run from its saved
 start state with ``K`` doubled: results are always exact; ``K`` only trades speed.
