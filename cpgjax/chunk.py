@@ -25,11 +25,21 @@ _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 t
 @partial(jax.jit, static_argnums=0)
 def prime(st: Static, dev: DeviceNet, carry: Carry, gen_events) -> Carry:
     """Before the first window: add its generator arrivals (events relative to step 0) to ``carry.rows``."""
-    return carry._replace(rows=carry.rows + generator_input(st, dev, gen_events, st.block, carry.rows.dtype)[0])
+    return carry._replace(rows=add_generator_rows(st, dev, carry.rows,
+                                                  generator_input(st, dev, gen_events, st.block, carry.rows.dtype)[0]))
+
+
+def add_generator_rows(st: Static, dev: DeviceNet, rows, gen_rows):
+    """``rows`` ``(m, C)`` plus a window's rows of the generator table ``(m, T)`` (a compact table: into the
+    columns ``dev.gen_cols``; its last column is the trash)."""
+    if st.gen_compact:
+        return rows.at[:, dev.gen_cols].add(gen_rows[:, :-1])
+    return rows + gen_rows
 
 
 def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
-    """The spike-generator arrivals of a chunk's ``L`` steps, ``(L // m, m, C)`` (time-major, by window).
+    """The spike-generator arrivals of a chunk's ``L`` steps, ``(L // m, m, T)`` (time-major, by window;
+    ``T = st.gen_width`` columns, see :func:`add_generator_rows`).
 
     Generator spikes are known before the chunk runs, so all of them are scattered at once into a table of
     the chunk's steps, instead of by the window loop. ``gen_events``: per :class:`~cpgjax.plan.GenTable`,
@@ -38,7 +48,7 @@ def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
     event of step ``s`` over delay ``d`` arrives in step ``s + d``; arrivals outside the chunk are dropped
     (the chunk before or after counts them).
     """
-    C, m = st.cols, st.block
+    C, m = st.gen_width, st.block
     buf = jnp.zeros((L * C,), dtype)
     for tab, (row, step) in zip(dev.gen_tables, gen_events):
         off = tab.off[row]  # (E, D)
@@ -147,7 +157,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
             maxc = jnp.maximum(maxc, jnp.stack(counts))
         rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
         if st.n_gen:  # here, not at the start of the window: added there, XLA fused it into every LIF step of
-            rows = rows + gen_next  # the window and recomputed them (the CPG ran 2.7x slower)
+            rows = add_generator_rows(st, dev, rows, gen_next)  # the window and recomputed them (CPG 2.7x slower)
         if st.bands:
             # One concatenate of column pieces: per-band .at[].add lowers to a (slow) scatter, and
             # dynamic_update_slice into rows makes XLA copy rows once per band.

@@ -135,7 +135,7 @@ class Simulator:
       x64: float64 mode (NEST arithmetic); float32 otherwise.
       key: PRNG key, required when ``inputs`` has Poisson drives.
       chunk_steps: steps per compiled ``lax.scan`` call (at most; with spike generators, also at most what
-        keeps the chunk's generator table, ``steps x (columns)``, within :data:`GEN_TABLE_BYTES`).
+        keeps the chunk's generator table, ``steps x (its columns)``, within :data:`GEN_TABLE_BYTES`).
       k_override: initial bucket capacities, keyed by ``(kind, degree class)`` (see :meth:`capacities`) or by
         degree class alone; they only trade speed (overflow re-runs a chunk with more).
       block: steps per window (default: the smallest neuron->neuron delay, at most 20).
@@ -184,10 +184,10 @@ class Simulator:
         self._chunk_max = self.chunk_steps
         if self.static.n_gen:
             m = self.static.block
-            self._chunk_max = max(m, min(self.chunk_steps, GEN_TABLE_BYTES // (self.static.cols * item)) // m * m)
+            self._chunk_max = max(m, min(self.chunk_steps, GEN_TABLE_BYTES // (self.static.gen_width * item)) // m * m)
         #: bytes of the generator table a chunk allocates (0 without spike generators); not in memory_bytes,
         #: which counts what lives for the whole run
-        self.gen_table_bytes = self._chunk_max * self.static.cols * item if self.static.n_gen else 0
+        self.gen_table_bytes = self._chunk_max * self.static.gen_width * item if self.static.n_gen else 0
         self.retries = 0
         self._primed = not self.static.n_gen  # the first window's generator arrivals are in carry.rows
         self._ragged = False  # a run ended inside a window: the state is past its end

@@ -45,7 +45,7 @@ class Bucket(NamedTuple):
 class GenTable(NamedTuple):
     """The synapses of the spike generators of one out-degree class, one row per generator."""
 
-    off: jnp.ndarray  # (generators + 1, D) int32 flat offsets delay * C + column; the last row is padding
+    off: jnp.ndarray  # (generators + 1, D) int32 flat offsets delay * T + table column; the last row is padding
     w: jnp.ndarray  # (generators + 1, D) weights (pA), padding 0
 
 
@@ -54,6 +54,7 @@ class DeviceNet(NamedTuple):
     E_L: jnp.ndarray  # (N,)
     buckets: tuple  # of Bucket (neuron sources)
     gen_tables: tuple  # of GenTable (spike-generator sources)
+    gen_cols: jnp.ndarray  # (T - 1,) int32 ring columns of the generator table's columns (compact table; else (0,))
     bands: tuple  # per band: weights (length,)
     pois_off: jnp.ndarray  # (P,) int32
     pois_w: jnp.ndarray  # (P,)
@@ -91,6 +92,8 @@ class Static:
     n_dc_gen: int
     record_all_spikes: bool
     merged: bool = False  # one synaptic channel (C = N + 1 columns): float32, every tau_syn_ex == tau_syn_in
+    gen_width: int = 0  # T: columns of the generator table (C, or the generator targets' columns + 1 trash)
+    gen_compact: bool = False  # the generator table holds only the columns dev.gen_cols (T - 1 of them)
 
 
 
@@ -290,7 +293,8 @@ def _bucket(c: int, srcs, deg, starts, d, col, w, C: int, m: int, ref_int, k_ove
 
 def _gen_table(c: int, srcs, deg, starts, d, col, w, C: int, dtype):
     """The generators ``srcs`` (sources ``n + g``) of out-degree class ``c`` as a :class:`GenTable`: row ``r``
-    holds the synapses of ``srcs[r]``, padded with the trash column; the last row is all padding."""
+    holds the synapses of ``srcs[r]``, padded with the trash column; the last row is all padding. ``col``:
+    columns of the generator table, ``C`` its width (``T``)."""
     D = int(deg[srcs].max())
     off = np.full((srcs.size + 1, D), C - 1, np.int64)
     ww = np.zeros((srcs.size + 1, D), np.float64)
@@ -395,13 +399,22 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         slices.append(sl)
         onces.append(once)
         bucket_info.append(info)
+    # The generator table: every column (T = C) where the generators reach over half of them, else only
+    # the columns they reach (the CPG: ~30 of 4,235), mapped back by dev.gen_cols
+    is_gen = pre >= n
+    gcols = np.unique(col[is_gen])
+    gen_compact = bool(2 * gcols.size < C - 1)
+    T = gcols.size + 1 if gen_compact else C
+    tcol = col.copy()
+    if gen_compact:
+        tcol[is_gen] = np.searchsorted(gcols, col[is_gen])
     gen_tables, gen_info = [], []
     gen_table = np.full(len(gens), -1, np.int64)
     gen_row = np.zeros(len(gens), np.int64)
     for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
         srcs = n + np.nonzero(classes[n:] == c)[0]
         gen_table[srcs - n], gen_row[srcs - n] = len(gen_tables), np.arange(srcs.size)
-        tab, info = _gen_table(c, srcs, deg, starts, d, col, w, C, dtype)
+        tab, info = _gen_table(c, srcs, deg, starts, d, tcol, w, T, dtype)
         gen_tables.append(tab)
         gen_info.append(info)
     gen_max_delay = int(d[pre >= n].max(initial=0))
@@ -430,6 +443,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         E_L=jnp.asarray(iparams.E_L, dtype),
         buckets=tuple(buckets),
         gen_tables=tuple(gen_tables),
+        gen_cols=jnp.asarray(gcols if gen_compact else np.zeros(0), jnp.int32),
         bands=tuple(jnp.asarray(b_[4], dtype) for b_ in bands),
         pois_off=cat(pois_off, jnp.int32),
         pois_w=cat(pois_w, dtype),
@@ -442,7 +456,8 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     static = Static(block=m, n=n, n_gen=len(gens), ring_rows=R, cols=C, K=tuple(Ks),
                     bucket_rows=tuple(rows), bucket_slices=tuple(slices), bucket_once=tuple(onces),
                     bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h,
-                    n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all, merged=merged)
+                    n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all, merged=merged,
+                    gen_width=int(T) if gens else 0, gen_compact=gen_compact and bool(gens))
     memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(dev))
                        + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
     ev_step, ev_gen = _generator_events(gens)
