@@ -111,7 +111,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
         return pack(lif), ys
 
     def window(carry: Carry, x):
-        gen_next, pois_rate, dc_amp = x  # (m, C) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
+        gen_next, pois_rate, dc_amp = x  # (m, T) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
         lif, ring, rows, band_rings, t, maxc, key = carry
         ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
         if st.n_pois_gen:  # the window's Poisson counts at once, (m, P), by inverting the CDF

@@ -7,7 +7,8 @@ spike twice in a window (refractory time >= m - 1 steps) compact over sources in
 pairs. The ring is the loop's carry: with nested ``lax.cond`` branches sized by activity instead (the engine
 before), XLA:CPU copied the whole ring inside a branch on some networks, which kept the branches coarse (the
 3k-neuron network at 1 ms delivered ~20k padded entries per window for ~9k; the loop of groups ran it 2.6x
-faster). Only a bucket of one group keeps a two-way cond (any spikes or none). Pure functions of traced arrays and static sizes (:class:`cpgjax.plan.Static`).
+faster). Only a bucket of one group keeps a two-way cond (any spikes or none). Pure functions of traced
+arrays and static sizes (:class:`cpgjax.plan.Static`).
 """
 from __future__ import annotations
 

@@ -235,11 +235,12 @@ class Simulator:
         gen = self._ev_gen[a:b]
         return self._ev_step[a:b] - t0, gen, self._gen_table[gen]
 
-    def _size_gen_caps(self, counts) -> None:
-        """Grow the event capacity of each generator table to hold ``counts`` ``(tables,)`` events: a power of
-        two with room for twice the busiest chunk so far, or for a spike of every generator in every step
-        where that is at most ``_GEN_EVENTS_DENSE`` scatter entries (a live drive that speeds up then does not
-        recompile). A new capacity recompiles the chunk."""
+    def _size_gen_caps(self, tab) -> None:
+        """Grow the event capacity of each generator table to hold the events of a :meth:`_gen_slice` (``tab``:
+        their tables): a power of two with room for twice the busiest chunk so far, or for a spike of every
+        generator in every step where that is at most ``_GEN_EVENTS_DENSE`` scatter entries (a live drive that
+        speeds up then does not recompile). A new capacity recompiles the chunk."""
+        counts = np.bincount(tab[tab >= 0], minlength=len(self._gen_cap))
         for i, (gt, k) in enumerate(zip(self.dev.gen_tables, counts)):
             k = int(k)
             if k <= self._gen_cap[i]:
@@ -250,11 +251,11 @@ class Simulator:
                 cap = max(cap, 1 << (bound - 1).bit_length())
             self._gen_cap[i] = cap
 
-    def _gen_events(self, t0: int, L: int):
-        """:meth:`_gen_slice` per generator table as ``(row, step - t0)`` int32, padded to the table's capacity
-        (padding: the table's last row, an all-zero one)."""
-        step, gen, tab = self._gen_slice(t0, L)
-        self._size_gen_caps(np.bincount(tab[tab >= 0], minlength=len(self._gen_cap)))
+    def _gen_events(self, events):
+        """A :meth:`_gen_slice` per generator table as ``(row, step - t0)`` int32, padded to the table's
+        capacity (grown here if needed; padding: the table's last row, an all-zero one)."""
+        step, gen, tab = events
+        self._size_gen_caps(tab)
         out = []
         for i, gt in enumerate(self.dev.gen_tables):
             sel = tab == i
@@ -344,17 +345,20 @@ class Simulator:
         bar = tqdm(total=round(total * h), unit="ms", desc="simulating", disable=not progress, mininterval=1.0)
         with jax.enable_x64(self.x64), bar:
             if not self._primed:
-                self.carry = chunk_mod.prime(self.static, self.dev, self.carry, self._gen_events(0, m))
+                first = self._gen_events(self._gen_slice(0, m))
+                self.carry = chunk_mod.prime(self.static, self.dev, self.carry, first)
                 self._primed = True
-            if self._gen_cap:  # size the generator tables for the whole run up front: one compilation
-                for t0 in range(t_start, t_start + total, chunk):
-                    tab = self._gen_slice(t0 + m, min(chunk, t_start + total - t0))[2]
-                    self._size_gen_caps(np.bincount(tab[tab >= 0], minlength=len(self._gen_cap)))
+            # each chunk's generator events (the next window's on, see chunk.chunk), all sliced first so that the
+            # tables are sized for the whole run up front: one compilation
+            gen_slices = [self._gen_slice(t0 + m, min(chunk, t_start + total - t0))
+                          for t0 in range(t_start, t_start + total, chunk)] if self._gen_cap else []
+            for events in gen_slices:
+                self._size_gen_caps(events[2])
             done = 0
             while done < total:
                 L = min(chunk, total - done)
                 xs = self._chunk_xs(t_start + done, L)
-                gen_ev = self._gen_events(t_start + done + m, L)  # the next window's, see chunk.chunk
+                gen_ev = self._gen_events(gen_slices[done // chunk]) if gen_slices else ()
                 while True:
                     start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
                     carry, (spk, v) = chunk_mod.chunk(self.static, self.dev, start, xs, gen_ev)

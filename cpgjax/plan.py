@@ -165,7 +165,8 @@ def _find_bands(pre, col, w, d, m: int, n: int):
 _MAX_BLOCK = 20  # steps per window at most
 
 
-_DENSE_ELEMS = 4096  # a bucket whose whole window is at most this many entries (one delivery group) is scattered densely
+# a bucket whose whole window is at most this many entries (one delivery group) is scattered densely
+_DENSE_ELEMS = 4096
 
 
 def _default_k(rows: int, width: int, m: int) -> int:
@@ -269,16 +270,10 @@ def _bucket(c: int, srcs, deg, starts, d, col, w, C: int, m: int, ref_int, k_ove
     """One bucket: the neurons ``srcs`` (internal ids, one contiguous range) of out-degree class ``c``, their
     merged synapses (``starts[s]:starts[s + 1]`` of ``d``, ``col``, ``w``, sorted by source) as padded rows of
     flat ring offsets. Returns ``(Bucket, K, blocks, slice, once_per_window, info)``."""
-    trash = C - 1
     D = int(deg[srcs].max())
     B = max(1, _BLOCK_ELEMS // D)  # sources per block: a block's rows are ~_BLOCK_ELEMS scatter entries
     nblk = -(-srcs.size // B)
-    off = np.full((nblk + 1, B, D), trash, np.int64)
-    ww = np.zeros((nblk + 1, B, D), np.float64)
-    for r, s_ in enumerate(srcs):
-        a_, b_ = starts[s_], starts[s_ + 1]
-        off[r // B, r % B, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
-        ww[r // B, r % B, : b_ - a_] = w[a_:b_]
+    off, ww = _source_rows(srcs, starts, d, col, w, C, D, (nblk + 1) * B)  # source r: block r // B, slot r % B
     # a source spikes at most once per window when its refractory time is >= m - 1 steps
     once = bool((ref_int[srcs] >= m - 1).all())
     K = int(k_override.get(("neurons", c), k_override.get(c, _default_k(nblk if once else m * nblk, B * D, m))))
@@ -291,17 +286,25 @@ def _bucket(c: int, srcs, deg, starts, d, col, w, C: int, m: int, ref_int, k_ove
     return bucket, K, int(nblk), sl, once, info
 
 
+def _source_rows(srcs, starts, d, col, w, C: int, D: int, n_rows: int):
+    """Row ``r`` of ``(n_rows, D)`` flat offsets ``delay * C + column`` and weights: the merged synapses of
+    ``srcs[r]`` (``starts[s]:starts[s + 1]`` of ``d``, ``col``, ``w``), padded with the trash column ``C - 1``
+    and weight 0; rows past ``srcs`` are all padding."""
+    off = np.full((n_rows, D), C - 1, np.int64)
+    ww = np.zeros((n_rows, D), np.float64)
+    for r, s_ in enumerate(srcs):
+        a_, b_ = starts[s_], starts[s_ + 1]
+        off[r, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
+        ww[r, : b_ - a_] = w[a_:b_]
+    return off, ww
+
+
 def _gen_table(c: int, srcs, deg, starts, d, col, w, C: int, dtype):
     """The generators ``srcs`` (sources ``n + g``) of out-degree class ``c`` as a :class:`GenTable`: row ``r``
     holds the synapses of ``srcs[r]``, padded with the trash column; the last row is all padding. ``col``:
     columns of the generator table, ``C`` its width (``T``)."""
     D = int(deg[srcs].max())
-    off = np.full((srcs.size + 1, D), C - 1, np.int64)
-    ww = np.zeros((srcs.size + 1, D), np.float64)
-    for r, s_ in enumerate(srcs):
-        a_, b_ = starts[s_], starts[s_ + 1]
-        off[r, : b_ - a_] = d[a_:b_] * C + col[a_:b_]
-        ww[r, : b_ - a_] = w[a_:b_]
+    off, ww = _source_rows(srcs, starts, d, col, w, C, D, srcs.size + 1)
     return GenTable(jnp.asarray(off, jnp.int32), jnp.asarray(ww, dtype)), \
         {"class": c, "generators": int(srcs.size), "degree": D}
 
@@ -417,7 +420,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         tab, info = _gen_table(c, srcs, deg, starts, d, tcol, w, T, dtype)
         gen_tables.append(tab)
         gen_info.append(info)
-    gen_max_delay = int(d[pre >= n].max(initial=0))
+    gen_max_delay = int(d[is_gen].max(initial=0))
     pois_off, pois_w, pois_gen = [], [], []
     for i, p in enumerate(inp.poisson):
         if p.delays.size and (p.delays != p.delays[0]).any():
