@@ -38,8 +38,9 @@ def report(out: dict, path: str, write: bool) -> dict:
     return out
 
 
-def cpgjax_runner(net, inp, t_sim, x64):
-    """Build and warm a :class:`cpgjax.Simulator` up (compile, settle the bucket capacities); returns
+def cpgjax_runner(net, inp, t_sim, x64, **sim_kw):
+    """Build and warm a :class:`cpgjax.Simulator` up (compile, settle the bucket capacities; ``sim_kw``: more
+    of its arguments, e.g. ``one_kernel``); returns
     ``(run, build_s, first_s, result, memory_bytes)``: ``run()`` times one fresh run of ``t_sim`` ms (the
     simulator built with the settled capacities, outside the timing), ``first_s`` the warm-up run (compilation
     included), ``memory_bytes`` the network's device arrays."""
@@ -48,6 +49,7 @@ def cpgjax_runner(net, inp, t_sim, x64):
     import jax
 
     kw = {"key": jax.random.key(0)} if inp.poisson else {}  # Poisson drives: an explicit key, the same each run
+    kw.update(sim_kw)
     t0 = time.perf_counter()
     warm = Simulator(net, inp, x64=x64, **kw)
     build = time.perf_counter() - t0

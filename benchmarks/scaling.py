@@ -10,9 +10,11 @@ Each case is a random network of NEST-default ``iaf_psc_alpha`` neurons:
 - The mean input current sets the firing rate (the measured rate is reported).
 
 In one process, interleaved round by round: cpgjax float32 and float64 (the time of ``Simulator.run`` after
-compilation; the compile time and the network build time reported apart) and NEST with 1 and 2 threads (the
-time of ``nest.Simulate`` only). Medians over the rounds and the per-round ratios. Memory per synapse on the
-device: the bytes of the engine's device arrays that grow with the synapses, over the synapse count.
+compilation; the compile time and the network build time reported apart), float32 also with the scatter
+kernels (``one_kernel=False``: what runs without XLA:CPU's one-kernel loops, see ``cpgjax.xla_cpu``), and
+NEST with 1 and 2 threads (the time of ``nest.Simulate`` only). Medians over the rounds and the per-round
+ratios. Memory per synapse on the device: the bytes of the engine's device arrays that grow with the
+synapses, over the synapse count.
 
     python benchmarks/scaling.py                    # the full set of cases; writes results/scaling.json
     python benchmarks/scaling.py --cases small      # 1k and 3k neurons only
@@ -31,7 +33,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from common import cpgjax_runner, nest_run  # noqa: E402
-from cpgjax import CPGConfig, Network, build_cpg, make_params  # noqa: E402
+from cpgjax import CPGConfig, Network, build_cpg, make_params, one_kernel_loops  # noqa: E402
 from cpgjax.inputs import Inputs  # noqa: E402
 
 GEN_HZ = 80.0  # each input generator's rate; a neuron hears n / 50 of them
@@ -76,11 +78,15 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
     out = {"case": name, "neurons": net.n, "synapses": net.n_synapses, "t_sim_ms": t_sim}
     run32, b32, c32, r32, mem = cpgjax_runner(net, inp, t_sim, False)
     run64, b64, c64, r64, _ = cpgjax_runner(net, inp, t_sim, True)
-    times = {"cpgjax_f32": [], "cpgjax_f64": [], "nest_1thread": [], "nest_2threads": []}
+    # the scatter kernels (what runs where XLA:CPU has no one-kernel loops, cpgjax.xla_cpu), side by side
+    runsc = cpgjax_runner(net, inp, t_sim, False, one_kernel=False)[0] if one_kernel_loops() else None
+    times = {"cpgjax_f32": [], "cpgjax_f64": [], "cpgjax_f32_scatter": [], "nest_1thread": [], "nest_2threads": []}
     nest_spikes, nest_build = None, None
     for _ in range(rounds):  # interleaved: the machine's speed drifts over minutes
         times["cpgjax_f32"].append(run32())
         times["cpgjax_f64"].append(run64())
+        if runsc:
+            times["cpgjax_f32_scatter"].append(runsc())
         if not no_nest:
             for thr, key in ((1, "nest_1thread"), (2, "nest_2threads")):
                 t, nest_spikes, nest_build = nest_run(net, inp, t_sim, thr)
@@ -92,7 +98,10 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
     out.update(cpgjax_build_s=b32, cpgjax_f32_compile_s=c32 - out["cpgjax_f32_s"],
                cpgjax_f64_compile_s=c64 - out["cpgjax_f64_s"], cpgjax_spikes_f64=int(r64.senders.size),
                cpgjax_spikes_f32=int(r32.senders.size), rate_hz=r64.senders.size / net.n / (t_sim / 1000.0),
-               device_bytes_per_synapse=(mem / max(net.n_synapses, 1)) if mem else None)
+               device_bytes_per_synapse=(mem / max(net.n_synapses, 1)) if mem else None,
+               cpgjax_one_kernel=one_kernel_loops())
+    if runsc:
+        out["one_kernel_speedup_f32"] = out["cpgjax_f32_scatter_s"] / out["cpgjax_f32_s"]
     if not no_nest:
         n2 = out["nest_2threads_s"]
         out.update(nest_spikes=nest_spikes, nest_build_s=nest_build, ratio_vs_nest_2threads=n2 / out["cpgjax_f32_s"],

@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 import jax  # noqa: E402
 
 from common import cpgjax_runner, nest_run  # noqa: E402
-from cpgjax import CPGConfig, build_cpg  # noqa: E402
+from cpgjax import CPGConfig, build_cpg, one_kernel_loops  # noqa: E402
 
 
 def main(argv=None):
@@ -40,7 +40,7 @@ def main(argv=None):
     out = {"network": "authors' 4-module CPG (CPGConfig.authors())", "neurons": cpg.net.n,
            "synapses": cpg.net.n_synapses, "t_sim_ms": a.t_sim, "resolution_ms": cpg.net.resolution,
            "repeats": a.repeats, "device": str(jax.devices()[0].device_kind), "cpu_count": os.cpu_count(),
-           "platform": platform.platform(), "jax": jax.__version__}
+           "platform": platform.platform(), "jax": jax.__version__, "cpgjax_one_kernel": one_kernel_loops()}
     # The runs are interleaved (f32, f64, NEST 1 thread, NEST 2 threads, then again), so that drift in the
     # machine's speed over minutes reaches both simulators alike; medians over the repeats.
     run32, _, c32, r32, _ = cpgjax_runner(cpg.net, inp, a.t_sim, False)

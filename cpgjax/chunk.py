@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .delivery import bucket_act, deliver
+from .delivery import bucket_act, col_add, deliver, deliver_loop
 from .neuron import LIFState, lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
@@ -33,7 +33,7 @@ def add_generator_rows(st: Static, dev: DeviceNet, rows, gen_rows):
     """``rows`` ``(m, C)`` plus a window's rows of the generator table ``(m, T)`` (a compact table: into the
     columns ``dev.gen_cols``; its last column is the trash)."""
     if st.gen_compact:
-        return rows.at[:, dev.gen_cols].add(gen_rows[:, :-1])
+        return col_add(rows, dev.gen_cols, gen_rows[:, :-1], st.one_kernel)
     return rows + gen_rows
 
 
@@ -83,7 +83,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     # seven arrays, XLA copied each of them in every step (merged: the inhibitory fields stay 0, not carried)
     fields = ("y3", "y0", "dI_ex", "I_ex") if st.merged else ("y3", "y0", "dI_ex", "I_ex", "dI_in", "I_in")
 
-    unrolled = (not st.merged) and len(fields) * N * jnp.dtype(dtype).itemsize > _UNROLL_STATE_BYTES
+    unrolled = not (st.merged or st.one_kernel) and len(fields) * N * jnp.dtype(dtype).itemsize > _UNROLL_STATE_BYTES
 
     def pack(lif):
         return jnp.stack([getattr(lif, f) for f in fields]), lif.r
@@ -124,15 +124,17 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
                 count = count + (u > cdf)
                 term = term * lam / k
                 cdf = cdf + term
-            rows = rows + jnp.zeros((m, C), dtype).at[:, dev.pois_off].add(count * dev.pois_w)
+            rows = rows + col_add(jnp.zeros((m, C), dtype), dev.pois_off, count * dev.pois_w, st.one_kernel)
         # DC arrives through dc_amp (see _chunk_xs), not through the ring: (m, N) per step
-        xs_in = (rows, jnp.zeros((m, N), dtype).at[:, dev.dc_col].add(dc_amp[:, dev.dc_gen])) if st.n_dc_gen \
-            else rows
+        xs_in = (rows, col_add(jnp.zeros((m, N), dtype), dev.dc_col, dc_amp[:, dev.dc_gen], st.one_kernel)) \
+            if st.n_dc_gen else rows
         # The steps: a rolled loop. Unrolled, XLA fused each step's update with all the steps before it and
         # recomputed them (10 steps: ~5x the work). But a rolled loop copies its carried state every step,
         # which costs more than the recomputation where that state is large and the update is not the merged
         # one: unrolled where two channels carry over _UNROLL_STATE_BYTES (float64: the CPG 1.75 -> 1.28 s,
         # 10k neurons 11.1 -> 10.0 s; float32 merged stays rolled: the CPG 0.56 s rolled, 0.69 unrolled).
+        # Compiled as one kernel (st.one_kernel), the copies cost no dispatch: rolled always (float64 CPG
+        # 0.97 s unrolled, 0.74 rolled; 10k neurons 11.0 -> 9.9 s).
         if m == 1:  # one step: no loop, nothing to pack
             lif, ys = step(lif, jax.tree_util.tree_map(lambda a: a[0], xs_in))
             spiked, rec_s, rec_v = (y[None] for y in ys)
@@ -150,7 +152,8 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
                            for br, v, (slo, ln, dd, c0) in zip(band_rings, vals, st.bands))
         for i, (b, K, nblk, sl, once) in enumerate(
                 zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices, st.bucket_once)):
-            ring, counts[i] = deliver(ring, bucket_act(mult, nblk, sl, dtype), b, K, nblk, t, st, once)
+            kernel = deliver_loop if st.one_kernel else deliver  # one kernel: no scatter in the loop
+            ring, counts[i] = kernel(ring, bucket_act(mult, nblk, sl, dtype), b, K, nblk, t, st, once)
         if st.record_all_spikes:
             rec_s = jnp.packbits(spiked, axis=1)  # (m, ceil(N/8)) uint8: 8x less to write and copy out
         if counts:

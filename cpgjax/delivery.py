@@ -9,6 +9,9 @@ before), XLA:CPU copied the whole ring inside a branch on some networks, which k
 3k-neuron network at 1 ms delivered ~20k padded entries per window for ~9k; the loop of groups ran it 2.6x
 faster). Only a bucket of one group keeps a two-way cond (any spikes or none). Pure functions of traced
 arrays and static sizes (:class:`cpgjax.plan.Static`).
+
+On XLA:CPU with one-kernel loops (:mod:`cpgjax.xla_cpu`, the default there) the window loop must hold no
+scatter, so :func:`deliver_loop` and :func:`col_add` deliver by loops of scalar updates instead.
 """
 from __future__ import annotations
 
@@ -111,3 +114,76 @@ def deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, onc
     sel = selection()
     todo = jnp.where(cnt > 0, n_groups, 0) if dense else (jnp.minimum(cnt, K) + G - 1) // G
     return lax.fori_loop(0, todo, lambda i, r: group(lax.dynamic_slice(sel, (i * G,), (G,)), r), ring), cnt
+
+
+def _add_at(buf, i, v):
+    """``buf[i] += v`` for a scalar index: a dynamic-update-slice (a scatter would keep the loop from being
+    compiled as one kernel, see :mod:`cpgjax.xla_cpu`)."""
+    i = i.astype(jnp.int32)
+    return lax.dynamic_update_slice(buf, lax.dynamic_slice(buf, (i,), (1,)) + v, (i,))
+
+
+def col_add(buf, cols, vals, loop: bool):
+    """``buf`` ``(m, X)`` with ``vals`` ``(m, P)`` added into its columns ``cols`` ``(P,)`` (repeats add up)."""
+    if not loop:
+        return buf.at[:, cols].add(vals)
+    m = buf.shape[0]
+
+    def one(k, buf):
+        z, c, k = jnp.int32(0), cols[k].astype(jnp.int32), jnp.asarray(k, jnp.int32)
+        return lax.dynamic_update_slice(buf, lax.dynamic_slice(buf, (z, c), (m, 1)) +
+                                        lax.dynamic_slice(vals, (z, k), (m, 1)), (z, c))
+    return lax.fori_loop(0, cols.shape[0], one, buf)
+
+
+_LOOP_ALL_ITEMS = 1024  # one-kernel delivery: up to this many items, test each one instead of compacting
+
+
+def deliver_loop(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, once: bool = False):
+    """:func:`deliver` without scatters, for the one-kernel window loop (:mod:`cpgjax.xla_cpu`): nested loops
+    of scalar updates over the active items, their active sources, and each source's row entries.
+
+    Same arguments and result as :func:`deliver`, and the same sums in the same order (float64 spikes are
+    identical). Compiled as one kernel, a loop costs nanoseconds per trip, so a bucket of up to
+    ``_LOOP_ALL_ITEMS`` items tests every item (measured faster than compacting on the 1k-neuron random
+    networks: 0.27 -> 0.23 s at 0.1 ms, 0.16 -> 0.13 s at 1 ms; slower on the CPG's 2004-block PFN bucket and
+    the 10k network, which compact), and nothing can overflow there (the count returned is capped at ``K``).
+    """
+    R, C = st.ring_rows, st.cols
+    RC = R * C
+    m, _, B = act.shape
+    width = b.off.shape[1]
+    D = width // B
+    if once:
+        a_src = jnp.max(act, axis=0)  # (nblk, B)
+        j_src = jnp.argmax(act, axis=0).astype(jnp.int32)
+        on = jnp.any(a_src > 0, axis=1)
+        n_items = nblk
+    else:
+        flat = act.reshape(m * nblk, B)
+        on = jnp.any(flat > 0, axis=1)
+        n_items = m * nblk
+    cnt = jnp.sum(on, dtype=jnp.int32)
+    K = min(K, n_items)
+
+    def item(i, ring):  # item i: a block (once) or a (step, block) pair
+        if once:
+            blk, a_row, j_row = i, a_src[i], j_src[i]
+        else:
+            blk, a_row, j_row = i % nblk, flat[i], jnp.full((B,), i // nblk, jnp.int32)
+
+        def source(q, ring):  # source q of the block: its D entries, if it spiked
+            a = a_row[q]
+            base = ((first_step + j_row[q]) % R) * C
+
+            def entry(e, ring):
+                off = base + b.off[blk, q * D + e]
+                off = jnp.where(off >= RC, off - RC, off)
+                return _add_at(ring, off, b.w[blk, q * D + e] * a)
+            return lax.cond(a > 0, lambda r: lax.fori_loop(0, D, entry, r), lambda r: r, ring)
+        return lax.cond(on[i], lambda r: lax.fori_loop(0, B, source, r), lambda r: r, ring)
+
+    if K >= n_items or n_items <= _LOOP_ALL_ITEMS:
+        return lax.fori_loop(0, n_items, item, ring), jnp.minimum(cnt, K)
+    sel = _compact(on, K)
+    return lax.fori_loop(0, jnp.minimum(cnt, K), lambda k, r: item(sel[k], r), ring), cnt

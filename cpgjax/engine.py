@@ -143,17 +143,20 @@ class Simulator:
       merge_channels: one synaptic channel instead of two (:func:`cpgjax.neuron.lif_step_merged`); None (the
         default): in float32 where every neuron has ``tau_syn_ex == tau_syn_in``; never in float64 (NEST's
         arithmetic). ``self.static.merged`` says which ran.
+      one_kernel: a window loop without scatters, which XLA:CPU compiles as one kernel (:mod:`cpgjax.xla_cpu`;
+        the same arithmetic, float64 spikes identical); None (the default): on the CPU when this process has
+        one-kernel loops. ``self.static.one_kernel`` says which ran.
     """
 
     def __init__(self, net: Network, inputs: Inputs | None = None, *, record_spikes="all", record_v=None,
                  x64: bool = False, key=None, chunk_steps: int = 5000, k_override: dict | None = None,
                  block: int | None = None, bands: bool = False, memory_budget_gb: float | None = None,
-                 merge_channels: bool | None = None):
+                 merge_channels: bool | None = None, one_kernel: bool | None = None):
         net.validate()
         self.net = net
         self.inputs = inputs or Inputs()
-        for name, v in (("x64", x64), ("bands", bands), ("merge_channels", merge_channels)):
-            if not isinstance(v, (bool, np.bool_)) and not (name == "merge_channels" and v is None):
+        for name, v in (("x64", x64), ("bands", bands), ("merge_channels", merge_channels), ("one_kernel", one_kernel)):
+            if not isinstance(v, (bool, np.bool_)) and not (name in ("merge_channels", "one_kernel") and v is None):
                 raise TypeError(f"Simulator: {name} = {v!r}: expected True or False")
         self.x64 = bool(x64)
         self.memory_budget = memory_budget(memory_budget_gb)
@@ -169,7 +172,7 @@ class Simulator:
             with jax.enable_x64(self.x64):
                 p = make_plan(net, self.inputs, record_spikes=record_spikes, record_v=record_v, x64=self.x64, key=key,
                               k_override=k_override, block=block, use_bands=bands, budget=self.memory_budget,
-                              propagators=propagators, merge_channels=merge_channels)
+                              propagators=propagators, merge_channels=merge_channels, one_kernel=one_kernel)
         except KeyError as e:  # an unknown population name in record_spikes / record_v
             raise ValueError(f"Simulator: record_spikes / record_v: {e.args[0]}") from None
         self.dev, self.static, self.carry, self.dtype = p.dev, p.static, p.carry, p.dtype

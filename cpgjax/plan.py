@@ -31,6 +31,7 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
+from . import xla_cpu
 from .inputs import Inputs
 from .network import Network
 from .neuron import LIFState, cast_propagators, lif_init, propagators as nest_propagators, ref_steps_of
@@ -94,6 +95,7 @@ class Static:
     merged: bool = False  # one synaptic channel (C = N + 1 columns): float32, every tau_syn_ex == tau_syn_in
     gen_width: int = 0  # T: columns of the generator table (C, or the generator targets' columns + 1 trash)
     gen_compact: bool = False  # the generator table holds only the columns dev.gen_cols (T - 1 of them)
+    one_kernel: bool = False  # no scatter in the window loop, so XLA:CPU compiles it as one kernel (cpgjax.xla_cpu)
 
 
 
@@ -332,13 +334,23 @@ def merged_applies(net: Network, x64: bool) -> bool:
     return (not x64) and bool(np.all(np.asarray(p.tau_syn_ex) == np.asarray(p.tau_syn_in)))
 
 
+def one_kernel_applies() -> bool:
+    """Whether the engine's window loop should avoid scatters: on XLA:CPU with one-kernel loops enabled
+    (:mod:`cpgjax.xla_cpu`). Elsewhere (a GPU, or a process that ran jax before importing cpgjax) its
+    scatter kernels are faster: a loop of scalar updates run op by op pays XLA's dispatch per entry."""
+    return jax.default_backend() == "cpu" and xla_cpu.one_kernel_loops()
+
+
 def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
               k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
-              budget: int | None = None, propagators=nest_propagators, merge_channels: bool | None = None) -> Plan:
+              budget: int | None = None, propagators=nest_propagators, merge_channels: bool | None = None,
+              one_kernel: bool | None = None) -> Plan:
     """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
     buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
     propagators, NEST's by default; ``merge_channels``: one synaptic channel, None: where it applies, see
-    :func:`merged_applies`). Host work only; call inside ``jax.enable_x64(x64)``."""
+    :func:`merged_applies`; ``one_kernel``: the window loop without scatters, None: on the CPU where XLA
+    compiles such loops as one kernel, see :func:`one_kernel_applies`). Host work only; call inside
+    ``jax.enable_x64(x64)``."""
     k_override = k_override or {}
     budget = memory_budget() if budget is None else budget
     applies = merged_applies(net, x64)
@@ -460,7 +472,8 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
                     bucket_rows=tuple(rows), bucket_slices=tuple(slices), bucket_once=tuple(onces),
                     bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h,
                     n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all, merged=merged,
-                    gen_width=int(T) if gens else 0, gen_compact=gen_compact and bool(gens))
+                    gen_width=int(T) if gens else 0, gen_compact=gen_compact and bool(gens),
+                    one_kernel=one_kernel_applies() if one_kernel is None else bool(one_kernel))
     memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(dev))
                        + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
     ev_step, ev_gen = _generator_events(gens)

@@ -35,6 +35,7 @@ import optax
 from . import motor as motor_mod
 from . import resume as resume_mod
 from . import targets as targets_mod
+from . import xla_cpu
 from .cpg import CPGConfig, build_cpg, check_instance_seeds
 from .inputs import RateSchedule
 from .upstream import CycleInputs, Upstream, cycle_inputs, simulate_upstream, upstream_config
@@ -534,7 +535,10 @@ def make_epoch_fn(p: Problem, i: int):
                           n_streak, n_frozen)
         return _constrain(new, b), _constrain(stats, b)
 
-    return jax.jit(epoch, donate_argnums=(0,))
+    # Its loops stay on XLA's thread pool: batched, each step's ops are large enough to gain from both cores
+    # (hoisted into one kernel, cpgjax.xla_cpu, 64 targets trained 1.3x slower on 2 cores)
+    return jax.jit(epoch, donate_argnums=(0,),
+                   compiler_options=xla_cpu.THREADED if jax.default_backend() == "cpu" else None)
 
 
 class Trainer:

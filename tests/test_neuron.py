@@ -82,13 +82,15 @@ def test_continuing_runs_equal_one_run():
 
 
 def test_overflow_retry_is_exact():
-    """A tiny initial K forces the chunk retry path; the result must equal the default run."""
+    """A tiny initial K forces the chunk retry path; the result must equal the default run. (The scatter
+    kernels: the one-kernel ones test every item of buckets this small and cannot overflow; their retry path is
+    in test_one_kernel.py.)"""
     from cpgjax import CPGConfig, build_cpg
 
     cpg = build_cpg(CPGConfig(pfn_size=60, n_joints=2, neurons_per_joint=5))
     inp = cpg.inputs(400.0)
     ref = Simulator(cpg.net, inp, x64=True).run(400.0)
-    sim = Simulator(cpg.net, inp, x64=True, k_override={c: 1 for c in range(12)})
+    sim = Simulator(cpg.net, inp, x64=True, k_override={c: 1 for c in range(12)}, one_kernel=False)
     res = sim.run(400.0)
     assert sim.retries > 0
     np.testing.assert_array_equal(res.senders, ref.senders)
