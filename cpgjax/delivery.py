@@ -136,6 +136,29 @@ def col_add(buf, cols, vals, loop: bool):
     return lax.fori_loop(0, cols.shape[0], one, buf)
 
 
+def table_loop(buf, off, w, row, step, L: int, C: int):
+    """The one-kernel form of :func:`cpgjax.chunk.generator_input` for one generator table: ``buf``
+    ``(L * C,)`` plus each event's row (``off``, ``w`` ``(rows, D)``; event ``k`` of generator row
+    ``row[k]`` emitted in step ``step[k]``); arrivals outside the ``L`` steps are dropped (a 0 added to
+    element 0). Events come first, padding (the table's last row) after them: the loop stops at the padding."""
+    pad = off.shape[0] - 1
+    D = off.shape[1]
+    if row.shape[0] == 0:  # no event capacity (no spikes for this table in the run)
+        return buf
+    delay = off // C  # (rows, D), divided once per chunk, not per entry
+    col = off - delay * C
+
+    def event(k, buf):
+        r, s = row[k], step[k]
+
+        def entry(e, buf):
+            a = s + delay[r, e]
+            ok = (a >= 0) & (a < L)
+            return _add_at(buf, jnp.where(ok, a * C + col[r, e], 0), jnp.where(ok, w[r, e], 0))
+        return lax.fori_loop(0, D, entry, buf)
+    return lax.fori_loop(0, jnp.sum(row != pad, dtype=jnp.int32), event, buf)
+
+
 _LOOP_ALL_ITEMS = 1024  # one-kernel delivery: up to this many items, test each one instead of compacting
 
 
