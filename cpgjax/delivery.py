@@ -50,6 +50,22 @@ def bucket_act(mult, nblk: int, sl, dtype):
     return act.reshape(m, nblk, blk)
 
 
+def _items(act, once: bool):
+    """The items of a window's bucket activity ``act`` ``(m, nblk, B)``: blocks when ``once`` (``a_src``,
+    ``j_src`` ``(nblk, B)``: each source's multiplicity and step), else (step, block) pairs (``flat``
+    ``(m * nblk, B)``); returns ``(a_src, j_src, flat, on, n_items, cnt)``, ``on`` ``(n_items,)`` the active
+    items and ``cnt`` their number (the unused ones None)."""
+    m, nblk, B = act.shape
+    if once:
+        a_src = jnp.max(act, axis=0)
+        j_src = jnp.argmax(act, axis=0).astype(jnp.int32)
+        on, flat = jnp.any(a_src > 0, axis=1), None
+    else:
+        flat = act.reshape(m * nblk, B)
+        on, a_src, j_src = jnp.any(flat > 0, axis=1), None, None
+    return a_src, j_src, flat, on, on.shape[0], jnp.sum(on, dtype=jnp.int32)
+
+
 _GROUP_ELEMS = 4096  # scatter entries per group of the delivery loop (4096 measured best of 2k/4k/8k)
 
 
@@ -70,19 +86,12 @@ def deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, onc
     dtype = ring.dtype
     width = b.off.shape[1]
     D = width // B
+    a_src, j_src, flat, on, n_items, cnt = _items(act, once)
     if once:
-        a_src = jnp.max(act, axis=0)  # (nblk, B)
-        j_src = jnp.argmax(act, axis=0).astype(jnp.int32)
-        on = jnp.any(a_src > 0, axis=1)
-        n_items = nblk
         a_pad = jnp.concatenate([a_src, jnp.zeros((1, B), dtype)])
         j_pad = jnp.concatenate([j_src, jnp.zeros((1, B), jnp.int32)])
     else:
-        flat = act.reshape(m * nblk, B)
-        on = jnp.any(flat > 0, axis=1)
-        n_items = m * nblk
         flat_pad = jnp.concatenate([flat, jnp.zeros((1, B), dtype)])
-    cnt = jnp.sum(on, dtype=jnp.int32)
     dense = K >= n_items
     K = min(K, n_items)
     G = max(1, min(K, _GROUP_ELEMS // max(width, 1)))
@@ -177,16 +186,7 @@ def deliver_loop(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static
     m, _, B = act.shape
     width = b.off.shape[1]
     D = width // B
-    if once:
-        a_src = jnp.max(act, axis=0)  # (nblk, B)
-        j_src = jnp.argmax(act, axis=0).astype(jnp.int32)
-        on = jnp.any(a_src > 0, axis=1)
-        n_items = nblk
-    else:
-        flat = act.reshape(m * nblk, B)
-        on = jnp.any(flat > 0, axis=1)
-        n_items = m * nblk
-    cnt = jnp.sum(on, dtype=jnp.int32)
+    a_src, j_src, flat, on, n_items, cnt = _items(act, once)
     K = min(K, n_items)
 
     def item(i, ring):  # item i: a block (once) or a (step, block) pair
