@@ -19,11 +19,6 @@ from .neuron import LIFState, lif_step, lif_step_merged
 from .plan import Carry, DeviceNet, Static
 
 _UNROLL_STATE_BYTES = 128 * 1024  # see chunk(): above this, two-channel windows unroll their steps
-# one-kernel mode: generator tables whose rows have at least this many entries are filled by a loop of scalar
-# updates (delivery.table_loop), the others by XLA's scatter. Side by side, float32, 2 s: the loop took the
-# 3k networks 1.14 -> 0.90 s (0.1 ms) and 0.76 -> 0.49 s (1 ms), 10k / 10M 5.7 -> 3.2 s (rows of 300 and
-# 1000 entries); on the 1k networks (rows of 100) it was 6-13% slower than the scatter.
-_GEN_LOOP_MIN_ENTRIES = 256
 _POISSON_TERMS = 12  # the CDF is summed up to k = 11: exact for rate*h <~ 0.5 to well below 1e-9
 
 
@@ -47,8 +42,8 @@ def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
     ``T = st.gen_width`` columns, see :func:`add_generator_rows`).
 
     Generator spikes are known before the chunk runs, so all of them are added at once into a table of the
-    chunk's steps, instead of by the window loop: by XLA's scatter, or in one-kernel mode for rows of at
-    least ``_GEN_LOOP_MIN_ENTRIES`` entries by a loop of scalar updates (:func:`cpgjax.delivery.table_loop`). ``gen_events``: per :class:`~cpgjax.plan.GenTable`,
+    chunk's steps, instead of by the window loop: by XLA's scatter, or in one-kernel mode by a loop of scalar
+    updates (:func:`cpgjax.delivery.table_loop`, compiled as one kernel too). ``gen_events``: per :class:`~cpgjax.plan.GenTable`,
     ``(row, step)`` int32 ``(E,)`` each: the generator's row (padding: the table's last row) and its emission
     step relative to the chunk's first step (from ``-gen_max_delay`` on: earlier spikes still arriving). An
     event of step ``s`` over delay ``d`` arrives in step ``s + d``; arrivals outside the chunk are dropped
@@ -57,7 +52,7 @@ def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
     C, m = st.gen_width, st.block
     buf = jnp.zeros((L * C,), dtype)
     for tab, (row, step) in zip(dev.gen_tables, gen_events):
-        if st.one_kernel and tab.off.shape[1] >= _GEN_LOOP_MIN_ENTRIES:
+        if st.one_kernel:  # (side by side: 10k / 10M 5.7 -> 3.2 s, 3k 1.14 -> 0.90 s, 1k 0.23 -> 0.21 s)
             buf = table_loop(buf, tab.off, tab.w, row, step, L, C)
             continue
         off = tab.off[row]  # (E, D)

@@ -37,7 +37,7 @@ def test_one_kernel_equals_scatter_kernels_float64(case):
         net, inp = nest_shaped()
     elif case == "compacting":  # 1200 neurons, 150 blocks x 10 steps: over _LOOP_ALL_ITEMS, so compacted
         net, inp = mixed_network(n=1200, t_ref=0.5)
-        rng = np.random.default_rng(7)  # and a generator reaching 400 neurons: its table is filled by a loop
+        rng = np.random.default_rng(7)  # and a generator reaching 400 neurons, with mixed delays and weights
         inp.add_spike_generator(np.unique(rng.integers(1, 4000, 60)) * 0.1, rng.choice(1200, 400, replace=False),
                                 rng.uniform(-200.0, 400.0, 400), rng.integers(1, 40, 400) * 0.1, 0.1)
     else:  # every input path (generators, Poisson of both signs, DC); 10-step windows
@@ -51,7 +51,6 @@ def test_one_kernel_equals_scatter_kernels_float64(case):
     items = [r * (1 if once else s1.static.block) for r, once in zip(s1.static.bucket_rows, s1.static.bucket_once)]
     if case == "compacting":  # capacities of 2 overflow and are raised by re-running chunks, in both modes
         assert max(items) > delivery._LOOP_ALL_ITEMS and s1.retries > 0 and s0.retries > 0
-        assert max(t.off.shape[1] for t in s1.dev.gen_tables) >= chunk_mod._GEN_LOOP_MIN_ENTRIES
     if case == "windows":  # every item tested, nothing to overflow; the scatter kernels compact and overflow
         assert max(items) <= delivery._LOOP_ALL_ITEMS and s1.retries == 0 and s0.retries > 0
     assert a.senders.size > 150
