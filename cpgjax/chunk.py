@@ -43,11 +43,11 @@ def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
 
     Generator spikes are known before the chunk runs, so all of them are added at once into a table of the
     chunk's steps, instead of by the window loop: by XLA's scatter, or in one-kernel mode by a loop of scalar
-    updates (:func:`cpgjax.delivery.table_loop`, compiled as one kernel too). ``gen_events``: per :class:`~cpgjax.plan.GenTable`,
-    ``(row, step)`` int32 ``(E,)`` each: the generator's row (padding: the table's last row) and its emission
-    step relative to the chunk's first step (from ``-gen_max_delay`` on: earlier spikes still arriving). An
-    event of step ``s`` over delay ``d`` arrives in step ``s + d``; arrivals outside the chunk are dropped
-    (the chunk before or after counts them).
+    updates (:func:`cpgjax.delivery.table_loop`, compiled as one kernel too). ``gen_events``: per
+    :class:`~cpgjax.plan.GenTable`, ``(row, step)`` int32 ``(E,)`` each: the generator's row (padding: the
+    table's last row) and its emission step relative to the chunk's first step (from ``-gen_max_delay`` on:
+    earlier spikes still arriving). An event of step ``s`` over delay ``d`` arrives in step ``s + d``;
+    arrivals outside the chunk are dropped (the chunk before or after counts them).
     """
     C, m = st.gen_width, st.block
     buf = jnp.zeros((L * C,), dtype)

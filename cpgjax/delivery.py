@@ -82,7 +82,7 @@ def deliver(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static, onc
     """
     R, C = st.ring_rows, st.cols
     RC = R * C
-    m, _, B = act.shape
+    B = act.shape[2]
     dtype = ring.dtype
     width = b.off.shape[1]
     D = width // B
@@ -183,7 +183,7 @@ def deliver_loop(ring, act, b: Bucket, K: int, nblk: int, first_step, st: Static
     """
     R, C = st.ring_rows, st.cols
     RC = R * C
-    m, _, B = act.shape
+    B = act.shape[2]
     width = b.off.shape[1]
     D = width // B
     a_src, j_src, flat, on, n_items, cnt = _items(act, once)
