@@ -37,6 +37,52 @@ def random_network(seed: int, n: int):
     return neurons, conns, gens
 
 
+#: ``CPGJAX_REQUIRE_NEST=1`` (set by ``.ci/run``): every test that compares against the real NEST simulator
+#: must run. A missing or broken ``nest`` then fails those tests instead of skipping them, so a CI run cannot
+#: pass with the exactness suite silently skipped.
+REQUIRE_NEST = os.environ.get("CPGJAX_REQUIRE_NEST", "") not in ("", "0")
+
+
+def require_nest():
+    """The ``nest`` module, for a test that compares against NEST: skipped when NEST cannot be imported,
+    unless ``CPGJAX_REQUIRE_NEST=1``, where the import error fails the test."""
+    if REQUIRE_NEST:
+        try:
+            import nest
+        except Exception as e:  # ImportError, or NEST's own start-up failing
+            pytest.fail(f"CPGJAX_REQUIRE_NEST is set but NEST cannot be imported: {type(e).__name__}: {e}",
+                        pytrace=False)
+        return nest
+    return pytest.importorskip("nest")
+
+
 @pytest.fixture(scope="session")
 def nest_available():
-    return pytest.importorskip("nest")
+    return require_nest()
+
+
+def _is_nest_skip(report) -> bool:
+    lr = report.longrepr
+    reason = lr[2] if isinstance(lr, tuple) and len(lr) == 3 else str(lr)
+    return "nest" in reason.lower()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under ``CPGJAX_REQUIRE_NEST=1`` a skip whose reason names NEST (a stray ``importorskip("nest")``, a
+    skip written later) is reported as a failure."""
+    outcome = yield
+    rep = outcome.get_result()
+    if REQUIRE_NEST and rep.skipped and _is_nest_skip(rep):
+        rep.outcome = "failed"
+        rep.longrepr = f"CPGJAX_REQUIRE_NEST is set, but this test skipped: {rep.longrepr}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    """The same for a whole module skipped at import (module-level ``importorskip("nest")``)."""
+    outcome = yield
+    rep = outcome.get_result()
+    if REQUIRE_NEST and rep.skipped and _is_nest_skip(rep):
+        rep.outcome = "failed"
+        rep.longrepr = f"CPGJAX_REQUIRE_NEST is set, but this module skipped: {rep.longrepr}"

@@ -12,6 +12,7 @@ import pytest
 
 from cpgjax import targets as T
 from cpgjax.cli import main
+from conftest import require_nest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = """
@@ -148,7 +149,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
 ])
 def test_benchmarks_run_at_tiny_size(script, args):
     if script == "vs_nest.py":
-        pytest.importorskip("nest")
+        require_nest()
     r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", script)] + args, cwd=ROOT,
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]

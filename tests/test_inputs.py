@@ -7,6 +7,7 @@ import pytest
 
 from cpgjax import Inputs, NetworkBuilder, RateSchedule, Simulator, make_params
 from cpgjax.inputs import regular_spike_times
+from conftest import require_nest
 
 
 def _passive(n):
@@ -46,7 +47,7 @@ def test_poisson_key_reproducible_and_required():
 
 
 def test_poisson_mean_matches_nest():
-    nest = pytest.importorskip("nest")
+    nest = require_nest()
     from cpgjax.interop import run_in_nest
 
     n, rate, w = 40, 1000.0, 10.0

@@ -1,16 +1,27 @@
 """cpgjax against the real NEST simulator (``pip install nest-simulator``; the ``test`` extra)."""
+import functools
+
 import numpy as np
 import pytest
 
 from cpgjax import CPGConfig, build_cpg, interop
 from cpgjax.engine import Simulator
 
-from conftest import random_network
+from conftest import random_network, require_nest
 
-pytest.importorskip("nest")
+require_nest()
 
 SEEDS = list(range(20))
-F32_REPORT = []
+
+
+@functools.lru_cache(maxsize=None)
+def _case(seed):
+    """Random network ``seed`` (5 .. 60 neurons) and NEST's 1 s spike trains for it (computed once per session,
+    shared by the float64 and the float32 tests)."""
+    n = 5 + (seed * 37) % 56
+    neurons, conns, gens = random_network(seed, n)
+    rv = list(range(min(n, 4)))
+    return n, neurons, conns, gens, rv, interop.simulate_nest(neurons, conns, gens, 1000.0, record_v=rv)
 
 
 def _same(a, b):
@@ -35,10 +46,7 @@ def _shift_stats(a, b):
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_random_network_identical_to_nest(seed):
-    n = 5 + (seed * 37) % 56  # 5 .. 60 neurons
-    neurons, conns, gens = random_network(seed, n)
-    rv = list(range(min(n, 4)))
-    ref = interop.simulate_nest(neurons, conns, gens, 1000.0, record_v=rv)
+    n, neurons, conns, gens, rv, ref = _case(seed)
     got = interop.simulate(neurons, conns, gens, 1000.0, x64=True, record_v=rv)
     assert len(ref["times"]) > 50, "the network should be active"
     assert _same(got, ref), f"seed {seed}: float64 spike trains differ from NEST"
@@ -46,22 +54,26 @@ def test_random_network_identical_to_nest(seed):
     common, ia, ib = np.intersect1d(np.round(got["V_times"], 4), np.round(ref["V_times"], 4), return_indices=True)
     assert common.size >= 9990
     assert np.abs(got["V_m"][ia] - ref["V_m"][ib]).max() < 1e-9
-    f32 = interop.simulate(neurons, conns, gens, 1000.0, x64=False)
-    frac, worst, dcount = _shift_stats(f32, ref)
-    F32_REPORT.append((seed, n, len(ref["times"]), frac, worst, dcount, _same(f32, ref)))
 
 
-def test_float32_agreement_report():
-    """Print the float32 agreement measured by the test above (identical networks, largest shift)."""
-    if not F32_REPORT:
-        pytest.skip("run together with test_random_network_identical_to_nest")
-    ident = sum(r[6] for r in F32_REPORT)
-    print(f"\nfloat32 vs NEST: {ident}/{len(F32_REPORT)} networks identical; "
-          f"spikes at the same step {min(r[3] for r in F32_REPORT):.4f} (worst network); "
-          f"largest shift {max(r[4] for r in F32_REPORT)} steps")
-    for r in F32_REPORT:
+def test_float32_agreement_matches_the_documented_figures():
+    """Float32 against NEST on the same 20 random networks (the README's figures: 16 of 20 identical; in the
+    others a spike moved by a float32 rounding cascade, worst 77.6% of spikes at the same step). Runs on its
+    own (NEST's references are cached, not read from another test)."""
+    rows = []
+    for seed in SEEDS:
+        n, neurons, conns, gens, _, ref = _case(seed)
+        f32 = interop.simulate(neurons, conns, gens, 1000.0, x64=False)
+        frac, worst, dcount = _shift_stats(f32, ref)
+        rows.append((seed, n, len(ref["times"]), frac, worst, dcount, _same(f32, ref)))
+    ident = sum(r[6] for r in rows)
+    print(f"\nfloat32 vs NEST: {ident}/{len(rows)} networks identical; "
+          f"spikes at the same step {min(r[3] for r in rows):.4f} (worst network); "
+          f"largest shift {max(r[4] for r in rows)} steps")
+    for r in rows:
         print("  seed %2d n=%2d spikes=%5d same-step=%.4f max-shift=%d count-diff=%d identical=%s" % r)
-    assert ident >= len(F32_REPORT) // 2
+    assert ident >= 16, f"{ident}/20 float32 runs identical to NEST; the README says 16"
+    assert min(r[3] for r in rows) >= 0.7755, "the worst network fell below the documented 77.6% (rounded) same-step"
 
 
 def test_default_cpg_identical_to_nest():

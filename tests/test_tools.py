@@ -4,12 +4,13 @@ import os
 import sys
 
 import pytest
+from conftest import require_nest
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
 
 def test_simulate_benchmark_tiny():
-    pytest.importorskip("nest")
+    require_nest()
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import simulate
 
