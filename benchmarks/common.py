@@ -29,7 +29,43 @@ def replay_stretches(period_s: float, T: float, dt: float = 0.02) -> list:
     return [metrics(replay(base[o:o + n], dt)) for o in (0, n // 3, 2 * n // 3)]
 
 
+def provenance() -> dict:
+    """What a results file was made with: the commit (and whether the tree had uncommitted changes), the package
+    versions, the CPU and its core count. No machine paths."""
+    import platform
+    import subprocess
+    from importlib import metadata
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    def version(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return None
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"commit": git("rev-parse", "--short", "HEAD") or None,
+            "tree_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+            "versions": {n: version(n) for n in ("cpgjax", "jax", "jaxlib", "numpy", "nest-simulator", "mujoco")},
+            "cpu": cpu, "cpu_count": os.cpu_count(), "python": platform.python_version()}
+
+
 def report(out: dict, path: str, write: bool) -> dict:
+    """Print ``out`` as JSON; unless ``write`` is false (``--tiny`` runs), write it to ``path`` with its
+    :func:`provenance` under the key ``provenance``."""
+    out = dict(out, provenance=provenance())
     print(json.dumps(out, indent=2, default=float))
     if write:
         os.makedirs(os.path.dirname(path), exist_ok=True)

@@ -7,13 +7,17 @@ A pattern *survives* at a rate when, in every judged cycle, at least 95% of its 
 that learning errors do not count twice; the same figure against the desired pattern is reported too).
 
     python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--train-rates 250,500]
-                                          [--out speed_modulation.json] [--tiny]
+                                          [--cpg "{'w_tonic_pfn': 100.0}"] [--out speed_modulation.json] [--tiny]
+
+``--cpg``: CPGConfig fields (a Python dict literal) changed from the recommended network, e.g. the tonic input
+reaching the PFN (``w_tonic_pfn``).
 
 Without ``--dir`` it trains ``--n-targets`` random targets first. Writes benchmarks/results/speed_modulation.json.
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import sys
 import tempfile
@@ -78,23 +82,36 @@ def main():
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--train-rates", default="250", help="tonic rates trained on (comma list; the paper trained on "
                     "several in rare cases: TrainConfig.tonic_rates, the pattern scaled to each rate's period)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
     ap.add_argument("--out", default="speed_modulation.json", help="results file name under results/")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args()
     rates = [float(x) for x in a.rates.split(",")]
+    try:
+        cpg_kw = ast.literal_eval(a.cpg)
+        assert isinstance(cpg_kw, dict)
+    except (ValueError, SyntaxError, AssertionError):
+        ap.error(f"--cpg {a.cpg!r}: expected a dict literal of CPGConfig fields, e.g. \"{{'w_tonic_pfn': 100.0}}\"")
     if a.dir is None:
         cfg, tc = recommended()
+        try:
+            cfg = cfg.replace(**cpg_kw)
+        except (TypeError, ValueError) as e:
+            ap.error(f"--cpg: {e}")
         tc = tc.replace(tonic_rates=tuple(float(x) for x in a.train_rates.split(",")))
         n, pools = a.n_targets, (5, 250)
         if a.tiny:
             from cpgjax import CPGConfig
 
-            cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+            cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0),
+                            **cpg_kw)
             tc = tc.replace(epochs=3, train_cycles=2)
             n, pools, rates, a.cycles = 2, (3, 6), [250.0, 500.0], 1
         a.dir = tempfile.mkdtemp(prefix="speedmod-")
         p = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=7)
         train_run(cfg, tc, p.targets, a.dir, progress=not a.tiny)
+    elif cpg_kw:
+        ap.error("--cpg applies to the network trained here; with --dir the network is the checkpoint's")
     cfg, W, n_motor = load_weights(a.dir)
     tg = T.load(os.path.join(a.dir, "targets.npz"))
     runs, periods = {}, {}
@@ -119,7 +136,7 @@ def main():
         table[f"{r:g}"] = {"period_ms": float(np.median(periods[r])), "share_survives": float(np.mean(surv)),
                            "share_survives_vs_desired": float(np.mean(surv_des)),
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
-    out = {"training_dir": a.dir, "n_targets": tg.n_targets, "train_rates": a.train_rates, "rates": table,
+    out = {"cpg_changes": cpg_kw, "n_targets": tg.n_targets, "train_rates": a.train_rates, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
     report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out)),

@@ -77,6 +77,13 @@ class CPGConfig:
     delay: float = 1.0  # every other delay (NEST default)
     # --- drive (authors' values) ---
     w_tonic: float = 100.0
+    # The paper: "the external control inputs of the NPG are also propagated to this layer" (the PFN). The
+    # authors' code did not; 0 keeps it off. > 0: the tonic generator also reaches every PFN neuron, with this
+    # weight (pA) for a neuron of NEST-default rheobase (375 pA) and scaled per neuron by its own rheobase
+    # current (:func:`tonic_scale`), so the tonic depolarises every PFN neuron by the same share of its
+    # threshold gap as it does the NPG neurons. It makes PFN latencies shorten with the rate as the chain links
+    # do (the chain neurons' own firing rate barely follows the tonic rate: benchmarks/pfn_timing.py).
+    w_tonic_pfn: float = 0.0
     tonic: RateSchedule = field(default_factory=lambda: RateSchedule.constant(250.0))
     tonic_kind: str = "regular"  # or "poisson"
     tonic_stop: float = np.inf  # ms; the tonic input is cut from this time on
@@ -151,7 +158,7 @@ class CPGConfig:
 MAX_WEIGHT_PA = 1e7  # no weight of the CPG comes near it (the largest is 20000 pA); float32 sums stay finite
 _INT_FIELDS = ("pfn_size", "n_joints", "neurons_per_joint", "seed", "pfn_indegree")
 _WEIGHT_FIELDS = ("w_autapse", "w_chain_to_q", "w_chain", "w_chain_back", "w_t_inhibit", "w_t_next", "w_t_to_in",
-                  "w_q_inhibit", "w_tonic", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
+                  "w_q_inhibit", "w_tonic", "w_tonic_pfn", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
 
 
 def _check_config(c: "CPGConfig") -> None:
@@ -220,6 +227,8 @@ def _check_config(c: "CPGConfig") -> None:
             raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected lo <= hi <= 100 ms")
     if c.drive_scaling not in ("none", "rheobase"):
         raise ValueError(f"CPGConfig.drive_scaling = {c.drive_scaling!r}; expected 'none' or 'rheobase'")
+    if c.w_tonic_pfn < 0:
+        bad("w_tonic_pfn", "an excitatory weight >= 0 pA (0: the tonic input does not reach the PFN)")
     m = c.motor_inh_fraction
     if not (is_real(m) and 0 <= m <= 1):
         raise ValueError(f"CPGConfig.motor_inh_fraction = {m} must be in [0, 1]")
@@ -276,15 +285,21 @@ class CPG:
         sched = tonic or cfg.tonic
         inp = Inputs()
         driven = np.concatenate([self.indices(f"chain{k}") for k in range(cfg.n_phases)])
+        w = np.full(driven.size, cfg.w_tonic)
+        if cfg.w_tonic_pfn > 0 and cfg.pfn_size:  # one generator for both, so a live source drives both
+            pfn = self.indices("pfn")
+            p = self.net.params
+            scale = tonic_scale(p.V_th[pfn] - p.E_L[pfn], p.C_m[pfn], p.tau_m[pfn], p.I_e[pfn])
+            driven, w = np.concatenate([driven, pfn]), np.concatenate([w, cfg.w_tonic_pfn * scale])
         if np.isfinite(cfg.tonic_stop):
             ts, rs = list(sched.times), list(sched.rates)
             keep = [i for i, t in enumerate(ts) if t < cfg.tonic_stop]
             sched = RateSchedule(tuple(ts[i] for i in keep) + (float(cfg.tonic_stop),),
                                  tuple(rs[i] for i in keep) + (0.0,))
         if cfg.tonic_kind == "regular":
-            inp.add_regular(sched, t_sim, driven, cfg.w_tonic, cfg.delay, h)
+            inp.add_regular(sched, t_sim, driven, w, cfg.delay, h)
         else:
-            inp.add_poisson(sched, driven, cfg.w_tonic, cfg.delay, h)
+            inp.add_poisson(sched, driven, w, cfg.delay, h)
         inp.add_spike_generator([cfg.t_start], self.indices("H0"), cfg.w_start, cfg.delay, h)
         if np.isfinite(cfg.stop_time) and cfg.stop_time < t_sim:
             h_ = cfg.resolution
@@ -299,6 +314,13 @@ def drive_scale(gap_mv, c_m, tau_m, i_e):
     need = gap_mv - i_e * tau_m / c_m  # mV still missing at rest after the bias current
     ref = 15.0
     return np.clip(need / ref, 0.05, None) * (c_m / 250.0)
+
+
+def tonic_scale(gap_mv, c_m, tau_m, i_e):
+    """Factor on a PFN neuron's tonic weight relative to a NEST-default neuron: its rheobase current (the steady
+    current that brings it to threshold, less its bias) over the default neuron's 375 pA (15 mV * 250 pF / 10 ms).
+    A steady input of the same share of the rheobase depolarises every neuron by the same share of its gap."""
+    return drive_scale(gap_mv, c_m, tau_m, i_e) * (10.0 / np.asarray(tau_m))
 
 
 def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
