@@ -1,0 +1,86 @@
+"""Speed control: the tonic input reaching the PFN (``CPGConfig.w_tonic_pfn``), the PFN timing-map benchmark and
+the ideal-warp motor benchmark, each against a reference (the network as built before, the full network)."""
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from cpgjax import CPGConfig, build_cpg, analysis
+from cpgjax.cpg import tonic_scale
+from cpgjax.evaluate import run_full
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+
+SMALL = dict(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+
+
+def _tonic(inp):
+    g = inp.spike_generators[0]  # the tonic drive is the first generator
+    return g.targets, g.weights
+
+
+def test_w_tonic_pfn_off_by_default_and_scaled_per_neuron_when_on():
+    cpg = build_cpg(CPGConfig(**SMALL))
+    tg, w = _tonic(cpg.inputs(500.0))
+    chain = np.concatenate([cpg.indices(f"chain{k}") for k in range(2)])
+    np.testing.assert_array_equal(np.sort(tg), np.sort(chain))  # off: only H, interneurons and T, as the authors
+    assert np.all(w == 100.0)
+    on = build_cpg(CPGConfig(**SMALL, w_tonic_pfn=80.0))
+    tg2, w2 = _tonic(on.inputs(500.0))
+    pfn = on.indices("pfn")
+    np.testing.assert_array_equal(tg2, np.concatenate([chain, pfn]))
+    p = on.net.params
+    need = (p.V_th - p.E_L)[pfn] - p.I_e[pfn] * p.tau_m[pfn] / p.C_m[pfn]
+    rheobase = np.maximum(need, 0.05 * 15.0) * p.C_m[pfn] / p.tau_m[pfn]  # pA
+    np.testing.assert_allclose(w2[chain.size:], 80.0 * rheobase / 375.0, rtol=1e-12)
+    assert tonic_scale(15.0, 250.0, 10.0, 0.0) == pytest.approx(1.0)  # a NEST-default neuron: the weight itself
+    # the rest of the network is the same
+    np.testing.assert_array_equal(cpg.net.weight, on.net.weight)
+    with pytest.raises(ValueError, match="w_tonic_pfn"):
+        CPGConfig(**SMALL, w_tonic_pfn=-1.0)
+
+
+def test_pfn_timing_benchmark_finds_the_tonic_lever_shortens_latencies():
+    """The benchmark at a tiny size: without the lever the PFN's latencies barely follow the rate (ratio ~0.96
+    against links that shrink to ~0.68), so time-normalised spikes move by ~4 ms at 500 Hz; with the tonic
+    reaching the PFN the latency ratio falls near the links' and the error to ~1.3 ms."""
+    import pfn_timing
+
+    out = pfn_timing.main(["--tiny", "--levers", "base,tonic_pfn_100"])
+    base, lever = (out["levers"][k]["rates"]["500"] for k in ("base", "tonic_pfn_100"))
+    assert base["latency_ratio"] > 0.9 and base["link_ratio"] < 0.75
+    assert base["cycle_normalised"]["median_abs_ms"] > 3.0
+    assert lever["cycle_normalised"]["median_abs_ms"] < 0.5 * base["cycle_normalised"]["median_abs_ms"]
+    assert lever["latency_ratio"] < 0.75
+    assert out["levers"]["base"]["rates"]["250"]["cycle_normalised"]["median_abs_ms"] == 0.0  # its own reference
+
+
+def test_warped_motor_replays_the_full_network_exactly():
+    """The ideal-warp benchmark's motor replay (spike generators carrying the upstream's PFN spikes) at scale 1
+    reproduces the motor spikes of the full network, spike for spike; with the mean compensation at scale 1
+    (a zero bias) too."""
+    import motor_warp as MW
+
+    cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
+    cpg = build_cpg(cfg)
+    W = np.where(cpg.motor_weights > 0, cpg.motor_weights * 40.0, cpg.motor_weights)[None]
+    wm = MW.WarpedMotor(cfg, W, np.array([6]), max(MW.JUDGED) + 1)
+    got = wm.run(1.0)
+    res, full, _ = run_full(cfg, W, np.array([6]), wm.t_sim)
+    on = analysis.cycle_onsets(res, full)
+    a, _ = full.net.populations["motor"]
+    s, t = res.of("motor")
+    n = 0
+    for ci, c in enumerate(MW.JUDGED):
+        for i in range(6):
+            ref = t[(s == a + i) & (t >= on[c]) & (t < on[c + 1])] - on[c]
+            n += ref.size
+            np.testing.assert_allclose(got[0][ci][i], ref, atol=1e-9)
+    assert n > 100
+    comp = wm.run(1.0, mean_comp=True)
+    assert all(np.array_equal(x, y) for cg, cc in zip(got[0], comp[0]) for x, y in zip(cg, cc))
+    # negative control: a 2% time warp moves spikes
+    warped = wm.run(0.98)
+    assert not all(np.array_equal(x, y) for cg, cw in zip(got[0], warped[0]) for x, y in zip(cg, cw))
