@@ -111,3 +111,27 @@ def summary(res: SimResult, cpg: CPG) -> dict:
                 "pfn_max_tenth_fraction": float(pfn_spread(res, cpg)),
             })
     return d
+
+
+def motor_tonic_gain_for(cfg, rates=(250.0, 500.0)) -> float:
+    """The ``CPGConfig.motor_tonic_gain`` that cancels the rate-dependent part of the motor neurons' mean PFN
+    input between ``rates``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG, measured from
+    two runs of the NPG alone (the PFN and the motor pool feed nothing back to it). Periods: the median from
+    the third cycle on of a run of 12 nominal cycles."""
+    from .cpg import build_cpg
+    from .engine import Simulator
+    from .inputs import RateSchedule
+
+    lo, hi = (float(r) for r in rates)
+    if not (0 < lo < hi):
+        raise ValueError(f"rates = {rates!r}: expected two tonic rates 0 < lo < hi (Hz)")
+    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
+    inv = []
+    for r in (lo, hi):
+        t = round(12 * sum(cfg.phase_durations) * max(1.0, 250.0 / r) / cfg.resolution) * cfg.resolution
+        res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(r)), record_spikes=["H0", "T0"]).run(t)
+        p = periods(res, npg)
+        if p.size < 4:
+            raise ValueError(f"the NPG of this config does not cycle at {r:g} Hz ({p.size + 1} cycle onsets)")
+        inv.append(1.0 / float(np.median(p[2:])))
+    return 1000.0 * (inv[1] - inv[0]) / (hi - lo)

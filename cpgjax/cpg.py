@@ -84,6 +84,13 @@ class CPGConfig:
     # threshold gap as it does the NPG neurons. It makes PFN latencies shorten with the rate as the chain links
     # do (the chain neurons' own firing rate barely follows the tonic rate: benchmarks/pfn_timing.py).
     w_tonic_pfn: float = 0.0
+    # The paper: the tonic input is "also propagated to the neurons in this pool" (the motor pool). > 0: the
+    # tonic generator reaches motor neuron i with the weight -motor_tonic_gain * S_i, S_i the sum of its PFN
+    # weights (pA). Each PFN neuron fires once per cycle, so i's mean PFN input is S_i e tau_syn / period; the
+    # period's inverse is close to affine in the rate (1/P ~ a + b F over 200-600 Hz), and a gain of 1000 b
+    # cancels the part of the mean input that grows with the rate. 0 (default): off, as the authors' code.
+    # :func:`motor_tonic_gain_for` measures 1000 b for a network; benchmarks/motor_warp.py why it matters.
+    motor_tonic_gain: float = 0.0
     tonic: RateSchedule = field(default_factory=lambda: RateSchedule.constant(250.0))
     tonic_kind: str = "regular"  # or "poisson"
     tonic_stop: float = np.inf  # ms; the tonic input is cut from this time on
@@ -227,6 +234,11 @@ def _check_config(c: "CPGConfig") -> None:
             raise ValueError(f"CPGConfig.drive_delay = {dd!r}; expected lo <= hi <= 100 ms")
     if c.drive_scaling not in ("none", "rheobase"):
         raise ValueError(f"CPGConfig.drive_scaling = {c.drive_scaling!r}; expected 'none' or 'rheobase'")
+    g = c.motor_tonic_gain
+    if not (is_finite(g) and 0 <= g <= 1):
+        bad("motor_tonic_gain", "a gain in [0, 1] (pA of tonic weight per pA of a motor neuron's summed PFN weights)")
+    if g > 0 and c.tonic_kind != "regular":
+        bad("motor_tonic_gain", "0 with a Poisson tonic drive (the motor layer carries a regular drive's spikes)")
     if c.w_tonic_pfn < 0:
         bad("w_tonic_pfn", "an excitatory weight >= 0 pA (0: the tonic input does not reach the PFN)")
     m = c.motor_inh_fraction
@@ -291,6 +303,9 @@ class CPG:
             p = self.net.params
             scale = tonic_scale(p.V_th[pfn] - p.E_L[pfn], p.C_m[pfn], p.tau_m[pfn], p.I_e[pfn])
             driven, w = np.concatenate([driven, pfn]), np.concatenate([w, cfg.w_tonic_pfn * scale])
+        if cfg.motor_tonic_gain > 0 and cfg.n_motor and cfg.pfn_size:
+            driven = np.concatenate([driven, self.indices("motor")])
+            w = np.concatenate([w, -cfg.motor_tonic_gain * self.motor_weights.sum(axis=0)])
         if np.isfinite(cfg.tonic_stop):
             ts, rs = list(sched.times), list(sched.rates)
             keep = [i for i, t in enumerate(ts) if t < cfg.tonic_stop]

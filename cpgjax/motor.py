@@ -65,7 +65,7 @@ def merged_step(prop, st: LIFState, w, zeros):
 
 
 def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk: int, sub: int,
-             max_spikes: int, merged: bool = False) -> tuple[LIFState, MotorRecord]:
+             max_spikes: int, merged: bool = False, tonic_w=None) -> tuple[LIFState, MotorRecord]:
     """Simulate one cycle span for one target.
 
     Args:
@@ -77,6 +77,9 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
       chunk, sub, max_spikes: static sizes (``chunk`` a multiple of ``sub``).
       merged: one synaptic channel (:func:`merged_step`; float32 speed mode, needs the motor pool's equal
         time constants; the state must come from the same mode).
+      tonic_w: ``(M,)`` weights of the tonic input onto the motor neurons (``CPGConfig.motor_tonic_gain``), the
+        weight row of the arrivals with row index ``n_pfn + 1`` (:func:`cpgjax.upstream.cycle_inputs` with
+        ``tonic=True``); None: no such row.
     Returns:
       the state after ``n_steps`` steps, and the spikes.
 
@@ -89,7 +92,7 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
         raise ValueError(f"chunk = {chunk} steps must be a multiple of sub = {sub}")
     K, M = W.shape
     dtype = W.dtype
-    Wp = jnp.concatenate([W, jnp.zeros((1, M), dtype)])
+    Wp = jnp.concatenate([W, jnp.zeros((1, M), dtype)] + ([] if tonic_w is None else [tonic_w.astype(dtype)[None]]))
     zeros = jnp.zeros((M,), dtype)
     L = max_spikes
     nsub = chunk // sub

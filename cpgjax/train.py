@@ -258,10 +258,11 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     flat = [up for per_rate in upstreams for up in per_rate]
     lens = np.array([[up.cycle_steps()[cyc] for up in per_rate] for per_rate in upstreams])  # (K, R, C) steps
     nch = int(-(-lens.max() // chunk))
-    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch) for up in flat]
+    tonic = cpg_config.motor_tonic_gain > 0  # the tonic's arrivals reach the motor layer
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, tonic=tonic) for up in flat]
     ec = max(p.chunk_rows.shape[2] for p in parts)
     ep = max(p.ev_rows.shape[1] for p in parts)
-    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, ec=ec, e_pad=ep) for up in flat]
+    parts = [cycle_inputs(up, cyc, chunk=chunk, n_chunks=nch, ec=ec, e_pad=ep, tonic=tonic) for up in flat]
     K = seeds.size
     inputs = CycleInputs(*[np.stack([np.concatenate([getattr(p, f) for p in parts[k * R:(k + 1) * R]])
                                      for k in range(K)]) for f in CycleInputs._fields])
@@ -379,7 +380,7 @@ class EpochStats(NamedTuple):
 
 
 def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, aim, prop, W, st, rows, offs,
-                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None):
+                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None, tonic_gain=0.0):
     """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
 
     With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
@@ -387,16 +388,20 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
     neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
     within it of their desired ones get no change. ``aim``: ``(gap, lag, guard)`` of :func:`aim_times` (the
     times the rule and hold aim at), or None. ``window``: () coding window (ms) or None (see
-    ``TrainConfig.window_ms``)."""
+    ``TrainConfig.window_ms``). ``tonic_gain``: ``CPGConfig.motor_tonic_gain`` (static); > 0: the tonic input
+    reaches the motor neurons with the weights ``-tonic_gain * sum_k W[k]`` of the simulated weights (the inputs
+    then carry its arrivals, :func:`cpgjax.upstream.cycle_inputs` with ``tonic=True``)."""
     dtype = W.dtype
     goal = desired if aim is None else aim_times(desired, ev_time.astype(dtype), ev_rows < n_pfn,
                                                  (n_steps * h).astype(dtype), *aim)
     Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
     merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
 
+    tonic_w = -tonic_gain * jnp.sum(Ws, axis=0) if tonic_gain else None
+
     def run(theta, s):
         return motor_mod.run_span(prop._replace(theta=theta), Ws, s, rows, offs, n_steps, chunk=chunk, sub=sub,
-                                  max_spikes=L, merged=merged)
+                                  max_spikes=L, merged=merged, tonic_w=tonic_w)
 
     n_d = jnp.sum(dok, axis=1)
 
@@ -496,7 +501,7 @@ def make_epoch_fn(p: Problem, i: int):
                                                                              tc.end_guard_ms)
     single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win: _one_target(  # noqa: E731
         rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, aim,
-        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win)
+        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win, p.cpg_config.motor_tonic_gain)
     shared = p.shared  # one instance: its inputs broadcast; else each target gathers its instance's
     ax = None if shared else 0
     batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0, None))

@@ -36,6 +36,9 @@ class Upstream(NamedTuple):
     steps: int64 ``(E,)`` emission step of each spike, sorted.
     onsets: int64 ``(C + 1,)`` stamps of the first H0 spike of each cycle; cycle c spans stamps
       ``[onsets[c], onsets[c+1])``, i.e. ``onsets[c+1] - onsets[c]`` steps.
+    tonic_steps: int64 ``(G,)`` emission step of each spike of the regular tonic generator (its stamp - 1, the
+      convention of the PFN spikes), sorted; empty for a Poisson drive (the motor layer then cannot carry the
+      tonic input: ``CPGConfig.motor_tonic_gain`` needs a regular drive).
     """
 
     rows: np.ndarray
@@ -45,6 +48,7 @@ class Upstream(NamedTuple):
     delay_steps: int
     n_steps: int
     resolution: float
+    tonic_steps: np.ndarray = np.zeros(0, np.int64)
 
     @property
     def n_cycles(self) -> int:
@@ -68,7 +72,8 @@ def simulate_upstream(cfg: CPGConfig, t_sim: float, *, tonic: RateSchedule | Non
     if cfg.pfn_size < 1:
         raise ValueError(f"CPGConfig.pfn_size = {cfg.pfn_size}: training needs a PFN (>= 1 neuron per phase)")
     cpg = build_cpg(upstream_config(cfg))
-    sim = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), record_spikes=["H0", "T0", "pfn"], x64=x64, key=key)
+    inp = cpg.inputs(t_sim, tonic=tonic)
+    sim = Simulator(cpg.net, inp, record_spikes=["H0", "T0", "pfn"], x64=x64, key=key)
     res = sim.run(t_sim)
     onsets = stamps_of(analysis.cycle_onsets(res, cpg), cfg.resolution)
     a, b = cpg.net.populations["pfn"]
@@ -78,7 +83,9 @@ def simulate_upstream(cfg: CPGConfig, t_sim: float, *, tonic: RateSchedule | Non
     d = int(delay_to_steps([cfg.delay], cfg.resolution)[0])
     return Upstream(rows=(s[o] - a).astype(np.int32), steps=st[o].astype(np.int64), onsets=onsets.astype(np.int64),
                     n_pfn=b - a, delay_steps=d, n_steps=int(round(t_sim / cfg.resolution)),
-                    resolution=cfg.resolution)
+                    resolution=cfg.resolution,
+                    tonic_steps=(np.sort(inp.spike_generators[0].stamps) - 1).astype(np.int64)
+                    if cfg.tonic_kind == "regular" else np.zeros(0, np.int64))
 
 
 class CycleInputs(NamedTuple):
@@ -101,12 +108,14 @@ class CycleInputs(NamedTuple):
 
 
 def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_chunks: int | None = None,
-                 ec: int | None = None, e_pad: int | None = None) -> CycleInputs:
+                 ec: int | None = None, e_pad: int | None = None, tonic: bool = False) -> CycleInputs:
     """Arrival lists of the spans of ``cycles`` (indices into the complete cycles of ``up``).
 
     ``lead_ms``: arrivals that far before time 0 are kept in ``ev_*`` (they pair with early motor spikes in
     the learning rule; in a continuous run they were delivered in the previous span). Sizes default to the
-    smallest that fit; pass them to give several instances the same shapes.
+    smallest that fit; pass them to give several instances the same shapes. ``tonic``: the tonic generator's
+    arrivals (``up.tonic_steps``, over the same delay) join the chunk lists with the row index ``n_pfn + 1``
+    (the motor layer's tonic weight row, :func:`cpgjax.motor.run_span`); the rule's lists ``ev_*`` stay PFN-only.
     """
     cycles = np.atleast_1d(np.asarray(cycles, np.int64))
     if cycles.size == 0 or (cycles < 0).any() or (cycles >= up.n_cycles).any():
@@ -114,6 +123,15 @@ def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_c
     h = up.resolution
     lead = int(round(lead_ms / h))
     arr = up.steps + up.delay_steps  # arrival step (absolute)
+    rows_all = up.rows
+    if tonic:
+        if not up.tonic_steps.size:
+            raise ValueError("cycle_inputs(tonic=True) needs the regular tonic generator's spikes (Upstream.tonic_steps)")
+        arr_t = up.tonic_steps + up.delay_steps
+        arr = np.concatenate([arr, arr_t])
+        rows_all = np.concatenate([up.rows, np.full(arr_t.size, up.n_pfn + 1, np.int32)])
+        o = np.argsort(arr, kind="stable")
+        arr, rows_all = arr[o], rows_all[o]
     spans = []
     for c in cycles:  # span steps [s0, s1): the steps whose spikes have the stamps [onsets[c], onsets[c+1])
         s0, s1 = int(up.onsets[c]) - 1, int(up.onsets[c + 1]) - 1
@@ -125,7 +143,7 @@ def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_c
         raise ValueError(f"n_chunks = {nch} of {chunk} steps is shorter than the longest span ({T} steps)")
     per_chunk = [np.bincount((arr[a1:a2] - s0) // chunk, minlength=nch) for s0, s1, a0, a1, a2 in spans]
     ec = ec or max(1, max(int(p.max(initial=0)) for p in per_chunk))
-    e_pad = e_pad or max(1, max(a2 - a0 for s0, s1, a0, a1, a2 in spans))
+    e_pad = e_pad or max(1, max(int((rows_all[a0:a2] < up.n_pfn).sum()) for s0, s1, a0, a1, a2 in spans))
     N = cycles.size
     crow = np.full((N, nch, ec), up.n_pfn, np.int32)
     coff = np.zeros((N, nch, ec), np.int32)
@@ -137,12 +155,14 @@ def cycle_inputs(up: Upstream, cycles, *, chunk: int, lead_ms: float = 20.0, n_c
         if per_chunk[n].max(initial=0) > ec:
             raise ValueError(f"a chunk of cycle {cycles[n]} has {per_chunk[n].max()} arrivals; ec = {ec}")
         rank = np.arange(rel.size) - np.searchsorted(ch, ch, side="left")  # position within its chunk
-        crow[n, ch, rank] = up.rows[a1:a2]
+        crow[n, ch, rank] = rows_all[a1:a2]
         coff[n, ch, rank] = rel % chunk
-        if a2 - a0 > e_pad:
-            raise ValueError(f"cycle {cycles[n]} has {a2 - a0} arrivals; e_pad = {e_pad}")
-        erow[n, : a2 - a0] = up.rows[a0:a2]
-        etime[n, : a2 - a0] = (arr[a0:a2] - s0) * h  # stamp arr + 1, time 0 at stamp s0 + 1
+        keep = rows_all[a0:a2] < up.n_pfn  # the rule pairs PFN arrivals only
+        ne = int(keep.sum())
+        if ne > e_pad:
+            raise ValueError(f"cycle {cycles[n]} has {ne} arrivals; e_pad = {e_pad}")
+        erow[n, :ne] = rows_all[a0:a2][keep]
+        etime[n, :ne] = (arr[a0:a2][keep] - s0) * h  # stamp arr + 1, time 0 at stamp s0 + 1
     return CycleInputs(crow, coff, np.array([s1 - s0 for s0, s1, *_ in spans], np.int32), erow, etime)
 
 

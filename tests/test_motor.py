@@ -120,3 +120,48 @@ def test_span_freeze_keeps_state():
     for x, y, z in zip(a, b, c):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
         np.testing.assert_array_equal(np.asarray(x), np.asarray(z))
+
+
+def test_motor_layer_equals_engine_float64_with_the_tonic_reaching_the_motor_pool():
+    """CPGConfig.motor_tonic_gain > 0: in the full network the tonic generator reaches motor neuron i with the
+    weight -gain * sum_k W[k, i]; the motor layer, given the tonic's arrivals (cycle_inputs(tonic=True)) and
+    the same weights (run_span(tonic_w=...)), gives the engine's motor spikes exactly in float64, from cycle 1 on
+    (cycle 0's span starts at rest at the first H0 spike, after the tonic's first few spikes; their trace has
+    decayed below float64's resolution by cycle 1). Negative control: the motor layer without the tonic row
+    misses that input and differs."""
+    T = 2400.0
+    cfg = SMALL.replace(motor_tonic_gain=0.004)
+    W = strong_weights(build_cpg(SMALL), 1, seed=3)[0]
+    cpg = build_cpg(cfg, motor_weights=W)
+    res = Simulator(cpg.net, cpg.inputs(T), record_spikes="all", x64=True).run(T)
+    up = simulate_upstream(cfg, T, x64=True)
+    assert up.tonic_steps.size == 600  # 250 Hz for 2.4 s
+    sub = motor.sub_steps(0.1)
+    chunk = sub * 8
+    cycles = np.arange(up.n_cycles)
+    ci = cycle_inputs(up, cycles, chunk=chunk, tonic=True)
+    plain = cycle_inputs(up, cycles, chunk=chunk)
+    np.testing.assert_array_equal(ci.ev_rows, plain.ev_rows)  # the learning rule sees PFN arrivals only
+    a, _ = cpg.net.populations["motor"]
+    stamps = res.steps() + 1
+    with jax.enable_x64(True):
+        prop = motor.motor_propagators(0.1, jnp.float64)
+        Wj = jnp.asarray(W)
+        tonic_w = -0.004 * Wj.sum(0)
+        assert float(jnp.abs(tonic_w).max()) > 5.0  # a tonic input that matters
+        f = jax.jit(lambda st, r, o, n, tw: motor.run_span(prop, Wj, st, r, o, n, chunk=chunk, sub=sub,
+                                                           max_spikes=64, tonic_w=tw))
+        st = st0 = motor.motor_init(W.shape[1], jnp.float64)
+        total = differ = 0
+        for c in cycles:
+            st, rec = f(st, ci.chunk_rows[c], ci.chunk_offs[c], ci.n_steps[c], tonic_w)
+            m = (res.senders >= a) & (stamps >= up.onsets[c]) & (stamps < up.onsets[c + 1])
+            eng = sorted(zip((res.senders[m] - a).tolist(), (stamps[m] - up.onsets[c]).tolist()))
+            mine = sorted((i, int(x)) for i in range(W.shape[1]) for x in np.asarray(rec.steps)[i] if x >= 0)
+            st0, rec0 = f(st0, plain.chunk_rows[c], plain.chunk_offs[c], plain.n_steps[c], jnp.zeros_like(tonic_w))
+            if c == 0:
+                continue
+            assert mine == eng, f"cycle {c}"
+            total += len(eng)
+            differ += sorted((i, int(x)) for i in range(W.shape[1]) for x in np.asarray(rec0.steps)[i] if x >= 0) != eng
+    assert total > 100 and differ >= 1
