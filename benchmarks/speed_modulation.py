@@ -136,7 +136,22 @@ def main():
         table[f"{r:g}"] = {"period_ms": float(np.median(periods[r])), "share_survives": float(np.mean(surv)),
                            "share_survives_vs_desired": float(np.mean(surv_des)),
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
-    out = {"cpg_changes": cpg_kw, "n_targets": tg.n_targets, "train_rates": a.train_rates, "rates": table,
+    from cpgjax.checkpoint import config_to_dict
+
+    rec_cfg, _ = recommended()
+    ref_d, got_d = config_to_dict(rec_cfg), config_to_dict(cfg)
+    changes = {k: v for k, v in got_d.items() if ref_d.get(k) != v}  # the trained network against the recommended one
+    train_rates = a.train_rates
+    info = os.path.join(a.dir, "train.json")
+    if os.path.exists(info):
+        import json
+
+        with open(info) as f:
+            tcd = json.load(f)["train_config"]
+        train_rates = ",".join(f"{r:g}" for r in tcd["tonic_rates"])
+        changes.update({f"train.{k}": v for k, v in tcd.items()
+                        if k in ("margin_mv", "weight_noise", "epochs") and v != config_to_dict(recommended()[1])[k]})
+    out = {"cpg_changes": changes, "n_targets": tg.n_targets, "train_rates": train_rates, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
     report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out)),
