@@ -9,6 +9,7 @@ Writes benchmarks/results/random_targets.json (not with --tiny, the size the tes
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import sys
 import time
@@ -107,6 +108,8 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
         "n_targets": p.targets.n_targets, "mean_shift_ms": s["mean_shift_ms"], "median_shift_ms": s["median_shift_ms"],
         "share_learned": float(np.mean(learned_b)), "not_learned": failed, **aim_stats(p, cfg, tc),
         "share_learned_cycles_1_9": float(np.mean(ev.learned)),
+        "share_learned_cycles_1_3": float(np.mean([all(row[j].learned(tc.tol_ms) for j in range(len(cycles))
+                                                       if 1 <= cycles[j] <= 3) for row in ev.errors])),
         "startup_cycles_1_5": early,
         "share_neurons_right": s["share_neurons_right"], "share_spikes_within_1ms": s["share_spikes_within_1ms"],
         "missed_rate": s["missed_rate"], "extra_rate": s["extra_rate"],
@@ -132,8 +135,18 @@ def main():
     ap.add_argument("--aim-stats-only", action="store_true",
                     help="only recompute the aim figures (share of desired times aimed elsewhere) into the results file")
     ap.add_argument("--tiny", action="store_true", help="a tiny run that only keeps the script working (tests)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
+    ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the recommended settings, e.g. "
+                    "\"{'skip_cycles': 1, 'train_cycles': 8}\" (training over the start-up cycles)")
+    ap.add_argument("--out", default="random_targets.json", help="results file name under results/")
     a = ap.parse_args()
     cfg, tc = recommended()
+    try:
+        cpg_kw, train_kw = ast.literal_eval(a.cpg), ast.literal_eval(a.train)
+        assert isinstance(cpg_kw, dict) and isinstance(train_kw, dict)
+        cfg, tc = cfg.replace(**cpg_kw), tc.replace(**train_kw)
+    except (ValueError, SyntaxError, AssertionError, TypeError) as e:
+        ap.error(f"--cpg {a.cpg!r} / --train {a.train!r}: expected dict literals of config fields ({e})")
     if a.epochs:
         tc = tc.replace(epochs=a.epochs)
     cycles = list(range(1, 10))
@@ -141,12 +154,13 @@ def main():
     if a.tiny:
         from cpgjax import CPGConfig
 
-        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0),
+                        **cpg_kw)
         tc = tc.replace(epochs=3, train_cycles=2)
         a.n_targets, pools, cycles = 3, (3, 8), [1, 6]
     from cpgjax.checkpoint import config_to_dict
 
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "random_targets.json")
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out))
     if a.aim_stats_only:
         out = saved_results(path, cfg, tc)
         p = prepare(cfg, tc, None, n_random=out["n_targets"], pool_sizes=pools, spikes_per_neuron=(1, 3),
