@@ -56,7 +56,8 @@ def random_targets(n_targets: int, cycle_ms: float, *, seed: int, pool_sizes=(5,
     """Random targets as the paper's: per motor neuron a number of desired spikes drawn uniformly from
     ``spikes_per_neuron`` (inclusive), at times uniform over the cycle ``(start_ms, cycle_ms]`` on the grid,
     with at least ``min_gap_ms`` between two spikes of a neuron (>= the refractory period). Pool sizes:
-    uniform integers in ``pool_sizes`` (inclusive) or one size per target (a sequence of length n_targets)."""
+    a tuple ``(low, high)`` draws uniform integers in that range (inclusive), whatever ``n_targets`` is; a list or
+    array gives one size per target (length ``n_targets``) and an integer one size for all."""
     if n_targets < 1:
         raise ValueError(f"n_targets = {n_targets} must be >= 1")
     if not (np.isfinite(cycle_ms) and cycle_ms > start_ms >= 0):
@@ -70,12 +71,16 @@ def random_targets(n_targets: int, cycle_ms: float, *, seed: int, pool_sizes=(5,
         raise ValueError(f"{hi} spikes {min_gap_ms} ms apart do not fit in a {cycle_ms - start_ms} ms cycle")
     rng = np.random.default_rng(seed)
     ps = np.asarray(pool_sizes, np.int64)
-    if ps.size == 2 and n_targets != 2:
+    if isinstance(pool_sizes, tuple):
+        if ps.size != 2 or ps[0] > ps[1]:
+            raise ValueError(f"pool_sizes = {pool_sizes}: a tuple is a range (low, high) with low <= high; pass a "
+                             "list for one size per target")
         sizes = rng.integers(ps[0], ps[1] + 1, n_targets)
     else:
-        sizes = np.broadcast_to(ps, (n_targets,)).copy() if ps.size in (1, n_targets) else None
+        sizes = np.broadcast_to(ps, (n_targets,)).copy() if ps.size in (1, n_targets) and ps.ndim <= 1 else None
         if sizes is None:
-            raise ValueError(f"pool_sizes must be (low, high) or one size per target; got {pool_sizes}")
+            raise ValueError(f"pool_sizes = {pool_sizes}: expected a range tuple (low, high), or a list of one size "
+                             f"per target ({n_targets})")
     if (sizes < 1).any():
         raise ValueError(f"pool sizes must be >= 1; got {sizes.min()}")
     g0, g1 = int(np.floor(start_ms / resolution)) + 1, int(np.floor(cycle_ms / resolution + 1e-9))

@@ -110,3 +110,18 @@ def test_padded_layout():
     assert times[0, 1].tolist() == [10.0, 30.0] and ok[0, 1].all()
     assert times[1, 2].tolist() == [5.0, 50.0]
     assert counts.tolist() == [[0, 2, 0], [0, 0, 2]]
+
+
+def test_a_range_tuple_is_a_range_for_two_targets_too():
+    """(low, high) is a range whatever the number of targets: two random targets with the default (5, 250) are
+    not pools of exactly 5 and 250 (as they once were); a list is one size per target."""
+    for seed in range(5):
+        t = T.random_targets(2, 600.0, seed=seed, pool_sizes=(5, 250))
+        assert ((t.n_motor >= 5) & (t.n_motor <= 250)).all()
+        assert sorted(t.n_motor.tolist()) != [5, 250]
+    assert T.random_targets(2, 600.0, seed=0, pool_sizes=[5, 250]).n_motor.tolist() == [5, 250]
+    assert T.random_targets(3, 600.0, seed=0, pool_sizes=7).n_motor.tolist() == [7, 7, 7]
+    with pytest.raises(ValueError, match="range"):
+        T.random_targets(2, 600.0, seed=0, pool_sizes=(250, 5))
+    with pytest.raises(ValueError, match="one size per target"):
+        T.random_targets(3, 600.0, seed=0, pool_sizes=[5, 250])
