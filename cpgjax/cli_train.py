@@ -287,6 +287,12 @@ def _check_out(out: str, allowed: bool, hint: str = "") -> None:
         raise UsageError(refusal)
 
 
+def _has_checkpoint(out: str) -> bool:
+    """Does ``out`` hold a training checkpoint (``checkpoints/`` with at least one entry)?"""
+    d = os.path.join(out, "checkpoints")
+    return os.path.isdir(d) and any(n.isdigit() for n in os.listdir(d))  # orbax: one folder per saved epoch
+
+
 def _clear_checkpoints(out: str) -> None:
     """--force: the earlier run's checkpoints go, so that a later --resume cannot pick one of them up."""
     import shutil
@@ -297,8 +303,14 @@ def _clear_checkpoints(out: str) -> None:
 def main_train(a) -> int:
     from . import targets as T
 
+    if a.seed is not None and a.targets is not None:
+        raise UsageError(f"--seed {a.seed} seeds --random targets; with --targets {a.targets} it would have no effect")
+    a.seed = 0 if a.seed is None else a.seed
     if a.seed < 0:
         raise UsageError(f"--seed {a.seed}: must be >= 0")
+    if a.resume and not _has_checkpoint(a.out):
+        raise UsageError(f"--resume: {a.out} holds no checkpoint to continue from; run without --resume to start "
+                         "afresh")
     if a.checkpoint_every < 1:
         raise UsageError(f"--checkpoint-every {a.checkpoint_every}: must be >= 1 epoch")
     _check_out(a.out, a.force or a.resume, "; or --resume to continue that training")
@@ -417,7 +429,8 @@ def add_parsers(sub) -> None:
                    help="reset the motor pool each epoch or carry it (None: the config's, carry)")
     t.add_argument("--pfn-size", type=int, default=None, help="PFN neurons per phase (None: the config's, 1000)")
     t.add_argument("--x64", action="store_true", help="float64 training")
-    t.add_argument("--seed", type=int, default=0, help="seed of --random targets")
+    t.add_argument("--seed", type=int, default=None, help="seed of --random targets (default 0; refused with "
+                   "--targets, where it would have no effect)")
     t.add_argument("--instances", default="shared", choices=["shared", "per-target"],
                    help="one network instance for every target (default), or one per target: target b trains on "
                         "the CPG of seed CPGConfig.seed + b, each instance's upstream simulated once")

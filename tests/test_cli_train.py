@@ -114,6 +114,18 @@ def test_bad_targets_are_a_usage_error(tmp_path, capsys):
     assert "neuron 5 is outside target 0's pool [0, 2)" in capsys.readouterr().err
 
 
+def test_flags_that_would_have_no_effect_are_refused(tmp_path, capsys):
+    """--seed with --targets (it seeds only --random targets) and --resume with no checkpoint to continue from
+    (it used to train from scratch silently) exit 2 naming the flag; nothing is written."""
+    cfg, tp = write(tmp_path)
+    out = str(tmp_path / "run")
+    assert main(["train", "--targets", tp, "--out", out, "--config", cfg, "--seed", "3"]) == 2
+    assert "--seed 3" in capsys.readouterr().err
+    assert main(["train", "--targets", tp, "--out", out, "--config", cfg, "--resume"]) == 2
+    assert "holds no checkpoint" in capsys.readouterr().err
+    assert not os.path.exists(os.path.join(out, "weights.npz"))
+
+
 def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
     cfg, tp = write(tmp_path, epochs=100000)
     out = str(tmp_path / "run")
