@@ -151,7 +151,11 @@ def main():
         train_rates = ",".join(f"{r:g}" for r in tcd["tonic_rates"])
         changes.update({f"train.{k}": v for k, v in tcd.items()
                         if k in ("margin_mv", "weight_noise", "epochs") and v != config_to_dict(recommended()[1])[k]})
-    out = {"cpg_changes": changes, "n_targets": tg.n_targets, "train_rates": train_rates, "rates": table,
+    acc = [[M.pool_errors(tg.of(b), cyc) for cyc in runs[base][b]] for b in range(tg.n_targets)]
+    agg = M.aggregate([e for row in acc for e in row])
+    accuracy = {"rate_hz": base, "share_learned": float(np.mean([all(e.learned(3.0) for e in row) for row in acc])),
+                "mean_shift_ms": agg["mean_shift_ms"], "share_neurons_right": agg["share_neurons_right"]}
+    out = {"cpg_changes": changes, "accuracy_at_base_rate": accuracy, "n_targets": tg.n_targets, "train_rates": train_rates, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
     report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out)),
