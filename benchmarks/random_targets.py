@@ -1,5 +1,5 @@
 """The paper's experiment: random targets (pools of 5..250 motor neurons, 1-3 desired spikes per neuron and
-cycle, uniform over the cycle) trained at once, then judged in the full network (issue 8, point 3).
+cycle, uniform over the cycle) trained at once, then judged in the full network.
 
     python benchmarks/random_targets.py [--n-targets 256] [--epochs 300] [--density] [--tiny]
     python benchmarks/random_targets.py --density-only --density-targets 16   # the sweep alone, added to the file

@@ -1,5 +1,5 @@
 """The trainer's fast path: the upstream is independent of the motor pool, and cpgjax.motor (vmapped) gives
-the engine's motor spikes exactly in float64 (issue 8, point 3)."""
+the engine's motor spikes exactly in float64."""
 import numpy as np
 import pytest
 

@@ -36,7 +36,7 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
     (["--rate", "nan"], "--rate must be in"), (["--out", "FILE"], "is a file; expected a folder"),
 ])
 def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
-    """Issue 11: each of these was a traceback (nan, 10.05, seed -1) or failed after the whole simulation
+    """Each of these was once a traceback (nan, 10.05, seed -1) or failed after the whole simulation
     (--out naming a file); now exit code 2 at once, with a message naming the flag."""
     from cpgjax.cli import main
 
@@ -105,7 +105,7 @@ def test_rhythm_warnings_name_a_broken_rhythm():
 
 
 def test_outputs_are_not_silently_overwritten(tmp_path, capsys):
-    """Issue 11: a second run into the same --out refuses (exit 2, naming the files) unless --force."""
+    """A second run into the same --out refuses (exit 2, naming the files) unless --force."""
     from cpgjax.cli import main
 
     (tmp_path / "summary.json").write_text("{}")
