@@ -85,8 +85,9 @@ def test_pfn_fires_once_per_cycle_and_spreads(default_run):
     print(f"\ndefault CPG: {c.shape[0]} cycles, PFN exactly once {once:.4f}, at most once {at_most:.4f}, "
           f"silent {np.mean(c == 0):.4f}, largest tenth {spread:.3f}")
     assert c.shape[0] >= 3
-    assert at_most >= 0.99 and once >= 0.90
-    assert spread <= 0.30
+    # the README's figures (measured: 0.9880, 0.9996, 0.197), each with a margin of a few neurons
+    assert at_most >= 0.999 and once >= 0.985
+    assert spread <= 0.20
 
 
 def test_authors_preset_behaviour():
@@ -95,8 +96,9 @@ def test_authors_preset_behaviour():
     s = A.summary(res, cpg)
     print("\nauthors' preset:", {k: round(v, 4) if isinstance(v, float) else v for k, v in s.items()})
     assert abs(s["period_mean_ms"] - 1000.3) < 10
-    assert 0.60 < s["pfn_exactly_once"] < 0.75
-    assert s["pfn_at_most_once"] >= 0.99
+    # the README's 66.3% / 99.9% (measured 0.6627, 0.9993)
+    assert 0.655 < s["pfn_exactly_once"] < 0.670
+    assert s["pfn_at_most_once"] >= 0.999
 
 
 def test_tonic_cut_and_stop_input():
