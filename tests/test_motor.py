@@ -95,11 +95,22 @@ def test_wrong_delay_does_not_match(small_runs):
     assert not np.array_equal(np.asarray(r1[1].steps), np.asarray(r2[1].steps))
 
 
-def test_coverage_figures(small_runs):
+def test_coverage_figures_match_a_plain_loop(small_runs):
+    """upstream.coverage against a plain Python loop over the cycle's grid steps: the share of steps whose last
+    PFN arrival (strictly before the step) lies more than w ms back, and the largest gap between arrivals."""
     _, _, up = small_runs
     cov = coverage(up, 1)
-    assert 0 <= cov["no_arrival_5ms"] <= cov["no_arrival_3ms"] <= cov["no_arrival_1ms"] <= 1
-    assert cov["largest_gap_ms"] > 0
+    arr = sorted((up.steps + up.delay_steps).tolist())
+    s0, s1 = int(up.onsets[1]), int(up.onsets[2])
+    for w in (1.0, 3.0, 5.0):
+        n_far = 0
+        for g in range(s0, s1):
+            before = [a for a in arr if a < g]
+            n_far += (not before) or (g - before[-1]) * up.resolution > w
+        assert cov[f"no_arrival_{w:g}ms"] == pytest.approx(n_far / (s1 - s0), abs=1e-12)
+    inside = [a for a in arr if s0 <= a < s1]
+    assert cov["largest_gap_ms"] == pytest.approx(max(b - a for a, b in zip(inside, inside[1:])) * up.resolution)
+    assert 0 < cov["no_arrival_5ms"] < cov["no_arrival_1ms"] < 1  # a small PFN leaves gaps of every size
 
 
 def test_span_freeze_keeps_state():
