@@ -5,6 +5,8 @@ import json
 import os
 import time
 
+import numpy as np
+
 
 def walk_args(argv, name: str):
     """The arguments of a walking benchmark: ``--tiny`` (2 s walks, no file) and ``--out`` (default
@@ -108,7 +110,8 @@ def cpgjax_runner(net, inp, t_sim, x64, **sim_kw):
 
 def nest_run(net, inp, t_sim, threads):
     """Build the network in a fresh NEST kernel (``to_nest``) and time ``nest.Simulate`` only; returns
-    ``(simulate_s, spikes, build_s)``."""
+    ``(simulate_s, spikes, build_s, events)``, ``events`` NEST's spike trains as ``(senders, times)`` with
+    cpgjax's 0-based neuron indices."""
     import nest
 
     from cpgjax.interop import to_nest
@@ -123,4 +126,21 @@ def nest_run(net, inp, t_sim, threads):
     build = time.perf_counter() - t0
     t0 = time.perf_counter()
     nest.Simulate(t_sim)
-    return time.perf_counter() - t0, int(sr.get("n_events")), build
+    t = time.perf_counter() - t0
+    ev = sr.get("events")
+    first = int(h["neurons"][0].global_id)
+    return t, int(sr.get("n_events")), build, (np.asarray(ev["senders"], np.int64) - first,
+                                                np.asarray(ev["times"], np.float64))
+
+
+def spike_differences(res, events, resolution: float) -> int:
+    """How many spikes are in one of two spike trains and not in the other: cpgjax's ``res`` (a
+    :class:`cpgjax.SimResult`) against NEST's ``events`` (:func:`nest_run`), matched by neuron and grid step
+    (multiset difference both ways; 0: identical trains)."""
+    from collections import Counter
+
+    def key(s, t):
+        return Counter(zip(np.asarray(s, np.int64).tolist(), np.round(np.asarray(t) / resolution).astype(np.int64).tolist()))
+
+    a, b = key(res.senders, res.times), key(*events)
+    return int(sum(((a - b) + (b - a)).values()))

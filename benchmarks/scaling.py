@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from common import cpgjax_runner, nest_run  # noqa: E402
+from common import cpgjax_runner, nest_run, spike_differences  # noqa: E402
 from cpgjax import CPGConfig, Network, build_cpg, make_params, one_kernel_loops  # noqa: E402
 from cpgjax.inputs import Inputs  # noqa: E402
 
@@ -81,7 +81,7 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
     # the scatter kernels (what runs where XLA:CPU has no one-kernel loops, cpgjax.xla_cpu), side by side
     runsc = cpgjax_runner(net, inp, t_sim, False, one_kernel=False)[0] if one_kernel_loops() else None
     times = {"cpgjax_f32": [], "cpgjax_f64": [], "cpgjax_f32_scatter": [], "nest_1thread": [], "nest_2threads": []}
-    nest_spikes, nest_build = None, None
+    nest_spikes, nest_build, nest_events = None, None, None
     for _ in range(rounds):  # interleaved: the machine's speed drifts over minutes
         times["cpgjax_f32"].append(run32())
         times["cpgjax_f64"].append(run64())
@@ -89,7 +89,7 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
             times["cpgjax_f32_scatter"].append(runsc())
         if not no_nest:
             for thr, key in ((1, "nest_1thread"), (2, "nest_2threads")):
-                t, nest_spikes, nest_build = nest_run(net, inp, t_sim, thr)
+                t, nest_spikes, nest_build, nest_events = nest_run(net, inp, t_sim, thr)
                 times[key].append(t)
     for key, ts in times.items():
         if ts:
@@ -104,7 +104,10 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
         out["one_kernel_speedup_f32"] = out["cpgjax_f32_scatter_s"] / out["cpgjax_f32_s"]
     if not no_nest:
         n2 = out["nest_2threads_s"]
-        out.update(nest_spikes=nest_spikes, nest_build_s=nest_build, ratio_vs_nest_2threads=n2 / out["cpgjax_f32_s"],
+        out.update(nest_spikes=nest_spikes, nest_build_s=nest_build,
+                   spikes_differing_f64=spike_differences(r64, nest_events, net.resolution),
+                   spikes_differing_f32=spike_differences(r32, nest_events, net.resolution),
+                   ratio_vs_nest_2threads=n2 / out["cpgjax_f32_s"],
                    ratio_vs_nest_1thread=out["nest_1thread_s"] / out["cpgjax_f32_s"],
                    ratio_f64_vs_nest_2threads=n2 / out["cpgjax_f64_s"],
                    ratio_vs_nest_2threads_per_round=[b / c for b, c in zip(times["nest_2threads"], times["cpgjax_f32"])])

@@ -21,7 +21,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import jax  # noqa: E402
 
-from common import cpgjax_runner, nest_run  # noqa: E402
+from common import cpgjax_runner, nest_run, spike_differences  # noqa: E402
 from cpgjax import CPGConfig, build_cpg, one_kernel_loops  # noqa: E402
 
 
@@ -46,13 +46,13 @@ def main(argv=None):
     run32, _, c32, r32, _ = cpgjax_runner(cpg.net, inp, a.t_sim, False)
     run64, _, c64, r64, _ = cpgjax_runner(cpg.net, inp, a.t_sim, True)
     times = {"cpgjax_f32": [], "cpgjax_f64": [], "nest_1thread": [], "nest_2threads": []}
-    n_spikes = None
+    n_spikes, events = None, None
     for _ in range(a.repeats):
         times["cpgjax_f32"].append(run32())
         times["cpgjax_f64"].append(run64())
         if not a.no_nest:
             for thr, name in ((1, "nest_1thread"), (2, "nest_2threads")):
-                t, n_spikes, _ = nest_run(cpg.net, inp, a.t_sim, thr)
+                t, n_spikes, _, events = nest_run(cpg.net, inp, a.t_sim, thr)
                 times[name].append(t)
     for name, ts in times.items():
         if ts:
@@ -66,6 +66,8 @@ def main(argv=None):
 
         n1, n2 = out["nest_1thread_s"], out["nest_2threads_s"]
         out.update(nest_version=nest.__version__, nest_spikes=n_spikes,
+                   spikes_differing_f64=spike_differences(r64, events, cpg.net.resolution),
+                   spikes_differing_f32=spike_differences(r32, events, cpg.net.resolution),
                    ratio_vs_nest_2threads=n2 / f32, ratio_vs_nest_1thread=n1 / f32,
                    ratio_f64_vs_nest_2threads=n2 / f64,
                    ratio_vs_nest_2threads_per_round=[b / c for b, c in zip(times["nest_2threads"], times["cpgjax_f32"])])

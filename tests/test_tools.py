@@ -3,6 +3,7 @@ import json
 import os
 import sys
 
+import numpy as np
 import pytest
 from conftest import require_nest
 
@@ -18,6 +19,26 @@ def test_simulate_benchmark_tiny():
     for k in ("nest_1thread_s", "nest_2threads_s", "cpgjax_f32_s", "cpgjax_f64_s", "ratio_vs_nest_2threads"):
         assert out[k] > 0, k
     assert out["cpgjax_spikes_f64"] == out["nest_spikes"]  # same network, same spikes
+    assert out["spikes_differing_f64"] == 0  # the trains themselves: every spike at the same neuron and step
+
+
+def test_scaling_benchmark_tiny_compares_spike_trains():
+    """scaling.py --tiny: a random generator-driven network, float64 spike trains identical to NEST's, spike by
+    spike; and spike_differences itself counts a moved spike twice (once missing, once extra)."""
+    require_nest()
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import scaling
+    from common import spike_differences
+
+    (case,) = scaling.main(["--tiny"])
+    assert case["nest_spikes"] > 100 and case["spikes_differing_f64"] == 0
+
+    class R:
+        senders, times = np.array([0, 1, 1]), np.array([1.0, 2.0, 3.0])
+
+    assert spike_differences(R, (np.array([0, 1, 1]), np.array([1.0, 2.0, 3.0])), 0.1) == 0
+    assert spike_differences(R, (np.array([0, 1, 1]), np.array([1.0, 2.0, 3.1])), 0.1) == 2
+    assert spike_differences(R, (np.array([0, 1]), np.array([1.0, 2.0])), 0.1) == 1
 
 
 def test_cli_run_writes_raster_and_summary(tmp_path):
