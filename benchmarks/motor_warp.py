@@ -35,26 +35,19 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from common import report  # noqa: E402
-from cpgjax import CPGConfig, analysis, build_cpg, make_params  # noqa: E402
+from cpgjax import CPGConfig, make_params  # noqa: E402
+from cpgjax.analysis import npg_period  # noqa: E402
 from cpgjax import targets as T  # noqa: E402
 from cpgjax.checkpoint import load_weights  # noqa: E402
 from cpgjax.cli_train import recommended, train_run  # noqa: E402
 from cpgjax.engine import Simulator  # noqa: E402
-from cpgjax.inputs import Inputs, RateSchedule  # noqa: E402
+from cpgjax.inputs import Inputs  # noqa: E402
 from cpgjax.network import Network  # noqa: E402
 from cpgjax.train import prepare  # noqa: E402
 from cpgjax.upstream import simulate_upstream  # noqa: E402
 from speed_modulation import fidelity  # noqa: E402
 
 JUDGED = (6, 7, 8)
-
-
-def npg_period(cfg: CPGConfig, rate: float) -> float:
-    """Median period (ms) of the NPG alone at ``rate`` (the PFN feeds nothing back to it)."""
-    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0))
-    t = round(12 * sum(cfg.phase_durations) * max(1.0, 250.0 / rate))
-    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(rate)), record_spikes=["H0", "T0"]).run(t)
-    return float(np.median(analysis.periods(res, npg)[2:]))
 
 
 class WarpedMotor:

@@ -26,6 +26,7 @@ import argparse
 import os
 import sys
 import time
+import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -125,23 +126,12 @@ class Map:
         in under half of those cycles."""
         sl = slice(first, None)
         fired = np.isfinite(self.t[sl]).mean(0) >= 0.5
-        with np.errstate(all="ignore"), _quiet():
+        with np.errstate(all="ignore"), warnings.catch_warnings():  # all-NaN columns: silent neurons
+            warnings.simplefilter("ignore", RuntimeWarning)
             phi = np.nanmedian(self.t[sl] / self.period[sl, None], 0)
             psi = np.nanmedian(self.psi[sl], 0)
             lat = np.nanmedian(self.lat[sl], 0)
         return [np.where(fired, x, np.nan) for x in (phi, psi, lat)]
-
-
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
 
 
 def _stats(d):

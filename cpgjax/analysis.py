@@ -113,25 +113,28 @@ def summary(res: SimResult, cpg: CPG) -> dict:
     return d
 
 
-def motor_tonic_gain_for(cfg, rates=(250.0, 500.0)) -> float:
-    """The ``CPGConfig.motor_tonic_gain`` that cancels the rate-dependent part of the motor neurons' mean PFN
-    input between ``rates``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG, measured from
-    two runs of the NPG alone (the PFN and the motor pool feed nothing back to it). Periods: the median from
-    the third cycle on of a run of 12 nominal cycles."""
+def npg_period(cfg, rate: float) -> float:
+    """Median period (ms) of ``cfg``'s NPG alone at a constant tonic ``rate`` (Hz): a run of 12 nominal cycles,
+    from its third cycle on. The PFN and the motor pool feed nothing back to the NPG, so this is the whole
+    network's period, at a fraction of the cost."""
     from .cpg import build_cpg
     from .engine import Simulator
     from .inputs import RateSchedule
 
+    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
+    t = round(12 * sum(cfg.phase_durations) * max(1.0, 250.0 / rate) / cfg.resolution) * cfg.resolution
+    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(rate)), record_spikes=["H0", "T0"]).run(t)
+    p = periods(res, npg)
+    if p.size < 4:
+        raise ValueError(f"the NPG of this config does not cycle at {rate:g} Hz ({p.size + 1} cycle onsets)")
+    return float(np.median(p[2:]))
+
+
+def motor_tonic_gain_for(cfg, rates=(250.0, 500.0)) -> float:
+    """The ``CPGConfig.motor_tonic_gain`` that cancels the rate-dependent part of the motor neurons' mean PFN
+    input between ``rates``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG
+    (:func:`npg_period` at each rate)."""
     lo, hi = (float(r) for r in rates)
     if not (0 < lo < hi):
         raise ValueError(f"rates = {rates!r}: expected two tonic rates 0 < lo < hi (Hz)")
-    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
-    inv = []
-    for r in (lo, hi):
-        t = round(12 * sum(cfg.phase_durations) * max(1.0, 250.0 / r) / cfg.resolution) * cfg.resolution
-        res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(r)), record_spikes=["H0", "T0"]).run(t)
-        p = periods(res, npg)
-        if p.size < 4:
-            raise ValueError(f"the NPG of this config does not cycle at {r:g} Hz ({p.size + 1} cycle onsets)")
-        inv.append(1.0 / float(np.median(p[2:])))
-    return 1000.0 * (inv[1] - inv[0]) / (hi - lo)
+    return 1000.0 * (1.0 / npg_period(cfg, hi) - 1.0 / npg_period(cfg, lo)) / (hi - lo)
