@@ -146,3 +146,19 @@ def test_outputs_are_not_silently_overwritten(tmp_path, capsys):
     for cmd in (["train", "--random", "1"], ["demo"]):
         assert main(cmd + ["--out", str(tmp_path)]) == 2
         assert "weights.npz" in capsys.readouterr().err
+
+
+def test_self_sustaining_benchmark_tiny():
+    """self_sustaining.py --tiny: cut at 1.5 s, stop at 3 s. The self-sustaining preset runs on at its own
+    period (the 1034 ms of results/self_sustaining.json) until the stop input; the default falls silent within
+    50 ms of the cut; the stop input ends the self-sustaining rhythm within 50 ms."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import self_sustaining
+
+    out = self_sustaining.main(["--tiny"])
+    ss, df = out["self_sustaining"], out["default"]
+    assert ss["after_cut"]["250.0"]["runs_on_ms"] > 2400  # to the end of the 4 s run
+    assert all(abs(p - 1034.0) < 5 for p in ss["after_cut"]["250.0"]["periods_after_cut_ms"][1:])
+    assert df["after_cut"]["250.0"]["runs_on_ms"] < 50
+    assert -5 < ss["last_npg_spike_with_stop_ms"] - 3000.0 < 50  # ends at the stop (full run: 6001.1 for 6000)
+    assert abs(ss["period_ms_drive_on"]["250.0"] - 788.1) < 5 and abs(df["period_ms_drive_on"]["250.0"] - 1000.0) < 5
