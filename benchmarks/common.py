@@ -31,6 +31,20 @@ def replay_stretches(period_s: float, T: float, dt: float = 0.02) -> list:
     return [metrics(replay(base[o:o + n], dt)) for o in (0, n // 3, 2 * n // 3)]
 
 
+def dict_arg(ap, flag: str, text: str) -> dict:
+    """A ``--cpg``/``--train`` argument: a Python dict literal of config fields; a bad one is ``ap.error`` naming
+    the flag."""
+    import ast
+
+    try:
+        d = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        d = None
+    if not isinstance(d, dict):
+        ap.error(f"{flag} {text!r}: expected a dict literal of config fields, e.g. \"{{'w_tonic_pfn': 100.0}}\"")
+    return d
+
+
 def provenance() -> dict:
     """What a results file was made with: the commit (and whether the tree had uncommitted changes), the package
     versions, the CPU and its core count. No machine paths."""

@@ -9,7 +9,6 @@ Writes benchmarks/results/random_targets.json (not with --tiny, the size the tes
 from __future__ import annotations
 
 import argparse
-import ast
 import os
 import sys
 import time
@@ -20,7 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from common import report  # noqa: E402
+from common import dict_arg, report  # noqa: E402
 from cpgjax.cli_train import recommended  # noqa: E402
 from cpgjax.evaluate import evaluate  # noqa: E402
 from cpgjax.train import fit, prepare  # noqa: E402
@@ -141,12 +140,11 @@ def main():
     ap.add_argument("--out", default="random_targets.json", help="results file name under results/")
     a = ap.parse_args()
     cfg, tc = recommended()
+    cpg_kw, train_kw = dict_arg(ap, "--cpg", a.cpg), dict_arg(ap, "--train", a.train)
     try:
-        cpg_kw, train_kw = ast.literal_eval(a.cpg), ast.literal_eval(a.train)
-        assert isinstance(cpg_kw, dict) and isinstance(train_kw, dict)
         cfg, tc = cfg.replace(**cpg_kw), tc.replace(**train_kw)
-    except (ValueError, SyntaxError, AssertionError, TypeError) as e:
-        ap.error(f"--cpg {a.cpg!r} / --train {a.train!r}: expected dict literals of config fields ({e})")
+    except (TypeError, ValueError) as e:
+        ap.error(f"--cpg {a.cpg!r} / --train {a.train!r}: {e}")
     if a.epochs:
         tc = tc.replace(epochs=a.epochs)
     cycles = list(range(1, 10))

@@ -17,7 +17,6 @@ Without ``--dir`` it trains ``--n-targets`` random targets first. Writes benchma
 from __future__ import annotations
 
 import argparse
-import ast
 import os
 import sys
 import tempfile
@@ -28,7 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from common import report  # noqa: E402
+from common import dict_arg, report  # noqa: E402
 from cpgjax import analysis  # noqa: E402
 from cpgjax import metrics as M  # noqa: E402
 from cpgjax import targets as T  # noqa: E402
@@ -87,11 +86,7 @@ def main():
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args()
     rates = [float(x) for x in a.rates.split(",")]
-    try:
-        cpg_kw = ast.literal_eval(a.cpg)
-        assert isinstance(cpg_kw, dict)
-    except (ValueError, SyntaxError, AssertionError):
-        ap.error(f"--cpg {a.cpg!r}: expected a dict literal of CPGConfig fields, e.g. \"{{'w_tonic_pfn': 100.0}}\"")
+    cpg_kw = dict_arg(ap, "--cpg", a.cpg)
     if a.dir is None:
         cfg, tc = recommended()
         try:
@@ -138,8 +133,8 @@ def main():
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
     from cpgjax.checkpoint import config_to_dict
 
-    rec_cfg, _ = recommended()
-    ref_d, got_d = config_to_dict(rec_cfg), config_to_dict(cfg)
+    rec_cfg, rec_tc = recommended()
+    ref_d, got_d, ref_t = config_to_dict(rec_cfg), config_to_dict(cfg), config_to_dict(rec_tc)
     changes = {k: v for k, v in got_d.items() if ref_d.get(k) != v}  # the trained network against the recommended one
     train_rates = a.train_rates
     info = os.path.join(a.dir, "train.json")
@@ -150,7 +145,7 @@ def main():
             tcd = json.load(f)["train_config"]
         train_rates = ",".join(f"{r:g}" for r in tcd["tonic_rates"])
         changes.update({f"train.{k}": v for k, v in tcd.items()
-                        if k in ("margin_mv", "weight_noise", "epochs") and v != config_to_dict(recommended()[1])[k]})
+                        if k in ("margin_mv", "weight_noise", "epochs") and v != ref_t[k]})
     acc = [[M.pool_errors(tg.of(b), cyc) for cyc in runs[base][b]] for b in range(tg.n_targets)]
     agg = M.aggregate([e for row in acc for e in row])
     accuracy = {"rate_hz": base, "share_learned": float(np.mean([all(e.learned(3.0) for e in row) for row in acc])),

@@ -2,8 +2,8 @@
 their inhibiting networks (IN), and the motor pool.
 
 Every weight (pA) and delay (ms) is a field of :class:`CPGConfig`; defaults are the authors' values
-(their public NEST code, summarised in DESIGN.md section 1) except where noted. Topology, per module k
-of ``n_phases`` (``n_k = duration_k // 35 - 1`` interneurons):
+(their public NEST code, summarised in docs/design.md, "The authors' implementation") except where noted.
+Topology, per module k of ``n_phases`` (``n_k = duration_k // 35 - 1`` interneurons):
 
 * NPG module: H, interneurons I_1..I_n ("intermediate T neurons" in the paper), a final T, and Q.
   H and each I_j: autapse ``w_autapse``; each excites Q_k (``w_chain_to_q``).
@@ -128,6 +128,11 @@ class CPGConfig:
     def n_motor(self) -> int:
         return self.n_joints * self.neurons_per_joint
 
+    def motor_tonic_weights(self, W):
+        """The tonic input's weights onto the motor neurons, ``(M,)``: ``-motor_tonic_gain`` times each neuron's
+        summed PFN weights ``W`` ``(n_pfn, M)`` (NumPy or JAX); None when the gain is 0 (no such input)."""
+        return -self.motor_tonic_gain * W.sum(axis=0) if self.motor_tonic_gain else None
+
     def n_interneurons(self, k: int) -> int:
         return max(int(self.phase_durations[k] // self.chain_link_ms) - 1, 1)
 
@@ -146,7 +151,7 @@ class CPGConfig:
     @classmethod
     def self_sustaining(cls, **kw) -> "CPGConfig":
         """The paper's claim that the NPG keeps oscillating without the tonic input: the chain weight raised from
-        the authors' 250 to 380 pA (DESIGN.md section 1). With the drive on, the period is shorter than the
+        the authors' 250 to 380 pA (docs/design.md). With the drive on, the period is shorter than the
         default's (788 ms at 250 Hz against 1000); after the tonic input is cut (``tonic_stop``) the rhythm runs
         on at its own period (1034 ms, whatever the rate before) until the stop input (``stop_time``) ends it
         (measured and pinned in tests/test_cpg.py; the curve in benchmarks/README.md)."""
@@ -165,7 +170,8 @@ class CPGConfig:
 MAX_WEIGHT_PA = 1e7  # no weight of the CPG comes near it (the largest is 20000 pA); float32 sums stay finite
 _INT_FIELDS = ("pfn_size", "n_joints", "neurons_per_joint", "seed", "pfn_indegree")
 _WEIGHT_FIELDS = ("w_autapse", "w_chain_to_q", "w_chain", "w_chain_back", "w_t_inhibit", "w_t_next", "w_t_to_in",
-                  "w_q_inhibit", "w_tonic", "w_tonic_pfn", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse", "w_in_to_pfn")
+                  "w_q_inhibit", "w_tonic", "w_tonic_pfn", "w_start", "w_stop", "w_pfn_to_in", "w_in_autapse",
+                  "w_in_to_pfn")
 
 
 def _check_config(c: "CPGConfig") -> None:
@@ -305,7 +311,7 @@ class CPG:
             driven, w = np.concatenate([driven, pfn]), np.concatenate([w, cfg.w_tonic_pfn * scale])
         if cfg.motor_tonic_gain > 0 and cfg.n_motor and cfg.pfn_size:
             driven = np.concatenate([driven, self.indices("motor")])
-            w = np.concatenate([w, -cfg.motor_tonic_gain * self.motor_weights.sum(axis=0)])
+            w = np.concatenate([w, cfg.motor_tonic_weights(self.motor_weights)])
         if np.isfinite(cfg.tonic_stop):
             ts, rs = list(sched.times), list(sched.rates)
             keep = [i for i, t in enumerate(ts) if t < cfg.tonic_stop]

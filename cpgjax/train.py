@@ -1,7 +1,7 @@
 """The batch ReSuMe trainer: ``B`` targets trained at once, the batch axis under ``jax.vmap``.
 
-Data flow (DESIGN.md section 5): the upstream (NPG + PFN + IN) of the CPG is simulated once
-(:func:`cpgjax.upstream.simulate_upstream`) for every network instance and tonic rate trained on (one
+Data flow (docs/design.md, "Training: where the work goes"): the upstream (NPG + PFN + IN) of the CPG is
+simulated once (:func:`cpgjax.upstream.simulate_upstream`) for every network instance and tonic rate trained on (one
 instance shared by every target by default; ``prepare(..., instance_seeds=...)`` gives each target the CPG
 of its own seed, and each target's motor layer then reads its instance's PFN arrivals); each epoch is one CPG cycle of
 that run, in turn, on which every target's motor pool is simulated (:func:`cpgjax.motor.run_span`) and the
@@ -380,7 +380,7 @@ class EpochStats(NamedTuple):
 
 
 def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, aim, prop, W, st, rows, offs,
-                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None, tonic_gain=0.0):
+                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None, tonic_weights=None):
     """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
 
     With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
@@ -388,16 +388,16 @@ def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hol
     neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
     within it of their desired ones get no change. ``aim``: ``(gap, lag, guard)`` of :func:`aim_times` (the
     times the rule and hold aim at), or None. ``window``: () coding window (ms) or None (see
-    ``TrainConfig.window_ms``). ``tonic_gain``: ``CPGConfig.motor_tonic_gain`` (static); > 0: the tonic input
-    reaches the motor neurons with the weights ``-tonic_gain * sum_k W[k]`` of the simulated weights (the inputs
-    then carry its arrivals, :func:`cpgjax.upstream.cycle_inputs` with ``tonic=True``)."""
+    ``TrainConfig.window_ms``). ``tonic_weights``: ``CPGConfig.motor_tonic_weights`` (static; None: no tonic
+    input to the motor pool), applied to the simulated weights (the inputs then carry the tonic's arrivals,
+    :func:`cpgjax.upstream.cycle_inputs` with ``tonic=True``)."""
     dtype = W.dtype
     goal = desired if aim is None else aim_times(desired, ev_time.astype(dtype), ev_rows < n_pfn,
                                                  (n_steps * h).astype(dtype), *aim)
     Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
     merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
 
-    tonic_w = -tonic_gain * jnp.sum(Ws, axis=0) if tonic_gain else None
+    tonic_w = None if tonic_weights is None else tonic_weights(Ws)
 
     def run(theta, s):
         return motor_mod.run_span(prop._replace(theta=theta), Ws, s, rows, offs, n_steps, chunk=chunk, sub=sub,
@@ -501,7 +501,8 @@ def make_epoch_fn(p: Problem, i: int):
                                                                              tc.end_guard_ms)
     single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win: _one_target(  # noqa: E731
         rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, aim,
-        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win, p.cpg_config.motor_tonic_gain)
+        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win,
+        p.cpg_config.motor_tonic_weights if p.cpg_config.motor_tonic_gain else None)
     shared = p.shared  # one instance: its inputs broadcast; else each target gathers its instance's
     ax = None if shared else 0
     batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0, None))

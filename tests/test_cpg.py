@@ -1,4 +1,4 @@
-"""Behaviour of the CPG (DESIGN.md section 1 and the Foundation issue, point 6)."""
+"""Behaviour of the CPG (the authors' network as docs/design.md describes it, and the default's changes)."""
 import numpy as np
 import pytest
 
@@ -184,7 +184,7 @@ def test_drive_delays():
     ({"drive_delay": (5.0, 1.0)}, "drive_delay"),
     ({"drive_delay": (1.0, float("nan"))}, "drive_delay"),
     ({"drive_delay": 3.0}, "drive_delay"),
-    # issue 11's probes: each was a traceback or a silently wrong network
+    # bad-input probes: each was once a traceback or a silently wrong network
     ({"chain_link_ms": 0}, r"chain_link_ms = 0: expected a finite time > 0"),
     ({"chain_link_ms": -1.0}, r"chain_link_ms = -1.0: expected a finite time > 0"),
     ({"pfn_size": 2.5}, r"pfn_size = 2.5: expected an integer >= 0"),

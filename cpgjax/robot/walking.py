@@ -161,13 +161,12 @@ def _pool_spikes(problem, *, cycle: int = 0):
     L = int(max(problem.d_pad, 1)) + 8
     M = int(problem.targets.n_motor[0])
 
-    gain = problem.cpg_config.motor_tonic_gain
-
     @jax.jit
     def run(W):
         st = motor_mod.motor_init(M, dtype)
         _, rec = motor_mod.run_span(prop, W, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L,
-                                    merged=dtype != jnp.float64, tonic_w=-gain * W.sum(0) if gain else None)
+                                    merged=dtype != jnp.float64,
+                                    tonic_w=problem.cpg_config.motor_tonic_weights(W))
         return rec.steps
 
     def spikes(W):
