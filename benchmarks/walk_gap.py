@@ -1,4 +1,4 @@
-"""Why the learned walking CPG walks slower than the replayed gait (issue 9, point 3): what a perfect ReSuMe
+"""Why the learned walking CPG walks slower than the replayed gait: what a perfect ReSuMe
 would walk, and how much the model's speed moves with small changes of the commands.
 
     python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 3 minutes)

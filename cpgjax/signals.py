@@ -1,4 +1,4 @@
-"""SIGTERM and SIGHUP behave as Ctrl-C (issue 11): inside :func:`as_interrupt` each raises
+"""SIGTERM and SIGHUP behave as Ctrl-C: inside :func:`as_interrupt` each raises
 :class:`Interrupted`, a ``KeyboardInterrupt`` that names the signal, in the main thread, so the code that
 already cleans up after Ctrl-C (the serial driver sends STOP and flushes its log, helpers end their child
 processes) does the same for them. Outside the main thread it does nothing (Python only delivers signals

@@ -1,4 +1,4 @@
-"""The engine's merged synaptic channel (float32 speed mode, issue 10): where every neuron has
+"""The engine's merged synaptic channel (float32 speed mode): where every neuron has
 tau_syn_ex == tau_syn_in the two channels are one, with the same spikes and membrane traces as the two-channel
 update (float32 rounding apart), and it is refused where it does not apply."""
 import jax

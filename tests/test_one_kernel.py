@@ -1,4 +1,4 @@
-"""The engine's one-kernel mode (issue 10): on XLA:CPU the window loop is written without scatters, so XLA
+"""The engine's one-kernel mode: on XLA:CPU the window loop is written without scatters, so XLA
 compiles it as one kernel (cpgjax.xla_cpu). It must give the same spikes as the scatter kernels (float64:
 identical, bit for bit), and the loop must really be hoisted, or the mode is only slower."""
 import os

@@ -53,7 +53,7 @@ def test_preview_from_spikes(tmp_path):
 
 
 def test_far_floor_has_no_shadow_artefacts():
-    """Issue 11: every render had dark streaks on the far floor (the default shadow map stretched over the
+    """Every render used to have dark streaks on the far floor (the default shadow map stretched over the
     whole plane). The floor's two checker shades are lit there at >= 200 of 255 now; before, streaks at 107."""
     import mujoco
 

@@ -1,4 +1,4 @@
-"""Issue 11, point 5: generated bad values (NaN, inf, negative, zero, empty, wrong types, wrong files) for every
+"""Generated bad values (NaN, inf, negative, zero, empty, wrong types, wrong files) for every
 CLI subcommand's flags and for the public constructors give exit code 2 or a ValueError / TypeError naming
 the argument; never another exception, never a traceback on the terminal, never a file left behind, and
 never after the work began (each refusal comes within seconds)."""

@@ -1,4 +1,4 @@
-"""Issue 11: bad input to preview and deploy is refused before anything is streamed or rendered, with exit
+"""Bad input to preview and deploy is refused before anything is streamed or rendered, with exit
 code 2 and a message naming the problem; nothing moves a servo that the user did not ask for."""
 import os
 import time

@@ -1,4 +1,4 @@
-"""ALLBOT VR408 constants in one place (DESIGN.md section 3). Each has its source or is marked ESTIMATE.
+"""ALLBOT VR408 constants in one place (docs/design.md, section "The robot"). Each has its source or is marked ESTIMATE.
 
 Servo order is the ALLBOT library's: hips front-left, front-right, rear-left, rear-right, then knees in
 the same leg order. Angles in degrees as the library takes them (0..180, neutral 45).

@@ -1,5 +1,5 @@
 """Guards before anything moves: servo commands that are not what a user meant are refused with a clear error
-before a frame is streamed or a preview rendered (issue 11: "nothing moves a servo that the user did not ask
+before a frame is streamed or a preview rendered ("nothing moves a servo that the user did not ask
 for").
 
 * :func:`plausible_commands`: degrees, not radians; not every joint parked at a range end; with
