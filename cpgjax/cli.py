@@ -131,6 +131,21 @@ def _preview(a) -> int:
         print(f"cpgjax preview: {msg}", file=sys.stderr)
         return 2
 
+    mode = "--cpg" if a.cpg else "--spikes" if a.spikes else None
+    if mode:  # the gait flags describe the built-in gait, which these modes do not play
+        given = [f for f, v in (("--gait", a.gait), ("--period", a.period), ("--period2", a.period2)) if v is not None]
+        if given:
+            return refuse(f"{' and '.join(given)} set(s) the built-in gait, which {mode} does not play: drop "
+                          f"{'it' if len(given) == 1 else 'them'}" + (" (use --tonic2 with --cpg)" if a.cpg else ""))
+    if a.spikes and a.switch_at is not None:
+        return refuse("--switch-at with --spikes: the decoded spike file has its own timing; drop --switch-at")
+    if not a.cpg:
+        given = [f for f, v in (("--weights", a.weights), ("--tonic", a.tonic), ("--tonic2", a.tonic2)) if v is not None]
+        if given:
+            return refuse(f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)")
+    a.gait = a.gait or "walk"
+    a.period = 1.6 if a.period is None else a.period
+    a.tonic = 250.0 if a.tonic is None else a.tonic
     for name in ("seconds", "period"):
         v = getattr(a, name)
         if not (math.isfinite(v) and 0 < v <= 3600):
@@ -154,10 +169,10 @@ def _preview(a) -> int:
                           a.force or a.interactive)  # the interactive viewer writes no files
     if refusal:
         return refuse(refusal)
-    if a.cpg and (a.spikes or a.period2 is not None):
-        return refuse("--cpg drives the model from the learned CPG: drop --spikes and --period2 (use --tonic2)")
-    if a.tonic2 is not None and (not a.cpg or a.switch_at is None):
-        return refuse("--tonic2 needs --cpg and --switch-at (when the tonic rate changes)")
+    if a.cpg and a.spikes:
+        return refuse("--cpg drives the model from the learned CPG: drop --spikes")
+    if a.tonic2 is not None and a.switch_at is None:
+        return refuse("--tonic2 needs --switch-at (when the tonic rate changes)")
     for name in ("tonic", "tonic2"):
         v = getattr(a, name)
         if v is not None and not (math.isfinite(v) and 0 < v <= 10000):
@@ -199,6 +214,25 @@ def _preview(a) -> int:
     return 0
 
 
+def _deploy_flags_fit_the_source(a) -> None:
+    """Raise ValueError naming a flag that the chosen SOURCE would ignore."""
+    kind = ("gait" if a.source in ("walk", "creep", "trot") else "cpg" if a.source == "cpg" else "trajectory")
+    for_kind = {"--period": (a.period is not None, "gait"), "--tonic": (a.tonic is not None, "cpg"),
+                "--weights": (a.weights is not None, "cpg"), "--x64": (a.x64, "cpg"),
+                "--pfn-size": (a.pfn_size is not None, "cpg"), "--readout": (a.readout != "learned", "cpg"),
+                "--once": (a.once, "trajectory")}
+    for flag, (given, kinds) in for_kind.items():
+        if given and kind != kinds:
+            raise ValueError(f"{flag} applies to {kinds} sources only; SOURCE {a.source!r} is a {kind} source: "
+                             f"drop {flag}")
+    if a.readout_gait is not None and a.readout != "constructed":
+        raise ValueError("--readout-gait chooses the gait of the constructed readout: it needs --readout constructed")
+    if a.readout == "constructed" and a.weights is not None:
+        raise ValueError("--readout constructed builds its own PFN->motor weights: drop --weights (or use "
+                         "--readout learned to load them)")
+    a.readout_gait = a.readout_gait or "walk"
+
+
 def _deploy(a) -> int:
     from .robot import deploy
     from .robot.serial import LinkError
@@ -222,6 +256,7 @@ def _deploy(a) -> int:
         if a.tonic is not None and not (math.isfinite(a.tonic) and 0 < a.tonic <= 10000):
             raise ValueError(f"--tonic must be a rate in (0, 10000] Hz (got {a.tonic}); at 0 Hz the CPG has no "
                              "rhythm and the servos would get 0 degrees")
+        _deploy_flags_fit_the_source(a)
         if a.pfn_size is not None and a.pfn_size < 1:
             raise ValueError(f"--pfn-size must be >= 1 PFN neuron per phase (got {a.pfn_size})")
         refusal = out_refusal(a.out, ["frames.csv", "deploy.json", "deploy.mp4"], a.force)
@@ -269,16 +304,16 @@ def main(argv=None) -> int:
     r.add_argument("--out", default="cpgjax-out", help="output folder")
     r.add_argument("--force", action="store_true", help="overwrite the results of an earlier run in --out")
     p = sub.add_parser("preview", help="replay a gait (or decoded motor spikes) on the ALLBOT model; MP4, GIF, figure")
-    p.add_argument("--gait", choices=["walk", "creep", "trot"], default="walk",
+    p.add_argument("--gait", choices=["walk", "creep", "trot"], default=None,
                    help="walk: the ALLBOT library's walkforward keyframes; creep, trot: phase-table gaits")
-    p.add_argument("--period", type=float, default=1.6, help="gait period in s (1.6 = speedms 160)")
+    p.add_argument("--period", type=float, default=None, help="gait period in s (default 1.6 = speedms 160)")
     p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
     p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
     p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")
     p.add_argument("--cpg", action="store_true", help="drive the model with the learned walking CPG: the whole "
                    "network simulated, its motor spikes decoded (--tonic sets the speed)")
     p.add_argument("--weights", default=None, help="--cpg: a learned walking CPG's export folder (default: the shipped one)")
-    p.add_argument("--tonic", type=float, default=250.0, help="--cpg: tonic drive rate in Hz")
+    p.add_argument("--tonic", type=float, default=None, help="--cpg: tonic drive rate in Hz (default 250)")
     p.add_argument("--tonic2", type=float, default=None, help="--cpg: rate after --switch-at (default 500)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of the preview (s)")
     p.add_argument("--out", default="cpgjax-out", help="output folder")
@@ -304,7 +339,7 @@ def main(argv=None) -> int:
     d.add_argument("--readout", default="learned", choices=["learned", "constructed"],
                    help="cpg source without --weights: learned (the shipped walking CPG) or a constructed readout "
                         "(not learned) that plays --readout-gait")
-    d.add_argument("--readout-gait", default="walk", choices=["walk", "creep", "trot"],
+    d.add_argument("--readout-gait", default=None, choices=["walk", "creep", "trot"],
                    help="the gait the constructed readout plays")
     d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")
     d.add_argument("--pfn-size", type=int, default=None, help="cpg source, constructed readout or --weights .npz: PFN "

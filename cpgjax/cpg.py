@@ -296,8 +296,9 @@ class CPG:
     def indices(self, name: str) -> np.ndarray:
         return self.net.indices(name)
 
-    def inputs(self, t_sim: float, *, tonic: RateSchedule | None = None, key=None) -> Inputs:
-        """Tonic drive, starter spike and optional stop input for a run of ``t_sim`` ms."""
+    def inputs(self, t_sim: float, *, tonic: RateSchedule | None = None) -> Inputs:
+        """Tonic drive, starter spike and optional stop input for a run of ``t_sim`` ms. A Poisson drive is
+        drawn by the simulator from the key it is given (``Simulator(..., key=)``), not here."""
         cfg = self.config
         h = cfg.resolution
         sched = tonic or cfg.tonic

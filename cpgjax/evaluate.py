@@ -29,7 +29,8 @@ class Evaluation(NamedTuple):
     learned: np.ndarray  # (B,) bool
     target_onsets: list  # per target: the cycle onsets of its own instance's run (ms)
 
-    def summary(self, tol_ms: float = 3.0) -> dict:
+    def summary(self) -> dict:
+        """The aggregate figures of the judged cycles (the tolerance is the one :func:`evaluate` judged with)."""
         flat = [e for row in self.errors for e in row]
         d = M.aggregate(flat)
         d["n_targets"] = len(self.errors)

@@ -130,7 +130,7 @@ def _nest():
     return nest
 
 
-def to_nest(net: Network, inputs: Inputs | None = None, *, t_sim: float | None = None) -> dict:
+def to_nest(net: Network, inputs: Inputs | None = None) -> dict:
     """Build ``net`` and ``inputs`` in the running NEST kernel (resolution must already be set).
 
     Neurons are created first (node ids ``1..N`` on a fresh kernel). Returns a dict with the NodeCollection

@@ -8,7 +8,12 @@ from .engine import SimResult
 
 
 def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, max_pfn: int = 4000) -> None:
-    """Write a raster plot (NPG, PFN, IN, motor pool; phase intervals shaded) to ``path`` (PNG/PDF/SVG)."""
+    """Write a raster plot (NPG, PFN, IN, motor pool; phase intervals shaded) to ``path`` (PNG/PDF/SVG).
+
+    ``max_pfn``: at most this many PFN (and IN) neurons are drawn, every k-th one, so a large network stays
+    legible and quick to draw; ``t_max``: the end of the time axis (ms, default the whole run)."""
+    if not (isinstance(max_pfn, (int, np.integer)) and max_pfn >= 1):
+        raise ValueError(f"max_pfn {max_pfn!r}: expected an integer >= 1 neurons to draw")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -30,7 +35,10 @@ def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, m
     for ax, (pop, label, color) in zip(axes, groups):
         s, t = res.of(pop)
         m = t <= t_max
-        a, _ = cpg.net.populations[pop]
+        a, b = cpg.net.populations[pop]
+        if pop in ("pfn", "in") and b - a > max_pfn:
+            stride = -(-(b - a) // max_pfn)  # every stride-th neuron: at most max_pfn rows
+            m &= (s - a) % stride == 0
         ax.plot(t[m], s[m] - a, "|", ms=2 if pop == "npg" else 1, color=color, alpha=0.7)
         for k, ivk in enumerate(iv):
             for lo, hi in ivk:

@@ -157,3 +157,60 @@ def test_a_port_that_fails_to_open_leaves_no_log(tmp_path, capsys):
                             "--out", str(tmp_path / "o")])
     assert rc == 3 and "cannot open serial port" in err
     assert not (tmp_path / "o" / "frames.csv").exists()
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--cpg", "--gait", "trot"], "--gait set(s) the built-in gait, which --cpg does not play"),
+    (["--cpg", "--period", "1.2"], "--period set(s) the built-in gait, which --cpg does not play"),
+    (["--spikes", "S", "--gait", "walk"], "--gait set(s) the built-in gait, which --spikes does not play"),
+    (["--spikes", "S", "--period", "2"], "--period set(s) the built-in gait, which --spikes does not play"),
+    (["--spikes", "S", "--switch-at", "1"], "--switch-at with --spikes"),
+    (["--weights", "W"], "--weights need(s) --cpg"),
+    (["--tonic", "300"], "--tonic need(s) --cpg"),
+    (["--tonic2", "300", "--switch-at", "1"], "--tonic2 need(s) --cpg"),
+    (["--cpg", "--tonic2", "300"], "--tonic2 needs --switch-at"),
+])
+def test_preview_refuses_flags_its_mode_would_ignore(tmp_path, capsys, args, msg):
+    """Every flag the chosen mode would not use is refused (exit 2, naming the flag and the mode), before
+    anything is simulated or rendered."""
+    spikes = _spikes(tmp_path, neurons=np.arange(100) % 200, times=np.linspace(10, 3900, 100))
+    args = [spikes if x == "S" else str(tmp_path) if x == "W" else x for x in args]
+    out = tmp_path / "o"
+    t0 = time.perf_counter()
+    rc, err = _run(capsys, ["preview", "--out", str(out), "--seconds", "4"] + args)
+    assert rc == 2 and msg in err and "Traceback" not in err, err
+    assert time.perf_counter() - t0 < 5.0
+    assert not out.exists() or not os.listdir(out)
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["cpg", "--period", "1.2"], "--period applies to gait sources only; SOURCE 'cpg' is a cpg source"),
+    (["TRAJ", "--period", "1.2"], "--period applies to gait sources only"),
+    (["walk", "--x64"], "--x64 applies to cpg sources only; SOURCE 'walk' is a gait source"),
+    (["walk", "--tonic", "300"], "--tonic applies to cpg sources only"),
+    (["TRAJ", "--tonic", "300"], "--tonic applies to cpg sources only"),
+    (["walk", "--weights", "W"], "--weights applies to cpg sources only"),
+    (["walk", "--pfn-size", "100"], "--pfn-size applies to cpg sources only"),
+    (["walk", "--readout", "constructed"], "--readout applies to cpg sources only"),
+    (["walk", "--once"], "--once applies to trajectory sources only"),
+    (["cpg", "--once"], "--once applies to trajectory sources only"),
+    (["cpg", "--readout-gait", "trot"], "--readout-gait chooses the gait of the constructed readout"),
+    (["cpg", "--readout", "constructed", "--weights", "W"], "--readout constructed builds its own"),
+])
+def test_deploy_refuses_flags_its_source_would_ignore(tmp_path, capsys, args, msg):
+    traj = tmp_path / "t.npz"
+    np.savez(traj, commands=np.full((10, 8), 45.0), control_dt=0.02)
+    args = [str(traj) if x == "TRAJ" else str(tmp_path) if x == "W" else x for x in args]
+    t0 = time.perf_counter()
+    rc, err = _run(capsys, ["deploy"] + args + ["--dry-run", "--out", str(tmp_path / "o"), "--no-keys"])
+    assert rc == 2 and msg in err and "Traceback" not in err, err
+    assert time.perf_counter() - t0 < 5.0
+    assert not (tmp_path / "o" / "frames.csv").exists()
+
+
+def test_make_source_refuses_constructed_readout_with_weights(tmp_path):
+    """The library call refuses the same contradiction: it used to load the learned CPG from the folder."""
+    from cpgjax.robot.deploy import make_source
+
+    with pytest.raises(ValueError, match="readout 'constructed' builds its own"):
+        make_source("cpg", readout="constructed", weights=str(tmp_path), out=None)

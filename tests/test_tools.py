@@ -162,3 +162,44 @@ def test_self_sustaining_benchmark_tiny():
     assert df["after_cut"]["250.0"]["runs_on_ms"] < 50
     assert -5 < ss["last_npg_spike_with_stop_ms"] - 3000.0 < 50  # ends at the stop (full run: 6001.1 for 6000)
     assert abs(ss["period_ms_drive_on"]["250.0"] - 788.1) < 5 and abs(df["period_ms_drive_on"]["250.0"] - 1000.0) < 5
+
+
+def test_raster_draws_at_most_max_pfn_pfn_rows(tmp_path, monkeypatch):
+    """``raster(max_pfn=)`` is honoured: the PFN and IN panels draw at most that many distinct neurons, spread
+    over the whole population (every k-th); a bad value is refused."""
+    import matplotlib.axes
+
+    from cpgjax import CPGConfig, Simulator, build_cpg
+    from cpgjax.plots import raster
+
+    cpg = build_cpg(CPGConfig(pfn_size=50))  # 4 phases x 50 = 200 PFN neurons
+    res = Simulator(cpg.net, cpg.inputs(1200.0)).run(1200.0)
+    drawn = []
+    real_plot = matplotlib.axes.Axes.plot
+
+    def spy(self, x, y, *a, **k):
+        drawn.append(np.asarray(y))
+        return real_plot(self, x, y, *a, **k)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", spy)
+    for max_pfn, want in ((4000, 200), (30, 29)):
+        drawn.clear()
+        raster(res, cpg, str(tmp_path / f"r{max_pfn}.png"), max_pfn=max_pfn)
+        pfn_rows = np.unique(drawn[1])  # panels: NPG, PFN, IN
+        assert len(pfn_rows) <= max(max_pfn, 1) and len(pfn_rows) >= min(want, 200) * 0.8, (max_pfn, len(pfn_rows))
+        assert pfn_rows.max() >= 150  # spread over every phase, not the first neurons only
+    with pytest.raises(ValueError, match="max_pfn 0"):
+        raster(res, cpg, str(tmp_path / "bad.png"), max_pfn=0)
+
+
+def test_removed_parameters_are_refused_not_ignored():
+    """Parameters that did nothing are gone, so passing one fails loudly instead of being ignored."""
+    import inspect
+
+    from cpgjax import CPG
+    from cpgjax.evaluate import Evaluation
+    from cpgjax.interop import to_nest
+
+    assert "key" not in inspect.signature(CPG.inputs).parameters
+    assert "t_sim" not in inspect.signature(to_nest).parameters
+    assert "tol_ms" not in inspect.signature(Evaluation.summary).parameters

@@ -46,6 +46,9 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
         if readout not in ("learned", "constructed"):
             raise ValueError(f"readout {readout!r}: expected 'learned' or 'constructed'")
+        if readout == "constructed" and weights:
+            raise ValueError(f"readout 'constructed' builds its own PFN->motor weights; weights {weights!r} would "
+                             "be ignored: pass one or the other")
         curve = None
         if weights and os.path.isdir(weights) or (not weights and readout == "learned"):
             from ..checkpoint import CheckpointError
