@@ -8,12 +8,14 @@ import time
 import numpy as np
 
 
-def walk_args(argv, name: str):
+def walk_args(argv, name: str, extra=None):
     """The arguments of a walking benchmark: ``--tiny`` (2 s walks, no file) and ``--out`` (default
-    ``results/<name>.json``). Returns ``(args, seconds per walk)``."""
+    ``results/<name>.json``); ``extra(ap)`` adds the script's own. Returns ``(args, seconds per walk)``."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--tiny", action="store_true")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", f"{name}.json"))
+    if extra:
+        extra(ap)
     a = ap.parse_args(argv)
     return a, (2.0 if a.tiny else 20.0)
 

@@ -21,8 +21,19 @@ from cpgjax.robot.sim import gait_rollout, metrics, replay
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
 
 
+SWEEP_HZ = tuple(range(200, 601, 50))  # the tonic rates of cpg_rate_sweep
+RAMP_HZ = (250.0, 500.0)  # cpg_ramp: from the first to the second over the walk, in 0.5 s steps
+
+
 def main(argv=None):
-    a, T = walk_args(argv, "gait")
+    a, T = walk_args(argv, "gait", extra=_extra_args)
+    if a.sweep_only:  # the speed-control runs alone, e.g. for a candidate export (--walk-cpg)
+        w = walking.load_walk_cpg(a.walk_cpg)
+        rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
+        out = {"walk_cpg": a.walk_cpg or "shipped", "cpg_rate_sweep": cpg_rate_sweep(w, T, rates),
+               "cpg_ramp": cpg_ramp(w, T)}
+        out["speed_floors"] = speed_floors(out)
+        return report(out, a.out, write=not a.tiny)
     switch_t = 5.5 * NOMINAL_S  # the middle of the sixth cycle
     runs = {
         "nominal": ("walk", NOMINAL_S, NOMINAL_S),
@@ -49,7 +60,59 @@ def main(argv=None):
         out["walk_layouts"] = layout_study(T)
         out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
     out.update(cpg_walks(T))
+    w = walking.load_walk_cpg()
+    out["cpg_rate_sweep"] = cpg_rate_sweep(w, T, SWEEP_HZ[::4] if a.tiny else SWEEP_HZ)
+    out["cpg_ramp"] = cpg_ramp(w, T)
+    out["speed_floors"] = speed_floors(out)
     return report(out, a.out, write=not a.tiny)
+
+
+def _extra_args(ap):
+    ap.add_argument("--sweep-only", action="store_true", help="only cpg_rate_sweep and cpg_ramp")
+    ap.add_argument("--walk-cpg", default=None, help="a learned walking CPG's export folder (default: the shipped one)")
+
+
+def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ) -> list:
+    """The learned walking CPG at each constant tonic rate (the full network, one continuous run each), and the
+    walk gait replayed at the period the CPG measured there: the speed knob over its whole range."""
+    rows = []
+    for rate in rates:
+        _, m = _cpg_run(w, RateSchedule.constant(float(rate)), T)
+        P = m["cpg_period_s"]
+        rep = metrics(gait_rollout("walk", P, T)) if P else None
+        rows.append({"rate_hz": float(rate), "cpg_period_s": P, "forward_cm_20s": m["forward_cm_20s"],
+                     "heading_drift_deg": m["heading_drift_deg"], "fell": m["fell"],
+                     "decoded_rmse_deg": m["decoded_rmse_deg"],
+                     "replay_forward_cm_20s": rep["forward_cm_20s"] if rep else None,
+                     "replay_heading_drift_deg": rep["heading_drift_deg"] if rep else None})
+    return rows
+
+
+def cpg_ramp(w, T: float) -> dict:
+    """The tonic rate ramped from RAMP_HZ[0] to RAMP_HZ[1] over the walk in 0.5 s steps (after the network's
+    warm-up at the first rate)."""
+    n = max(2, int(round(T / 0.5)))
+    times = (0.0,) + tuple(round(walking.WARMUP_MS + 500.0 * k, 1) for k in range(1, n))
+    rates = tuple(float(x) for x in np.linspace(RAMP_HZ[0], RAMP_HZ[1], n))
+    _, m = _cpg_run(w, RateSchedule(times, rates), T)
+    keep = ("forward_cm_20s", "heading_drift_deg", "fell", "decoded_rmse_deg", "max_roll_deg", "max_pitch_deg")
+    return {"ramp_hz": list(RAMP_HZ), "steps": n, **{k: m[k] for k in keep}}
+
+
+def speed_floors(out: dict) -> dict:
+    """The walking robot at any speed: no fall, |heading drift| < 15 deg, forward >= 80% of the replay at the
+    same period, forward rising with the rate (each >= the previous minus 5%), over the sweep and the ramp."""
+    sw = out["cpg_rate_sweep"]
+    fwd = [r["forward_cm_20s"] for r in sw]
+    return {
+        "no_fall": not any(r["fell"] for r in sw) and not out["cpg_ramp"]["fell"],
+        "heading_drift_below_15deg": all(abs(r["heading_drift_deg"]) < 15 for r in sw)
+                                     and abs(out["cpg_ramp"]["heading_drift_deg"]) < 15,
+        "forward_ge_0.8_of_replay": all(r["replay_forward_cm_20s"] and r["forward_cm_20s"] >= 0.8 * r["replay_forward_cm_20s"]
+                                        for r in sw),
+        "forward_rises_with_rate": None not in fwd and all(b >= 0.95 * a for a, b in zip(fwd, fwd[1:])),
+        "rates_failing_drift": [r["rate_hz"] for r in sw if abs(r["heading_drift_deg"]) >= 15],
+    }
 
 
 def layout_study(T: float) -> dict:

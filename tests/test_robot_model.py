@@ -67,6 +67,15 @@ def test_gait_benchmark_tiny():
     for k in ("cpg_speed_over_replay", "speed_ratio_500_over_250", "replay_speed_ratio_same_periods",
               "decoded_rmse_deg"):
         assert np.isfinite(out[k]), k
+    # behaviour, not only keys: the gaits walk forward, and the CPG's period falls as the tonic rate rises
+    assert out["nominal"]["speed_cm_s"] > 0.5 and not out["nominal"]["fell"]
+    assert out["fast"]["speed_cm_s"] > out["nominal"]["speed_cm_s"]
+    sweep = out["cpg_rate_sweep"]
+    assert [r["rate_hz"] for r in sweep] == [200.0, 400.0, 600.0]
+    periods = [r["cpg_period_s"] for r in sweep]
+    assert all(p is not None for p in periods) and periods[0] > periods[1] > periods[2], periods
+    assert 1.0 < periods[0] < 1.8 and 0.7 < periods[2] < 1.1, periods  # the period curve: 1.45 s at 250 Hz
+    assert out["cpg_ramp"]["steps"] == 4 and set(out["speed_floors"]) >= {"no_fall", "forward_rises_with_rate"}
 
 
 def test_forward_distance_is_measured_not_extrapolated():
