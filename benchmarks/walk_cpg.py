@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 
@@ -25,6 +26,13 @@ from cpgjax.coding import QUANTIZERS
 from cpgjax.robot import walking
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _portable(args) -> list:
+    """The command line as recorded in the export: paths relative to the checkout, never a machine's own."""
+    root = os.path.abspath(os.path.join(HERE, ".."))
+    return [os.path.relpath(x, root) if os.path.isabs(x) and x.startswith(root) else
+            ("<outside the checkout>" if os.path.isabs(x) else x) for x in args]
 
 
 def main(argv=None):
@@ -76,7 +84,7 @@ def main(argv=None):
              "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
              "finetune_rates_hz": list(ft_rates), "finetune_train_config": config_to_dict(tc2) if ft_rates else None,
              "decoded_rmse_deg_final": float(tr.final_rmse_deg[tr.best]),
-             "made_by": "python benchmarks/walk_cpg.py" + (" --tiny" if a.tiny else "")}
+             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}
     os.makedirs(out, exist_ok=True)
     export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
     res = {"export": os.path.relpath(out, os.path.join(HERE, "..")) if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,

@@ -52,7 +52,7 @@ def test_clamp_flag_and_slew_per_servo_frame():
     acked, flags, _ = P.parse_ack(r[0].payload)
     assert r[0].type == P.ACK and acked == P.SET_ANGLES and flags & P.ACK_CLAMPED
     assert core.target.tolist()[:2] == [100, 1000]
-    _, frames = core.tick(0.2)  # 11 servo frames at t = 0, 0.02, ..., 0.2
+    _, frames = core.tick(0.2)  # 10 servo frames: at once (the frame lock starts the stream), 0.03, ..., 0.19
     a = np.array([x for _, x in frames])
     step = allbot.SLEW_DEG_S * allbot.SERVO_FRAME_MS / 1000
     assert np.abs(np.diff(a, axis=0)).max() <= step + 1e-9
@@ -139,3 +139,42 @@ def test_device_types_and_unknown_types_are_refused(ftype):
     raw = bytes([P.START, ftype, 1, 4, 0, 0, 0, 0, 0, 0])
     r = replies(core.receive(raw, 0.0))
     assert r[0].type == P.NACK and P.parse_nack(r[0].payload)[:2] == (P.BAD_TYPE, ftype)
+
+
+def _lock_run(core, rng, lock=True):
+    """Streams at 10 phases of the servo frame (2 ms apart) and two slow sweeps through every phase (+-0.07 ms per
+    frame), each with +-2 ms of host jitter. Returns the frames off the constant-latency ideal, per stream."""
+    from frames import send_times, slips, triangle
+
+    if not lock:
+        core._lock_on_frame = lambda now: None
+    bad = []
+    streams = [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)]
+    starts = 1.0 + 1.6 * np.arange(10) + 0.002 * np.arange(10)  # stream s lands 2s ms after a free-running update
+    starts = list(starts) + [starts[-1] + 1.6, starts[-1] + 8.4]
+    for (period, n), t in zip(streams, starts):
+        cmds = triangle(n)
+        times = send_times(len(cmds), t, period, 0.002, rng)
+        out = []
+        for k, (ts, c) in enumerate(zip(times, cmds)):
+            out += core.tick(ts)[1]
+            set_angles(core, c, ts, seq=k & 0xFF)
+        out += core.tick(times[-1] + 0.2)[1]  # a gap: the watchdog moves the servos to neutral
+        vals = np.array([a for _, a in out])
+        bad.append(sum(slips(vals[:, i], cmds[:, i])[0] for i in range(8)))
+    return bad
+
+
+def test_frame_lock_keeps_every_frame_at_one_latency():
+    """Frames that land near a servo frame's update race it: with host jitter, two land in one servo frame and
+    none in the next, and the servos play a command one frame late. The frame lock puts every frame half a frame
+    before an update, whatever the phase a stream starts at and while the host's rate is 0.35% off: no servo
+    frame leaves the constant-latency ideal. Without it (the negative control) the same streams slip."""
+    core = fresh()
+    hello(core)
+    bad = _lock_run(core, np.random.default_rng(0))
+    assert bad == [0] * 12, bad
+    core = fresh()
+    hello(core)
+    unlocked = _lock_run(core, np.random.default_rng(0), lock=False)
+    assert sum(x > 0 for x in unlocked) >= 3, unlocked

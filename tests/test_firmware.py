@@ -278,3 +278,55 @@ def _cmd(pid) -> str:
             return f.read().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return ""
+
+
+def _phase_streams(board, rng, streams):
+    """Stream ``streams`` ``[(period_s, n_frames)]`` of triangle commands to ``board`` (each starting 2 ms later
+    on the host's grid than the one before, with +-2 ms of jitter per frame, 0.2 s apart); returns, per stream,
+    the servo pulses off the constant-latency ideal (``frames.slips`` over the 8 servos)."""
+    from frames import send_times, slips, triangle
+
+    bad = []
+    with Driver(board.port, out=None, reconnect_s=0) as d:
+        d.connect()
+        t = time.monotonic() + 0.3
+        for s, (period, n) in enumerate(streams):
+            cmds = triangle(n)
+            rx0 = len(board.received)
+            for ts, c in zip(send_times(len(cmds), t + 0.002 * s, period, 0.002, rng), cmds):
+                while (dt := ts - time.monotonic()) > 0:
+                    time.sleep(dt - 0.001 if dt > 0.002 else 0)
+                d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
+            time.sleep(0.15)
+            rx = board.received[rx0:]
+            p = board.snapshot()
+            total = 0
+            for i in range(8):
+                q = p[(p[:, 0] == i) & (p[:, 1] > rx[0][0]) & (p[:, 1] < rx[-1][0] + 60e3)]
+                w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
+                total += slips(180.0 - w if allbot.FLIPPED[i] else w, cmds[:, i])[0]
+            bad.append(total)
+            t = time.monotonic() + 0.05
+    return bad
+
+
+@needs_tools
+def test_frames_at_every_phase_of_the_servo_frame_keep_one_latency(board):
+    """The firmware on simavr gets streams that land at 10 phases of its servo frame (2 ms apart) and two that
+    sweep through every phase (the host 0.35% slow, then fast), with +-2 ms of host jitter. Every servo pulse
+    shows the commands at one constant latency: none repeats a frame, none skips one (a slew step off, before the
+    frame lock). The harness's arrival times (``SimAVR.received``) mark each stream."""
+    bad = _phase_streams(board, np.random.default_rng(0), [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)])
+    print(f"\nframe lock: pulses off the constant-latency ideal per stream: {bad}")
+    assert bad == [0] * 12, bad
+
+
+@needs_tools
+def test_without_the_frame_lock_the_phase_sweeps_slip(tmp_path_factory):
+    """The negative control: the same firmware built without its frame lock (``FRAME_LOCK 0``) slips in both
+    sweeps, where frames cross the servo frame's update."""
+    elf = simavr.build_variant(tmp_path_factory.mktemp("fw-nolock"), frame_lock=False)
+    with simavr.SimAVR(elf=elf) as b:
+        bad = _phase_streams(b, np.random.default_rng(0), [(0.02007, 300), (0.01993, 300)])
+    print(f"\nno frame lock: pulses off the constant-latency ideal per sweep: {bad}")
+    assert all(x > 0 for x in bad), bad

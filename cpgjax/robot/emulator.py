@@ -1,7 +1,8 @@
 """A Python stand-in for the relay firmware, on a pseudo-terminal pair.
 
 :class:`RelayCore` is the firmware's state machine (``firmware/allbot_relay/allbot_relay.ino``) without I/O:
-the same parser (:class:`~cpgjax.robot.protocol.Parser`), clamp, 20 ms servo frames with the slew limit,
+the same parser (:class:`~cpgjax.robot.protocol.Parser`), clamp, 20 ms servo frames with the slew limit and the
+frame lock (:meth:`RelayCore._lock_on_frame`),
 flips/offsets/pulse widths of :mod:`cpgjax.robot.servo`, watchdog and stop latch. :class:`Emulator` serves
 it on a pty (``emulator.port`` is the path a host opens, optionally a stable symlink ``link``), records
 every servo frame it would output, and can play a silent or unplugged board for tests. ``deploy --simulate``
@@ -57,6 +58,11 @@ class RelayCore:
         self.session, self.state = False, P.ST_IDLE
         self.last_valid = now
         self.next_frame = now
+        # the frame lock, as in the firmware: the servo frames follow the host's SET_ANGLES
+        self.last_update = now
+        self.arrivals, self.single_run, self.idle_frames = 0, 0, 255
+        self._extra, self._restart_next = 0.0, None
+        self._due: list = []  # servo frames run but not yet returned by tick()
         self.watchdog_trips = 0
         self._dropped_reported = 0
         self._event_seq = 0
@@ -86,6 +92,7 @@ class RelayCore:
     # ---------------------------------------------------------------- incoming
     def receive(self, data: bytes, now: float) -> bytes:
         self._advance(now)
+        self._run_frames(now, before=True)  # the updates due before these bytes (the firmware runs them as they fall due)
         self._process(self.parser.feed(data), now)
         return self._flush()
 
@@ -125,7 +132,49 @@ class RelayCore:
             flags = (P.ACK_CLAMPED if (c != a).any() else 0) | (P.ACK_RESUMED if self.state == P.ST_WATCHDOG else 0)
             self.target = c
             self.state = P.ST_RUNNING
+            self._lock_on_frame(now)
             self._ack(f.seq, f.type, flags)
+
+    # ---------------------------------------------------------------- frame lock
+    def _lock_on_frame(self, now: float):
+        """A SET_ANGLES arrived: keep the servo frames in step with the host's, so that each lands half a frame
+        before an update and none races a frame boundary (the firmware's ``lock_on_frame``). A new stream (none
+        for 3 frames) updates at once and puts the next update a frame and a half after this arrival; then each
+        frame is stretched or shrunk by an eighth of the phase error (-80 us .. +1 ms), or re-centred at once when
+        a frame lands within 4 ms of the update. Other host rates leave the frames as they are."""
+        F = self.cfg.servo_frame_s
+        since = now - self.last_update
+        self.arrivals += 1
+        if self.idle_frames >= 3:
+            self.next_frame = now
+            self._restart_next = now + 1.5 * F
+            self.idle_frames = self.single_run = 0
+            return
+        if self.arrivals != 1 or self.single_run < 2 or since >= F:
+            return
+        e = since - F / 2
+        self._extra = e if since > F - 0.004 else float(np.clip(e / 8, -80e-6, 1e-3))
+
+    def _lock_on_update(self):
+        self.single_run = min(self.single_run + 1, 255) if self.arrivals == 1 else 0
+        self.idle_frames = min(self.idle_frames + 1, 255) if self.arrivals == 0 else 0
+        self.arrivals = 0
+
+    def _run_frames(self, now: float, before: bool = False):
+        """Every servo frame update due by ``now`` (``before``: strictly before it): the slew step, then the
+        frame lock's bookkeeping."""
+        step = servo.slew_step_tenths(self.cfg.slew_deg_s, self.cfg.servo_frame_s)
+        while self.next_frame < now or (self.next_frame == now and not before):
+            t = self.next_frame
+            self.current = servo.slew_tenths(self.current, self.target, step)
+            self._due.append((t, P.from_tenths(self.current)))
+            self.last_update = t
+            self._lock_on_update()
+            if self._restart_next is not None:
+                self.next_frame, self._restart_next = self._restart_next, None
+            else:
+                self.next_frame = t + self.cfg.servo_frame_s + self._extra
+            self._extra = 0.0
 
     def status(self) -> P.Status:
         r = self.parser.rejects
@@ -149,12 +198,8 @@ class RelayCore:
         self._advance(now)
         if self.parser.buf:  # a partial frame may have timed out
             self._process(self.parser.feed(b""), now)
-        frames = []
-        step = servo.slew_step_tenths(self.cfg.slew_deg_s, self.cfg.servo_frame_s)
-        while self.next_frame <= now:
-            self.current = servo.slew_tenths(self.current, self.target, step)
-            frames.append((self.next_frame, P.from_tenths(self.current)))
-            self.next_frame += self.cfg.servo_frame_s
+        self._run_frames(now)
+        frames, self._due = self._due, []
         return self._flush(), frames
 
     def written(self) -> np.ndarray:

@@ -32,8 +32,9 @@ def _arr(name, ctype, values) -> str:
     return f"static const {ctype} {name}[N_SERVOS] = {{{', '.join(str(v) for v in values)}}};\n"
 
 
-def config_h(*, offsets_deg=None, limits_deg=None) -> str:
-    """``config.h`` from :mod:`allbot` (``offsets_deg``/``limits_deg`` override, for test builds)."""
+def config_h(*, offsets_deg=None, limits_deg=None, frame_lock: bool = True) -> str:
+    """``config.h`` from :mod:`allbot` (``offsets_deg``/``limits_deg`` override, and ``frame_lock=False`` builds
+    the firmware without its frame lock: for test builds)."""
     offsets_deg = allbot.OFFSETS_DEG if offsets_deg is None else offsets_deg
     limits_deg = allbot.JOINT_LIMITS_DEG if limits_deg is None else limits_deg
     for p in allbot.PINS:
@@ -61,7 +62,8 @@ def config_h(*, offsets_deg=None, limits_deg=None) -> str:
         + f"#define SLEW_DEG_S {allbot.SLEW_DEG_S}\n"
         + f"#define NEUTRAL_TENTHS {int(protocol.to_tenths(allbot.NEUTRAL_DEG))}\n"
         + f"#define PULSE_MIN_US {int(lo_us)}\n#define PULSE_MAX_US {int(hi_us)}\n"
-        + f"#define SLOT_US {slots}  // 8 slots -> a pulse for every servo each {allbot.SERVO_FRAME_MS:g} ms\n\n"
+        + f"#define SLOT_US {slots}  // 8 slots -> a pulse for every servo each {allbot.SERVO_FRAME_MS:g} ms\n"
+        + f"#define FRAME_LOCK {int(bool(frame_lock))}  // servo frames follow the host's frames\n\n"
         + "// library order: " + ", ".join(allbot.SERVO_NAMES) + "\n"
         + _arr("SERVO_PINS", "uint8_t", allbot.PINS)
         + _arr("SERVO_FLIPPED", "uint8_t", [int(f) for f in allbot.FLIPPED])

@@ -87,7 +87,8 @@ def pin_spec() -> str:
 
 
 class SimAVR:
-    """A running harness. ``pulses``: list of ``(servo, rise_us, width_us)`` in simulated time."""
+    """A running harness. ``pulses``: list of ``(servo, rise_us, width_us)`` in simulated time; ``received``:
+    ``(sim_us, n_bytes)`` of every chunk of host bytes handed to the UART."""
 
     def __init__(self, *, link: str | None = None, do_build: bool = True, elf=None):
         if do_build and elf is None:
@@ -96,6 +97,7 @@ class SimAVR:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
         self.pulses: list = []
         self.sim_wall: list = []
+        self.received: list = []
         self._lock = threading.Lock()
         line = ""
         t_end = time.monotonic() + 10
@@ -114,6 +116,10 @@ class SimAVR:
                 _, i, t, w = line.split()
                 with self._lock:
                     self.pulses.append((int(i), float(t), float(w)))
+            elif line.startswith("R "):
+                _, t, n = line.split()
+                with self._lock:
+                    self.received.append((float(t), int(n)))
             elif line.startswith("T "):
                 self.sim_wall.append(tuple(int(x) for x in line.split()[1:]))
 

@@ -6,6 +6,12 @@
 // * Every commanded angle is clamped to its joint limits, then moved toward at most SLEW_DEG_S (one step per
 //   20 ms servo frame), then flipped and offset as the ALLBOT library does (written = 180 - a for a flipped
 //   servo, plus the offset) and turned into a pulse width (544 us at 0 deg .. 2400 us at 180 deg).
+// * Frame lock: the servo frame follows the host's frames, so that each SET_ANGLES lands in the middle of a
+//   servo frame (10 ms before the frame's update) and none races a frame boundary. The first SET_ANGLES of a
+//   stream restarts the servo frame at once (after the pulse being sent, never cutting one); from then on
+//   each frame is stretched or shrunk by a fraction of the phase error (-80 us .. +1 ms per frame), and a
+//   frame that lands late (within 4 ms of the update) stretches the frame to re-centre it. Host rates other
+//   than one frame per servo frame leave the frames as they are.
 // * Watchdog: while streaming, no valid frame for WATCHDOG_MS -> every servo moves to neutral (45 deg) and an
 //   EVENT is sent; the next SET_ANGLES resumes. STOP moves to neutral and holds until the next HELLO.
 // * The receiver resynchronises after garbage and never acts on a frame with a bad type, length or CRC;
@@ -25,18 +31,41 @@
 static volatile uint8_t *servo_port[N_SERVOS];
 static uint8_t servo_mask[N_SERVOS];
 static volatile uint16_t pulse_ticks[N_SERVOS];  // 0.5 us ticks, written by the main loop
-static volatile uint8_t frame_tick = 0;           // set at the start of every 20 ms servo frame
+static volatile uint8_t frame_tick = 0;           // set at the update that ends every 20 ms servo frame
+static volatile uint16_t tick_at = 0;             // Timer1 count of the latest update
+static volatile int16_t frame_extra = 0;          // ticks added to (or taken from) the next frame, once
+static volatile uint8_t restart = 0;              // frame lock: end this frame after the current pulse
+static volatile uint16_t restart_at = 0;          //   and start the next one at this Timer1 count
 static uint8_t slot = 0, pin_high = 0;
 static uint16_t slot_pulse = 0;
 
 #define SLOT_TICKS (SLOT_US * 2)
+#define FRAME_TICKS ((int32_t)SLOT_TICKS * N_SERVOS)  // 40000: int32 (an AVR int is 16 bits)
+#define LOCK_PHASE (FRAME_TICKS / 2)          // where a frame should land: half a frame before the update
+#define LOCK_MIN_EXTRA (-160)                 // -80 us per frame (the last slot's gap is >= 100 us)
+#define LOCK_MAX_EXTRA 2000                   // +1 ms per frame while tracking
+#define LOCK_LATE (FRAME_TICKS - 8000)        // a frame within 4 ms of the update: stretch to re-centre
 
 ISR(TIMER1_COMPA_vect) {
   if (pin_high) {
     *servo_port[slot] &= ~servo_mask[slot];
     pin_high = 0;
+    if (restart) {  // the frame lock restarts the frame: update now, the next frame after restart_gap
+      restart = 0;
+      slot = 0;
+      tick_at = OCR1A;
+      OCR1A = restart_at;
+      frame_tick = 1;
+      return;
+    }
     OCR1A += SLOT_TICKS - slot_pulse;
-    if (++slot == N_SERVOS) { slot = 0; frame_tick = 1; }
+    if (++slot == N_SERVOS) {
+      slot = 0;
+      tick_at = OCR1A - (SLOT_TICKS - slot_pulse);  // the falling edge: the update's time
+      OCR1A += frame_extra;
+      frame_extra = 0;
+      frame_tick = 1;
+    }
   } else {
     slot_pulse = pulse_ticks[slot];
     *servo_port[slot] |= servo_mask[slot];
@@ -71,6 +100,50 @@ static void slew_step(void) {
   noInterrupts();
   for (uint8_t i = 0; i < N_SERVOS; i++) pulse_ticks[i] = p[i];
   interrupts();
+}
+
+// ------------------------------------------------------------------ frame lock
+static uint8_t arrivals = 0;      // SET_ANGLES in the current servo frame
+static uint8_t single_run = 0;    // consecutive servo frames with exactly one SET_ANGLES
+static uint8_t idle_frames = 255; // consecutive servo frames with none (a new stream after >= 3)
+
+// A SET_ANGLES arrived: keep the servo frames in step with the host's (see the header).
+static void lock_on_frame(void) {
+#if !FRAME_LOCK
+  return;  // a test build without the lock
+#endif
+  uint16_t now = TCNT1;
+  uint16_t since = now - tick_at;  // ticks since the latest update (< 32.7 ms: 16-bit wrap is fine)
+  arrivals++;
+  if (idle_frames >= 3) {  // a new stream: restart the frame so that the next SET_ANGLES lands mid-frame
+    // update after the pulse being sent (<= 2.5 ms, applying this frame), then the next update one frame and a
+    // half after this arrival (half a frame after the next SET_ANGLES): the next frame starts that long after
+    // this arrival, less its slots up to the last pulse's end
+    noInterrupts();
+    restart_at = now + (uint16_t)(FRAME_TICKS + LOCK_PHASE - (int32_t)(N_SERVOS - 1) * SLOT_TICKS) - pulse_ticks[N_SERVOS - 1];
+    restart = 1;
+    interrupts();
+    idle_frames = 0;
+    single_run = 0;
+    return;
+  }
+  // not one frame per servo frame (yet), or inside a frame already stretched: leave the frames be
+  if (arrivals != 1 || single_run < 2 || since >= FRAME_TICKS) return;
+  int32_t e = (int32_t)since - LOCK_PHASE;       // > 0: landed late in the frame -> stretch the next one
+  int32_t extra = since > LOCK_LATE ? e : e / 8;  // late: re-centre at once (<= +10 ms); else a fraction
+  if (since <= LOCK_LATE) {
+    if (extra < LOCK_MIN_EXTRA) extra = LOCK_MIN_EXTRA;
+    if (extra > LOCK_MAX_EXTRA) extra = LOCK_MAX_EXTRA;
+  }
+  noInterrupts();
+  frame_extra = (int16_t)extra;
+  interrupts();
+}
+
+static void lock_on_update(void) {  // called at every servo frame update
+  if (arrivals == 1) { if (single_run < 255) single_run++; } else single_run = 0;
+  if (arrivals == 0) { if (idle_frames < 255) idle_frames++; } else idle_frames = 0;
+  arrivals = 0;
 }
 
 // ------------------------------------------------------------------ link state
@@ -172,6 +245,7 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *pl) {
         target[i] = a;
       }
       state = ST_RUNNING;
+      lock_on_frame();
       send_ack(seq, type, flags);
       return;
     }
@@ -281,5 +355,6 @@ void loop() {
   if (frame_tick) {
     frame_tick = 0;
     slew_step();
+    lock_on_update();
   }
 }

@@ -13,6 +13,7 @@
 #define PULSE_MIN_US 544
 #define PULSE_MAX_US 2400
 #define SLOT_US 2500  // 8 slots -> a pulse for every servo each 20 ms
+#define FRAME_LOCK 1  // servo frames follow the host's frames
 
 // library order: hip_front_left, hip_front_right, hip_rear_left, hip_rear_right, knee_front_left, knee_front_right, knee_rear_left, knee_rear_right
 static const uint8_t SERVO_PINS[N_SERVOS] = {24, 31, 36, 49, 23, 32, 35, 50};

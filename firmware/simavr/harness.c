@@ -7,6 +7,7 @@
  *   PTY <slave path>                       once, when the pty is ready (and --link PATH points at it)
  *   P <servo> <rise_us> <width_us>          each completed pulse on servo pin <servo> (simulated time, us)
  *   T <sim_us> <wall_us>                    once a second: simulated vs wall-clock time
+ *   R <sim_us> <n>                          n bytes from the host handed to the UART (simulated time, us)
  * The simulation is throttled to wall-clock time (the firmware's millis() and watchdog then match the host's
  * clock); if the host is slower than real time the T lines show it. SIGTERM/SIGINT end it.
  */
@@ -136,6 +137,7 @@ int main(int argc, char **argv) {
         ssize_t r = read(master_fd, inbuf, sizeof(inbuf));
         in_n = r > 0 ? (int)r : 0;
         in_pos = 0;
+        if (in_n) printf("R %.3f %d\n", avr->cycle / (avr->frequency / 1e6), in_n);
       }
       while (in_pos < in_n && xon) avr_raise_irq(uart_in, inbuf[in_pos++]);
       uint64_t sim = avr->cycle / (avr->frequency / 1000000);
