@@ -49,22 +49,28 @@ def test_round_trip_restores_the_state(problem, trained):
     assert meta["cpgjax_version"] and meta["cpg_config"]["pfn_size"] == TEST_CPG.pfn_size
 
 
-def test_export_simulates_bit_identically(problem, trained, tmp_path):
+def test_export_round_trips_bit_for_bit_in_the_row_order_the_network_uses(problem, trained, tmp_path):
+    """The export holds the trained weights bit for bit (so a loaded CPG simulates exactly as the trained one:
+    the engine is deterministic), in the row order ``build_cpg`` wires them: row k is PFN neuron k. The
+    negative control: the same weights in another row order drive the pool differently."""
     out, tr = trained
     W = tr.weights()
     export_weights(str(tmp_path), TEST_CPG, W, problem.targets.n_motor)
     cfg, W2, n = load_weights(str(tmp_path))
-    assert cfg == TEST_CPG and np.array_equal(W2, W) and W2.dtype == np.float32 and W2.shape[1] == 800
+    assert cfg == TEST_CPG and W2.dtype == np.float32 and W2.shape[1] == 800
+    assert W2.tobytes() == np.asarray(W, np.float32).tobytes()
     b = 2
     cfg_b = cfg.replace(n_joints=1, neurons_per_joint=int(n[b]))
+    cpg0 = build_cpg(cfg_b)
+    assert np.array_equal(cpg0.motor_pre, np.arange(*cpg0.net.populations["pfn"]))  # row k: PFN neuron k
     spikes = []
-    for weights in (W[b, :, : n[b]], W2[b, :, : n[b]]):
+    rng = np.random.default_rng(0)
+    for weights in (W2[b, :, : n[b]], W2[b, rng.permutation(W2.shape[1]), : n[b]]):
         cpg = build_cpg(cfg_b, motor_weights=weights)
-        res = Simulator(cpg.net, cpg.inputs(1300.0), record_spikes="all").run(1300.0)
+        res = Simulator(cpg.net, cpg.inputs(1300.0), record_spikes=["motor"]).run(1300.0)
         spikes.append((res.senders.tolist(), res.times.tolist()))
-    assert spikes[0] == spikes[1]
-    # rows are in build_cpg's motor_weights row order: the export drives the same synapses
-    assert np.array_equal(build_cpg(cfg_b).motor_pre, np.arange(*build_cpg(cfg_b).net.populations["pfn"]))
+    assert len(spikes[0][0]) >= n[b]  # the loaded pool fires
+    assert spikes[0] != spikes[1]
 
 
 def _array_files(ckdir, epoch):

@@ -119,7 +119,7 @@ def test_tonic_cut_and_stop_input():
 
 def test_self_sustaining_preset_runs_on_after_the_cut_until_the_stop_input():
     """CPGConfig.self_sustaining (chain 380 pA): with the drive on the period is shorter than the default's and
-    still falls with the rate (pinned: 788.1 / 704.5 / 664.2 ms at 250 / 400 / 500 Hz); cut at 3 s, the rhythm
+    still falls with the rate (788.1 / 704.5 / 664.2 ms at 250 / 400 / 500 Hz, NEST's figures too: test_nest_equivalence); cut at 3 s, the rhythm
     runs on, every phase in order, at its own 1034 ms period for the 6 s simulated after the cut; the stop
     input at 6 s ends it within 2 ms. The default preset stops within 100 ms of the same cut (above)."""
     from cpgjax import analysis

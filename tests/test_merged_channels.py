@@ -34,7 +34,7 @@ def run(net, inp, **kw):
     return s, s.run(500.0)
 
 
-def test_merged_equals_two_channels():
+def test_merged_equals_two_channels(monkeypatch):
     net, inp = mixed_network()
     s2, two = run(net, inp, merge_channels=False)
     sm, mer = run(net, inp)  # the default: merged in float32 where every tau_syn_ex == tau_syn_in
@@ -42,10 +42,24 @@ def test_merged_equals_two_channels():
     assert two.senders.size > 200  # every input path is driving spikes (the same Poisson draws in both)
     assert np.array_equal(mer.senders, two.senders) and np.array_equal(mer.times, two.times)
     assert np.abs(mer.v - two.v).max() < 2e-3
-    # a wrong merge (the inhibitory weights dropped) is caught by the same comparison
-    bad = Network(net.params, net.pre, net.post, np.maximum(net.weight, 0.0), net.delay, 0.1, net.populations)
-    _, worse = run(bad, inp)
+    # negative control: a wrong merge on the same network (the merged update dropping the inhibitory half of
+    # the arriving weights) is caught by the same comparison
+    import jax.numpy as jnp
+
+    from cpgjax import chunk
+    from cpgjax.neuron import lif_step_merged
+
+    def wrong_merge(prop, state, w, i0):
+        return lif_step_merged(prop, state, jnp.maximum(w, 0.0), i0)
+
+    monkeypatch.setattr(chunk, "lif_step_merged", wrong_merge)
+    jax.clear_caches()  # retrace with the wrong merge
+    sw, worse = run(net, inp)
+    assert sw.static.merged
     assert not np.array_equal(worse.senders, two.senders)
+    assert worse.senders.size > two.senders.size  # without inhibition more neurons fire
+    monkeypatch.undo()
+    jax.clear_caches()
 
 
 def test_merge_refused_where_it_does_not_apply():

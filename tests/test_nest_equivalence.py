@@ -162,3 +162,38 @@ def test_first_window_generator_spikes_and_chunk_crossing_arrivals_are_exact():
     got = {"senders": res.senders + 1, "times": res.times}
     assert len(ref["times"]) > 200
     assert _same(got, ref) and _same(got, {"senders": short.senders + 1, "times": short.times})
+
+
+def _nest_result(cpg, t_sim, tonic=None):
+    """NEST's run of ``cpg`` as a :class:`cpgjax.SimResult` (0-based senders), for :mod:`cpgjax.analysis`."""
+    from cpgjax.engine import SimResult
+
+    ref = interop.run_in_nest(cpg.net, cpg.inputs(t_sim, tonic=tonic), t_sim)
+    z = np.zeros((0, 0))
+    return SimResult(np.asarray(ref["senders"], np.int64) - 1, np.asarray(ref["times"], np.float64), z, np.zeros(0),
+                     np.zeros(0, np.int64), t_sim, cpg.net.n, cpg.net.resolution, cpg.net.populations)
+
+
+def test_npg_periods_pinned_in_the_tests_are_nests():
+    """The NPG periods other tests pin (the self-sustaining preset's 788.1 / 704.5 / 664.2 ms at 250 / 400 /
+    500 Hz, its 1034 ms after the tonic cut, the authors' 1000.3 ms) come from NEST itself, not only from
+    cpgjax: NEST runs the same networks and its spike trains give the same periods (and are the same trains)."""
+    from cpgjax import analysis
+    from cpgjax.inputs import RateSchedule
+
+    cases = [(CPGConfig.self_sustaining(n_joints=0, pfn_size=0), 4000.0, r, p)
+             for r, p in ((250.0, 788.1), (400.0, 704.5), (500.0, 664.2))]
+    cases.append((CPGConfig.authors(n_joints=0, pfn_size=0), 4000.0, 250.0, 1000.3))
+    for cfg, t_sim, rate, pinned in cases:
+        cpg = build_cpg(cfg)
+        tonic = RateSchedule.constant(rate)
+        nres = _nest_result(cpg, t_sim, tonic)
+        res = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), x64=True).run(t_sim)
+        assert _same({"senders": res.senders, "times": res.times}, {"senders": nres.senders, "times": nres.times})
+        p = float(np.median(analysis.periods(nres, cpg)[1:]))
+        assert p == pytest.approx(pinned, abs=3), (cfg.w_chain if hasattr(cfg, "w_chain") else cfg, rate, p)
+    cpg = build_cpg(CPGConfig.self_sustaining(n_joints=0, pfn_size=0, tonic_stop=3000.0))
+    nres = _nest_result(cpg, 9000.0)
+    on = analysis.cycle_onsets(nres, cpg)
+    after = np.diff(on)[on[1:] > 3000.0 + 1100]
+    assert after.size >= 4 and np.allclose(after, 1034.0, atol=2.0), after

@@ -102,7 +102,7 @@ def test_deploy_benchmark_tiny():
         pytest.skip(fw["skipped"])
     assert fw["sent"] == 100 and fw["lost"] == 0 and fw["nacked"] == 0
     assert fw["pulses_compared"] > 400 and fw["follow_error_deg_median"] < 0.2
-    assert fw["pulses_over_1deg"] <= 0.01 * fw["pulses_compared"]  # one-step timing races at most
+    assert fw["pulses_over_1deg"] == 0  # the frame lock: no frame races a servo frame's update (a slew step off)
     assert fw["tonic_after_hz"] > 1.9 * fw["tonic_before_hz"] and fw["window_after_ms"] < 15.0
 
 
