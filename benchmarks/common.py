@@ -20,14 +20,15 @@ def walk_args(argv, name: str, extra=None):
     return a, (2.0 if a.tiny else 20.0)
 
 
-def replay_stretches(period_s: float, T: float, dt: float = 0.02) -> list:
+def replay_stretches(period_s: float, T: float, dt: float | None = None) -> list:
     """The walk gait replayed at ``period_s`` on ``dt`` s frames: the metrics (``cpgjax.robot.sim.metrics``) of
     three ``T`` s stretches of a ``2 T`` s replay, starting at 0, 1/3 and 2/3 of ``T``, each from a standing start."""
     import numpy as np
 
-    from cpgjax.robot import gaits
+    from cpgjax.robot import allbot, gaits
     from cpgjax.robot.sim import metrics, replay
 
+    dt = allbot.CONTROL_DT_S if dt is None else dt
     n = int(round(T / dt))
     base = gaits.commands(np.arange(2 * n) * dt, period_s, "walk")
     return [metrics(replay(base[o:o + n], dt)) for o in (0, n // 3, 2 * n // 3)]

@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from common import report
+from cpgjax.robot.allbot import CONTROL_DT_S as DT
 
 
 def live_cpg_rtf(pfn_size: int, seconds: float, runs: int) -> tuple[dict, object]:
@@ -49,8 +50,8 @@ def measure_rtf(srcs: dict, seconds: float, runs: int) -> None:
     for _ in range(runs):
         for info, src in srcs.values():
             c0, m0 = src.compute_s, src.sim_ms
-            for _ in range(int(round(seconds / 0.02))):
-                src.next(0.02)
+            for _ in range(int(round(seconds / DT))):
+                src.next(DT)
             info["rtf_per_run"].append((src.sim_ms - m0) / 1000.0 / (src.compute_s - c0))
     for info, src in srcs.values():
         info["rtf_median"] = float(np.median(info["rtf_per_run"]))
@@ -187,7 +188,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
         return {"skipped": f"missing {miss}"}
     src = make_source("cpg", out=None)
     sent, sent_s = [], []
-    n = int(round(seconds / 0.02))
+    n = int(round(seconds / DT))
     rate0, win0 = src.rate_hz, src.window_ms
     with simavr.SimAVR() as board:
         with Driver(board.port, out=None) as d:

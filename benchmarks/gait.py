@@ -2,6 +2,7 @@
 
     python benchmarks/gait.py           # writes benchmarks/results/gait.json and prints the table
     python benchmarks/gait.py --tiny    # 2 s each, no file (keeps the script working in the tests)
+    python benchmarks/gait.py --sweep-only [--walk-cpg DIR]   # cpg_rate_sweep + cpg_ramp: results/gait_speed.json
 
 The ``cpg_*`` runs drive the model with the shipped learned walking CPG (``assets/walk_cpg``, made by
 ``benchmarks/walk_cpg.py``): the whole network simulated by the engine in one continuous run per object, its
@@ -17,6 +18,7 @@ from common import replay_stretches, report, walk_args
 from cpgjax.inputs import RateSchedule
 from cpgjax.robot import allbot, walking
 from cpgjax.robot.sim import gait_rollout, metrics, replay
+from cpgjax.robot.allbot import CONTROL_DT_S as DT
 
 NOMINAL_S = 1.6  # walk-forward period at nominal speed: the library's walkforward with speedms = 160
 
@@ -28,6 +30,8 @@ RAMP_HZ = (250.0, 500.0)  # cpg_ramp: from the first to the second over the walk
 def main(argv=None):
     a, T = walk_args(argv, "gait", extra=_extra_args)
     if a.sweep_only:  # the speed-control runs alone, e.g. for a candidate export (--walk-cpg)
+        if a.out == walk_args([], "gait")[0].out:
+            a.out = a.out.replace("gait.json", "gait_speed.json")
         w = walking.load_walk_cpg(a.walk_cpg)
         rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
         out = {"walk_cpg": a.walk_cpg or "shipped", "cpg_rate_sweep": cpg_rate_sweep(w, T, rates),
@@ -142,7 +146,7 @@ def _cpg_run(w, sched, T):
     """One walk from the full network; ``body_lengths_per_cycle`` at the CPG's measured period (as the replayed
     runs report it at theirs; None for a schedule with a switch, as for the replayed switch)."""
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T)
-    r = replay(net.commands, 0.02)
+    r = replay(net.commands, DT)
     tot, per = walking.decoded_error(net)
     period = net.period_ms / 1000.0 if net.period_ms else None
     return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - walking.WARMUP_MS / 1000.0, float(x)]

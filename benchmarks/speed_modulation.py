@@ -41,8 +41,7 @@ from cpgjax.train import prepare  # noqa: E402
 
 def cycles_of(cfg, W, n_motor, rate, n_cycles):
     """Per target, per judged cycle, per neuron: spike times from the cycle onset; and the periods."""
-    period = sum(cfg.phase_durations) * max(1.0, 250.0 / rate) * 1.25
-    t_sim = round((n_cycles + 7.5) * period / cfg.resolution) * cfg.resolution
+    t_sim = cfg.run_ms(n_cycles + 7.5, rate, margin=1.25)
     res, cpg, off = run_full(cfg, W, n_motor, t_sim, tonic=RateSchedule.constant(rate))
     on = analysis.cycle_onsets(res, cpg)
     a, _ = cpg.net.populations["motor"]

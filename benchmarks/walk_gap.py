@@ -38,6 +38,7 @@ from cpgjax.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.inputs import RateSchedule
 from cpgjax.robot import allbot, gaits, walking
 from cpgjax.robot.sim import metrics, replay
+from cpgjax.robot.allbot import CONTROL_DT_S as DT
 
 
 def _walk(cmd) -> dict:
@@ -50,7 +51,7 @@ def _walk(cmd) -> dict:
                   for c in d.contact[: d.ncon]}:
             touch[g] = touch.get(g, 0) + 1
 
-    m = metrics(replay(cmd, 0.02, on_frame=count))
+    m = metrics(replay(cmd, DT, on_frame=count))
     out = {k: m[k] for k in ("forward_cm", "heading_drift_deg", "fell")}
     out["contact_share"] = {g: n / len(cmd) for g, n in sorted(touch.items())}
     return out
@@ -106,7 +107,7 @@ def main(argv=None):
     g = np.where(np.isnan(g), np.nanmean(g, axis=0), g)
     out["gait_at_run_phase"] = {"raw": _walk(g), "smoothed": _walk(smooth(g))}
     P = (out["cpg_period_ms"] or 1379.9) / 1000.0
-    t = np.arange(n_t) * 0.02
+    t = np.arange(n_t) * DT
     base = gaits.commands(t, P, "walk")
     rng = np.random.default_rng(0)
     out["noise"] = {"replay": _walk(base)}
@@ -133,7 +134,7 @@ def frame_parity(w, T: float) -> dict:
     out = {}
     for name, P in per.items():
         row = {"period_s": P, "frames_per_period": 1000.0 * P / allbot.SERVO_FRAME_MS}
-        for dt in ((0.02, 0.01) if name.startswith("odd") else (0.02,)):
+        for dt in ((DT, 0.01) if name.startswith("odd") else (DT,)):
             ms = replay_stretches(P, T, dt)
             h = [m["heading_drift_deg"] for m in ms]
             row[f"frame_{1000 * dt:g}_ms"] = {"heading_drift_deg": h, "forward_cm": [m["forward_cm"] for m in ms],
@@ -148,15 +149,15 @@ def start_spread(w, T: float, windows: int) -> dict:
     the gait replayed at the CPG's period the same way. Per rate: every stretch's forward distance and heading
     drift, and the share of stretches with ``|drift| < 15 deg`` (the issue's floor)."""
     out = {}
-    n = int(round(T / 0.02))
+    n = int(round(T / DT))
     offs = np.linspace(0, n, windows).astype(int)
     for rate in (walking.SLOW_HZ, walking.FAST_HZ):
         net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T)
         P = net.period_ms / 1000.0
-        base = gaits.commands(np.arange(2 * n) * 0.02, P, "walk")
-        row = {"cpg_period_s": P, "starts_s": (offs * 0.02).tolist()}
+        base = gaits.commands(np.arange(2 * n) * DT, P, "walk")
+        row = {"cpg_period_s": P, "starts_s": (offs * DT).tolist()}
         for name, cmd in (("cpg", net.commands), ("replay", base)):
-            ms = [metrics(replay(cmd[o:o + n], 0.02)) for o in offs]
+            ms = [metrics(replay(cmd[o:o + n], DT)) for o in offs]
             f, h = [m["forward_cm"] for m in ms], [m["heading_drift_deg"] for m in ms]
             row[name] = {"forward_cm": f, "heading_drift_deg": h, "fell": sum(m["fell"] for m in ms),
                          "share_drift_below_15deg": float(np.mean(np.abs(h) < 15))}

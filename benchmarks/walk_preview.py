@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 from cpgjax.inputs import RateSchedule  # noqa: E402
 from cpgjax.plots import walk_figure  # noqa: E402
 from cpgjax.robot import gaits, preview, walking  # noqa: E402
+from cpgjax.robot.allbot import CONTROL_DT_S as DT
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -43,10 +44,10 @@ def main(argv=None):
     grid, metrics = [], {}
     for title, net in walks.items():
         P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
-        t = np.arange(len(net.commands)) * 0.02
+        t = np.arange(len(net.commands)) * DT
         row = []
         for name, cmd in ((f"replay_{P:.3f}s", gaits.commands(t, P, "walk")), (f"cpg_{title.split()[-2]}hz", net.commands)):
-            r = preview.render(cmd, 0.02, tmp, name=name, fps=25, width=size[0], height=size[1],
+            r = preview.render(cmd, DT, tmp, name=name, fps=25, width=size[0], height=size[1],
                                gif_width=size[0], progress=False)
             row.append(r["frames"])
             metrics[name] = {k: r["metrics"][k] for k in ("forward_cm", "fell", "heading_drift_deg")}

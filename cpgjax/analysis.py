@@ -122,7 +122,7 @@ def npg_period(cfg, rate: float) -> float:
     from .inputs import RateSchedule
 
     npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
-    t = round(12 * sum(cfg.phase_durations) * max(1.0, 250.0 / rate) / cfg.resolution) * cfg.resolution
+    t = cfg.run_ms(12, rate, margin=1.0)
     res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(rate)), record_spikes=["H0", "T0"]).run(t)
     p = periods(res, npg)
     if p.size < 4:

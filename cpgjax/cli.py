@@ -205,7 +205,7 @@ def _preview(a) -> int:
             cmd = preview.gait_commands(a.gait, a.period, a.seconds, switch_at=a.switch_at, period2_s=a.period2)
     except ValueError as e:
         return refuse(str(e))
-    dt = 0.02
+    from .robot.allbot import CONTROL_DT_S as dt
     if a.interactive:
         preview.interactive(cmd, dt)
         return 0

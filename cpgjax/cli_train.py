@@ -253,7 +253,7 @@ def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cy
     b = int(np.argsort(n_motor)[len(n_motor) // 4]) if target is None else target
     runs = []
     for r in rates:
-        t_sim = round((n_cycles + 1.5) * sum(cfg.phase_durations) * max(1.0, 250.0 / r) / cfg.resolution) * cfg.resolution
+        t_sim = cfg.run_ms(n_cycles + 1.5, r, margin=1.0)
         res, cpg, off = run_full(cfg.replace(seed=int(seeds[b])), W[b: b + 1], n_motor[b: b + 1], t_sim,
                                  tonic=RateSchedule.constant(r))
         a, _ = cpg.net.populations["motor"]

@@ -133,6 +133,13 @@ class CPGConfig:
         summed PFN weights ``W`` ``(n_pfn, M)`` (NumPy or JAX); None when the gain is 0 (no such input)."""
         return -self.motor_tonic_gain * W.sum(axis=0) if self.motor_tonic_gain else None
 
+    def run_ms(self, cycles: float, rate_hz: float = 250.0, *, margin: float = 1.3) -> float:
+        """Simulated time (ms, on the grid) long enough for ``cycles`` CPG cycles at tonic ``rate_hz``: the
+        configured period, stretched by ``250 / rate_hz`` below 250 Hz (the rhythm slows there; above it the
+        250 Hz period bounds it), times ``margin`` for the start-up and the period's spread."""
+        period = sum(self.phase_durations) * max(1.0, 250.0 / rate_hz)
+        return round(cycles * period * margin / self.resolution) * self.resolution
+
     def n_interneurons(self, k: int) -> int:
         return max(int(self.phase_durations[k] // self.chain_link_ms) - 1, 1)
 

@@ -70,8 +70,7 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
     if W.ndim != 3 or W.shape[0] != B or W.shape[2] < int(targets.n_motor.max()):
         raise ValueError(f"weights have shape {W.shape}; expected ({B}, n_pfn, >= {int(targets.n_motor.max())})")
     tonic = tonic or RateSchedule.constant(rate_hz)
-    period = sum(cpg_config.phase_durations) * max(1.0, 250.0 / min(tonic.rates))
-    t_sim = round((cycles.max() + 2.5) * period * 1.1 / cpg_config.resolution) * cpg_config.resolution
+    t_sim = cpg_config.run_ms(cycles.max() + 2.5, min(tonic.rates), margin=1.1)
     seeds = check_instance_seeds(instance_seeds, B, cpg_config.seed)
     groups = []  # (seed, targets): pools of one instance side by side, up to group_neurons per run
     for sd in np.unique(seeds):

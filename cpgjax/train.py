@@ -235,8 +235,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
         for cfg_k in cfgs:
             per_rate = []
             for rate in tc.tonic_rates:
-                t_sim = (tc.skip_cycles + tc.train_cycles + 2) * sum(cpg_config.phase_durations) * 1.3 * max(1.0, 250 / rate)
-                t_sim = round(t_sim / h) * h
+                t_sim = cpg_config.run_ms(tc.skip_cycles + tc.train_cycles + 2, rate)
                 per_rate.append(simulate_upstream(cfg_k, t_sim, tonic=RateSchedule.constant(rate), x64=tc.x64))
             ups.append(tuple(per_rate))
         upstreams = tuple(ups)

@@ -70,6 +70,8 @@ FIRMWARE_VERSION: tuple[int, int] = (1, 0)
 #: Servo frame: the firmware pulses the 8 servos one after another in 2.5 ms slots (the Servo library's
 #: scheme) -> every servo gets a pulse each 20 ms.
 SERVO_FRAME_MS: float = 20.0
+#: The control period of every stream, preview and walk (s): one command per servo frame.
+CONTROL_DT_S: float = SERVO_FRAME_MS / 1000.0
 #: Arduino Mega USB ids (Arduino core boards.txt: mega.vid/pid), and common clones' USB-serial chips.
 MEGA_USB_IDS: tuple[tuple[int, int], ...] = ((0x2341, 0x0010), (0x2341, 0x0042), (0x2A03, 0x0010),
                                               (0x2A03, 0x0042), (0x2341, 0x0210), (0x2341, 0x0242))

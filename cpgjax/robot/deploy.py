@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from ..coding import SMOOTHING_WINDOWS
-from . import gaits
+from . import allbot, gaits
 from .serial import Driver, KeyReader
 from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weights
 
@@ -150,12 +150,12 @@ def deploy(source, *, port: str | None = None, simulate: bool = False, dry_run: 
 
         cmd = np.array([a for _, a in emu.history])  # the stand-in's servo frames: already slew-limited
         if render:
-            r = preview.render(cmd, 0.02, out_dir, name="deploy", progress=bool(out), rate_limit=False)
+            r = preview.render(cmd, allbot.CONTROL_DT_S, out_dir, name="deploy", progress=bool(out), rate_limit=False)
             summary["files"], summary["metrics"] = r["files"], r["metrics"]
         else:
             from .sim import metrics, replay
 
-            summary["metrics"] = metrics(replay(cmd, 0.02, rate_limit=False))
+            summary["metrics"] = metrics(replay(cmd, allbot.CONTROL_DT_S, rate_limit=False))
     with open(os.path.join(out_dir, "deploy.json"), "w") as f:
         json.dump(summary, f, indent=2, default=float)
     return summary

@@ -120,7 +120,7 @@ def interactive(commands_deg, control_dt: float) -> None:
         replay(commands_deg, control_dt, model=m, data=d, on_frame=on_frame)
 
 
-def gait_commands(kind: str, period_s: float, seconds: float, control_dt: float = 0.02,
+def gait_commands(kind: str, period_s: float, seconds: float, control_dt: float = allbot.CONTROL_DT_S,
                   switch_at: float | None = None, period2_s: float | None = None) -> np.ndarray:
     p2 = period_s / 2 if period2_s is None else period2_s  # None: half; 0 is refused, not replaced
     for name, v in (("period_s", period_s), ("period2_s", p2), ("seconds", seconds)):

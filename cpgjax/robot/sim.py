@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import gaits
+from . import allbot, gaits
 from .servo import RateLimiter, joint_angles
 
 
@@ -59,7 +59,7 @@ def replay(commands_deg, control_dt: float, *, model=None, data=None, rate_limit
     return Rollout(**{k: np.asarray(v) for k, v in rec.items()})
 
 
-def gait_rollout(kind: str, schedule, t_end: float = 20.0, control_dt: float = 0.02, **kw) -> Rollout:
+def gait_rollout(kind: str, schedule, t_end: float = 20.0, control_dt: float = allbot.CONTROL_DT_S, **kw) -> Rollout:
     t = np.arange(int(round(t_end / control_dt))) * control_dt
     return replay(gaits.commands(t, schedule, kind), control_dt, **kw)
 

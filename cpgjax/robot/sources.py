@@ -114,7 +114,7 @@ def load_trajectory(path) -> tuple[np.ndarray, float]:
                 raise ValueError(f"{path}: no 'commands' array (expected commands (T, 8) in degrees and "
                                  f"control_dt in seconds); found {list(z.keys())}")
             c = np.asarray(z["commands"], np.float64)
-            dt = float(z["control_dt"]) if "control_dt" in z else 0.02
+            dt = float(z["control_dt"]) if "control_dt" in z else allbot.CONTROL_DT_S
     elif path.suffix == ".csv":
         rows = np.genfromtxt(path, delimiter=",", names=True, dtype=np.float64)
         names = rows.dtype.names or ()
@@ -244,7 +244,7 @@ class CPGSource:
     def describe(self) -> str:
         return f"live CPG, tonic {self.rate_hz:.1f} Hz ({self.kind})"
 
-    def warm_up(self, ms: float = 1200.0, dt: float = 0.02) -> None:
+    def warm_up(self, ms: float = 1200.0, dt: float = allbot.CONTROL_DT_S) -> None:
         """Compile and run the first ``ms`` (a CPG cycle sizes the engine's buffers; it is then running)."""
         for _ in range(max(1, int(round(ms / (dt * 1000.0))))):
             self.next(dt)

@@ -223,7 +223,7 @@ def period_curve(cfg: CPGConfig, rates_hz=CURVE_RATES_HZ, *, cycles: int = 6) ->
     npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0))
     out = {}
     for rate in rates_hz:
-        T = round((cycles + 2) * sum(cfg.phase_durations) * 1.3 * max(1.0, 250.0 / rate) / cfg.resolution) * cfg.resolution
+        T = cfg.run_ms(cycles + 2, rate)
         r = Simulator(npg.net, npg.inputs(T, tonic=RateSchedule.constant(float(rate))), record_spikes=["H0", "T0"]).run(T)
         p = np.diff(analysis.cycle_onsets(r, npg))[1:]
         out[float(rate)] = float(np.median(p)) if p.size else None
@@ -288,7 +288,7 @@ class NetworkWalk(NamedTuple):
 
 
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
-                 tick_ms: float = 20.0, x64: bool = False, warmup_ms: float = WARMUP_MS) -> NetworkWalk:
+                 tick_ms: float = allbot.SERVO_FRAME_MS, x64: bool = False, warmup_ms: float = WARMUP_MS) -> NetworkWalk:
     """Simulate the whole CPG (the engine, one continuous run) with PFN->motor weights ``W`` ``(n_pfn, 200)``
     under a tonic ``schedule`` (a :class:`~cpgjax.inputs.RateSchedule`, times from the run's start), and decode
     its motor spikes into servo commands at each control tick after ``warmup_ms``; the window follows the

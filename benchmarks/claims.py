@@ -1,0 +1,92 @@
+"""The figures the documentation quotes, each tied to the results file and key it comes from.
+
+    python benchmarks/claims.py     # checks every claim; exit 1 naming each figure that does not match
+
+Each claim is ``(document, text, results file, values)``: ``text`` holds ``{}`` fields, filled with the
+``values`` (functions of the loaded results file, with their format); the filled text must appear in the
+document verbatim. So a figure in the text that is not what its results file says fails, and so does a
+results file rerun with other figures until the text follows. ``tests/test_claims.py`` runs this.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+RESULTS = os.path.join(ROOT, "benchmarks", "results")
+
+
+def _sweep_drift_max(d):
+    return max(abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"])
+
+
+#: (document, text with {} fields, results file, [(value of the results, format), ...])
+CLAIMS = [
+    ("README.md", "({} neurons, {} M synapses, {} s) runs in {} s in float32", "simulate.json",
+     [(lambda d: d["neurons"], "d"), (lambda d: d["synapses"] / 1e6, ".2f"), (lambda d: d["t_sim_ms"] / 1000, ".0f"),
+      (lambda d: d["cpgjax_f32_s"], ".2f")]),
+    ("README.md", "{}-{}x faster than NEST with 2 threads per interleaved round (median {}x), with the same {} spikes",
+     "simulate.json", [(lambda d: min(d["ratio_vs_nest_2threads_per_round"]), ".2f"),
+                       (lambda d: max(d["ratio_vs_nest_2threads_per_round"]), ".2f"),
+                       (lambda d: d["ratio_vs_nest_2threads"], ".2f"), (lambda d: d["nest_spikes"], ",")]),
+    ("README.md", "{} random targets trained at once and judged in the full network: {} learned", "random_targets.json",
+     [(lambda d: d["n_targets"], "d"), (lambda d: 100 * d["share_learned"], ".1f%")]),
+    ("README.md", "mean spike shift {} ms (the paper: about 2.1 ms)", "random_targets.json",
+     [(lambda d: d["mean_shift_ms"], ".2f")]),
+    ("README.md", "walks {} cm at 250 Hz and\n  {} cm at 500 Hz", "gait.json",
+     [(lambda d: d["cpg_250"]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_500"]["forward_cm_20s"], ".1f")]),
+    ("README.md", "runs at {}x real time with 150 PFN neurons per phase and at\n  {}x with 500", "deploy.json",
+     [(lambda d: d["live_cpg"]["150"]["rtf_median"], ".1f"), (lambda d: d["live_cpg"]["500"]["rtf_median"], ".1f")]),
+    ("README.md", "no random target keeps its pattern at 500 Hz", "speed_modulation.json",
+     [(lambda d: d["share_pattern_survives_500hz"] == 0.0 or None, "")]),
+    ("README.md", "turns by up\nto {} deg in 20 s at rates it was not trained at", "gait_speed.json",
+     [(_sweep_drift_max, ".0f")]),
+    ("docs/guide.md", "it falls silent about {} ms after the cut", "self_sustaining.json",
+     [(lambda d: d["default"]["after_cut"]["250.0"]["runs_on_ms"], ".0f")]),
+    ("docs/guide.md", "keeps its spike counts in {}% of its motor neurons at 300 Hz and {}%\nat 500 Hz ({} random targets",
+     "speed_lever_base.json", [(lambda d: 100 * d["rates"]["300"]["neurons_same_count_worst_cycle"], ".0f"),
+                               (lambda d: 100 * d["rates"]["500"]["neurons_same_count_worst_cycle"], ".0f"),
+                               (lambda d: d["n_targets"], "d")]),
+]
+
+
+def _fmt(v, spec: str) -> str:
+    if spec == "":
+        if v is None:
+            raise ValueError("the results do not bear this out")
+        return ""
+    if spec.endswith("%"):
+        return format(v, spec[:-1]) + "%"
+    return format(v, spec)
+
+
+def check(claims=CLAIMS, root=ROOT) -> list[str]:
+    """Every claim that does not hold, as a message naming the document, the figure and the results file."""
+    bad = []
+    docs: dict = {}
+    for doc, text, results, values in claims:
+        if doc not in docs:
+            docs[doc] = open(os.path.join(root, doc)).read()
+        try:
+            with open(os.path.join(root, "benchmarks", "results", results)) as f:
+                d = json.load(f)
+            filled = text.format(*[_fmt(fn(d), spec) for fn, spec in values])
+        except (OSError, KeyError, TypeError, ValueError) as e:
+            bad.append(f"{doc}: {text!r}: cannot read it from results/{results}: {e!r}")
+            continue
+        if filled not in docs[doc]:
+            bad.append(f"{doc}: expected {filled!r} (from results/{results}); the document says otherwise")
+    return bad
+
+
+def main() -> int:
+    bad = check()
+    for b in bad:
+        print(b, file=sys.stderr)
+    print(f"{len(CLAIMS) - len(bad)} of {len(CLAIMS)} claims match their results files")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
