@@ -34,7 +34,8 @@ def main(argv=None):
             a.out = a.out.replace("gait.json", "gait_speed.json")
         w = walking.load_walk_cpg(a.walk_cpg)
         rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
-        out = {"walk_cpg": a.walk_cpg or "shipped", "cpg_rate_sweep": cpg_rate_sweep(w, T, rates),
+        out = {"walk_cpg": w.meta.get("made_by", "?") if a.walk_cpg else "shipped (assets/walk_cpg)",
+               "cpg_rate_sweep": cpg_rate_sweep(w, T, rates),
                "cpg_ramp": cpg_ramp(w, T)}
         out["speed_floors"] = speed_floors(out)
         return report(out, a.out, write=not a.tiny)
