@@ -21,6 +21,16 @@ def _sweep_drift_max(d):
     return max(abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"])
 
 
+def _turning(d):
+    """The |heading drift| of the sweep's rates that turn (>= 15 deg): (least, most)."""
+    t = [abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"] if abs(r["heading_drift_deg"]) >= 15]
+    return min(t), max(t)
+
+
+def _after_cut(d, key):
+    return [d[key]["after_cut"][r] for r in ("250.0", "400.0", "500.0")]
+
+
 #: (document, text with {} fields, results file, [(value of the results, format), ...])
 CLAIMS = [
     ("README.md", "({} neurons, {} M synapses, {} s) runs in {} s in float32", "simulate.json",
@@ -36,8 +46,12 @@ CLAIMS = [
      [(lambda d: d["mean_shift_ms"], ".2f")]),
     ("README.md", "walks {} cm at 250 Hz and\n  {} cm at 500 Hz", "gait.json",
      [(lambda d: d["cpg_250"]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_500"]["forward_cm_20s"], ".1f")]),
-    ("README.md", "runs at {}x real time with 150 PFN neurons per phase and at\n  {}x with 500", "deploy.json",
-     [(lambda d: d["live_cpg"]["150"]["rtf_median"], ".1f"), (lambda d: d["live_cpg"]["500"]["rtf_median"], ".1f")]),
+    ("README.md", "runs at {}-{}x real time with 150 PFN neurons per phase\n  and at {}-{}x with 500, per run", "deploy.json",
+     [(lambda d: min(d["live_cpg"]["150"]["rtf_per_run"]), ".1f"), (lambda d: max(d["live_cpg"]["150"]["rtf_per_run"]), ".1f"),
+      (lambda d: min(d["live_cpg"]["500"]["rtf_per_run"]), ".2f"), (lambda d: max(d["live_cpg"]["500"]["rtf_per_run"]), ".2f")]),
+    ("README.md", "none of\n  {} servo pulses is off the commanded angle by more than 1 deg (largest {} deg)", "deploy.json",
+     [(lambda d: d["learned_cpg_firmware_simavr"]["pulses_over_1deg"] == 0 and d["learned_cpg_firmware_simavr"]["pulses_compared"], "d"),
+      (lambda d: d["learned_cpg_firmware_simavr"]["follow_error_deg_max"], ".2f")]),
     ("README.md", "no random target keeps its pattern at 500 Hz", "speed_modulation.json",
      [(lambda d: d["share_pattern_survives_500hz"] == 0.0 or None, "")]),
     ("README.md", "turns by up\nto {} deg in 20 s at rates it was not trained at", "gait_speed.json",
@@ -48,6 +62,18 @@ CLAIMS = [
      "speed_lever_base.json", [(lambda d: 100 * d["rates"]["300"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: 100 * d["rates"]["500"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: d["n_targets"], "d")]),
+    ("benchmarks/README.md", "rate ({}-{} deg in 20 s)", "gait_speed.json",
+     [(lambda d: _turning(d)[0], ".0f"), (lambda d: _turning(d)[1], ".0f")]),
+    ("benchmarks/README.md", "it falls silent {}-{} ms after the cut", "self_sustaining.json",
+     [(lambda d: min(x["runs_on_ms"] for x in _after_cut(d, "default")), ".0f"),
+      (lambda d: max(x["runs_on_ms"] for x in _after_cut(d, "default")), ".0f")]),
+    ("benchmarks/README.md", "at its own period of **{} ms**", "self_sustaining.json",
+     [(lambda d: sorted({round(p) for x in _after_cut(d, "self_sustaining") for p in x["periods_after_cut_ms"][1:]}) == [1034] and 1034, "d")]),
+    ("benchmarks/README.md", "the first cycle after the cut takes {}-{} ms", "self_sustaining.json",
+     [(lambda d: min(x["periods_after_cut_ms"][0] for x in _after_cut(d, "self_sustaining")), ".0f"),
+      (lambda d: max(x["periods_after_cut_ms"][0] for x in _after_cut(d, "self_sustaining")), ".0f")]),
+    ("benchmarks/README.md", "The stop input (at 6 s) ends it within {} ms", "self_sustaining.json",
+     [(lambda d: d["self_sustaining"]["last_npg_spike_with_stop_ms"] - d["self_sustaining"]["stop_input_at_ms"], ".1f")]),
 ]
 
 

@@ -11,7 +11,6 @@ round, and the medians of --repeats rounds are reported (the machine's speed dri
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -21,7 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import jax  # noqa: E402
 
-from common import cpgjax_runner, nest_run, spike_differences  # noqa: E402
+from common import cpgjax_runner, nest_run, report, spike_differences  # noqa: E402
 from cpgjax import CPGConfig, build_cpg, one_kernel_loops  # noqa: E402
 
 
@@ -71,12 +70,7 @@ def main(argv=None):
                    ratio_vs_nest_2threads=n2 / f32, ratio_vs_nest_1thread=n1 / f32,
                    ratio_f64_vs_nest_2threads=n2 / f64,
                    ratio_vs_nest_2threads_per_round=[b / c for b, c in zip(times["nest_2threads"], times["cpgjax_f32"])])
-    print(json.dumps(out, indent=2))
-    if not a.tiny:
-        os.makedirs(os.path.dirname(a.out), exist_ok=True)
-        with open(a.out, "w") as f:
-            json.dump(out, f, indent=2)
-    return out
+    return report(out, a.out, write=not a.tiny)
 
 
 if __name__ == "__main__":

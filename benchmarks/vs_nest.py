@@ -1,11 +1,21 @@
 """ReSuMe training the authors' way (NEST simulates one cycle of the whole network, numpy computes the rule,
 the weights are set back) against cpgjax's batch trainer, on the same network and targets, interleaved
 round by round. Reports wall seconds per target-epoch, their ratio for B = 1, 16, 256, and the bare-scan
-limit (a lax.scan stepping the same B x M LIF neurons through a cycle with no input).
+limit (a lax.scan stepping the same B x M LIF neurons through a cycle with no input); and end to end, a whole
+training job of ``--job-epochs`` epochs for B targets with every fixed cost on each side: cpgjax's upstream
+simulation and compilation plus every epoch, against NEST's network construction per target plus every epoch
+(the authors trained one target per NEST network). The job's epochs are counted at the measured per-epoch cost
+on both sides (a 300-epoch NEST job for 256 targets would take most of a day here).
 
     python benchmarks/vs_nest.py [--rounds 3] [--pool 100] [--batches 1,16,256] [--quick]
+    python benchmarks/vs_nest.py --settings recommended --out vs_nest_recommended.json
 
-Writes benchmarks/results/vs_nest.json.
+``--settings plain``: the paper's rule (a = 3, A = 6, tau 3 ms... as ``ReSuMe()``) on the default network,
+one simulation per epoch. ``--settings recommended``: the settings users train with
+(``cpgjax.cli_train.recommended``: twice the PFN, tau 8 ms, the threshold margin), on their network; NEST then
+simulates each epoch twice as well (the threshold raised and lowered by the margin), as cpgjax does.
+
+Writes benchmarks/results/vs_nest.json (or ``--out`` in that folder).
 """
 from __future__ import annotations
 
@@ -51,7 +61,7 @@ def numpy_resume(rule, pre_t, pre_k, K, desired, actual):
 class NestLoop:
     """The authors' loop: one NEST network, ``Simulate(cycle)`` per session without reset."""
 
-    def __init__(self, cfg, W0, target, threads=2):
+    def __init__(self, cfg, W0, target, threads=2, rule=None, margin_mv=0.0):
         import nest
 
         self.nest = nest
@@ -80,10 +90,19 @@ class NestLoop:
         self.cycle = sum(cfg.phase_durations)
         self.t = 0.0
         self.target = target
-        self.rule = ReSuMe()
+        self.rule = rule or ReSuMe()
+        self.margin_mv = margin_mv  # > 0: each epoch simulates the cycle twice, threshold raised then lowered
+        if margin_mv:
+            self.v_th = np.asarray(self.mot.get("V_th"), np.float64)
 
     def epoch(self):
         nest = self.nest
+        if self.margin_mv:  # the margin's extra simulation (its spikes enter the rule as cpgjax's do; timed alike)
+            self.mot.set(V_th=(self.v_th + self.margin_mv).tolist())
+            nest.Simulate(self.cycle)
+            self.rec.set(n_events=0)
+            self.t += self.cycle
+            self.mot.set(V_th=(self.v_th - self.margin_mv).tolist())
         nest.Simulate(self.cycle)
         ev = self.rec.get("events")
         self.rec.set(n_events=0)
@@ -116,20 +135,30 @@ def bare_scan(B, M, n_steps, dtype=jnp.float32):
     return lambda: jax.block_until_ready(f(st))
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--pool", type=int, default=100)
     ap.add_argument("--batches", default="1,16,256")
     ap.add_argument("--epochs-per-round", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="tiny sizes (the test suite keeps the script working)")
-    a = ap.parse_args()
+    ap.add_argument("--settings", choices=("plain", "recommended"), default="plain")
+    ap.add_argument("--job-epochs", type=int, default=300, help="epochs of the whole job counted end to end")
+    ap.add_argument("--out", default="vs_nest.json", help="file name in benchmarks/results")
+    a = ap.parse_args(argv)
     batches = [int(x) for x in a.batches.split(",")]
-    cfg = CPGConfig(n_joints=1, neurons_per_joint=a.pool)
+    if a.settings == "plain":
+        cfg = CPGConfig(n_joints=1, neurons_per_joint=a.pool)
+        tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if a.quick else 8)
+    else:
+        from cpgjax.cli_train import recommended
+
+        cfg, tc = recommended()
+        cfg = cfg.replace(n_joints=1, neurons_per_joint=a.pool)
+        tc = tc.replace(epochs=10**6, neuron_freeze=0)  # every epoch does the full work (nothing frozen)
     if a.quick:
-        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=100, pfn_indegree=50, n_joints=1,
-                        neurons_per_joint=a.pool)
-    tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if a.quick else 8)
+        cfg = cfg.replace(phase_durations=(300.0, 300.0), pfn_size=100, pfn_indegree=50)
+        tc = tc.replace(skip_cycles=0, train_cycles=3)
     t0 = time.perf_counter()
     p0 = prepare(cfg, tc, None, n_random=1, pool_sizes=[a.pool], target_seed=0)
     upstream_s = time.perf_counter() - t0
@@ -142,7 +171,7 @@ def main():
         tr.step()
         compile_s[B] = time.perf_counter() - t1
         trainers[B] = tr
-    loop = NestLoop(cfg, p0.init_weights[0](a.pool), tg.of(0))
+    loop = NestLoop(cfg, p0.init_weights[0](a.pool), tg.of(0), rule=tc.rule, margin_mv=tc.margin_mv)
     loop.epoch()  # NEST's first Simulate includes its own preparation
     n_steps = int(p0.inputs.n_steps.max())
     bare = {B: bare_scan(B, a.pool, n_steps) for B in batches}
@@ -167,7 +196,8 @@ def main():
     med = lambda k: float(np.median([x[k] for x in rounds]))  # noqa: E731
     span = lambda k: [float(min(x[k] for x in rounds)), float(max(x[k] for x in rounds))]  # noqa: E731
     out = {
-        "network": f"{'quick test CPG' if a.quick else 'default CPGConfig()'}: {loop.cpg.net.n} neurons, "
+        "settings": a.settings, "simulations_per_epoch": 2 if tc.margin_mv else 1,
+        "network": f"{'quick test CPG' if a.quick else a.settings + ' settings network'}: {loop.cpg.net.n} neurons, "
                    f"{loop.cpg.net.n_synapses} synapses; motor pool {a.pool}",
         "device": str(jax.devices()[0].device_kind), "n_devices": jax.device_count(), "rounds": rounds,
         "nest_threads": 2, "nest_s_per_target_epoch": med("nest_s_per_target_epoch"),
@@ -180,7 +210,17 @@ def main():
         out[f"cpgjax_s_per_target_epoch_b{B}"] = med(f"cpgjax_b{B}")
         out[f"bare_scan_s_per_target_epoch_b{B}"] = med(f"bare_b{B}")
         out[f"over_bare_b{B}"] = med(f"cpgjax_b{B}") / med(f"bare_b{B}")
-    report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "vs_nest.json"), write=not a.quick)
+    E = a.job_epochs
+    out["job_epochs"] = E
+    for B in batches:  # a whole job, every fixed cost included, per round (then median and range)
+        e2e = [(B * (loop.build_s + E * r["nest_s_per_target_epoch"]),
+                upstream_s + compile_s[B] + E * B * r[f"cpgjax_b{B}"]) for r in rounds]
+        ratios = [n / c for n, c in e2e]
+        out[f"end_to_end_b{B}"] = {"nest_s": float(np.median([n for n, _ in e2e])),
+                                   "cpgjax_s": float(np.median([c for _, c in e2e])),
+                                   "ratio": float(np.median(ratios)), "ratio_range": [float(min(ratios)), float(max(ratios))]}
+    report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", a.out), write=not a.quick)
+    return out
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 import numpy as np  # noqa: E402
 
 from cpgjax.inputs import RateSchedule  # noqa: E402
-from cpgjax.plots import walk_figure  # noqa: E402
+from cpgjax.robot.figures import walk_figure  # noqa: E402
 from cpgjax.robot import gaits, preview, walking  # noqa: E402
 from cpgjax.robot.allbot import CONTROL_DT_S as DT
 

@@ -27,71 +27,9 @@ import numpy as np
 import jax
 
 from . import __version__
+from .config_io import CheckpointError, config_to_dict, cpg_config_from_dict  # noqa: F401 (re-exported)
 from .cpg import CPGConfig
-from .inputs import RateSchedule
-from .resume import ReSuMe
 from .targets import Targets
-
-
-class CheckpointError(ValueError):
-    """A checkpoint or export that cannot be used, with the reason."""
-
-
-# ----------------------------------------------------------------------------------- configs <-> JSON
-def _jsonable(x):
-    if dataclasses.is_dataclass(x):
-        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, (tuple, list)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return "inf" if x > 0 else ("-inf" if x < 0 else "nan")
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    return x
-
-
-def _num(v):
-    return float(v) if isinstance(v, str) and v in ("inf", "-inf", "nan") else v
-
-
-def config_to_dict(cfg) -> dict:
-    return _jsonable(cfg)
-
-
-def cpg_config_from_dict(d: dict, where: str = "cpg_config") -> CPGConfig:
-    fields = {f.name: f for f in dataclasses.fields(CPGConfig)}
-    unknown = set(d) - set(fields)
-    if unknown:
-        raise CheckpointError(f"{where}: unknown CPGConfig field(s) {sorted(unknown)}")
-    kw = {}
-    for k, v in d.items():
-        if k == "tonic":
-            kw[k] = RateSchedule(tuple(float(x) for x in v["times"]), tuple(float(x) for x in v["rates"]))
-        elif isinstance(v, list):
-            kw[k] = tuple(_num(x) for x in v)
-        else:
-            kw[k] = _num(v)
-    try:
-        return CPGConfig(**kw)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{where}: not a valid CPGConfig ({e})") from None
-
-
-def train_config_from_dict(d: dict, where: str = "train_config"):
-    from .train import TrainConfig
-
-    kw = {}
-    for k, v in d.items():
-        if k == "rule":
-            kw[k] = ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})
-        elif isinstance(v, list):
-            kw[k] = tuple(_num(x) for x in v)
-        else:
-            kw[k] = _num(v)
-    try:
-        return TrainConfig(**kw)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{where}: not a valid TrainConfig ({e})") from None
 
 
 def _digest(tree) -> str:
@@ -155,11 +93,10 @@ class Checkpointer:
                                   f"({type(e).__name__}: {str(e)[:300]})") from None
         return dict(out["meta"])
 
-    def restore(self, problem, epoch: int | None = None):
-        """Restore the newest (or the given) checkpoint into a state for ``problem``; checks that the
+    def restore(self, problem, fresh, epoch: int | None = None):
+        """Restore the newest (or the given) checkpoint into a state for ``problem``, laid out as ``fresh`` (a
+        new :class:`~cpgjax.train.TrainState` of the problem, from ``cpgjax.train.init_state``); checks that the
         checkpoint belongs to the same network, training settings and targets."""
-        from .train import TrainState, init_state
-
         ocp = self._ocp
         meta = self.read_meta(epoch)
         epoch = int(meta["epoch"])
@@ -176,7 +113,6 @@ class Checkpointer:
         if list(saved_seeds) != [int(x) for x in problem.instance_seeds]:
             raise CheckpointError(f"{where}: it was trained on other network instances (instance seeds "
                                   f"{_short(saved_seeds)} saved vs {_short(problem.instance_seeds)} now)")
-        fresh = init_state(problem)
         abstract = {"buckets": jax.tree_util.tree_map(np.asarray, fresh.buckets),
                     "targets": {k: np.asarray(v) for k, v in problem.targets._asdict().items()}}
         try:
@@ -194,7 +130,7 @@ class Checkpointer:
             shard = jax.tree_util.tree_unflatten(treedef, [jax.device_put(np.asarray(a).astype(np.asarray(f).dtype),
                                                                           f.sharding) for a, f in zip(r_leaves, f_leaves)])
         hist = {k: list(v) for k, v in meta.get("history", {}).items()}
-        return TrainState(epoch, tuple(shard), hist)
+        return type(fresh)(epoch, tuple(shard), hist)
 
 
 def _short(seeds) -> str:

@@ -55,27 +55,12 @@ def _parse_cycles(s: str):
     return out
 
 
-def recommended():
-    """The network and training settings the benchmarks found best (benchmarks/README.md, lever table)."""
-    from .cpg import CPGConfig
-    from .resume import ReSuMe
-    from .train import TrainConfig
-
-    cfg = CPGConfig(pfn_size=1000, w_drive=(200.0, 1100.0))
-    rule = ReSuMe(a_when="count_wrong", tau_d=8.0, tau_l=8.0, pre_time="emission")
-    return cfg, TrainConfig(rule=rule, optimizer="sgd", learning_rate=1.0, motor_state="carry", epochs=300,
-                            skip_cycles=5, train_cycles=3, neuron_freeze=6, hold_ms=1.5, margin_mv=0.2,
-                            aim_gap_ms=3.0, end_guard_ms=1.0)
-
-
-#: judged cycles: after the NPG's start-up transient (cycles 0-4 differ in phase timing by up to 7 ms; from
-#: cycle 5 on the regular drive locks the network into a periodic orbit; training uses cycles 5-7, and cycle 5
-#: of a continuous run still starts from the start-up cycle 4). Cycles 1-5 are reported apart.
-JUDGED = range(6, 10)
+from .presets import JUDGED, recommended  # noqa: E402,F401 (the command line's defaults)
 
 
 def _load_config(path: str | None):
-    from .checkpoint import CheckpointError, cpg_config_from_dict, train_config_from_dict
+    from .config_io import CheckpointError, cpg_config_from_dict
+    from .train import train_config_from_dict
 
     cfg, tc = recommended()
     if not path:
@@ -280,7 +265,7 @@ TRAIN_OUTPUTS = ("weights.npz", "cpg_config.json", "train.json", "targets.npz", 
 
 def _check_out(out: str, allowed: bool, hint: str = "") -> None:
     """--out must be a folder free of an earlier training's files, unless ``allowed`` (--force, --resume)."""
-    from .cli import out_refusal
+    from .outdir import out_refusal
 
     refusal = out_refusal(out, TRAIN_OUTPUTS, allowed, hint)
     if refusal:

@@ -213,6 +213,26 @@ class TrainState(NamedTuple):
     history: dict  # name -> list per epoch (host)
 
 
+def train_config_from_dict(d: dict, where: str = "train_config") -> "TrainConfig":
+    """A :class:`TrainConfig` from its dict (``config_io.config_to_dict``); CheckpointError naming ``where``
+    for a field that does not fit."""
+    from .config_io import CheckpointError, _num
+
+    kw = {}
+    for k, v in d.items():
+        if k == "rule":
+            kw[k] = resume_mod.ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})
+        elif isinstance(v, list):
+            kw[k] = tuple(_num(x) for x in v)
+        else:
+            kw[k] = _num(v)
+    try:
+        return TrainConfig(**kw)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{where}: not a valid TrainConfig ({e})") from None
+
+
+
 def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_mod.Targets | None = None, *,
             n_random: int = 16, pool_sizes=(5, 250), spikes_per_neuron=(1, 3), target_seed: int = 0,
             upstreams: tuple | None = None, instance_seeds=None) -> Problem:
@@ -665,7 +685,7 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
         if ck is None:
             raise ValueError("resume=True needs out_dir (where the checkpoints are)")
         if ck.latest_epoch() is not None:
-            state = ck.restore(problem)
+            state = ck.restore(problem, init_state(problem))
             resumed = state.epoch
     tr = Trainer(problem, state)
     stop = {"flag": False}

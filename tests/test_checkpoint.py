@@ -13,12 +13,16 @@ import pytest
 from cpgjax import Simulator, build_cpg
 from cpgjax import targets as T
 from cpgjax.checkpoint import CheckpointError, Checkpointer, export_weights, load_export, load_weights
-from cpgjax.train import fit, prepare
+from cpgjax.train import fit, init_state, prepare
 
 from test_train import TEST_CPG, TEST_TRAIN
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
+
+
+def _restore(ck, problem):
+    return ck.restore(problem, init_state(problem))
 
 @pytest.fixture(scope="module")
 def problem():
@@ -37,7 +41,7 @@ def test_round_trip_restores_the_state(problem, trained):
     out, tr = trained
     ck = Checkpointer(os.path.join(out, "checkpoints"))
     assert ck.latest_epoch() == 6
-    st = ck.restore(problem)
+    st = _restore(ck, problem)
     assert st.epoch == 6 and st.history == tr.state.history
     import jax
 
@@ -97,7 +101,7 @@ def test_damaged_checkpoint_is_refused(problem, trained, tmp_path, damage):
     else:
         os.remove(victim)
     with pytest.raises(CheckpointError, match=r"checkpoints \(epoch 6\)|checkpoint 6"):
-        Checkpointer(ck_dir).restore(problem)
+        _restore(Checkpointer(ck_dir), problem)
 
 
 def test_mismatched_checkpoint_is_refused(problem, trained):
@@ -105,17 +109,17 @@ def test_mismatched_checkpoint_is_refused(problem, trained):
     ck = Checkpointer(os.path.join(out, "checkpoints"))
     other = prepare(TEST_CPG.replace(seed=1), problem.train_config, problem.targets)
     with pytest.raises(CheckpointError, match=r"another network \(CPGConfig differs: seed: 0 saved vs 1 now"):
-        ck.restore(other)
+        _restore(ck, other)
     tgt = problem.targets._replace(time_ms=problem.targets.time_ms + 0.1)
     with pytest.raises(CheckpointError, match="other targets"):
-        ck.restore(problem._replace(targets=tgt))
+        _restore(ck, problem._replace(targets=tgt))
     with pytest.raises(CheckpointError, match=r"other training settings .*learning_rate"):
-        ck.restore(problem._replace(train_config=problem.train_config.replace(learning_rate=3.0)))
+        _restore(ck, problem._replace(train_config=problem.train_config.replace(learning_rate=3.0)))
     moved = problem._replace(seeds=np.array([0, 4]), instance_of=np.array([0, 0, 1]))  # one target elsewhere
     assert moved.instance_seeds.tolist() == [0, 0, 4]
     with pytest.raises(CheckpointError, match=r"other network instances \(instance seeds \[0, 0, 0\] saved vs "
                                               r"\[0, 0, 4\] now"):
-        ck.restore(moved)
+        _restore(ck, moved)
 
 
 def test_bad_exports_are_refused(tmp_path, problem, trained):
@@ -194,7 +198,7 @@ def test_sigkill_at_random_moments_loses_at_most_one_interval(tmp_path, problem)
         ck = Checkpointer(os.path.join(out, "checkpoints"))
         latest = ck.latest_epoch() or 0
         assert last >= kill_at and latest >= (last // every) * every, (last, latest)
-        st = ck.restore(problem._replace(train_config=problem.train_config.replace(epochs=100000)))
+        st = _restore(ck, problem._replace(train_config=problem.train_config.replace(epochs=100000)))
         assert st.epoch == latest
         reached.append((last, latest))
     print("\n(last epoch printed, newest checkpoint) per kill:", reached)

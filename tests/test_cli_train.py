@@ -158,14 +158,34 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
     ("speed_modulation.py", ["--tiny"]),
     ("levers.py", ["tiny", "{'hold_ms': 0.5}", "--tiny", "--full"]),
     ("vs_nest.py", ["--quick", "--rounds", "1", "--batches", "1,4", "--pool", "5", "--epochs-per-round", "1"]),
+    ("vs_nest.py", ["--quick", "--rounds", "1", "--batches", "1,4", "--pool", "5", "--epochs-per-round", "1",
+                    "--settings", "recommended"]),
 ])
 def test_benchmarks_run_at_tiny_size(script, args):
+    """Each benchmark at a tiny size, and what its figures must satisfy (not only that the keys exist)."""
     if script == "vs_nest.py":
         require_nest()
     r = subprocess.run([sys.executable, os.path.join(ROOT, "benchmarks", script)] + args, cwd=ROOT,
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout[r.stdout.index("{"):])
-    key = {"random_targets.py": "share_learned", "speed_modulation.py": "period_ms", "vs_nest.py": "ratio_b4",
-           "levers.py": "full_learned"}[script]
-    assert key in out
+    if script == "random_targets.py":
+        assert 0.0 <= out["share_learned"] <= 1.0 and out["n_targets"] >= 2 and out["mean_shift_ms"] >= 0.0
+        assert 0.0 <= out["share_learned_cycles_1_3"] <= 1.0
+    elif script == "speed_modulation.py":
+        rates = sorted(out["rates"], key=float)
+        periods = [out["rates"][r]["period_ms"] for r in rates]
+        assert all(b < a for a, b in zip(periods, periods[1:])), periods  # a faster drive, a shorter cycle
+        assert out["rates"][min(rates, key=lambda r: abs(float(r) - 250))]["share_survives"] == 1.0  # itself
+    elif script == "levers.py":
+        assert 0.0 <= out["full_learned"] <= 1.0
+    else:
+        assert out["settings"] == args[-1] if "--settings" in args else out["settings"] == "plain"
+        assert out["simulations_per_epoch"] == (2 if "--settings" in args else 1)
+        for B in (1, 4):
+            e = out[f"end_to_end_b{B}"]
+            assert out[f"ratio_b{B}"] > 0 and e["nest_s"] > 0 and e["cpgjax_s"] > 0
+            assert e["ratio_range"][0] <= e["ratio"] <= e["ratio_range"][1]
+            assert abs(e["ratio"] - e["nest_s"] / e["cpgjax_s"]) < 1e-6 * e["ratio"]  # one round: the same run
+        # the fixed costs are in: the job costs more than its epochs alone
+        assert out["end_to_end_b1"]["cpgjax_s"] > out["job_epochs"] * out["cpgjax_s_per_target_epoch_b1"]

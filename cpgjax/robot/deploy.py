@@ -22,8 +22,8 @@ from .sources import CPGSource, GaitSource, TrajectorySource, gait_readout_weigh
 
 
 #: PFN neurons per phase of the live CPG unless --pfn-size says otherwise: the low end of the paper's 150-500.
-#: On this project's 2-core CPU it runs at ~4.5x real time (500 per phase: ~2x, short of the 3x headroom
-#: the 50 Hz stream wants); benchmarks/README.md has the figures.
+#: Its real-time factor on this project's 2-core CPU, and at 250 and 500 per phase, is in benchmarks/README.md
+#: (``deploy.py``); below 3x the 50 Hz stream has too little headroom and ``make_source`` warns.
 LIVE_PFN_SIZE = 150
 
 

@@ -323,7 +323,7 @@ def decoded_error(walk: NetworkWalk) -> tuple[float, np.ndarray]:
 def train_config(**kw):
     """The trainer's settings for a gait: the recommended ones (:func:`cpgjax.cli_train.recommended`) with the
     coding window as the rule's window (``TrainConfig.window_ms``); ``kw`` overrides."""
-    from ..cli_train import recommended
+    from ..presets import recommended
 
     _, tc = recommended()
     base = dict(window_ms=PopulationCode().window_ms, epochs=600)
