@@ -94,9 +94,10 @@ class Checkpointer:
         return dict(out["meta"])
 
     def restore(self, problem, fresh, epoch: int | None = None):
-        """Restore the newest (or the given) checkpoint into a state for ``problem``, laid out as ``fresh`` (a
-        new :class:`~cpgjax.train.TrainState` of the problem, from ``cpgjax.train.init_state``); checks that the
-        checkpoint belongs to the same network, training settings and targets."""
+        """Restore the newest (or the given) checkpoint into a state for ``problem``, laid out as ``fresh()`` (a
+        function returning a new :class:`~cpgjax.train.TrainState` of the problem, e.g. ``lambda:
+        cpgjax.train.init_state(problem)``; called only once the checkpoint is known to belong to the same
+        network, training settings and targets)."""
         ocp = self._ocp
         meta = self.read_meta(epoch)
         epoch = int(meta["epoch"])
@@ -113,6 +114,7 @@ class Checkpointer:
         if list(saved_seeds) != [int(x) for x in problem.instance_seeds]:
             raise CheckpointError(f"{where}: it was trained on other network instances (instance seeds "
                                   f"{_short(saved_seeds)} saved vs {_short(problem.instance_seeds)} now)")
+        fresh = fresh()
         abstract = {"buckets": jax.tree_util.tree_map(np.asarray, fresh.buckets),
                     "targets": {k: np.asarray(v) for k, v in problem.targets._asdict().items()}}
         try:

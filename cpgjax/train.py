@@ -685,7 +685,7 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
         if ck is None:
             raise ValueError("resume=True needs out_dir (where the checkpoints are)")
         if ck.latest_epoch() is not None:
-            state = ck.restore(problem, init_state(problem))
+            state = ck.restore(problem, lambda: init_state(problem))
             resumed = state.epoch
     tr = Trainer(problem, state)
     stop = {"flag": False}

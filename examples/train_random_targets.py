@@ -17,7 +17,7 @@ def main(argv=None) -> dict:
     cfg, tc = recommended()  # the settings the lever study found best
     n = 16
     if a.tiny:
-        cfg, tc, n = cfg.replace(pfn_size=100, pfn_indegree=50), tc.replace(epochs=4), 2
+        cfg, tc, n = cfg.replace(pfn_size=150, pfn_indegree=50), tc.replace(epochs=40), 2
     p = prepare(cfg, tc, None, n_random=n, pool_sizes=(5, 20) if a.tiny else (5, 250))  # upstream simulated once
     res = fit(p, progress=not a.tiny)  # every target trained at once (vmap)
     cycles = range(tc.skip_cycles + 1, tc.skip_cycles + 3)

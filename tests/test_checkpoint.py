@@ -22,7 +22,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _restore(ck, problem):
-    return ck.restore(problem, init_state(problem))
+    return ck.restore(problem, lambda: init_state(problem))
 
 @pytest.fixture(scope="module")
 def problem():

@@ -21,7 +21,8 @@ def test_simulate_vs_nest_example():
 
 def test_train_random_targets_example():
     s = _main("train_random_targets.py")(["--tiny"])
-    assert s["n_targets"] == 2 and 0.0 <= s["share_learned"] <= 1.0 and s["mean_shift_ms"] < 10.0
+    assert s["n_targets"] == 2 and s["judged_cycles"] == [6, 7]
+    assert s["share_neurons_right"] > 0.5 and 0.0 < s["mean_shift_ms"] < 25.0  # trained a little, on a tiny PFN
 
 
 def test_learn_gait_and_preview_example(tmp_path):
