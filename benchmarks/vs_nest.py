@@ -155,7 +155,7 @@ def main(argv=None):
 
         cfg, tc = recommended()
         cfg = cfg.replace(n_joints=1, neurons_per_joint=a.pool)
-        tc = tc.replace(epochs=10**6, neuron_freeze=0)  # every epoch does the full work (nothing frozen)
+        tc = tc.replace(epochs=10**6)  # no target stops in the timed epochs
     if a.quick:
         cfg = cfg.replace(phase_durations=(300.0, 300.0), pfn_size=100, pfn_indegree=50)
         tc = tc.replace(skip_cycles=0, train_cycles=3)

@@ -170,7 +170,10 @@ def test_benchmarks_run_at_tiny_size(script, args):
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout[r.stdout.index("{"):])
     if script == "random_targets.py":
-        assert 0.0 <= out["share_learned"] <= 1.0 and out["n_targets"] >= 2 and out["mean_shift_ms"] >= 0.0
+        assert out["n_targets"] == 3 and out["epochs_run"] == 3 and out["judged_cycles"] == [6]
+        # 3 epochs on a tiny PFN: no motor spike yet; the accounting must say so consistently
+        assert out["missed_rate"] == 1.0 and out["share_neurons_right"] == 0.0 and out["share_learned"] == 0.0
+        assert out["mean_shift_ms"] is None and 0.0 < out["pfn_coverage_1ms"] < out["pfn_coverage_5ms"] <= 1.0
         assert 0.0 <= out["share_learned_cycles_1_3"] <= 1.0
     elif script == "speed_modulation.py":
         rates = sorted(out["rates"], key=float)
