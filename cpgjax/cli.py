@@ -41,8 +41,10 @@ def _run(a) -> int:
     if abs(a.t_sim / h - round(a.t_sim / h)) > 1e-6:
         print(f"cpgjax run: --t-sim {a.t_sim} ms is not a multiple of the {h} ms grid", file=sys.stderr)
         return 2
-    if not (math.isfinite(a.rate) and 0 < a.rate <= 10000):
-        print(f"cpgjax run: --rate must be in (0, 10000] Hz (got {a.rate})", file=sys.stderr)
+    from .values import rate_problem
+
+    if rate_problem(a.rate, "--rate"):
+        print(f"cpgjax run: {rate_problem(a.rate, '--rate')}", file=sys.stderr)
         return 2
     if a.seed < 0:
         print(f"cpgjax run: --seed must be >= 0 (got {a.seed})", file=sys.stderr)
@@ -163,10 +165,12 @@ def _preview(a) -> int:
         return refuse("--cpg drives the model from the learned CPG: drop --spikes")
     if a.tonic2 is not None and a.switch_at is None:
         return refuse("--tonic2 needs --switch-at (when the tonic rate changes)")
+    from .values import rate_problem
+
     for name in ("tonic", "tonic2"):
         v = getattr(a, name)
-        if v is not None and not (math.isfinite(v) and 0 < v <= 10000):
-            return refuse(f"--{name} must be a rate in (0, 10000] Hz (got {v})")
+        if v is not None and rate_problem(v, f"--{name}"):
+            return refuse(rate_problem(v, f"--{name}"))
     try:
         if a.cpg:
             from .checkpoint import CheckpointError
@@ -243,8 +247,10 @@ def _deploy(a) -> int:
             raise ValueError(f"--rate must be a control rate in [1, 200] Hz (got {a.rate})")
         if a.period is not None and not (math.isfinite(a.period) and 0.2 <= a.period <= 60):
             raise ValueError(f"--period must be in [0.2, 60] s (got {a.period})")
-        if a.tonic is not None and not (math.isfinite(a.tonic) and 0 < a.tonic <= 10000):
-            raise ValueError(f"--tonic must be a rate in (0, 10000] Hz (got {a.tonic}); at 0 Hz the CPG has no "
+        from .values import rate_problem
+
+        if a.tonic is not None and rate_problem(a.tonic, "--tonic"):
+            raise ValueError(f"{rate_problem(a.tonic, '--tonic')}; at 0 Hz the CPG has no "
                              "rhythm and the servos would get 0 degrees")
         _deploy_flags_fit_the_source(a)
         if a.pfn_size is not None and a.pfn_size < 1:

@@ -348,8 +348,10 @@ def main_eval(a) -> int:
 
     if not os.path.isdir(a.dir):
         raise UsageError(f"{a.dir}: no such training folder")
-    if not (math.isfinite(a.rate) and 0 < a.rate <= 10000):
-        raise UsageError(f"--rate {a.rate}: expected a tonic rate in (0, 10000] Hz")
+    from .values import rate_problem
+
+    if rate_problem(a.rate, "--rate"):
+        raise UsageError(rate_problem(a.rate, "--rate"))
     s = eval_run(a.dir, cycles=_parse_cycles(a.cycles), rate=a.rate)
     rows = [{"target": r["target"], "pool": r["n_motor"], "learned": r["learned"], "mean shift ms": _fmt(r["mean_shift_ms"]),
              "neurons right": _fmt(r["share_right"], 3)} for r in s["per_target"]]

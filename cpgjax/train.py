@@ -39,6 +39,7 @@ from . import xla_cpu
 from .cpg import CPGConfig, build_cpg, check_instance_seeds
 from .inputs import RateSchedule
 from .upstream import CycleInputs, Upstream, cycle_inputs, simulate_upstream, upstream_config
+from .values import MAX_RATE_HZ, is_rate
 
 
 @dataclass(frozen=True)
@@ -111,8 +112,8 @@ class TrainConfig:
         if not isinstance(self.tonic_rates, (tuple, list)):
             raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: expected a tuple of rates in Hz")
         rates = tuple(self.tonic_rates)
-        if not rates or any(not (isinstance(r, (int, float)) and math.isfinite(r) and 0 < r <= 10000) for r in rates):
-            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: each must be in (0, 10000] Hz")
+        if not rates or any(not is_rate(r) for r in rates):
+            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: each must be in (0, {MAX_RATE_HZ:g}] Hz")
         if self.neuron_freeze is not None and not (isinstance(self.neuron_freeze, (int, np.integer)) and
                                                    self.neuron_freeze >= 1):
             raise ValueError(f"TrainConfig.neuron_freeze = {self.neuron_freeze!r} must be an integer >= 1 or None")

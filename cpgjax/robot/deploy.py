@@ -40,8 +40,10 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
     if spec == "cpg":
         from .. import CPGConfig, build_cpg
 
-        if tonic_hz is not None and not (np.isfinite(tonic_hz) and 0 < tonic_hz <= 10000):
-            raise ValueError(f"tonic rate {tonic_hz} Hz: expected (0, 10000] Hz")
+        from ..values import rate_problem
+
+        if tonic_hz is not None and rate_problem(tonic_hz, "tonic_hz"):
+            raise ValueError(rate_problem(tonic_hz, "tonic_hz"))
         if pfn_size is not None and not (isinstance(pfn_size, (int, np.integer)) and pfn_size >= 1):
             raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
         if readout not in ("learned", "constructed"):
