@@ -1,6 +1,8 @@
 """Speed modulation of trained CPGs (the paper's Fig. 4): weights trained at 250 Hz, the full network run at
 150..600 Hz. Reports the period per rate and how much of each learned pattern survives after time
-normalisation (spike times of a cycle scaled by period_250 / period_rate).
+normalisation (spike times of a cycle scaled by period_250 / period_rate), and beside it with each phase's time
+normalised on its own (a spike in phase k mapped linearly from that cycle's phase k onto the 250 Hz run's
+median phase k): ``share_survives_per_phase``.
 
 A pattern *survives* at a rate when, in every judged cycle, at least 95% of its neurons fire as often as at
 250 Hz and the mean normalised shift against the 250 Hz output is within 3 ms (against the 250 Hz output, so
@@ -40,10 +42,12 @@ from cpgjax.train import prepare  # noqa: E402
 
 
 def cycles_of(cfg, W, n_motor, rate, n_cycles):
-    """Per target, per judged cycle, per neuron: spike times from the cycle onset; and the periods."""
+    """Per target, per judged cycle, per neuron: spike times from the cycle onset; the periods; and per judged
+    cycle the phase boundaries from its onset ``(K + 1,)``: each phase's start, then the next cycle's onset."""
     t_sim = cfg.run_ms(n_cycles + 7.5, rate, margin=1.25)
     res, cpg, off = run_full(cfg, W, n_motor, t_sim, tonic=RateSchedule.constant(rate))
     on = analysis.cycle_onsets(res, cpg)
+    iv = analysis.phase_intervals(res, cpg)
     a, _ = cpg.net.populations["motor"]
     s, t = res.of("motor")
     st, on_st = stamps_of(t, cfg.resolution), stamps_of(on, cfg.resolution)
@@ -58,15 +62,35 @@ def cycles_of(cfg, W, n_motor, rate, n_cycles):
             rel = (ss[k] - on_st[c]) * cfg.resolution
             per_cycle.append([rel[nn[k] == i] for i in range(int(n_motor[j]))])
         out.append(per_cycle)
-    return out, np.diff(on)[judged[0]: judged[-1] + 1] if len(judged) else np.zeros(0)
+    bounds = []
+    for c in judged:
+        starts = [float(ivk[(ivk[:, 0] >= on[c] - 1e-9) & (ivk[:, 0] < on[c + 1])][0, 0]) - on[c]
+                  if ((ivk[:, 0] >= on[c] - 1e-9) & (ivk[:, 0] < on[c + 1])).any() else np.nan for ivk in iv]
+        bounds.append(np.array(starts + [on[c + 1] - on[c]]))
+    return out, (np.diff(on)[judged[0]: judged[-1] + 1] if len(judged) else np.zeros(0)), bounds
 
 
-def fidelity(ref_cycles, cycles, scale):
-    """(share of neurons with the reference count, mean |shift| after scaling) per judged cycle, worst cycle."""
+def per_phase_warp(bounds, ref_bounds):
+    """The map of each cycle's times onto the reference cycle, phase by phase: ``warp(c, t)`` maps times ``t``
+    (ms from cycle c's onset) linearly from ``bounds[c]`` onto ``ref_bounds`` (both ``(K + 1,)``)."""
+    def warp(c, t):
+        b = bounds[c]
+        if not np.all(np.isfinite(b)) or not np.all(np.diff(b) > 0):
+            return np.asarray(t) * (ref_bounds[-1] / b[-1])  # a phase missing: the whole-cycle map
+        return np.interp(t, b, ref_bounds, left=None, right=None)
+    return warp
+
+
+def fidelity(ref_cycles, cycles, warp):
+    """(share of neurons with the reference count, mean |shift| after ``warp``) per judged cycle, worst cycle.
+    ``warp``: a number (every time scaled by it) or ``warp(c, times)``."""
+    if not callable(warp):
+        scale = warp
+        warp = lambda c, t: np.asarray(t) * scale  # noqa: E731
     worst_right, worst_shift = 1.0, 0.0
     for c, cyc in enumerate(cycles):
         ref = ref_cycles[min(c, len(ref_cycles) - 1)] if isinstance(ref_cycles[0], list) else ref_cycles
-        e = M.pool_errors(ref, [np.asarray(x) * scale for x in cyc])
+        e = M.pool_errors(ref, [warp(c, np.asarray(x)) for x in cyc])
         worst_right = min(worst_right, e.right / e.n_neurons)
         worst_shift = max(worst_shift, e.mean_shift_ms)
     return worst_right, worst_shift
@@ -108,26 +132,32 @@ def main():
         ap.error("--cpg applies to the network trained here; with --dir the network is the checkpoint's")
     cfg, W, n_motor = load_weights(a.dir)
     tg = T.load(os.path.join(a.dir, "targets.npz"))
-    runs, periods = {}, {}
+    runs, periods, bounds = {}, {}, {}
     for r in rates:
-        runs[r], periods[r] = cycles_of(cfg, W, n_motor, r, a.cycles)
+        runs[r], periods[r], bounds[r] = cycles_of(cfg, W, n_motor, r, a.cycles)
         print(f"{r:g} Hz: period {np.median(periods[r]) if periods[r].size else float('nan'):.1f} ms", flush=True)
     base = 250.0 if 250.0 in rates else rates[0]
     P0 = float(np.median(periods[base]))
+    ref_bounds = np.nanmedian(np.array(bounds[base]), axis=0)
     table = {}
     for r in rates:
         if not periods[r].size:
             table[f"{r:g}"] = {"period_ms": None, "share_survives": 0.0}
             continue
         scale = P0 / float(np.median(periods[r]))
-        surv, surv_des, rights = [], [], []
+        warp = per_phase_warp(bounds[r], ref_bounds)
+        surv, surv_des, rights, surv_ph = [], [], [], []
         for b in range(tg.n_targets):
             right, shift = fidelity(runs[base][b], runs[r][b], scale)
             surv.append(right >= 0.95 and shift <= 3.0)
+            right_p, shift_p = fidelity(runs[base][b], runs[r][b], warp)
+            surv_ph.append(right_p >= 0.95 and shift_p <= 3.0)
             right_d, shift_d = fidelity(tg.of(b), runs[r][b], scale)
             surv_des.append(right_d >= 0.95 and shift_d <= 3.0)
             rights.append(right)
         table[f"{r:g}"] = {"period_ms": float(np.median(periods[r])), "share_survives": float(np.mean(surv)),
+                           "share_survives_per_phase": float(np.mean(surv_ph)),
+                           "phase_ms": [float(x) for x in np.diff(np.nanmedian(np.array(bounds[r]), axis=0))],
                            "share_survives_vs_desired": float(np.mean(surv_des)),
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
     from cpgjax.checkpoint import config_to_dict
@@ -151,7 +181,9 @@ def main():
                 "mean_shift_ms": agg["mean_shift_ms"], "share_neurons_right": agg["share_neurons_right"]}
     out = {"cpg_changes": changes, "accuracy_at_base_rate": accuracy, "n_targets": tg.n_targets, "train_rates": train_rates, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
-           "share_pattern_survives_500hz": table.get("500", {}).get("share_survives")}
+           **{f"share_pattern_survives_{k}hz": table[k]["share_survives"] for k in table if k != f"{base:g}"},
+           **{f"share_pattern_survives_{k}hz_per_phase": table[k].get("share_survives_per_phase") for k in table
+              if k != f"{base:g}"}}
     report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out)),
            write=not a.tiny)
 

@@ -48,7 +48,8 @@ def run_full(cpg_config: CPGConfig, weights, n_motor, t_sim: float, *, tonic: Ra
     Wcat = np.concatenate(cols, axis=1)
     cfg = cpg_config.replace(n_joints=1, neurons_per_joint=int(n_motor.sum()))
     cpg = build_cpg(cfg, motor_weights=Wcat)
-    sim = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), record_spikes=["H0", "T0", "motor"], x64=x64)
+    rec = [f"{x}{k}" for x in "HT" for k in range(cfg.n_phases)] + ["motor"]  # every phase's bounds, the pools
+    sim = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), record_spikes=rec, x64=x64)
     res = sim.run(t_sim)
     return res, cpg, np.concatenate([[0], np.cumsum(n_motor)])
 

@@ -98,3 +98,26 @@ def test_motor_tonic_gain_for_the_trainers_network():
     assert g == pytest.approx(1.5664e-3, rel=1e-3)  # the value in benchmarks/configs/motor_gain.toml
     with pytest.raises(ValueError, match="rates"):
         motor_tonic_gain_for(cfg, (500.0, 250.0))
+
+
+def test_per_phase_time_normalisation_maps_each_phase_onto_the_reference():
+    """speed_modulation.py's per-phase map: a spike in phase k goes linearly from that cycle's phase k onto the
+    reference's phase k; with a phase missing it falls back to the whole-cycle scale."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import speed_modulation as S
+
+    ref = np.array([0.0, 200.0, 500.0, 700.0, 1000.0])
+    cyc = [np.array([0.0, 150.0, 330.0, 480.0, 700.0]), np.array([0.0, np.nan, 330.0, 480.0, 700.0])]
+    w = S.per_phase_warp(cyc, ref)
+    t = np.array([0.0, 75.0, 150.0, 240.0, 480.0, 590.0])
+    np.testing.assert_allclose(w(0, t), [0.0, 100.0, 200.0, 350.0, 700.0, 850.0])
+    np.testing.assert_allclose(w(1, t), t * 1000.0 / 700.0)
+    # a pattern whose spikes move with each phase survives the per-phase map, not the whole-cycle one
+    ref_cycles = [[np.array([100.0]), np.array([600.0])]]
+    moved = [[np.array([75.0]), np.array([405.0])]]  # the same phase positions in the 150/180/150/220 ms cycle
+    assert S.fidelity(ref_cycles, moved, S.per_phase_warp(cyc[:1], ref)) == (1.0, 0.0)
+    right, shift = S.fidelity(ref_cycles, moved, 1000.0 / 700.0)
+    assert right == 1.0 and shift > 10.0
