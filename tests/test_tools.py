@@ -203,3 +203,18 @@ def test_removed_parameters_are_refused_not_ignored():
     assert "key" not in inspect.signature(CPG.inputs).parameters
     assert "t_sim" not in inspect.signature(to_nest).parameters
     assert "tol_ms" not in inspect.signature(Evaluation.summary).parameters
+
+
+def test_gpu_benchmark_tiny_runs_on_the_cpu():
+    """benchmarks/gpu.py --tiny: the prepared GPU run works on any device; its float64 check against the CPU
+    finds the same spikes (0 differing) and the trainer's figures are per target-epoch."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import gpu
+
+    out = gpu.main(["--tiny"])
+    assert [t["settings"] for t in out["trainer"]] == ["recommended", "plain"]
+    for t in out["trainer"]:
+        assert t["B"] == 4 and t["epoch_s"] > 0 and abs(t["s_per_target_epoch"] * 4 - t["epoch_s"]) < 1e-12
+    assert len(out["engine"]) == 2
+    for e in out["engine"]:
+        assert e["f64_spikes"] > 0 and e["f64_spikes_differing_from_cpu"] == 0
