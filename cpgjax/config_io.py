@@ -41,15 +41,24 @@ def cpg_config_from_dict(d: dict, where: str = "cpg_config") -> CPGConfig:
     unknown = set(d) - set(fields)
     if unknown:
         raise CheckpointError(f"{where}: unknown CPGConfig field(s) {sorted(unknown)}")
+    tonic = lambda v: RateSchedule(tuple(float(x) for x in v["times"]), tuple(float(x) for x in v["rates"]))  # noqa: E731
+    return dataclass_from_dict(CPGConfig, d, where, {"tonic": tonic})
+
+
+def dataclass_from_dict(cls, d: dict, where: str, nested: dict | None = None):
+    """``cls(**fields)`` from a dict :func:`config_to_dict` wrote: lists back to tuples, "inf"/"nan" back to
+    floats, and the fields in ``nested`` (name -> function of the stored value) rebuilt by their function.
+    CheckpointError naming ``where`` when the fields do not make a valid ``cls``."""
+    nested = nested or {}
     kw = {}
     for k, v in d.items():
-        if k == "tonic":
-            kw[k] = RateSchedule(tuple(float(x) for x in v["times"]), tuple(float(x) for x in v["rates"]))
+        if k in nested:
+            kw[k] = nested[k](v)
         elif isinstance(v, list):
             kw[k] = tuple(_num(x) for x in v)
         else:
             kw[k] = _num(v)
     try:
-        return CPGConfig(**kw)
+        return cls(**kw)
     except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{where}: not a valid CPGConfig ({e})") from None
+        raise CheckpointError(f"{where}: not a valid {cls.__name__} ({e})") from None

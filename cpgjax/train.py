@@ -217,20 +217,10 @@ class TrainState(NamedTuple):
 def train_config_from_dict(d: dict, where: str = "train_config") -> "TrainConfig":
     """A :class:`TrainConfig` from its dict (``config_io.config_to_dict``); CheckpointError naming ``where``
     for a field that does not fit."""
-    from .config_io import CheckpointError, _num
+    from .config_io import _num, dataclass_from_dict
 
-    kw = {}
-    for k, v in d.items():
-        if k == "rule":
-            kw[k] = resume_mod.ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})
-        elif isinstance(v, list):
-            kw[k] = tuple(_num(x) for x in v)
-        else:
-            kw[k] = _num(v)
-    try:
-        return TrainConfig(**kw)
-    except (TypeError, ValueError) as e:
-        raise CheckpointError(f"{where}: not a valid TrainConfig ({e})") from None
+    rule = lambda v: resume_mod.ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})  # noqa: E731
+    return dataclass_from_dict(TrainConfig, d, where, {"rule": rule})
 
 
 
