@@ -68,6 +68,8 @@ CLAIMS = [
      [(lambda d: d["share_pattern_survives_500hz"] == 0.0 or None, "")]),
     ("README.md", "turns by up\nto {} deg in 20 s at rates it was not trained at", "gait_speed.json",
      [(_sweep_drift_max, ".0f")]),
+    ("README.md", "learned: {}% of the {} targets are right in cycles 1-3", "random_targets.json",
+     [(lambda d: 100 * d["share_learned_cycles_1_3"], ".1f"), (lambda d: d["n_targets"], "d")]),
     ("docs/guide.md", "it falls silent about {} ms after the cut", "self_sustaining.json",
      [(lambda d: d["default"]["after_cut"]["250.0"]["runs_on_ms"], ".0f")]),
     ("docs/guide.md", "keeps its spike counts in {}% of its motor neurons at 300 Hz and {}%\nat 500 Hz ({} random targets",
