@@ -113,9 +113,63 @@ def rhythm_warnings(summ: dict, cfg) -> list:
     return out
 
 
-def _preview(a) -> int:
+def _preview_refusal(a) -> str | None:
+    """Why ``cpgjax preview`` refuses its flags ``a`` (None: they are fine); fills in the defaults that depend on
+    the mode. Every flag the chosen mode would ignore is refused, naming it and the mode."""
     import math
 
+    mode = "--cpg" if a.cpg else "--spikes" if a.spikes else None
+    if mode:  # the gait flags describe the built-in gait, which these modes do not play
+        given = [f for f, v in (("--gait", a.gait), ("--period", a.period), ("--period2", a.period2)) if v is not None]
+        if given:
+            return (f"{' and '.join(given)} set(s) the built-in gait, which {mode} does not play: drop "
+                          f"{'it' if len(given) == 1 else 'them'}" + (" (use --tonic2 with --cpg)" if a.cpg else ""))
+    if a.spikes and a.switch_at is not None:
+        return ("--switch-at with --spikes: the decoded spike file has its own timing; drop --switch-at")
+    if not a.cpg:
+        given = [f for f, v in (("--weights", a.weights), ("--tonic", a.tonic), ("--tonic2", a.tonic2)) if v is not None]
+        if given:
+            return (f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)")
+    a.gait = a.gait or "walk"
+    a.period = 1.6 if a.period is None else a.period
+    a.tonic = 250.0 if a.tonic is None else a.tonic
+    for name in ("seconds", "period"):
+        v = getattr(a, name)
+        if not (math.isfinite(v) and 0 < v <= 3600):
+            return (f"--{name} must be a finite time in (0, 3600] s (got {v})")
+    if a.switch_at is not None and not (math.isfinite(a.switch_at) and 0 <= a.switch_at < a.seconds):
+        return (f"--switch-at must lie in [0, --seconds = {a.seconds}) s (got {a.switch_at})")
+    if a.period2 is not None:
+        if a.switch_at is None:
+            return ("--period2 needs --switch-at (when the period changes)")
+        if not (math.isfinite(a.period2) and 0 < a.period2 <= 3600):
+            return (f"--period2 must be a finite time in (0, 3600] s (got {a.period2})")
+    if not 1 <= a.fps <= 120:
+        return (f"--fps must be in [1, 120] (got {a.fps})")
+    for name in ("width", "height"):
+        v = getattr(a, name)
+        if not 16 <= v <= 4096:
+            return (f"--{name} must be in [16, 4096] pixels (got {v})")
+    if a.interactive and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        return ("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
+    refusal = out_refusal(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")],
+                          a.force or a.interactive)  # the interactive viewer writes no files
+    if refusal:
+        return (refusal)
+    if a.cpg and a.spikes:
+        return ("--cpg drives the model from the learned CPG: drop --spikes")
+    if a.tonic2 is not None and a.switch_at is None:
+        return ("--tonic2 needs --switch-at (when the tonic rate changes)")
+    from .values import rate_problem
+
+    for name in ("tonic", "tonic2"):
+        v = getattr(a, name)
+        if v is not None and rate_problem(v, f"--{name}"):
+            return (rate_problem(v, f"--{name}"))
+    return None
+
+
+def _preview(a) -> int:
     from .robot import preview
     from .robot.checks import load_spikes, plausible_commands
 
@@ -123,54 +177,9 @@ def _preview(a) -> int:
         print(f"cpgjax preview: {msg}", file=sys.stderr)
         return 2
 
-    mode = "--cpg" if a.cpg else "--spikes" if a.spikes else None
-    if mode:  # the gait flags describe the built-in gait, which these modes do not play
-        given = [f for f, v in (("--gait", a.gait), ("--period", a.period), ("--period2", a.period2)) if v is not None]
-        if given:
-            return refuse(f"{' and '.join(given)} set(s) the built-in gait, which {mode} does not play: drop "
-                          f"{'it' if len(given) == 1 else 'them'}" + (" (use --tonic2 with --cpg)" if a.cpg else ""))
-    if a.spikes and a.switch_at is not None:
-        return refuse("--switch-at with --spikes: the decoded spike file has its own timing; drop --switch-at")
-    if not a.cpg:
-        given = [f for f, v in (("--weights", a.weights), ("--tonic", a.tonic), ("--tonic2", a.tonic2)) if v is not None]
-        if given:
-            return refuse(f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)")
-    a.gait = a.gait or "walk"
-    a.period = 1.6 if a.period is None else a.period
-    a.tonic = 250.0 if a.tonic is None else a.tonic
-    for name in ("seconds", "period"):
-        v = getattr(a, name)
-        if not (math.isfinite(v) and 0 < v <= 3600):
-            return refuse(f"--{name} must be a finite time in (0, 3600] s (got {v})")
-    if a.switch_at is not None and not (math.isfinite(a.switch_at) and 0 <= a.switch_at < a.seconds):
-        return refuse(f"--switch-at must lie in [0, --seconds = {a.seconds}) s (got {a.switch_at})")
-    if a.period2 is not None:
-        if a.switch_at is None:
-            return refuse("--period2 needs --switch-at (when the period changes)")
-        if not (math.isfinite(a.period2) and 0 < a.period2 <= 3600):
-            return refuse(f"--period2 must be a finite time in (0, 3600] s (got {a.period2})")
-    if not 1 <= a.fps <= 120:
-        return refuse(f"--fps must be in [1, 120] (got {a.fps})")
-    for name in ("width", "height"):
-        v = getattr(a, name)
-        if not 16 <= v <= 4096:
-            return refuse(f"--{name} must be in [16, 4096] pixels (got {v})")
-    if a.interactive and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
-        return refuse("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
-    refusal = out_refusal(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")],
-                          a.force or a.interactive)  # the interactive viewer writes no files
+    refusal = _preview_refusal(a)
     if refusal:
         return refuse(refusal)
-    if a.cpg and a.spikes:
-        return refuse("--cpg drives the model from the learned CPG: drop --spikes")
-    if a.tonic2 is not None and a.switch_at is None:
-        return refuse("--tonic2 needs --switch-at (when the tonic rate changes)")
-    from .values import rate_problem
-
-    for name in ("tonic", "tonic2"):
-        v = getattr(a, name)
-        if v is not None and rate_problem(v, f"--{name}"):
-            return refuse(rate_problem(v, f"--{name}"))
     try:
         if a.cpg:
             from .checkpoint import CheckpointError

@@ -11,7 +11,7 @@ import claims  # noqa: E402
 
 #: Results files made before results recorded their provenance (commit, versions, CPU). Each is to be rerun;
 #: the test fails when one of them gains its provenance, so the list only shrinks.
-NOT_YET_RERUN = {"gait.json", "vs_nest.json", "walk_gap.json", "scaling.json"}
+NOT_YET_RERUN = {"gait.json", "walk_gap.json", "scaling.json"}
 
 
 def test_every_quoted_figure_matches_its_results_file():
