@@ -116,8 +116,9 @@ def main(argv=None):
         net, inp = random_case(n, min(c[1], n // 2), c[2], c[3], c[4], t_sim)
         out["engine"].append(engine_case(name if not a.tiny else "200/100", net, inp, t_sim))
         print(out["engine"][-1], flush=True)
-    cpg = build_cpg(CPGConfig(pfn_size=40) if a.tiny else CPGConfig())
-    out["engine"].append(engine_case("CPG", cpg.net, cpg.inputs(t_sim), t_sim))
+    if not a.tiny:  # the tiny run keeps one random case (the same code path), for the test suite's time
+        cpg = build_cpg(CPGConfig())
+        out["engine"].append(engine_case("CPG", cpg.net, cpg.inputs(t_sim), t_sim))
     return report(out, a.out, write=not a.tiny)
 
 

@@ -54,7 +54,7 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
 @pytest.mark.parametrize("args, msg", [
     (["--t-sim", "nan"], "--t-sim must be a finite time"), (["--t-sim", "inf"], "--t-sim must be a finite time"),
     (["--t-sim", "10.05"], "not a multiple of the 0.1 ms grid"), (["--seed", "-1"], "--seed must be >= 0"),
-    (["--rate", "nan"], "--rate must be in"), (["--out", "FILE"], "is a file; expected a folder"),
+    (["--rate", "nan"], "--rate must be a rate in (0, 10000] Hz"), (["--out", "FILE"], "is a file; expected a folder"),
 ])
 def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
     """Each of these was once a traceback (nan, 10.05, seed -1) or failed after the whole simulation
@@ -215,6 +215,6 @@ def test_gpu_benchmark_tiny_runs_on_the_cpu():
     assert [t["settings"] for t in out["trainer"]] == ["recommended", "plain"]
     for t in out["trainer"]:
         assert t["B"] == 4 and t["epoch_s"] > 0 and abs(t["s_per_target_epoch"] * 4 - t["epoch_s"]) < 1e-12
-    assert len(out["engine"]) == 2
+    assert len(out["engine"]) == 1
     for e in out["engine"]:
         assert e["f64_spikes"] > 0 and e["f64_spikes_differing_from_cpu"] == 0

@@ -266,7 +266,7 @@ def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
     assert rc == 0, out.err
     assert (tmp_path / "preview.mp4").stat().st_size > 0 and "learned walking CPG" in out.err
     assert main(["preview", "--tonic2", "400", "--out", str(tmp_path / "x")]) == 2
-    assert "--tonic2 needs --cpg and --switch-at" in capsys.readouterr().err
+    assert "--tonic2 need(s) --cpg" in capsys.readouterr().err
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
     import walk_preview
 
