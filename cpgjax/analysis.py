@@ -11,6 +11,11 @@ from .cpg import CPG
 from .engine import SimResult
 
 
+def phase_markers(n_phases: int) -> list[str]:
+    """The populations :func:`phase_intervals` reads (each phase's H and T): record them for the phase bounds."""
+    return [f"{x}{k}" for x in "HT" for k in range(n_phases)]
+
+
 def phase_intervals(res: SimResult, cpg: CPG) -> list[np.ndarray]:
     """Per module k, an ``(n_k, 2)`` array of (onset, end): the first H_k spike after the previous T_k
     spike, and the next T_k spike. Only complete intervals are returned."""

@@ -43,8 +43,9 @@ def _run(a) -> int:
         return 2
     from .values import rate_problem
 
-    if rate_problem(a.rate, "--rate"):
-        print(f"cpgjax run: {rate_problem(a.rate, '--rate')}", file=sys.stderr)
+    problem = rate_problem(a.rate, "--rate")
+    if problem:
+        print(f"cpgjax run: {problem}", file=sys.stderr)
         return 2
     if a.seed < 0:
         print(f"cpgjax run: --seed must be >= 0 (got {a.seed})", file=sys.stderr)
@@ -123,49 +124,50 @@ def _preview_refusal(a) -> str | None:
         given = [f for f, v in (("--gait", a.gait), ("--period", a.period), ("--period2", a.period2)) if v is not None]
         if given:
             return (f"{' and '.join(given)} set(s) the built-in gait, which {mode} does not play: drop "
-                          f"{'it' if len(given) == 1 else 'them'}" + (" (use --tonic2 with --cpg)" if a.cpg else ""))
+                    f"{'it' if len(given) == 1 else 'them'}" + (" (use --tonic2 with --cpg)" if a.cpg else ""))
     if a.spikes and a.switch_at is not None:
-        return ("--switch-at with --spikes: the decoded spike file has its own timing; drop --switch-at")
+        return "--switch-at with --spikes: the decoded spike file has its own timing; drop --switch-at"
     if not a.cpg:
         given = [f for f, v in (("--weights", a.weights), ("--tonic", a.tonic), ("--tonic2", a.tonic2)) if v is not None]
         if given:
-            return (f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)")
+            return f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)"
     a.gait = a.gait or "walk"
     a.period = 1.6 if a.period is None else a.period
     a.tonic = 250.0 if a.tonic is None else a.tonic
     for name in ("seconds", "period"):
         v = getattr(a, name)
         if not (math.isfinite(v) and 0 < v <= 3600):
-            return (f"--{name} must be a finite time in (0, 3600] s (got {v})")
+            return f"--{name} must be a finite time in (0, 3600] s (got {v})"
     if a.switch_at is not None and not (math.isfinite(a.switch_at) and 0 <= a.switch_at < a.seconds):
-        return (f"--switch-at must lie in [0, --seconds = {a.seconds}) s (got {a.switch_at})")
+        return f"--switch-at must lie in [0, --seconds = {a.seconds}) s (got {a.switch_at})"
     if a.period2 is not None:
         if a.switch_at is None:
-            return ("--period2 needs --switch-at (when the period changes)")
+            return "--period2 needs --switch-at (when the period changes)"
         if not (math.isfinite(a.period2) and 0 < a.period2 <= 3600):
-            return (f"--period2 must be a finite time in (0, 3600] s (got {a.period2})")
+            return f"--period2 must be a finite time in (0, 3600] s (got {a.period2})"
     if not 1 <= a.fps <= 120:
-        return (f"--fps must be in [1, 120] (got {a.fps})")
+        return f"--fps must be in [1, 120] (got {a.fps})"
     for name in ("width", "height"):
         v = getattr(a, name)
         if not 16 <= v <= 4096:
-            return (f"--{name} must be in [16, 4096] pixels (got {v})")
+            return f"--{name} must be in [16, 4096] pixels (got {v})"
     if a.interactive and not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
-        return ("--interactive needs a display (none here: $DISPLAY is unset); render to files instead")
+        return "--interactive needs a display (none here: $DISPLAY is unset); render to files instead"
     refusal = out_refusal(a.out, [a.name + x for x in (".mp4", ".gif", ".png", "_frame.png")],
                           a.force or a.interactive)  # the interactive viewer writes no files
     if refusal:
-        return (refusal)
+        return refusal
     if a.cpg and a.spikes:
-        return ("--cpg drives the model from the learned CPG: drop --spikes")
+        return "--cpg drives the model from the learned CPG: drop --spikes"
     if a.tonic2 is not None and a.switch_at is None:
-        return ("--tonic2 needs --switch-at (when the tonic rate changes)")
+        return "--tonic2 needs --switch-at (when the tonic rate changes)"
     from .values import rate_problem
 
     for name in ("tonic", "tonic2"):
         v = getattr(a, name)
-        if v is not None and rate_problem(v, f"--{name}"):
-            return (rate_problem(v, f"--{name}"))
+        problem = rate_problem(v, f"--{name}") if v is not None else None
+        if problem:
+            return problem
     return None
 
 
@@ -219,7 +221,9 @@ def _preview(a) -> int:
 
 def _deploy_flags_fit_the_source(a) -> None:
     """Raise ValueError naming a flag that the chosen SOURCE would ignore."""
-    kind = ("gait" if a.source in ("walk", "creep", "trot") else "cpg" if a.source == "cpg" else "trajectory")
+    from .robot.gaits import GAITS
+
+    kind = "gait" if a.source in GAITS else "cpg" if a.source == "cpg" else "trajectory"
     for_kind = {"--period": (a.period is not None, "gait"), "--tonic": (a.tonic is not None, "cpg"),
                 "--weights": (a.weights is not None, "cpg"), "--x64": (a.x64, "cpg"),
                 "--pfn-size": (a.pfn_size is not None, "cpg"), "--readout": (a.readout != "learned", "cpg"),
@@ -258,8 +262,9 @@ def _deploy(a) -> int:
             raise ValueError(f"--period must be in [0.2, 60] s (got {a.period})")
         from .values import rate_problem
 
-        if a.tonic is not None and rate_problem(a.tonic, "--tonic"):
-            raise ValueError(f"{rate_problem(a.tonic, '--tonic')}; at 0 Hz the CPG has no "
+        problem = rate_problem(a.tonic, "--tonic") if a.tonic is not None else None
+        if problem:
+            raise ValueError(f"{problem}; at 0 Hz the CPG has no "
                              "rhythm and the servos would get 0 degrees")
         _deploy_flags_fit_the_source(a)
         if a.pfn_size is not None and a.pfn_size < 1:

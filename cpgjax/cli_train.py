@@ -350,8 +350,9 @@ def main_eval(a) -> int:
         raise UsageError(f"{a.dir}: no such training folder")
     from .values import rate_problem
 
-    if rate_problem(a.rate, "--rate"):
-        raise UsageError(rate_problem(a.rate, "--rate"))
+    problem = rate_problem(a.rate, "--rate")
+    if problem:
+        raise UsageError(problem)
     s = eval_run(a.dir, cycles=_parse_cycles(a.cycles), rate=a.rate)
     rows = [{"target": r["target"], "pool": r["n_motor"], "learned": r["learned"], "mean shift ms": _fmt(r["mean_shift_ms"]),
              "neurons right": _fmt(r["share_right"], 3)} for r in s["per_target"]]

@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import analysis
+from .analysis import phase_markers
 from . import metrics as M
 from .cpg import CPGConfig, build_cpg, check_instance_seeds
 from .engine import Simulator, stamps_of
@@ -48,7 +49,7 @@ def run_full(cpg_config: CPGConfig, weights, n_motor, t_sim: float, *, tonic: Ra
     Wcat = np.concatenate(cols, axis=1)
     cfg = cpg_config.replace(n_joints=1, neurons_per_joint=int(n_motor.sum()))
     cpg = build_cpg(cfg, motor_weights=Wcat)
-    rec = [f"{x}{k}" for x in "HT" for k in range(cfg.n_phases)] + ["motor"]  # every phase's bounds, the pools
+    rec = phase_markers(cfg.n_phases) + ["motor"]  # every phase's bounds, and the pools
     sim = Simulator(cpg.net, cpg.inputs(t_sim, tonic=tonic), record_spikes=rec, x64=x64)
     res = sim.run(t_sim)
     return res, cpg, np.concatenate([[0], np.cumsum(n_motor)])

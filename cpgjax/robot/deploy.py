@@ -42,8 +42,9 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
 
         from ..values import rate_problem
 
-        if tonic_hz is not None and rate_problem(tonic_hz, "tonic_hz"):
-            raise ValueError(rate_problem(tonic_hz, "tonic_hz"))
+        problem = rate_problem(tonic_hz, "tonic_hz") if tonic_hz is not None else None
+        if problem:
+            raise ValueError(problem)
         if pfn_size is not None and not (isinstance(pfn_size, (int, np.integer)) and pfn_size >= 1):
             raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
         if readout not in ("learned", "constructed"):

@@ -297,7 +297,7 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
 
     cpg = build_cpg(cfg, motor_weights=np.asarray(W, np.float64))
     T = warmup_ms + 1000.0 * seconds
-    r = Simulator(cpg.net, cpg.inputs(T, tonic=schedule), record_spikes=[f"{x}{k}" for x in "HT" for k in range(cfg.n_phases)] + ["motor"], x64=x64).run(T)
+    r = Simulator(cpg.net, cpg.inputs(T, tonic=schedule), record_spikes=analysis.phase_markers(cfg.n_phases) + ["motor"], x64=x64).run(T)
     m0 = int(cpg.indices("motor")[0])
     sel = r.senders >= m0
     nn, tt = r.senders[sel] - m0, r.times[sel]
