@@ -131,7 +131,7 @@ def nest_run(net, inp, t_sim, threads):
     cpgjax's 0-based neuron indices."""
     import nest
 
-    from cpgjax.interop import to_nest
+    from cpgjax.sim.interop import to_nest
 
     nest.set_verbosity("M_ERROR")
     nest.ResetKernel()

@@ -29,7 +29,7 @@ def live_cpg_rtf(pfn_size: int, seconds: float, runs: int) -> tuple[dict, object
     """Real-time factor of the live CPG source as ``cpgjax deploy cpg`` runs it (100 ms chunks in a
     background thread): simulated time / compute time, per run, after a warm-up."""
     from cpgjax import CPGConfig, build_cpg
-    from cpgjax.robot.sources import CPGSource, gait_readout_weights
+    from cpgjax.live.sources import CPGSource, gait_readout_weights
 
     cfg = CPGConfig(pfn_size=pfn_size)
     cpg0 = build_cpg(cfg)
@@ -71,7 +71,7 @@ def stream(source, port, seconds):
 def firmware_figures(stream_s: float) -> dict:
     from cpgjax.robot import allbot, servo, simavr
     from cpgjax.robot.serial import Driver
-    from cpgjax.robot.sources import GaitSource
+    from cpgjax.live.sources import GaitSource
 
     miss = simavr.missing_tools()
     if miss:
@@ -180,7 +180,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     simavr, with ``+`` typed 7 times at half time (250 -> 487 Hz tonic): frames lost, how the pulse widths follow
     the sent angles, and the decoded period before and after the key."""
     from cpgjax.robot import simavr
-    from cpgjax.robot.deploy import make_source
+    from cpgjax.live.deploy import make_source
     from cpgjax.robot.serial import Driver
 
     miss = simavr.missing_tools()
@@ -234,7 +234,7 @@ def main(argv=None):
     if a.tiny:
         a.cpg_seconds, a.runs, a.stream_seconds = 0.2, 1, 1.0
     from cpgjax.robot.emulator import Emulator
-    from cpgjax.robot.sources import GaitSource
+    from cpgjax.live.sources import GaitSource
 
     if a.only_learned:
         return report({"learned_cpg_firmware_simavr": learned_cpg_firmware(a.learned_seconds)}, a.out, write=False)

@@ -15,8 +15,9 @@ import numpy as np
 
 from common import replay_stretches, report, walk_args
 
-from cpgjax.inputs import RateSchedule
-from cpgjax.robot import allbot, walking
+from cpgjax.sim.inputs import RateSchedule
+from cpgjax.robot import allbot
+from cpgjax.tasks import walking
 from cpgjax.robot.sim import gait_rollout, metrics, replay
 from cpgjax.robot.allbot import CONTROL_DT_S as DT
 

@@ -28,9 +28,9 @@ import jax  # noqa: E402
 
 from common import report  # noqa: E402
 from cpgjax import CPGConfig, Simulator, build_cpg  # noqa: E402
-from cpgjax.presets import recommended  # noqa: E402
-from cpgjax.resume import ReSuMe  # noqa: E402
-from cpgjax.train import TrainConfig, Trainer, prepare  # noqa: E402
+from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.resume import ReSuMe  # noqa: E402
+from cpgjax.learn.train import TrainConfig, Trainer, prepare  # noqa: E402
 
 
 def _differing(a, b) -> int:

@@ -1,7 +1,7 @@
 """One row of the lever table (benchmarks/README.md, "levers on the current trainer"): train N random targets
-(default 32, seed 1, pools 5-250, 1-3 spikes) with cpgjax.cli_train.recommended() plus the given overrides, judge
+(default 32, seed 1, pools 5-250, 1-3 spikes) with cpgjax.learn.presets.recommended() plus the given overrides, judge
 them on the steady cycles 6-9 with a fast proxy (the motor layer, float32, two synaptic channels, carried over
-the continuous upstream run from cycle 0) and, with --full, in the full network (cpgjax.evaluate.evaluate, the
+the continuous upstream run from cycle 0) and, with --full, in the full network (cpgjax.learn.evaluate.evaluate, the
 judge), and append a JSON record to results/levers.jsonl.
 
     python benchmarks/levers.py NAME "{'margin_mv': 0.2, 'rule': {'pre_time': 'emission'}, 'n': 32}" [--full] [--tiny]
@@ -13,10 +13,10 @@ the first version of this runner (16 targets, judged on cycles 1-8, before the s
 import os, sys, time, json, ast, pickle, hashlib
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 import numpy as np, jax, jax.numpy as jnp
-from cpgjax.cli_train import recommended, JUDGED
-from cpgjax.train import prepare, Trainer
-from cpgjax import motor as mm, metrics as M
-from cpgjax.upstream import cycle_inputs
+from cpgjax.learn.presets import JUDGED, recommended
+from cpgjax.learn.train import prepare, Trainer
+from cpgjax.learn import motor as mm, metrics as M
+from cpgjax.learn.upstream import cycle_inputs
 name = sys.argv[1]; kw = ast.literal_eval(sys.argv[2]) if len(sys.argv) > 2 else {}
 full = "--full" in sys.argv
 tiny = "--tiny" in sys.argv  # a tiny run that only keeps the script working (tests); writes no record
@@ -80,7 +80,7 @@ out = dict(harness=2, name=name, kw=sys.argv[2] if len(sys.argv) > 2 else "", n=
            learned_of_stopped=float(lv[stopped].mean()) if stopped.any() else None,
            train_last=hist[-1], stopped_at={k: hist[min(k, len(hist)) - 1]["share_stopped"] for k in (50, 100, 150, 200, 300, 400) if k <= len(hist)})
 if full:
-    from cpgjax.evaluate import evaluate
+    from cpgjax.learn.evaluate import evaluate
     ev = evaluate(cfg, p.targets, W, cycles=JUDGED)
     out["full_learned"] = float(np.mean(ev.learned)); out["full_summary"] = ev.summary()
     out["proxy_vs_full_agree"] = float(np.mean(ev.learned == lv))

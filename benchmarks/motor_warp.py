@@ -36,15 +36,16 @@ import numpy as np  # noqa: E402
 
 from common import report  # noqa: E402
 from cpgjax import CPGConfig, make_params  # noqa: E402
-from cpgjax.analysis import npg_period  # noqa: E402
-from cpgjax import targets as T  # noqa: E402
-from cpgjax.checkpoint import load_weights  # noqa: E402
-from cpgjax.cli_train import recommended, train_run  # noqa: E402
-from cpgjax.engine import Simulator  # noqa: E402
-from cpgjax.inputs import Inputs  # noqa: E402
-from cpgjax.network import Network  # noqa: E402
-from cpgjax.train import prepare  # noqa: E402
-from cpgjax.upstream import simulate_upstream  # noqa: E402
+from cpgjax.cpg.analysis import npg_period  # noqa: E402
+from cpgjax.learn import targets as T  # noqa: E402
+from cpgjax.learn.checkpoint import load_weights  # noqa: E402
+from cpgjax.cli.train import train_run  # noqa: E402
+from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.sim.engine import Simulator  # noqa: E402
+from cpgjax.sim.inputs import Inputs  # noqa: E402
+from cpgjax.sim.network import Network  # noqa: E402
+from cpgjax.learn.train import prepare  # noqa: E402
+from cpgjax.learn.upstream import simulate_upstream  # noqa: E402
 from speed_modulation import fidelity  # noqa: E402
 
 JUDGED = (6, 7, 8)

@@ -34,12 +34,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from common import report  # noqa: E402
-from cpgjax import CPGConfig, analysis, build_cpg  # noqa: E402
-from cpgjax.engine import Simulator  # noqa: E402
-from cpgjax.inputs import RateSchedule  # noqa: E402
-from cpgjax.upstream import upstream_config  # noqa: E402
+from cpgjax import CPGConfig, build_cpg  # noqa: E402
+from cpgjax.cpg import analysis
+from cpgjax.sim.engine import Simulator  # noqa: E402
+from cpgjax.sim.inputs import RateSchedule  # noqa: E402
+from cpgjax.learn.upstream import upstream_config  # noqa: E402
 
-#: the trainer's network (cpgjax.cli_train.recommended) and the levers measured on it
+#: the trainer's network (cpgjax.learn.presets.recommended) and the levers measured on it
 BASE = dict(pfn_size=1000, w_drive=(200.0, 1100.0))
 LEVERS = {
     "base": {},

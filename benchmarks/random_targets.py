@@ -20,10 +20,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from common import dict_arg, report  # noqa: E402
-from cpgjax.cli_train import recommended  # noqa: E402
-from cpgjax.evaluate import evaluate  # noqa: E402
-from cpgjax.train import fit, prepare  # noqa: E402
-from cpgjax.upstream import coverage  # noqa: E402
+from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.evaluate import evaluate  # noqa: E402
+from cpgjax.learn.train import fit, prepare  # noqa: E402
+from cpgjax.learn.upstream import coverage  # noqa: E402
 
 
 def same_settings(saved: dict, now: dict, default: dict) -> bool:
@@ -46,8 +46,8 @@ def saved_results(path, cfg, tc) -> dict:
     import json
 
     from cpgjax import CPGConfig
-    from cpgjax.checkpoint import config_to_dict
-    from cpgjax.train import TrainConfig
+    from cpgjax.learn.checkpoint import config_to_dict
+    from cpgjax.learn.train import TrainConfig
 
     with open(path) as f:
         out = json.load(f)
@@ -64,7 +64,7 @@ def aim_stats(p, cfg, tc) -> dict:
         return {}
     import jax
 
-    from cpgjax.train import aim_times
+    from cpgjax.learn.train import aim_times
 
     ci = p.inputs
     with jax.enable_x64(True):
@@ -90,7 +90,7 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
     t3 = time.perf_counter()
     stopped = tr.stopped_epochs()
     steady = [c for c in range(len(cycles)) if cycles[c] >= 6]
-    from cpgjax import metrics as M
+    from cpgjax.learn import metrics as M
 
     s = M.aggregate([row[j] for row in ev.errors for j in steady])  # the judged (steady) cycles
     early = M.aggregate([row[j] for row in ev.errors for j in range(len(cycles)) if cycles[j] < 6])
@@ -156,7 +156,7 @@ def main():
                         **cpg_kw)
         tc = tc.replace(epochs=3, train_cycles=2)
         a.n_targets, pools, cycles = 3, (3, 8), [1, 6]
-    from cpgjax.checkpoint import config_to_dict
+    from cpgjax.learn.checkpoint import config_to_dict
 
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", os.path.basename(a.out))
     if a.aim_stats_only:

@@ -11,7 +11,7 @@ Each case is a random network of NEST-default ``iaf_psc_alpha`` neurons:
 
 In one process, interleaved round by round: cpgjax float32 and float64 (the time of ``Simulator.run`` after
 compilation; the compile time and the network build time reported apart), float32 also with the scatter
-kernels (``one_kernel=False``: what runs without XLA:CPU's one-kernel loops, see ``cpgjax.xla_cpu``), and
+kernels (``one_kernel=False``: what runs without XLA:CPU's one-kernel loops, see ``cpgjax.sim.xla_cpu``), and
 NEST with 1 and 2 threads (the time of ``nest.Simulate`` only). Medians over the rounds and the per-round
 ratios. Memory per synapse on the device: the bytes of the engine's device arrays that grow with the
 synapses, over the synapse count.
@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from common import cpgjax_runner, nest_run, spike_differences  # noqa: E402
 from cpgjax import CPGConfig, Network, build_cpg, make_params, one_kernel_loops  # noqa: E402
-from cpgjax.inputs import Inputs  # noqa: E402
+from cpgjax.sim.inputs import Inputs  # noqa: E402
 
 GEN_HZ = 80.0  # each input generator's rate; a neuron hears n / 50 of them
 
@@ -63,7 +63,7 @@ def random_case(n, k, min_delay, i_in, w_rec, t_sim, seed=0, h=0.1, gen_hz=GEN_H
     steps = int(round(t_sim / h))
     # input weight: a mean drive of i_in pA (alpha PSC charge w e tau_syn, tau_syn 2 ms; rheobase 375 pA)
     if drive == "poisson":  # 20 pA input synapses at the rate that gives the mean current i_in
-        from cpgjax.inputs import RateSchedule
+        from cpgjax.sim.inputs import RateSchedule
 
         inp.add_poisson(RateSchedule.constant(i_in / (20.0 * np.e * 2e-3)), np.arange(n), 20.0, 1.0, h)
         return net, inp
@@ -78,7 +78,7 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
     out = {"case": name, "neurons": net.n, "synapses": net.n_synapses, "t_sim_ms": t_sim}
     run32, b32, c32, r32, mem = cpgjax_runner(net, inp, t_sim, False)
     run64, b64, c64, r64, _ = cpgjax_runner(net, inp, t_sim, True)
-    # the scatter kernels (what runs where XLA:CPU has no one-kernel loops, cpgjax.xla_cpu), side by side
+    # the scatter kernels (what runs where XLA:CPU has no one-kernel loops, cpgjax.sim.xla_cpu), side by side
     runsc = cpgjax_runner(net, inp, t_sim, False, one_kernel=False)[0] if one_kernel_loops() else None
     times = {"cpgjax_f32": [], "cpgjax_f64": [], "cpgjax_f32_scatter": [], "nest_1thread": [], "nest_2threads": []}
     nest_spikes, nest_build, nest_events = None, None, None

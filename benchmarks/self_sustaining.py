@@ -14,8 +14,10 @@ import numpy as np
 
 from common import report
 
-from cpgjax import CPGConfig, Simulator, analysis, build_cpg
-from cpgjax.inputs import RateSchedule
+from cpgjax import CPGConfig, Simulator, build_cpg
+
+from cpgjax.cpg import analysis
+from cpgjax.sim.inputs import RateSchedule
 
 RATES = (200.0, 250.0, 300.0, 400.0, 500.0, 600.0)
 CUT_MS, STOP_MS, T_MS = 3000.0, 6000.0, 9000.0

@@ -30,15 +30,16 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from common import dict_arg, report  # noqa: E402
-from cpgjax import analysis  # noqa: E402
-from cpgjax import metrics as M  # noqa: E402
-from cpgjax import targets as T  # noqa: E402
-from cpgjax.checkpoint import load_weights  # noqa: E402
-from cpgjax.cli_train import recommended, train_run  # noqa: E402
-from cpgjax.engine import stamps_of  # noqa: E402
-from cpgjax.evaluate import run_full  # noqa: E402
-from cpgjax.inputs import RateSchedule  # noqa: E402
-from cpgjax.train import prepare  # noqa: E402
+from cpgjax.cpg import analysis  # noqa: E402
+from cpgjax.learn import metrics as M  # noqa: E402
+from cpgjax.learn import targets as T  # noqa: E402
+from cpgjax.learn.checkpoint import load_weights  # noqa: E402
+from cpgjax.cli.train import train_run  # noqa: E402
+from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.sim.engine import stamps_of  # noqa: E402
+from cpgjax.learn.evaluate import run_full  # noqa: E402
+from cpgjax.sim.inputs import RateSchedule  # noqa: E402
+from cpgjax.learn.train import prepare  # noqa: E402
 
 
 def cycles_of(cfg, W, n_motor, rate, n_cycles):
@@ -160,7 +161,7 @@ def main():
                            "phase_ms": [float(x) for x in np.diff(np.nanmedian(np.array(bounds[r]), axis=0))],
                            "share_survives_vs_desired": float(np.mean(surv_des)),
                            "neurons_same_count_worst_cycle": float(np.mean(rights))}
-    from cpgjax.checkpoint import config_to_dict
+    from cpgjax.learn.checkpoint import config_to_dict
 
     rec_cfg, rec_tc = recommended()
     ref_d, got_d, ref_t = config_to_dict(rec_cfg), config_to_dict(cfg), config_to_dict(rec_tc)

@@ -12,7 +12,7 @@ on both sides (a 300-epoch NEST job for 256 targets would take most of a day her
 
 ``--settings plain``: the paper's rule (a = 3, A = 6, tau 3 ms... as ``ReSuMe()``) on the default network,
 one simulation per epoch. ``--settings recommended``: the settings users train with
-(``cpgjax.cli_train.recommended``: twice the PFN, tau 8 ms, the threshold margin), on their network; NEST then
+(``cpgjax.learn.presets.recommended``: twice the PFN, tau 8 ms, the threshold margin), on their network; NEST then
 simulates each epoch twice as well (the threshold raised and lowered by the margin), as cpgjax does.
 
 Writes benchmarks/results/vs_nest.json (or ``--out`` in that folder).
@@ -36,11 +36,11 @@ from jax import lax  # noqa: E402
 
 from common import report  # noqa: E402
 from cpgjax import CPGConfig, build_cpg  # noqa: E402
-from cpgjax import motor, targets as T  # noqa: E402
-from cpgjax.interop import to_nest  # noqa: E402
-from cpgjax.neuron import lif_step  # noqa: E402
-from cpgjax.resume import ReSuMe  # noqa: E402
-from cpgjax.train import TrainConfig, Trainer, prepare  # noqa: E402
+from cpgjax.learn import motor, targets as T  # noqa: E402
+from cpgjax.sim.interop import to_nest  # noqa: E402
+from cpgjax.sim.neuron import lif_step  # noqa: E402
+from cpgjax.learn.resume import ReSuMe  # noqa: E402
+from cpgjax.learn.train import TrainConfig, Trainer, prepare  # noqa: E402
 
 
 def numpy_resume(rule, pre_t, pre_k, K, desired, actual):
@@ -151,7 +151,7 @@ def main(argv=None):
         cfg = CPGConfig(n_joints=1, neurons_per_joint=a.pool)
         tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if a.quick else 8)
     else:
-        from cpgjax.cli_train import recommended
+        from cpgjax.learn.presets import recommended
 
         cfg, tc = recommended()
         cfg = cfg.replace(n_joints=1, neurons_per_joint=a.pool)

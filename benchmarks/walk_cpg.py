@@ -21,9 +21,9 @@ import time
 
 from common import report
 
-from cpgjax.checkpoint import config_to_dict, export_weights
-from cpgjax.coding import QUANTIZERS
-from cpgjax.robot import walking
+from cpgjax.learn.checkpoint import config_to_dict, export_weights
+from cpgjax.cpg.coding import QUANTIZERS
+from cpgjax.tasks import walking
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -50,7 +50,7 @@ def main(argv=None):
     ap.add_argument("--margin-ms", type=float, default=walking.MARGIN_MS)
     ap.add_argument("--placement", default="random", choices=("random", "even"))
     ap.add_argument("--quantizer", default="diffuse", choices=QUANTIZERS,
-                    help="how a window's angle becomes a count (cpgjax.coding)")
+                    help="how a window's angle becomes a count (cpgjax.cpg.coding)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)

@@ -10,7 +10,7 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
 * ``cpg``: the network's motor spikes, decoded (smoothed: what drives the robot; and raw);
 * ``ideal_code_<quantizer>_<placement>``: the encoded targets themselves (the spikes a perfect ReSuMe would
   produce), laid on the run's cycles (carried on at the median period past the last onset) and decoded the
-  same way; each window's count rounded to the nearest level or error-diffused (``cpgjax.coding``); with
+  same way; each window's count rounded to the nearest level or error-diffused (``cpgjax.cpg.coding``); with
   the paper's random placement and with evenly spaced spikes (``placement='even'``), each decoded with the
   sliding windows the robot uses and with windows aligned to the cycle (the encoder's own windows: no
   straddling);
@@ -34,9 +34,10 @@ import numpy as np
 
 from common import replay_stretches, report, walk_args
 
-from cpgjax.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
-from cpgjax.inputs import RateSchedule
-from cpgjax.robot import allbot, gaits, walking
+from cpgjax.cpg.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
+from cpgjax.sim.inputs import RateSchedule
+from cpgjax.robot import allbot, gaits
+from cpgjax.tasks import walking
 from cpgjax.robot.sim import metrics, replay
 from cpgjax.robot.allbot import CONTROL_DT_S as DT
 

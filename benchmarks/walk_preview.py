@@ -16,9 +16,10 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 import numpy as np  # noqa: E402
 
-from cpgjax.inputs import RateSchedule  # noqa: E402
+from cpgjax.sim.inputs import RateSchedule  # noqa: E402
 from cpgjax.robot.figures import walk_figure  # noqa: E402
-from cpgjax.robot import gaits, preview, walking  # noqa: E402
+from cpgjax.robot import gaits, preview  # noqa: E402
+from cpgjax.tasks import walking
 from cpgjax.robot.allbot import CONTROL_DT_S as DT
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -6,8 +6,9 @@
 import argparse
 import tempfile
 
-from cpgjax.inputs import RateSchedule
-from cpgjax.robot import allbot, preview, walking
+from cpgjax.sim.inputs import RateSchedule
+from cpgjax.robot import allbot, preview
+from cpgjax.tasks import walking
 
 
 def main(argv=None) -> dict:

@@ -7,7 +7,7 @@ import argparse
 
 from cpgjax.robot.emulator import Emulator
 from cpgjax.robot.serial import Driver
-from cpgjax.robot.sources import GaitSource
+from cpgjax.live.sources import GaitSource
 
 
 def main(argv=None) -> dict:

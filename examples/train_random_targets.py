@@ -5,9 +5,9 @@
 """
 import argparse
 
-from cpgjax.cli_train import recommended
-from cpgjax.evaluate import evaluate
-from cpgjax.train import fit, prepare
+from cpgjax.learn.presets import recommended
+from cpgjax.learn.evaluate import evaluate
+from cpgjax.learn.train import fit, prepare
 
 
 def main(argv=None) -> dict:

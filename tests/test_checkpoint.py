@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from cpgjax import Simulator, build_cpg
-from cpgjax import targets as T
-from cpgjax.checkpoint import CheckpointError, Checkpointer, export_weights, load_export, load_weights
-from cpgjax.train import fit, init_state, prepare
+from cpgjax.learn import targets as T
+from cpgjax.learn.checkpoint import CheckpointError, Checkpointer, export_weights, load_export, load_weights
+from cpgjax.learn.train import fit, init_state, prepare
 
 from test_train import TEST_CPG, TEST_TRAIN
 
@@ -160,8 +160,8 @@ CHILD = textwrap.dedent("""
     import sys
     sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
     from test_train import TEST_CPG, TEST_TRAIN
-    from cpgjax import targets as T
-    from cpgjax.train import fit, prepare
+    from cpgjax.learn import targets as T
+    from cpgjax.learn.train import fit, prepare
     t = T.random_targets(3, 590.0, seed=5, pool_sizes=[3, 6, 8])
     p = prepare(TEST_CPG, TEST_TRAIN.replace(epochs=100000), t)
     fit(p, out_dir={out!r}, checkpoint_every={every}, resume=True, progress=False,

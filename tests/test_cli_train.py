@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from cpgjax import targets as T
-from cpgjax.cli import main
+from cpgjax.learn import targets as T
+from cpgjax.cli.main import main
 from conftest import require_nest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -59,8 +59,8 @@ def test_train_eval_plot(tmp_path, capsys):
 def test_per_target_instances_are_exported_and_judged_on_their_own_network(tmp_path):
     """--instances per-target: target b trains on the CPG of seed b; the export says so, and eval judges each
     pool on its own instance (as evaluating it alone on that network does)."""
-    from cpgjax.checkpoint import load_export
-    from cpgjax.evaluate import evaluate
+    from cpgjax.learn.checkpoint import load_export
+    from cpgjax.learn.evaluate import evaluate
 
     cfg, tp = write(tmp_path, epochs=2)
     out = str(tmp_path / "inst")
@@ -129,7 +129,7 @@ def test_flags_that_would_have_no_effect_are_refused(tmp_path, capsys):
 def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
     cfg, tp = write(tmp_path, epochs=100000)
     out = str(tmp_path / "run")
-    cmd = [sys.executable, "-m", "cpgjax.cli", "train", "--targets", tp, "--out", out, "--config", cfg,
+    cmd = [sys.executable, "-m", "cpgjax.cli.main", "train", "--targets", tp, "--out", out, "--config", cfg,
            "--checkpoint-every", "1000"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ck = os.path.join(out, "checkpoints")

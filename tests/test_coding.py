@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from cpgjax.coding import PopulationCode
+from cpgjax.cpg.coding import PopulationCode
 
 
 def test_round_trip_error_bound():

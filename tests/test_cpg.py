@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from cpgjax import CPGConfig, RateSchedule, Simulator, build_cpg
-from cpgjax import analysis as A
+from cpgjax.cpg import analysis as A
 
 CONFIGS = {"2-phase": (300.0, 300.0), "4-phase": (200.0, 300.0, 200.0, 300.0)}
 
@@ -122,7 +122,7 @@ def test_self_sustaining_preset_runs_on_after_the_cut_until_the_stop_input():
     still falls with the rate (788.1 / 704.5 / 664.2 ms at 250 / 400 / 500 Hz, NEST's figures too: test_nest_equivalence); cut at 3 s, the rhythm
     runs on, every phase in order, at its own 1034 ms period for the 6 s simulated after the cut; the stop
     input at 6 s ends it within 2 ms. The default preset stops within 100 ms of the same cut (above)."""
-    from cpgjax import analysis
+    from cpgjax.cpg import analysis
 
     periods = {}
     for rate in (250.0, 400.0, 500.0):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cpgjax import Inputs, NetworkBuilder, RateSchedule, Simulator, make_params
-from cpgjax.inputs import regular_spike_times
+from cpgjax.sim.inputs import regular_spike_times
 from conftest import require_nest
 
 
@@ -48,7 +48,7 @@ def test_poisson_key_reproducible_and_required():
 
 def test_poisson_mean_matches_nest():
     nest = require_nest()
-    from cpgjax.interop import run_in_nest
+    from cpgjax.sim.interop import run_in_nest
 
     n, rate, w = 40, 1000.0, 10.0
     net = _passive(n)
@@ -85,7 +85,7 @@ def test_dc_input_charges_like_i_e():
 
 def test_cpg_runs_on_poisson_tonic_drive():
     from cpgjax import CPGConfig, build_cpg
-    from cpgjax import analysis as A
+    from cpgjax.cpg import analysis as A
 
     cpg = build_cpg(CPGConfig.npg_only(tonic_kind="poisson"))
     res = Simulator(cpg.net, cpg.inputs(6000.0), key=jax.random.key(0)).run(6000.0)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from cpgjax import interop
+from cpgjax.sim import interop
 
 N = {"C_m": np.full(3, 250.0), "tau_m": np.full(3, 10.0)}
 C = {"pre": np.array([0, 1]), "post": np.array([1, 2]), "weight": np.array([100.0, -50.0]),
@@ -78,7 +78,7 @@ def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(monkeypatch):
     with pytest.raises(ValueError, match=r"t_sim = 1e\+09 ms is 10,000,000,000 steps; the engine counts steps in int32"):
         interop.simulate(N, C, None, 1e9)
     from cpgjax import CPGConfig, Simulator, build_cpg
-    from cpgjax.engine import memory_budget
+    from cpgjax.sim.engine import memory_budget
 
     cpg = build_cpg(CPGConfig.npg_only())
     res = Simulator(cpg.net, cpg.inputs(100.0)).run(100.0)

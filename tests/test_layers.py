@@ -6,15 +6,8 @@ import os
 
 ROOT = os.path.join(os.path.dirname(__file__), "..", "cpgjax")
 
-#: the layers from the bottom; a module may import from its own layer and those below
-LAYERS = [
-    ("sim", {"values", "xla_cpu", "neuron", "network", "inputs", "plan", "delivery", "chunk", "engine", "interop"}),
-    ("cpg", {"cpg", "analysis", "coding", "metrics", "plots"}),
-    ("learn", {"upstream", "motor", "resume", "targets", "config_io", "train", "checkpoint", "evaluate", "presets",
-               "signals", "outdir"}),
-    ("robot", {"robot"}),
-    ("cli", {"cli", "cli_train"}),
-]
+#: the layers from the bottom, one subpackage each; a module may import from its own layer and those below
+LAYERS = ["util", "sim", "cpg", "learn", "robot", "tasks", "live", "cli"]
 
 
 def _modules():
@@ -45,11 +38,10 @@ def _edges(mods):
 
 
 def _layer(mod):
-    name = mod.split(".")[1] if mod.count(".") else mod
-    for i, (_, members) in enumerate(LAYERS):
-        if name in members:
-            return i
-    raise AssertionError(f"{mod}: in no layer; add it to LAYERS")
+    parts = mod.split(".")
+    assert len(parts) >= 3 or (len(parts) == 2 and parts[1] in LAYERS), f"{mod}: outside every layer's subpackage"
+    assert parts[1] in LAYERS, f"{mod}: in no layer; add its subpackage to LAYERS"
+    return LAYERS.index(parts[1])
 
 
 def _cycles(edges):
@@ -95,4 +87,12 @@ def test_no_import_runs_back_up_the_layers():
 
 def test_the_checks_see_a_circle_and_an_upward_import():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == [["a", "b", "c"]]
-    assert _layer("cpgjax.engine") < _layer("cpgjax.train") < _layer("cpgjax.robot.walking") < _layer("cpgjax.cli")
+    assert _layer("cpgjax.sim.engine") < _layer("cpgjax.learn.train") < _layer("cpgjax.tasks.walking") < _layer("cpgjax.cli.main")
+
+
+def test_every_module_sits_in_a_layer_subpackage():
+    """The folders show the layers: only ``__init__`` sits at the top of the package, and every subpackage is a
+    layer."""
+    top = [f for f in os.listdir(ROOT) if f.endswith(".py") and f != "__init__.py"]
+    assert top == [], top
+    assert sorted(d for d in os.listdir(ROOT) if os.path.isfile(os.path.join(ROOT, d, "__init__.py"))) == sorted(LAYERS)

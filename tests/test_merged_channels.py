@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cpgjax import Inputs, Network, Simulator, make_params
-from cpgjax.inputs import RateSchedule
+from cpgjax.sim.inputs import RateSchedule
 
 
 def mixed_network(n=60, seed=1, **param_kw):
@@ -46,8 +46,8 @@ def test_merged_equals_two_channels(monkeypatch):
     # the arriving weights) is caught by the same comparison
     import jax.numpy as jnp
 
-    from cpgjax import chunk
-    from cpgjax.neuron import lif_step_merged
+    from cpgjax.sim import chunk
+    from cpgjax.sim.neuron import lif_step_merged
 
     def wrong_merge(prop, state, w, i0):
         return lif_step_merged(prop, state, jnp.maximum(w, 0.0), i0)

@@ -1,4 +1,4 @@
-"""The trainer's fast path: the upstream is independent of the motor pool, and cpgjax.motor (vmapped) gives
+"""The trainer's fast path: the upstream is independent of the motor pool, and cpgjax.learn.motor (vmapped) gives
 the engine's motor spikes exactly in float64."""
 import numpy as np
 import pytest
@@ -7,8 +7,8 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax import CPGConfig, Simulator, build_cpg
-from cpgjax import motor
-from cpgjax.upstream import coverage, cycle_inputs, simulate_upstream
+from cpgjax.learn import motor
+from cpgjax.learn.upstream import coverage, cycle_inputs, simulate_upstream
 
 SMALL = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=120, pfn_indegree=60, n_joints=1, neurons_per_joint=12)
 

@@ -4,8 +4,10 @@ import functools
 import numpy as np
 import pytest
 
-from cpgjax import CPGConfig, build_cpg, interop
-from cpgjax.engine import Simulator
+from cpgjax import CPGConfig, build_cpg
+
+from cpgjax.sim import interop
+from cpgjax.sim.engine import Simulator
 
 from conftest import random_network, require_nest
 
@@ -89,8 +91,8 @@ def test_default_cpg_identical_to_nest():
 
 def test_wrong_propagator_fails_comparison(monkeypatch):
     """Negative control: a slightly wrong P31 must break the agreement."""
-    import cpgjax.engine as engine
-    from cpgjax import neuron
+    import cpgjax.sim.engine as engine
+    from cpgjax.sim import neuron
 
     neurons, conns, gens = random_network(3, 40)
     ref = interop.simulate_nest(neurons, conns, gens, 1000.0)
@@ -165,8 +167,8 @@ def test_first_window_generator_spikes_and_chunk_crossing_arrivals_are_exact():
 
 
 def _nest_result(cpg, t_sim, tonic=None):
-    """NEST's run of ``cpg`` as a :class:`cpgjax.SimResult` (0-based senders), for :mod:`cpgjax.analysis`."""
-    from cpgjax.engine import SimResult
+    """NEST's run of ``cpg`` as a :class:`cpgjax.SimResult` (0-based senders), for :mod:`cpgjax.cpg.analysis`."""
+    from cpgjax.sim.engine import SimResult
 
     ref = interop.run_in_nest(cpg.net, cpg.inputs(t_sim, tonic=tonic), t_sim)
     z = np.zeros((0, 0))
@@ -178,8 +180,8 @@ def test_npg_periods_pinned_in_the_tests_are_nests():
     """The NPG periods other tests pin (the self-sustaining preset's 788.1 / 704.5 / 664.2 ms at 250 / 400 /
     500 Hz, its 1034 ms after the tonic cut, the authors' 1000.3 ms) come from NEST itself, not only from
     cpgjax: NEST runs the same networks and its spike trains give the same periods (and are the same trains)."""
-    from cpgjax import analysis
-    from cpgjax.inputs import RateSchedule
+    from cpgjax.cpg import analysis
+    from cpgjax.sim.inputs import RateSchedule
 
     cases = [(CPGConfig.self_sustaining(n_joints=0, pfn_size=0), 4000.0, r, p)
              for r, p in ((250.0, 788.1), (400.0, 704.5), (500.0, 664.2))]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cpgjax import Inputs, NetworkBuilder, Simulator, make_params
-from cpgjax.neuron import propagators
+from cpgjax.sim.neuron import propagators
 
 
 def one_neuron(x64=True, **kw):

@@ -1,5 +1,5 @@
 """The engine's one-kernel mode: on XLA:CPU the window loop is written without scatters, so XLA
-compiles it as one kernel (cpgjax.xla_cpu). It must give the same spikes as the scatter kernels (float64:
+compiles it as one kernel (cpgjax.sim.xla_cpu). It must give the same spikes as the scatter kernels (float64:
 identical, bit for bit), and the loop must really be hoisted, or the mode is only slower."""
 import os
 
@@ -12,9 +12,10 @@ from jax import lax
 from conftest import random_network
 from test_merged_channels import mixed_network
 
-import cpgjax.chunk as chunk_mod
-from cpgjax import delivery
-from cpgjax import Simulator, interop, xla_cpu
+import cpgjax.sim.chunk as chunk_mod
+from cpgjax.sim import delivery
+from cpgjax import Simulator
+from cpgjax.sim import interop, xla_cpu
 
 
 def nest_shaped(seed=4, n=60):

@@ -24,7 +24,7 @@ def test_one_second_render_is_not_blank_and_moves(tmp_path):
 
 
 def test_preview_command_writes_files(tmp_path, capsys):
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     assert main(["preview", "--seconds", "1", "--out", str(tmp_path), "--width", "160", "--height", "120",
                  "--switch-at", "0.5"]) == 0
@@ -36,7 +36,7 @@ def test_preview_command_writes_files(tmp_path, capsys):
 
 
 def test_preview_from_spikes(tmp_path):
-    from cpgjax.coding import PopulationCode
+    from cpgjax.cpg.coding import PopulationCode
 
     code = PopulationCode()
     angles = np.radians(preview.gait_commands("walk", 2.0, 1.0)[::1])  # 50 windows of 20 ms
@@ -45,7 +45,7 @@ def test_preview_from_spikes(tmp_path):
     assert cmd.shape == (50, 8)
     assert np.abs(cmd - np.degrees(angles)).max() <= 180 / 50 + 1e-9  # pi/(2N) in degrees
     np.savez(tmp_path / "s.npz", neurons=neurons, times=times)
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     assert main(["preview", "--spikes", str(tmp_path / "s.npz"), "--seconds", "1", "--out", str(tmp_path),
                  "--width", "160", "--height", "120"]) == 0

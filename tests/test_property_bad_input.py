@@ -12,7 +12,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cpgjax.cli import main
+from cpgjax.cli.main import main
 
 BAD_NUM = ["nan", "inf", "-inf", "-1", "-5.5", "abc", ""]
 BAD_POS = BAD_NUM + ["0"]  # where 0 is not allowed either
@@ -84,8 +84,8 @@ def test_every_subcommand_refuses_generated_bad_flags(case_value):
 
 def _constructors():
     from cpgjax import CPGConfig, PopulationCode, RateSchedule
-    from cpgjax.resume import ReSuMe
-    from cpgjax.train import TrainConfig
+    from cpgjax.learn.resume import ReSuMe
+    from cpgjax.learn.train import TrainConfig
 
     cpg_fields = ["phase_durations", "chain_link_ms", "pfn_size", "n_joints", "neurons_per_joint", "seed",
                   "resolution", "w_chain", "delay", "d_chain", "t_start", "w_drive", "pfn_indegree",
@@ -97,7 +97,7 @@ def _constructors():
                    "discretise_ms"]
     from cpgjax import make_params
     from cpgjax.robot import RateLimiter
-    from cpgjax.robot.sources import GaitSource
+    from cpgjax.live.sources import GaitSource
 
     def named(f, name):
         f.__name__ = name

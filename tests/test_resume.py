@@ -1,4 +1,4 @@
-"""ReSuMe (cpgjax.resume) against a naive Python loop of the paper's equation (1), and its optax composition."""
+"""ReSuMe (cpgjax.learn.resume) against a naive Python loop of the paper's equation (1), and its optax composition."""
 import numpy as np
 import pytest
 
@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from cpgjax.resume import ReSuMe, as_gradient, delta, project
+from cpgjax.learn.resume import ReSuMe, as_gradient, delta, project
 
 
 def naive(rule, ev_time, ev_rows, K, sign, des, dok, act, aok, nact, delay=1.0):

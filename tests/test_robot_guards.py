@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from cpgjax.cli import main
+from cpgjax.cli.main import main
 from cpgjax.robot.checks import load_spikes, plausible_commands
 
 
@@ -129,7 +129,7 @@ def test_signals_stop_a_real_deploy_as_ctrl_c_does(tmp_path, sig):
     import sys
 
     out = tmp_path / "o"
-    p = subprocess.Popen([sys.executable, "-m", "cpgjax.cli", "deploy", "walk", "--simulate", "--no-keys",
+    p = subprocess.Popen([sys.executable, "-m", "cpgjax.cli.main", "deploy", "walk", "--simulate", "--no-keys",
                           "--no-render", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t_end = time.monotonic() + 60
@@ -210,7 +210,7 @@ def test_deploy_refuses_flags_its_source_would_ignore(tmp_path, capsys, args, ms
 
 def test_make_source_refuses_constructed_readout_with_weights(tmp_path):
     """The library call refuses the same contradiction: it used to load the learned CPG from the folder."""
-    from cpgjax.robot.deploy import make_source
+    from cpgjax.live.deploy import make_source
 
     with pytest.raises(ValueError, match="readout 'constructed' builds its own"):
         make_source("cpg", readout="constructed", weights=str(tmp_path), out=None)

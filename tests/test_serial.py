@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from cpgjax.cli import main
+from cpgjax.cli.main import main
 from cpgjax.robot import protocol as P
 from cpgjax.robot.emulator import Emulator
 from cpgjax.robot.serial import BoardNotFound, Driver, HandshakeError, LinkLost, find_port
@@ -236,7 +236,7 @@ def test_deploy_command_errors(tmp_path, capsys):
 def test_terminal_keys_change_speed_and_stop(emu):
     """Keys typed in a terminal (here a pty): '+' speeds the gait up by 10 %, '-' slows it, 'q' stops."""
     from cpgjax.robot.serial import KeyReader
-    from cpgjax.robot.sources import GaitSource
+    from cpgjax.live.sources import GaitSource
 
     m, s = os.openpty()
     term = os.fdopen(s, "r", buffering=1)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from cpgjax import CPGConfig, Inputs, NetworkBuilder, PopulationCode, RateSchedule, Simulator, build_cpg, make_params
-from cpgjax.inputs import RegularDrive, regular_spike_times
+from cpgjax.sim.inputs import RegularDrive, regular_spike_times
 from cpgjax.robot import gaits
-from cpgjax.robot.sources import (READOUT_WEIGHT_PA, CPGSource, GaitSource, TrajectorySource,
+from cpgjax.live.sources import (READOUT_WEIGHT_PA, CPGSource, GaitSource, TrajectorySource,
                                   gait_readout_weights, load_trajectory, save_trajectory)
 
 SMALL = CPGConfig(pfn_size=100)  # 8 x 25 motor neurons as on the robot, a smaller PFN for speed

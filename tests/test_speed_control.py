@@ -6,9 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from cpgjax import CPGConfig, build_cpg, analysis
-from cpgjax.cpg import tonic_scale
-from cpgjax.evaluate import run_full
+from cpgjax import CPGConfig, build_cpg
+
+from cpgjax.cpg import analysis
+from cpgjax.cpg.builder import tonic_scale
+from cpgjax.learn.evaluate import run_full
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -89,8 +91,8 @@ def test_warped_motor_replays_the_full_network_exactly():
 def test_motor_tonic_gain_for_the_trainers_network():
     """1000 x the slope of 1/period against the rate, 250-500 Hz, on the recommended network: its periods are
     1000.0 and 718.3 ms (as speed_modulation.py measures), so the gain is 1000 (1/718.3 - 1/1000) / 250."""
-    from cpgjax.analysis import motor_tonic_gain_for
-    from cpgjax.cli_train import recommended
+    from cpgjax.cpg.analysis import motor_tonic_gain_for
+    from cpgjax.learn.presets import recommended
 
     cfg, _ = recommended()
     g = motor_tonic_gain_for(cfg)

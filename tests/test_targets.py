@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from cpgjax import targets as T
+from cpgjax.learn import targets as T
 
 
 def test_random_targets_follow_the_spec():

@@ -42,7 +42,7 @@ def test_scaling_benchmark_tiny_compares_spike_trains():
 
 
 def test_cli_run_writes_raster_and_summary(tmp_path):
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     assert main(["run", "--t-sim", "1200", "--out", str(tmp_path)]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
@@ -59,7 +59,7 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
 def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
     """Each of these was once a traceback (nan, 10.05, seed -1) or failed after the whole simulation
     (--out naming a file); now exit code 2 at once, with a message naming the flag."""
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     (tmp_path / "FILE").write_text("x")
     args = [str(tmp_path / "FILE") if x == "FILE" else x for x in args]
@@ -73,7 +73,7 @@ def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
 
 def test_cli_version_help_and_defaults(capsys):
     from cpgjax import __version__
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     with pytest.raises(SystemExit) as e:
         main(["--version"])
@@ -110,7 +110,7 @@ def test_rhythm_warnings_name_a_broken_rhythm():
     """cpgjax run --rate 5000 broke the rhythm without a word (phases overlapping by 114 ms, measured with the
     default CPG); the warnings come from the run's summary."""
     from cpgjax import CPGConfig
-    from cpgjax.cli import rhythm_warnings
+    from cpgjax.cli.main import rhythm_warnings
 
     cfg = CPGConfig()
     ok = {"n_cycles": 3, "phases_in_order": True, "max_overlap_ms": 0.0, "tonic_rate_hz": 250.0}
@@ -119,7 +119,7 @@ def test_rhythm_warnings_name_a_broken_rhythm():
     w = rhythm_warnings(broken, cfg)
     assert len(w) == 2 and "not follow each other in order" in w[0] and "overlap by 114 ms" in w[1]
     assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_rate_hz=150.0), cfg)[0]
-    from cpgjax.cli import rate_warning
+    from cpgjax.cli.main import rate_warning
 
     assert rate_warning(250.0) is None and rate_warning(600.0) is None
     assert "outside 200-600 Hz" in rate_warning(5000.0) and "outside" in rate_warning(150.0)
@@ -127,7 +127,7 @@ def test_rhythm_warnings_name_a_broken_rhythm():
 
 def test_outputs_are_not_silently_overwritten(tmp_path, capsys):
     """A second run into the same --out refuses (exit 2, naming the files) unless --force."""
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     (tmp_path / "summary.json").write_text("{}")
     assert main(["run", "--t-sim", "100", "--out", str(tmp_path)]) == 2
@@ -170,7 +170,7 @@ def test_raster_draws_at_most_max_pfn_pfn_rows(tmp_path, monkeypatch):
     import matplotlib.axes
 
     from cpgjax import CPGConfig, Simulator, build_cpg
-    from cpgjax.plots import raster
+    from cpgjax.cpg.plots import raster
 
     cpg = build_cpg(CPGConfig(pfn_size=50))  # 4 phases x 50 = 200 PFN neurons
     res = Simulator(cpg.net, cpg.inputs(1200.0)).run(1200.0)
@@ -197,8 +197,8 @@ def test_removed_parameters_are_refused_not_ignored():
     import inspect
 
     from cpgjax import CPG
-    from cpgjax.evaluate import Evaluation
-    from cpgjax.interop import to_nest
+    from cpgjax.learn.evaluate import Evaluation
+    from cpgjax.sim.interop import to_nest
 
     assert "key" not in inspect.signature(CPG.inputs).parameters
     assert "t_sim" not in inspect.signature(to_nest).parameters

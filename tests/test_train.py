@@ -11,14 +11,14 @@ import pytest
 import jax
 
 from cpgjax import CPGConfig
-from cpgjax import targets as T
-from cpgjax.evaluate import evaluate
-from cpgjax.resume import ReSuMe
-from cpgjax.train import TrainConfig, Trainer, fit, prepare
+from cpgjax.learn import targets as T
+from cpgjax.learn.evaluate import evaluate
+from cpgjax.learn.resume import ReSuMe
+from cpgjax.learn.train import TrainConfig, Trainer, fit, prepare
 
 TEST_CPG = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=400, pfn_indegree=200, w_drive=(200.0, 1100.0),
                      n_joints=1, neurons_per_joint=10)
-# the recommended rule and optimiser (cpgjax.cli_train.recommended) on a small 2-phase CPG, whose regular
+# the recommended rule and optimiser (cpgjax.learn.presets.recommended) on a small 2-phase CPG, whose regular
 # drive settles into a two-cycle orbit from cycle 3 on (periods 618.0 / 614.0 ms): trained on cycles 3-6
 TEST_TRAIN = TrainConfig(rule=ReSuMe(a_when="count_wrong", tau_d=8.0, tau_l=8.0), optimizer="sgd",
                          learning_rate=1.0, motor_state="carry", skip_cycles=3, train_cycles=4, neuron_freeze=8,
@@ -107,8 +107,8 @@ CHILD = textwrap.dedent("""
     import sys, numpy as np, jax
     sys.path.insert(0, {root!r})
     from tests.test_train import TEST_CPG, TEST_TRAIN
-    from cpgjax import targets as T
-    from cpgjax.train import prepare, Trainer
+    from cpgjax.learn import targets as T
+    from cpgjax.learn.train import prepare, Trainer
     t = T.random_targets(5, 590.0, seed=2, pool_sizes=[4, 7, 10, 3, 9])
     p = prepare(TEST_CPG, TEST_TRAIN, t)
     tr = Trainer(p)
@@ -149,8 +149,8 @@ def _frozen_counts_at(tr, theta_shift, variant):
     motor state of ``variant`` (None: no variant axis); also the desired counts and the frozen mask."""
     import jax.numpy as jnp
 
-    from cpgjax import motor as mm
-    from cpgjax.train import _bucket_arrays
+    from cpgjax.learn import motor as mm
+    from cpgjax.learn.train import _bucket_arrays
 
     p, s = tr.p, tr.state.buckets[0]
     c = tr.cycle_of(tr.state.epoch)
@@ -222,7 +222,7 @@ def test_new_training_options_are_validated():
 def test_aim_times_move_gap_spikes_to_the_next_arrival_and_guard_the_cycle_end():
     import jax.numpy as jnp
 
-    from cpgjax.train import aim_times
+    from cpgjax.learn.train import aim_times
 
     ev = jnp.asarray([-3.0, 1.0, 1.2, 10.0, 10.4, 1e9])
     ok = jnp.asarray([True, True, True, True, False, False])  # 10.4 is padding here: not an arrival
@@ -249,7 +249,7 @@ def test_aim_changes_training_only_through_the_aimed_times(upstream64, targets3)
 def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance(monkeypatch, targets3):
     """instance_seeds: each target trains on the CPG of its own seed (its upstream simulated once per seed),
     exactly as when it is trained alone on that network; the instances really differ."""
-    import cpgjax.train as train_mod
+    import cpgjax.learn.train as train_mod
 
     calls = []
     real = train_mod.simulate_upstream

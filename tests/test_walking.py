@@ -6,9 +6,10 @@ import pytest
 import jax
 
 from cpgjax import CPGConfig, PopulationCode
-from cpgjax import targets as T
-from cpgjax.robot import gaits, walking
-from cpgjax.train import TrainConfig, Trainer, prepare
+from cpgjax.learn import targets as T
+from cpgjax.robot import gaits
+from cpgjax.tasks import walking
+from cpgjax.learn.train import TrainConfig, Trainer, prepare
 
 CODE = PopulationCode()
 
@@ -76,7 +77,7 @@ def test_window_rule_leaves_spikes_that_stay_in_their_coding_window():
     window changes only its own neuron's weights."""
     import jax.numpy as jnp
 
-    from cpgjax import motor as mm
+    from cpgjax.learn import motor as mm
 
     # tol_ms small: a 1 ms shift is not "learned" (a learned target keeps its weights, which would hide the rule)
     tc = TrainConfig(motor_state="reset", skip_cycles=1, train_cycles=1, epochs=2, x64=True, tol_ms=0.01)
@@ -145,7 +146,7 @@ def test_shipped_walking_cpg_loads_and_walks():
     ~84; the diffused code's counts alternate by a spike, 7.2 deg, by design) and within 10 smoothed (what
     drives the robot: 8.1 measured), and move the model forward without a fall, at least half as far as the walk replayed
     at the CPG's period."""
-    from cpgjax.inputs import RateSchedule
+    from cpgjax.sim.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
 
     w = walking.load_walk_cpg()
@@ -213,8 +214,8 @@ def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_rate moves the
     window with the rate."""
     from cpgjax import Simulator, build_cpg
-    from cpgjax.inputs import RateSchedule
-    from cpgjax.robot.sources import CPGSource
+    from cpgjax.sim.inputs import RateSchedule
+    from cpgjax.live.sources import CPGSource
 
     w = walking.load_walk_cpg()
     cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
@@ -236,7 +237,7 @@ def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
     the constructed readout is there under --readout constructed, named as not learned."""
     import json
 
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.4", "--no-keys", "--out", str(tmp_path / "a")])
     err = capsys.readouterr().err
@@ -258,7 +259,7 @@ def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
     import os
     import sys
 
-    from cpgjax.cli import main
+    from cpgjax.cli.main import main
 
     rc = main(["preview", "--cpg", "--seconds", "1.5", "--switch-at", "0.7", "--width", "64", "--height", "48",
                "--fps", "5", "--out", str(tmp_path)])

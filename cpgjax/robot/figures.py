@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..plots import _plt
+from ..cpg.plots import _plt
 from . import allbot
 
 

@@ -13,7 +13,7 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 import numpy as np  # noqa: E402
 
-from ..coding import SMOOTHING_WINDOWS  # noqa: E402
+from ..cpg.coding import SMOOTHING_WINDOWS  # noqa: E402
 from . import allbot, gaits  # noqa: E402
 from .sim import Rollout, metrics, replay  # noqa: E402
 
@@ -22,7 +22,7 @@ def commands_from_spikes(neurons, times, t_end_ms: float, code=None,
                          smoothing: float | None = SMOOTHING_WINDOWS) -> np.ndarray:
     """Servo commands (degrees, one per coding window) decoded from motor spikes with the population code,
     smoothed as the live deployment smooths them (None: raw per-window angles)."""
-    from ..coding import PopulationCode
+    from ..cpg.coding import PopulationCode
 
     code = code or PopulationCode()
     n_w = int(np.ceil(t_end_ms / code.window_ms))

@@ -5,7 +5,7 @@
 * :class:`Link`: frames over one open port; a reader thread parses the device's frames and matches ACK/NACK
   and replies to the sequence numbers sent.
 * :class:`Driver`: handshake and version check, then :meth:`Driver.stream` sends SET_ANGLES at the control
-  rate (default 50 Hz) from an angle source (:mod:`cpgjax.robot.sources`), logs every frame sent and
+  rate (default 50 Hz) from an angle source (:mod:`cpgjax.live.sources`), logs every frame sent and
   acknowledged, detects a silent or unplugged board (``silence_s``, 0.4 s by default) and reconnects;
   Ctrl-C (or :meth:`Driver.request_stop`) sends STOP and closes cleanly. ``dry_run`` encodes and logs
   frames without a port.
@@ -463,8 +463,8 @@ class Driver:
                 k += 1
             if self._stop.is_set() and not st.stopped_by:
                 st.stopped_by = "request"
-        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP under cpgjax.signals.as_interrupt
-            from ..signals import signame
+        except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM / SIGHUP under cpgjax.util.signals.as_interrupt
+            from ..util.signals import signame
 
             st.stopped_by = signame(e)
             self._say(f"{st.stopped_by}: sending STOP")

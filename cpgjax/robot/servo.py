@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import allbot, protocol
-from ..values import is_finite
+from ..util.values import is_finite
 
 
 def _check(cmd) -> np.ndarray:

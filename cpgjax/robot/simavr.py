@@ -166,7 +166,7 @@ def main(argv=None) -> int:
     if miss:
         print(f"cannot run the firmware in the loop: missing {', '.join(miss)}", file=sys.stderr)
         return 2
-    from ..signals import as_interrupt
+    from ..util.signals import as_interrupt
 
     with as_interrupt():  # SIGTERM / SIGHUP as Ctrl-C: the harness child is ended on the way out
         try:

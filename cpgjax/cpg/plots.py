@@ -1,0 +1,127 @@
+"""Figures: a raster of a CPG run with its phase intervals shaded."""
+from __future__ import annotations
+
+import numpy as np
+
+from .builder import CPG
+from ..sim.engine import SimResult
+
+
+def raster(res: SimResult, cpg: CPG, path: str, *, t_max: float | None = None, max_pfn: int = 4000) -> None:
+    """Write a raster plot (NPG, PFN, IN, motor pool; phase intervals shaded) to ``path`` (PNG/PDF/SVG).
+
+    ``max_pfn``: at most this many PFN (and IN) neurons are drawn, every k-th one, so a large network stays
+    legible and quick to draw; ``t_max``: the end of the time axis (ms, default the whole run)."""
+    if not (isinstance(max_pfn, (int, np.integer)) and max_pfn >= 1):
+        raise ValueError(f"max_pfn {max_pfn!r}: expected an integer >= 1 neurons to draw")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .analysis import phase_intervals
+
+    t_max = t_max or res.t_sim
+    groups = [("npg", "NPG (H, I, T, Q per module)", "k")]
+    if cpg.config.pfn_size:
+        groups += [("pfn", "PFN", "tab:blue"), ("in", "IN", "tab:gray")]
+    if cpg.config.n_motor:
+        groups += [("motor", "motor pool", "tab:red")]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(11, 2.2 * len(groups)), sharex=True,
+                             gridspec_kw={"height_ratios": [1] + [2] * (len(groups) - 1)})
+    axes = np.atleast_1d(axes)
+    iv = phase_intervals(res, cpg)
+    colors = plt.cm.tab10(np.arange(cpg.config.n_phases) % 10)
+    for ax, (pop, label, color) in zip(axes, groups):
+        s, t = res.of(pop)
+        m = t <= t_max
+        a, b = cpg.net.populations[pop]
+        if pop in ("pfn", "in") and b - a > max_pfn:
+            stride = -(-(b - a) // max_pfn)  # every stride-th neuron: at most max_pfn rows
+            m &= (s - a) % stride == 0
+        ax.plot(t[m], s[m] - a, "|", ms=2 if pop == "npg" else 1, color=color, alpha=0.7)
+        for k, ivk in enumerate(iv):
+            for lo, hi in ivk:
+                if lo < t_max:
+                    ax.axvspan(lo, min(hi, t_max), color=colors[k], alpha=0.12, lw=0)
+        ax.set_ylabel(label, fontsize=8)
+        if not m.any():
+            note = "no spikes (untrained PFN->motor weights)" if pop == "motor" else "no spikes"
+            ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", color="0.4")
+    axes[-1].set_xlabel("time (ms)")
+    axes[-1].set_xlim(0, t_max)
+    measured = [f"{np.mean(i[:, 1] - i[:, 0]):.0f}" if len(i) else "-" for i in iv]
+    fig.suptitle(f"cpgjax CPG: {cpg.config.n_phases} phases, measured [{', '.join(measured)}] ms (configured "
+                 f"{list(cpg.config.phase_durations)}), {cpg.net.n} neurons, {cpg.net.n_synapses} synapses "
+                 "(shaded: active phases)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def learned_pattern(path: str, desired: list, actual: list, *, title: str = "", cycle_ms: float | None = None) -> None:
+    """The paper's Fig. 3: one cycle of one target, desired spikes red, learned (actual) spikes blue.
+    ``desired``, ``actual``: per neuron, spike times (ms from the cycle's time 0)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 0.6 + 0.02 * len(desired) + 2.4))
+    for i, (d, a) in enumerate(zip(desired, actual)):
+        ax.plot(d, np.full(len(d), i), "o", ms=4, mfc="none", color="tab:red", lw=0)
+        ax.plot(a, np.full(len(a), i), ".", ms=3, color="tab:blue")
+    ax.plot([], [], "o", mfc="none", color="tab:red", label="desired")
+    ax.plot([], [], ".", color="tab:blue", label="learned (full network)")
+    ax.set_xlabel("time from the cycle's first H0 spike (ms)")
+    ax.set_ylabel("motor neuron")
+    if cycle_ms:
+        ax.set_xlim(0, cycle_ms)
+    ax.set_ylim(-1, len(desired))
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def speed_modulation(path: str, runs: list) -> None:
+    """The paper's Fig. 4: motor rasters of the same trained CPG at several tonic rates, cycle boundaries
+    marked. ``runs``: list of ``(label, neurons, times_ms, cycle_onsets_ms)``."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for ax, (label, nn, tt, on) in zip(axes, runs):
+        ax.plot(tt, nn, "|", ms=3, color="tab:blue")
+        for t in on:
+            ax.axvline(t, color="k", lw=0.8, ls="--")
+        ax.set_ylabel("motor neuron")
+        ax.set_title(label, fontsize=9)
+    axes[-1].set_xlabel("time (ms)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def training_curves(path: str, history: dict) -> None:
+    """Share of neurons with the right count, mean shift and stopped targets per epoch."""
+    plt = _plt()
+    e = np.asarray(history.get("epoch", []))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3))
+    for ax, key, label in zip(axes, ("share_neurons_right", "mean_shift_ms", "share_stopped"),
+                              ("neurons with the right count", "mean spike shift (ms)", "targets stopped")):
+        ax.plot(e, history.get(key, []), lw=1)
+        ax.set_xlabel("epoch")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    if np.any(np.asarray(history.get("mean_shift_ms", []), float) > 0):
+        axes[1].set_yscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+

@@ -1,0 +1,183 @@
+"""External inputs: spike generators, regular (tonic) drives with rate schedules, Poisson drives, DC.
+
+All inputs are host-side descriptions; :mod:`cpgjax.sim.engine` turns them into per-chunk arrays.
+Times are in ms on the simulation grid. A spike generator's spike at time ``t`` carries NEST's stamp
+``t / h`` and behaves like a neuron spike emitted in step ``t/h - 1``: over a delay of ``d`` steps it
+enters the target's ``dI`` in step ``t/h - 1 + d``. As in NEST, spike times ``<= 0`` are never emitted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .network import delay_to_steps, to_grid
+from ..util.values import is_real
+
+
+def times_to_stamps(times_ms, resolution: float, *, round_offgrid: bool = False, where: str = "spike_times"):
+    """Spike times (ms) -> integer stamps (steps). Off-grid times are an error unless ``round_offgrid``."""
+    t = np.atleast_1d(np.asarray(times_ms, dtype=np.float64))
+    if t.size == 0:
+        return np.zeros(0, np.int64)
+    if (~np.isfinite(t)).any():
+        i = int(np.argmax(~np.isfinite(t)))
+        raise ValueError(f"{where}[{i}] = {t[i]} is not a finite time")
+    if (np.diff(t) < 0).any():
+        i = int(np.argmax(np.diff(t) < 0)) + 1
+        raise ValueError(f"{where}[{i}] = {t[i]} ms: spike times must be sorted in non-descending order")
+    r = to_grid(t, resolution, where=where, noun="time", round_offgrid=round_offgrid,
+                offgrid=f"is not on the {resolution} ms grid (pass round_offgrid=True to round)")
+    return r.astype(np.int64)
+
+
+@dataclass
+class RateSchedule:
+    """Piecewise-constant rate (Hz): ``rates[i]`` holds from ``times[i]`` ms (``times[0]`` must be 0)."""
+
+    times: tuple[float, ...] = (0.0,)
+    rates: tuple[float, ...] = (250.0,)
+
+    def __post_init__(self):
+        for name in ("times", "rates"):
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list, np.ndarray)) or not all(is_real(x) for x in v):
+                raise ValueError(f"RateSchedule.{name} = {v!r}: expected a list of numbers (for a constant rate: "
+                                 "RateSchedule.constant(250.0))")
+        t = np.asarray(self.times, np.float64)
+        r = np.asarray(self.rates, np.float64)
+        if t.shape != r.shape or t.ndim != 1 or t.size == 0:
+            raise ValueError(f"RateSchedule: times {self.times} and rates {self.rates} must be equal-length lists")
+        if t[0] != 0 or (np.diff(t) <= 0).any():
+            raise ValueError(f"RateSchedule.times {self.times} must start at 0 and increase strictly")
+        if (~np.isfinite(r)).any() or (r < 0).any():
+            raise ValueError(f"RateSchedule.rates {self.rates} must be finite and >= 0 Hz")
+
+    @classmethod
+    def constant(cls, rate: float) -> "RateSchedule":
+        return cls((0.0,), (float(rate),))
+
+    def per_step(self, n_steps: int, resolution: float, start_step: int = 0) -> np.ndarray:
+        """Rate (Hz) in force during each step ``start_step .. start_step + n_steps - 1``, float64 ``(n_steps,)``."""
+        t = (np.arange(start_step, start_step + n_steps) + 0.5) * resolution
+        i = np.searchsorted(np.asarray(self.times), t, side="right") - 1
+        return np.asarray(self.rates, np.float64)[i]
+
+
+def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float) -> np.ndarray:
+    """Regular spike train whose instantaneous rate follows ``schedule``: a phase accumulator.
+
+    The phase grows by ``rate * h`` per step; a spike is stamped at the end of each step in which it
+    crosses an integer. At a constant rate ``f`` this gives spikes at ``1/f, 2/f, ...`` (rounded up to
+    the grid); a rate change acts from the next step on, also in the middle of an inter-spike interval.
+    Returns spike times in ms (on the grid), float64.
+    """
+    n = int(round(t_sim / resolution))
+    rate = schedule.per_step(n, resolution)
+    if (rate * resolution / 1000.0 > 1.0).any():
+        raise ValueError(f"regular drive rate {rate.max()} Hz exceeds one spike per step (1/{resolution} ms)")
+    steps, _ = _accumulate(0.0, rate * resolution / 1000.0)
+    return (steps + 1) * resolution
+
+
+def _accumulate(phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
+    """The regular drive's phase accumulator: from ``phase0``, add ``inc[k]`` in step k; returns the steps in
+    which the phase crosses an integer, and the final phase."""
+    phase = phase0 + np.cumsum(inc)
+    count = np.floor(np.concatenate([[phase0], phase]) + 1e-9)
+    return np.nonzero(np.diff(count) > 0)[0], float(phase[-1]) if inc.size else phase0
+
+
+class RegularDrive:
+    """The phase accumulator of :func:`regular_spike_times`, advanced chunk by chunk so that the rate can
+    change live: ``advance(n)`` returns the spike times (ms) of the next ``n`` steps at the current ``rate``
+    (Hz); a new rate acts from the first step of the next ``advance``."""
+
+    def __init__(self, rate_hz: float, resolution: float):
+        self.h = float(resolution)
+        self.rate = rate_hz
+        self.step = 0
+        self.phase = 0.0
+
+    @property
+    def rate(self) -> float:
+        return self._rate
+
+    @rate.setter
+    def rate(self, r: float):
+        r = float(r)
+        if not (np.isfinite(r) and 0 <= r * self.h / 1000.0 <= 1.0):
+            raise ValueError(f"regular drive rate {r} Hz must be in [0, {1000.0 / self.h:g}] (one spike per step)")
+        self._rate = r
+
+    def advance(self, n_steps: int) -> np.ndarray:
+        idx, self.phase = _accumulate(self.phase, np.full(n_steps, self._rate * self.h / 1000.0))
+        times = (self.step + idx + 1) * self.h
+        self.step += n_steps
+        return times
+
+
+@dataclass
+class SpikeGenerator:
+    """NEST ``spike_generator``: spike stamps (steps), connected to ``targets`` with weights and delays."""
+
+    stamps: np.ndarray  # int64 (n_spikes,), each >= 1
+    targets: np.ndarray  # int32 (n_conn,)
+    weights: np.ndarray  # float64 (n_conn,)
+    delays: np.ndarray  # int32 steps (n_conn,)
+
+
+@dataclass
+class PoissonDrive:
+    """NEST ``poisson_generator``: an independent Poisson count per target and step, with a rate schedule."""
+
+    schedule: RateSchedule
+    targets: np.ndarray  # int32 (n_conn,)
+    weights: np.ndarray  # float64 (n_conn,)
+    delays: np.ndarray  # int32 steps (n_conn,)
+
+
+@dataclass
+class DCInput:
+    """Constant current ``amplitude`` pA into ``targets`` arriving from step ``start/h`` to ``stop/h`` (delay 1 step)."""
+
+    amplitude: float
+    targets: np.ndarray
+    start: float = 0.0
+    stop: float = np.inf
+
+
+@dataclass
+class Inputs:
+    """All external inputs of a run."""
+
+    spike_generators: list[SpikeGenerator] = field(default_factory=list)
+    poisson: list[PoissonDrive] = field(default_factory=list)
+    dc: list[DCInput] = field(default_factory=list)
+    horizon_ms: float | None = None  # regular drives were built up to this time (a longer run warns)
+
+    def add_spike_generator(self, times_ms, targets, weight, delay_ms, resolution: float, *,
+                            round_offgrid: bool = False) -> None:
+        targets = np.atleast_1d(np.asarray(targets, np.int32))
+        w = np.broadcast_to(np.asarray(weight, np.float64), targets.shape).copy()
+        d = delay_to_steps(np.broadcast_to(np.asarray(delay_ms, np.float64), targets.shape), resolution,
+                           where="spike generator delay")
+        self.spike_generators.append(
+            SpikeGenerator(times_to_stamps(times_ms, resolution, round_offgrid=round_offgrid), targets, w, d)
+        )
+
+    def add_regular(self, schedule: RateSchedule, t_sim: float, targets, weight, delay_ms, resolution: float) -> None:
+        """A regular drive (one generator) following ``schedule`` for ``t_sim`` ms."""
+        self.horizon_ms = float(t_sim) if self.horizon_ms is None else max(self.horizon_ms, float(t_sim))
+        self.add_spike_generator(regular_spike_times(schedule, t_sim, resolution), targets, weight, delay_ms,
+                                 resolution)
+
+    def add_poisson(self, schedule: RateSchedule, targets, weight, delay_ms, resolution: float) -> None:
+        targets = np.atleast_1d(np.asarray(targets, np.int32))
+        w = np.broadcast_to(np.asarray(weight, np.float64), targets.shape).copy()
+        d = delay_to_steps(np.broadcast_to(np.asarray(delay_ms, np.float64), targets.shape), resolution,
+                           where="poisson delay")
+        self.poisson.append(PoissonDrive(schedule, targets, w, d))
+
+    def add_dc(self, amplitude: float, targets, start: float = 0.0, stop: float = np.inf) -> None:
+        self.dc.append(DCInput(float(amplitude), np.atleast_1d(np.asarray(targets, np.int32)), start, stop))

@@ -1,0 +1,429 @@
+"""The learned walking CPG: a gait encoded with the population code into one CPG cycle of motor targets,
+learned by ReSuMe (:mod:`cpgjax.learn.train`), then decoded back into servo commands from a continuous run of the
+whole network (the engine), at any tonic rate.
+
+The CPG for the walk (:func:`walk_cpg_config`): four phases of 320, 350, 320 and 350 ms (8, 9, 8 and 9 chain
+interneurons), two per diagonal pair of the library's walk. Its cycle is 1.448 s at 250 Hz and 1.035 s at
+500 Hz, where the model's replayed walk is 1.34x faster at the shorter period. Four equal phases of 320 ms
+gave 1.38 / 0.98 s: 49.0 of the 20 ms control frames at 500 Hz, an odd number, at which the walk's two
+diagonal pairs are read half a frame apart and the model turns even on the exact gait (-13.5 to -16.9 deg in
+20 s; benchmarks/walk_gap.py's frame_parity). Here the two halves of the cycle are alike and last 36.2 and 25.9
+frames, within 0.2 frames of a whole number (the replay drifts within 4.5 deg at both periods). 4 x 400 ms:
+1.68 / 1.19 s, only 1.20x faster; the layouts are compared in benchmarks/README.md.
+The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms``, 20 ms) encodes the gait at
+phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
+that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
+to the cycle, then count the same). The shipped CPG's counts are error-diffused along the windows
+(``quantizer="diffuse"``, :mod:`cpgjax.cpg.coding`): rounded to the nearest level, the walk's slow stretches sit
+on biased levels (45 deg read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the
+targets themselves; diffused, the same targets walk faster than the gait (``benchmarks/walk_gap.py``).
+
+Conventions: angles in servo degrees (library order, ``theta = n / N * 180``), time-major ``(n_windows, 8)``;
+spike times in ms (NEST stamps); motor neuron ``j`` of joint ``i`` is ``i * N + j``.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ..cpg.coding import SMOOTHING_WINDOWS, PopulationCode
+from ..cpg.builder import CPGConfig
+from ..learn.targets import REFRACTORY_MS, Targets, validate
+from ..robot import allbot, gaits
+
+#: Phases of the walking CPG (ms): two per diagonal pair of the walk (8, 9, 8, 9 chain interneurons; the module
+#: docstring says why not four of 320).
+WALK_PHASES_MS: tuple[float, ...] = (320.0, 350.0, 320.0, 350.0)
+#: Tonic rates of the two walking speeds (Hz): the paper's Fig. 4 pair.
+SLOW_HZ, FAST_HZ = 250.0, 500.0
+#: Each desired spike lies at least this far inside its coding window (ms): two spikes of a neuron in
+#: consecutive windows are then >= 10 ms apart, past the 2 ms refractory period (the lever study in
+#: benchmarks/README.md: 5 ms decoded better than 2.5, about as well as 7).
+MARGIN_MS: float = 5.0
+
+
+def walk_cpg_config(**kw) -> CPGConfig:
+    """The walking CPG: :data:`WALK_PHASES_MS`, 8 joints x 25 motor neurons, otherwise the defaults (``kw``
+    overrides)."""
+    base = dict(phase_durations=WALK_PHASES_MS)
+    base.update(kw)
+    return CPGConfig(**base)
+
+
+def gait_angles(gait, phases) -> np.ndarray:
+    """Servo commands ``(len(phases), 8)`` (degrees) of ``gait`` at gait phases in [0, 1): a gait name of
+    :mod:`cpgjax.robot.gaits` or one period of a recorded trajectory ``(T, 8)`` (rows evenly spaced in time,
+    sampled periodically with linear interpolation)."""
+    phi = np.mod(np.asarray(phases, np.float64), 1.0)
+    if isinstance(gait, str):
+        return gaits.commands_at_phase(phi, gait)
+    c = np.asarray(gait, np.float64)
+    if c.ndim != 2 or c.shape[1] != allbot.N_SERVOS or c.shape[0] < 2:
+        raise ValueError(f"gait trajectory must have shape (T >= 2, {allbot.N_SERVOS}) (one period, library order), "
+                         f"got {c.shape}")
+    x = phi * c.shape[0]
+    i = np.floor(x).astype(int) % c.shape[0]
+    f = (x - np.floor(x))[:, None]
+    return c[i] * (1 - f) + c[(i + 1) % c.shape[0]] * f
+
+
+class GaitTargets(NamedTuple):
+    """One CPG cycle of motor targets for a gait (target 0 of ``targets``), and what it encodes."""
+
+    targets: Targets  # one target of code.n_neurons motor neurons
+    angles_deg: np.ndarray  # (n_windows, 8) the encoded angles (the last window: the angle, before scaling)
+    window_ends_ms: np.ndarray  # (n_windows,) end of each window in the cycle (the last may be shorter)
+    cycle_ms: float
+
+
+def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, seed: int = 0,
+                 margin_ms: float = MARGIN_MS, placement: str = "random",
+                 quantizer: str = "nearest") -> GaitTargets:
+    """Encode one period of ``gait`` over a CPG cycle of ``cycle_ms`` into motor targets (the trainer's format).
+
+    ``seed`` draws which neurons fire and when in each window (the paper: random neurons; any draw decodes the
+    same)."""
+    code = code or PopulationCode()
+    if code.n_joints != allbot.N_SERVOS:
+        raise ValueError(f"population code has {code.n_joints} joints; the ALLBOT has {allbot.N_SERVOS}")
+    W, h = code.window_ms, code.resolution
+    if not (math.isfinite(cycle_ms) and cycle_ms >= W):
+        raise ValueError(f"cycle_ms = {cycle_ms!r}: expected a cycle of at least one coding window ({W:g} ms)")
+    n_full = int(cycle_ms // W)
+    rest = round((cycle_ms - n_full * W) / h) * h
+    part = rest >= 2 * margin_ms + 2 * h  # a last, shorter window with room inside its margins
+    ends = np.append((np.arange(n_full) + 1) * W, [n_full * W + rest] if part else [])
+    mids = ends - np.append(np.full(n_full, W / 2), [rest / 2] if part else [])
+    ang = gait_angles(gait, mids / cycle_ms)
+    enc = np.radians(ang)
+    if part:  # fewer spikes in the shorter window, in proportion; placed in it below
+        enc[-1] *= rest / W
+    neurons, times = code.encode(enc, seed=seed, margin_ms=margin_ms, placement=placement, quantizer=quantizer)
+    if part:
+        last = times > n_full * W
+        x = (times[last] - n_full * W - margin_ms) / (W - 2 * margin_ms)  # (0, 1] within the margins
+        t = n_full * W + margin_ms + x * (rest - 2 * margin_ms)
+        times = times.copy()
+        times[last] = np.maximum(np.round(t / h), np.round((n_full * W + margin_ms) / h) + 1) * h
+        o = np.lexsort((neurons, times))
+        neurons, times = neurons[o], times[o]
+    t = Targets(np.array([code.n_neurons]), np.zeros(neurons.size, np.int64), neurons.astype(np.int64), times)
+    try:
+        t = validate(t, cycle_ms=cycle_ms)
+    except ValueError as e:
+        raise ValueError(f"gait_targets (placement {placement!r}, margin_ms {margin_ms:g}): {e}; a neuron's spikes "
+                         f"in consecutive windows need margin_ms > {REFRACTORY_MS / 2:g} ms (or placement='even')") from None
+    return GaitTargets(t, ang, ends, float(cycle_ms))
+
+
+def decode_cycle(neurons, times, window_ends_ms, code: PopulationCode | None = None) -> np.ndarray:
+    """Decoded angles ``(n_windows, 8)`` (degrees) of one cycle's motor spikes (times from the cycle's time 0)
+    in the windows ending at ``window_ends_ms`` (a shorter last window is scaled up to a full one)."""
+    code = code or PopulationCode()
+    ends = np.asarray(window_ends_ms, np.float64)
+    starts = np.append(0.0, ends[:-1])
+    neurons, times = np.asarray(neurons, np.int64), np.asarray(times, np.float64)
+    counts = np.zeros((ends.size, code.n_joints))
+    w = np.searchsorted(ends, times - 1e-9)  # stamps in (start, end]
+    m = (times > 0) & (w < ends.size)
+    np.add.at(counts, (w[m], neurons[m] // code.neurons_per_joint), 1)
+    counts *= (code.window_ms / (ends - starts))[:, None]
+    return np.degrees(code.angles_of(counts))
+
+
+def rmse_deg(decoded, wanted) -> tuple[float, np.ndarray]:
+    """Overall and per-joint ``(8,)`` root mean square error (degrees) between two ``(T, 8)`` trajectories."""
+    d = np.asarray(decoded, np.float64) - np.asarray(wanted, np.float64)
+    return float(np.sqrt(np.mean(d ** 2))), np.sqrt(np.mean(d ** 2, axis=0))
+
+
+def _pool_spikes(problem, *, cycle: int = 0):
+    """``f(W (n_pfn, M)) -> (neurons, times)``: target 0's motor pool simulated (from rest) on training span
+    ``cycle`` of ``problem`` with weights ``W``; times in ms from the span's time 0. One compilation serves every
+    pool of ``problem`` (they share the span and the size)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..learn import motor as motor_mod
+
+    tc = problem.train_config
+    h = problem.cpg_config.resolution
+    dtype = jnp.float64 if tc.x64 else jnp.float32
+    sub = motor_mod.sub_steps(h)
+    chunk = sub * tc.chunk_subs
+    prop = motor_mod.motor_propagators(h, dtype)
+    inst = int(problem.instance_of[0])
+    rows = jnp.asarray(problem.inputs.chunk_rows[inst, cycle])
+    offs = jnp.asarray(problem.inputs.chunk_offs[inst, cycle])
+    n_steps = jnp.asarray(problem.inputs.n_steps[inst, cycle])
+    L = int(max(problem.d_pad, 1)) + 8
+    M = int(problem.targets.n_motor[0])
+
+    @jax.jit
+    def run(W):
+        st = motor_mod.motor_init(M, dtype)
+        _, rec = motor_mod.run_span(prop, W, st, rows, offs, n_steps, chunk=chunk, sub=sub, max_spikes=L,
+                                    merged=dtype != jnp.float64,
+                                    tonic_w=problem.cpg_config.motor_tonic_weights(W))
+        return rec.steps
+
+    def spikes(W):
+        with jax.enable_x64(tc.x64):
+            steps = np.asarray(run(jnp.asarray(np.asarray(W)[:, :M], dtype)))
+        nn, kk = np.nonzero(steps >= 0)
+        return nn, steps[nn, kk] * h
+
+    return spikes
+
+
+def _decoded_rmse(spikes, W, gt: GaitTargets, code) -> dict:
+    dec = decode_cycle(*spikes(W), gt.window_ends_ms, code)
+    tot, per = rmse_deg(dec, gt.angles_deg)
+    return {"decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
+
+
+def decoded_error_monitor(problem, gt: GaitTargets, *, cycle: int = 0, code: PopulationCode | None = None,
+                          spikes=None):
+    """A :func:`cpgjax.learn.train.fit` monitor: after each epoch, target 0's motor pool is simulated with the current
+    weights on training span ``cycle`` (from rest) and its spikes decoded; returns ``decoded_rmse_deg`` and
+    ``decoded_rmse_deg_joint`` (8 values) against the encoded gait. ``spikes``: a :func:`_pool_spikes` runner of
+    ``problem`` on that span to reuse (None: one is compiled)."""
+    code = code or PopulationCode()
+    spikes = spikes or _pool_spikes(problem, cycle=cycle)
+    dtype = np.float64 if problem.train_config.x64 else np.float32
+    return lambda trainer: _decoded_rmse(spikes, trainer.weights(dtype)[0], gt, code)
+
+
+def gait_at_run(gait, onsets_ms, t_ms) -> np.ndarray:
+    """The gait's commands ``(T, 8)`` at times ``t_ms`` of a run whose cycles start at ``onsets_ms``: one gait
+    period per CPG cycle (the phase runs linearly within each cycle; NaN outside the complete cycles)."""
+    t = np.asarray(t_ms, np.float64)
+    on = np.asarray(onsets_ms, np.float64)
+    c = np.searchsorted(on, t, side="right") - 1
+    ok = (c >= 0) & (c < on.size - 1)
+    ci = np.clip(c, 0, max(on.size - 2, 0))
+    phi = np.where(ok, (t - on[ci]) / (on[np.minimum(ci + 1, on.size - 1)] - on[ci]), 0.0)
+    out = gait_angles(gait, phi)
+    out[~ok] = np.nan
+    return out
+
+
+#: Tonic rates (Hz) of the period curve stored with a walking CPG (the decoder interpolates between them).
+CURVE_RATES_HZ: tuple[float, ...] = (200.0, 250.0, 300.0, 350.0, 400.0, 450.0, 500.0, 550.0, 600.0)  # the rhythm's range
+
+
+def period_curve(cfg: CPGConfig, rates_hz=CURVE_RATES_HZ, *, cycles: int = 6) -> dict:
+    """The CPG's period (ms) at each tonic rate: the NPG alone simulated (the PFN and the motor pool feed
+    nothing back), the median of ``cycles`` cycles after the start-up one. ``{rate: period or None}``."""
+    from .. import Simulator, build_cpg
+    from ..cpg import analysis
+    from ..sim.inputs import RateSchedule
+
+    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0))
+    out = {}
+    for rate in rates_hz:
+        T = cfg.run_ms(cycles + 2, rate)
+        r = Simulator(npg.net, npg.inputs(T, tonic=RateSchedule.constant(float(rate))), record_spikes=["H0", "T0"]).run(T)
+        p = np.diff(analysis.cycle_onsets(r, npg))[1:]
+        out[float(rate)] = float(np.median(p)) if p.size else None
+    return out
+
+
+def window_for_rate(curve: dict, rate_hz: float, *, base_hz: float = SLOW_HZ, window_ms: float = 20.0) -> float:
+    """The decoding window (ms) at tonic rate ``rate_hz``: ``window_ms`` scaled by the CPG's period there over
+    its period at ``base_hz`` (the rate the pattern was encoded at), interpolated in log rate on ``curve``.
+
+    The learned pattern is time-normalised: at a faster drive each motor neuron fires its spikes of a cycle
+    in a shorter cycle, so a fixed 20 ms window would count ``1 / scale`` times the encoded spikes (1.41x at
+    500 Hz: a 45 degree hip read as 64). The window follows the period, and ``n / N * 180`` stays the angle."""
+    pts = sorted((float(r), float(p)) for r, p in curve.items() if p)
+    if len(pts) < 2:
+        raise ValueError(f"period curve {curve}: needs at least two rates with a rhythm")
+    r, p = np.log([x for x, _ in pts]), np.array([y for _, y in pts])
+    per = lambda x: float(np.interp(np.log(x), r, p))  # noqa: E731  (clamped at the ends of the curve)
+    return window_ms * per(rate_hz) / per(base_hz)
+
+
+def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code: PopulationCode | None = None,
+                   smoothing: float | None = SMOOTHING_WINDOWS) -> np.ndarray:
+    """Servo commands ``(n_ticks, 8)`` (degrees) at the control ticks ``t_k = (k + 1) tick_ms``: the spikes of
+    each joint in ``(t_k - window_k, t_k]`` (``window_ms`` a number or ``(n_ticks,)``), ``n / N * 180``, then
+    the moving average of :meth:`PopulationCode.decode` (``smoothing`` windows; None: raw). With
+    ``window_ms == tick_ms == code.window_ms`` it equals :meth:`PopulationCode.decode` of the run."""
+    code = code or PopulationCode()
+    t = (np.arange(n_ticks) + 1) * float(tick_ms)
+    w = np.broadcast_to(np.asarray(window_ms, np.float64), t.shape)
+    neurons, times = np.asarray(neurons, np.int64), np.asarray(times, np.float64)
+    j = neurons // code.neurons_per_joint
+    out = np.empty((n_ticks, code.n_joints))
+    eps = 1e-6  # stamps lie on the 0.1 ms grid: (a, b] as [a + eps, b + eps)
+    for i in range(code.n_joints):
+        ti = np.sort(times[j == i])
+        out[:, i] = np.searchsorted(ti, t + eps) - np.searchsorted(ti, t - w + eps)
+    return np.degrees(code.smooth(code.angles_of(out), smoothing)[0])
+
+
+#: Simulated before the robot is driven (ms): the CPG's start-up and first motor spikes (the robot stands).
+WARMUP_MS: float = 2000.0
+
+
+class NetworkWalk(NamedTuple):
+    """A walk driven by the full network: the decoded commands and the run's rhythm."""
+
+    commands: np.ndarray  # (n_ticks, 8) degrees, every 20 ms from the end of the warm-up, smoothed
+    raw: np.ndarray  # (n_ticks, 8) the same unsmoothed
+    wanted: np.ndarray  # (n_ticks, 8) the gait at the CPG's phase at each raw window's middle (NaN outside)
+    onsets_ms: np.ndarray  # cycle onsets of the run (from the run's t = 0)
+    phase_intervals: list  # per phase: (n, 2) [start, end] ms
+    window_ms: np.ndarray  # (n_ticks,) decoding window at each tick
+    neurons: np.ndarray  # (S,) motor spikes (relative to the motor pool), for rasters
+    times_ms: np.ndarray  # (S,) their stamps from the end of the warm-up (negative: during it)
+
+    @property
+    def period_ms(self) -> float | None:
+        """The run's CPG period: the median cycle after the start-up one (None with fewer than two)."""
+        p = np.diff(self.onsets_ms)
+        return float(np.median(p[1:])) if p.size > 1 else None
+
+
+def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
+                 tick_ms: float = allbot.SERVO_FRAME_MS, x64: bool = False, warmup_ms: float = WARMUP_MS) -> NetworkWalk:
+    """Simulate the whole CPG (the engine, one continuous run) with PFN->motor weights ``W`` ``(n_pfn, 200)``
+    under a tonic ``schedule`` (a :class:`~cpgjax.sim.inputs.RateSchedule`, times from the run's start), and decode
+    its motor spikes into servo commands at each control tick after ``warmup_ms``; the window follows the
+    period at each tick's rate (:func:`window_for_rate` on ``curve``)."""
+    from .. import Simulator, build_cpg
+    from ..cpg import analysis
+
+    cpg = build_cpg(cfg, motor_weights=np.asarray(W, np.float64))
+    T = warmup_ms + 1000.0 * seconds
+    r = Simulator(cpg.net, cpg.inputs(T, tonic=schedule), record_spikes=analysis.phase_markers(cfg.n_phases) + ["motor"], x64=x64).run(T)
+    m0 = int(cpg.indices("motor")[0])
+    sel = r.senders >= m0
+    nn, tt = r.senders[sel] - m0, r.times[sel]
+    n_t = int(round(1000.0 * seconds / tick_ms))
+    ticks = warmup_ms + (np.arange(n_t) + 1) * tick_ms
+    code = PopulationCode.of(cfg)
+    seg = np.searchsorted(np.asarray(schedule.times), ticks, side="right") - 1  # the schedule segment of each tick
+    win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])[seg]
+    sh = tt - warmup_ms
+    cmd = decode_sliding(nn, sh, tick_ms, n_t, win, code)
+    raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
+    on = analysis.cycle_onsets(r, cpg)
+    wanted = gait_at_run(gait, on, ticks - win / 2)
+    return NetworkWalk(cmd, raw, wanted, on, analysis.phase_intervals(r, cpg), win, nn, sh)
+
+
+def decoded_error(walk: NetworkWalk) -> tuple[float, np.ndarray]:
+    """Overall and per-joint RMSE (degrees) of the raw decoded angles against the gait, over complete cycles."""
+    ok = ~np.isnan(walk.wanted[:, 0])
+    return rmse_deg(walk.raw[ok], walk.wanted[ok])
+
+
+def train_config(**kw):
+    """The trainer's settings for a gait: the recommended ones (:func:`cpgjax.learn.presets.recommended`) with the
+    coding window as the rule's window (``TrainConfig.window_ms``); ``kw`` overrides."""
+    from ..learn.presets import recommended
+
+    _, tc = recommended()
+    base = dict(window_ms=PopulationCode().window_ms, epochs=600)
+    base.update(kw)
+    if "tonic_rates" in base:
+        base["tonic_rates"] = tuple(base["tonic_rates"])
+    return tc.replace(**base)
+
+
+class WalkTraining(NamedTuple):
+    W: np.ndarray  # (n_pfn, 200) float32 the chosen encoding's weights
+    best: int  # the chosen encoding (seed)
+    gait_targets: list  # per encoding: GaitTargets
+    history: dict  # the trainer's per-epoch figures (decoded_rmse_deg: of encoding 0's pool)
+    final_rmse_deg: np.ndarray  # (B,) each encoding's decoded RMSE on the monitor's cycle at the end
+    cycle_ms: float
+    fit: object  # cpgjax.learn.train.FitResult
+
+
+def _gait_problem(cfg: CPGConfig, tc, gait, seeds, margin_ms: float, placement: str, quantizer: str):
+    """The training problem of ``gait`` encoded once per seed in ``seeds`` (one target each, side by side), on
+    the CPG's shortest training cycle (a first ``prepare`` measures it; its upstream run is reused)."""
+    from ..learn import train as train_mod
+
+    probe = train_mod.prepare(cfg, tc, n_random=1, pool_sizes=(1, 1))  # the cycle length
+    gts = [gait_targets(gait, probe.cycle_ms, code=PopulationCode.of(cfg), seed=int(s), margin_ms=margin_ms,
+                        placement=placement, quantizer=quantizer) for s in seeds]
+    t = Targets(np.array([g.targets.n_motor[0] for g in gts]),
+                np.concatenate([np.full(g.targets.neuron.size, b) for b, g in enumerate(gts)]),
+                np.concatenate([g.targets.neuron for g in gts]), np.concatenate([g.targets.time_ms for g in gts]))
+    return train_mod.prepare(cfg, tc, t, upstreams=probe.upstreams), gts
+
+
+def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int = 0, margin_ms: float = MARGIN_MS,
+               placement: str = "random", quantizer: str = "nearest", out_dir: str | None = None,
+               resume: bool = False, progress: bool = True) -> WalkTraining:
+    """Encode ``gait`` over the CPG's cycle ``encodings`` times (seeds ``seed, seed + 1, ...``: which neurons
+    fire, and when in each window), train them side by side (one batch), and keep the one whose pool decodes
+    closest to the gait on the first training cycle."""
+    from ..learn import train as train_mod
+
+    p, gts = _gait_problem(cfg, tc, gait, range(seed, seed + encodings), margin_ms, placement, quantizer)
+    code = PopulationCode.of(cfg)
+    spikes = _pool_spikes(p)  # every pool has the same span and size: one compilation for the monitor and all
+    fr = train_mod.fit(p, out_dir=out_dir, resume=resume, progress=progress,
+                       monitor=decoded_error_monitor(p, gts[0], code=code, spikes=spikes))
+    Wall = fr.trainer.weights()
+    finals = [_decoded_rmse(spikes, Wall[b], gts[b], code)["decoded_rmse_deg"] for b in range(encodings)]
+    best = int(np.argmin(finals))
+    return WalkTraining(Wall[best], best, gts, fr.trainer.state.history, np.asarray(finals), p.cycle_ms, fr)
+
+
+def shipped_dir() -> str:
+    """Folder of the shipped walking CPG (an export: ``weights.npz``, ``cpg_config.json``): ``cpgjax/assets/
+    walk_cpg`` in an installed wheel, else the checkout's ``assets/walk_cpg``. ``benchmarks/walk_cpg.py``
+    regenerates it."""
+    import os
+
+    from ..robot.model import asset_dir
+
+    return os.path.join(os.path.dirname(asset_dir()), "walk_cpg")
+
+
+class WalkCPG(NamedTuple):
+    cpg_config: CPGConfig
+    W: np.ndarray  # (n_pfn, n_motor) float32
+    period_curve: dict  # {rate Hz: period ms}
+    meta: dict  # the export's cpg_config.json
+
+
+def load_walk_cpg(path: str | None = None) -> WalkCPG:
+    """The learned walking CPG of an export folder (default: the shipped one), checked (digest, shapes)."""
+    from ..learn.checkpoint import CheckpointError, load_export
+
+    path = path or shipped_dir()
+    e = load_export(path)
+    meta = e.meta
+    if e.W.shape[0] != 1 or int(e.n_motor[0]) != e.cpg_config.n_motor or e.cpg_config.n_joints != allbot.N_SERVOS:
+        raise CheckpointError(f"{path}: not a walking CPG (one pool of {allbot.N_SERVOS} joints x N motor neurons; "
+                              f"has {e.W.shape[0]} pool(s) of {e.n_motor.tolist()} for {e.cpg_config.n_joints} joints)")
+    curve = {float(k): (None if v is None else float(v)) for k, v in meta.get("period_curve_ms", {}).items()}
+    if sum(v is not None for v in curve.values()) < 2:
+        raise CheckpointError(f"{path}: cpg_config.json has no 'period_curve_ms' (two rates or more)")
+    cfg = e.cpg_config.replace(seed=int(e.instance_seed[0]))
+    return WalkCPG(cfg, e.W[0, :, : cfg.n_motor], curve, meta)
+
+
+def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", margin_ms: float = MARGIN_MS,
+                  placement: str = "random", quantizer: str = "nearest", progress: bool = True):
+    """Continue training one encoding's weights ``W`` ``(n_pfn, 200)`` under ``tc`` (e.g. at several tonic
+    rates, the targets time-normalised): the same targets as :func:`train_walk` drew for ``encoding_seed``.
+    Returns ``(W, history)``."""
+    from ..learn import train as train_mod
+
+    p, (gt,) = _gait_problem(cfg, tc, gait, [encoding_seed], margin_ms, placement, quantizer)
+    W0 = np.asarray(W, np.float64)
+    if W0.shape != (p.pfn_sign.shape[1], gt.targets.n_motor[0]):
+        raise ValueError(f"W has shape {W0.shape}; expected ({p.pfn_sign.shape[1]}, {gt.targets.n_motor[0]})")
+    p = p._replace(init_weights=(lambda n: W0[:, :n],))  # start from the given weights, not the CPG's draw
+    fr = train_mod.fit(p, progress=progress, monitor=decoded_error_monitor(p, gt, code=PopulationCode.of(cfg)))
+    return fr.trainer.weights()[0], fr.trainer.state.history

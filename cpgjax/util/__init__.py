@@ -1,0 +1,1 @@
+"""Small helpers every layer may use: value checks, signal handling, output folders."""
