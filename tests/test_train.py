@@ -57,10 +57,14 @@ def test_vmapped_training_equals_loop_over_targets(upstream64, targets3):
 
 
 def test_training_step_compiles_once(upstream64, targets3):
+    from cpgjax.learn.train import epoch_fn
+
     tr = weights_after(TEST_TRAIN.replace(x64=True), targets3, upstream64, 1)
+    n = epoch_fn()._cache_size()
+    assert n >= 1
     for _ in range(5):
         tr.step()
-    assert all(fn._cache_size() == 1 for fn in tr._fns)
+    assert epoch_fn()._cache_size() == n
 
 
 def test_resume_equals_uninterrupted_run(tmp_path, upstream64, targets3):
@@ -222,7 +226,7 @@ def test_new_training_options_are_validated():
 def test_aim_times_move_gap_spikes_to_the_next_arrival_and_guard_the_cycle_end():
     import jax.numpy as jnp
 
-    from cpgjax.learn.train import aim_times
+    from cpgjax.learn.step import aim_times
 
     ev = jnp.asarray([-3.0, 1.0, 1.2, 10.0, 10.4, 1e9])
     ok = jnp.asarray([True, True, True, True, False, False])  # 10.4 is padding here: not an arrival
@@ -295,10 +299,10 @@ def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance
 
 
 def test_several_tonic_rates_train_the_time_normalised_pattern(targets3):
-    """tonic_rates=(250, 500): epochs alternate between the rates, and at 500 Hz the targets are scaled to that
+    """tonic_hz=(250, 500): epochs alternate between the rates, and at 500 Hz the targets are scaled to that
     rate's (shorter) cycle. The 500 Hz epoch reports what training at 500 Hz alone on the scaled targets reports
     (reset state; a vanishing learning rate keeps the first epoch's change from moving the spikes)."""
-    tc = TEST_TRAIN.replace(x64=True, motor_state="reset", learning_rate=1e-12, tonic_rates=(250.0, 500.0),
+    tc = TEST_TRAIN.replace(x64=True, motor_state="reset", learning_rate=1e-12, tonic_hz=(250.0, 500.0),
                             skip_cycles=4, train_cycles=2)
     p = prepare(TEST_CPG, tc, targets3)
     s500 = p.time_scale[2]
@@ -308,11 +312,11 @@ def test_several_tonic_rates_train_the_time_normalised_pattern(targets3):
     r500 = tr.step()
     assert r500["cycle"] == 2
     scaled = targets3._replace(time_ms=targets3.time_ms * s500)
-    alone = Trainer(prepare(TEST_CPG, tc.replace(tonic_rates=(500.0,)), scaled,
+    alone = Trainer(prepare(TEST_CPG, tc.replace(tonic_hz=(500.0,)), scaled,
                             upstreams=tuple((u[1],) for u in p.upstreams)))
     a = alone.step()
     for k in ("share_neurons_right", "mean_shift_ms", "missed", "extra"):
         assert a[k] == pytest.approx(r500[k], abs=1e-9), k
     # unscaled, the targets would not even fit in the 500 Hz cycle
     with pytest.raises(ValueError, match="outside"):
-        prepare(TEST_CPG, tc.replace(tonic_rates=(500.0,)), targets3, upstreams=tuple((u[1],) for u in p.upstreams))
+        prepare(TEST_CPG, tc.replace(tonic_hz=(500.0,)), targets3, upstreams=tuple((u[1],) for u in p.upstreams))

@@ -18,7 +18,8 @@ class CheckpointError(ValueError):
 
 def _jsonable(x):
     if dataclasses.is_dataclass(x):
-        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        kind = {"kind": x.KIND} if isinstance(getattr(x, "KIND", None), str) else {}  # a learning rule's name
+        return {**kind, **{f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}}
     if isinstance(x, (tuple, list)):
         return [_jsonable(v) for v in x]
     if isinstance(x, float) and not math.isfinite(x):

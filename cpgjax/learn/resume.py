@@ -32,11 +32,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
 from jax import lax
 
 from ..util.values import is_finite
+from .rule import as_gradient
+
+__all__ = ["ReSuMe", "PRESETS", "ReSuMeStatic", "ReSuMeHyper", "pair_sums", "delta", "project", "as_gradient"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,8 @@ class ReSuMe:
     discretise_ms: None (exact grid times) or a bin width: every spike time is moved to the start of its bin
       first (the authors computed the rule on 2 ms steps).
     """
+
+    KIND: ClassVar[str] = "resume"  # its name in a stored configuration
 
     a_d: float = 3.0
     a_l: float = 3.0
@@ -93,6 +99,23 @@ class ReSuMe:
 
     def replace(self, **kw) -> "ReSuMe":
         return dataclasses.replace(self, **kw)
+
+    # the learning-rule protocol (cpgjax.learn.rule.Rule)
+    def split(self) -> tuple["ReSuMeStatic", "ReSuMeHyper"]:
+        """``(options, constants)``: the options shape the program, the constants are traced."""
+        return _split(self)
+
+    @staticmethod
+    def change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
+               *, delay_ms=1.0):
+        """Equation (1) integrated over one cycle (:func:`delta`), from the split settings."""
+        return _change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                       n_actual, delay_ms=delay_ms)
+
+    @staticmethod
+    def project(static, W, pfn_sign):
+        """With ``sign_preserving``, clip every weight to its synapse's initial sign."""
+        return _project(static, W, pfn_sign)
 
     @classmethod
     def preset(cls, name: str, **kw) -> "ReSuMe":
@@ -148,6 +171,71 @@ def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float):
     return jnp.zeros((n_pfn + 1, M), dtype).at[ev_rows].add(Y)[:n_pfn]
 
 
+class ReSuMeStatic(NamedTuple):
+    """ReSuMe's options (the structure of its program)."""
+
+    a_norm: str
+    a_when: str
+    inhibitory: str
+    sign_preserving: bool
+    pre_time: str
+    discretise_ms: float | None
+    symmetric: bool  # tau_d == tau_l: one pass over both trains
+
+
+class ReSuMeHyper(NamedTuple):
+    """ReSuMe's constants (traced)."""
+
+    a_d: Any
+    a_l: Any
+    A_d: Any
+    A_l: Any
+    tau_d: Any
+    tau_l: Any
+    pre_shift_ms: Any
+
+
+def _split(rule: ReSuMe):
+    return (ReSuMeStatic(rule.a_norm, rule.a_when, rule.inhibitory, bool(rule.sign_preserving), rule.pre_time,
+                         rule.discretise_ms, rule.tau_d == rule.tau_l),
+            ReSuMeHyper(float(rule.a_d), float(rule.a_l), float(rule.A_d), float(rule.A_l), float(rule.tau_d),
+                        float(rule.tau_l), float(rule.pre_shift_ms)))
+
+
+def _change(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok,
+            actual, actual_ok, n_actual, *, delay_ms: float = 1.0):
+    dtype = desired.dtype
+    t_pre = ev_time - (delay_ms if static.pre_time == "emission" else 0.0) + hyper.pre_shift_ms
+    t_pre = _bin(t_pre, static.discretise_ms)
+    td = _bin(desired, static.discretise_ms)
+    tl = _bin(actual, static.discretise_ms)
+    wd = jnp.where(desired_ok, hyper.A_d, 0.0).astype(dtype)
+    wl = jnp.where(actual_ok, -hyper.A_l, 0.0).astype(dtype)
+    if static.symmetric:  # the symmetric form: one pass over both trains
+        hebb = pair_sums(t_pre, ev_rows, n_pfn, jnp.concatenate([td, tl], 1), jnp.concatenate([wd, wl], 1),
+                         hyper.tau_d)
+    else:
+        hebb = pair_sums(t_pre, ev_rows, n_pfn, td, wd, hyper.tau_d) + pair_sums(t_pre, ev_rows, n_pfn, tl, wl,
+                                                                                 hyper.tau_l)
+    n_d = jnp.sum(desired_ok, axis=1).astype(dtype)
+    n_l = n_actual.astype(dtype)
+    scale = 1.0 / n_pfn if static.a_norm == "inputs" else 1.0
+    non_hebb = (hyper.a_d * n_d - hyper.a_l * n_l) * scale
+    if static.a_when == "count_wrong":
+        non_hebb = jnp.where(n_d != n_l, non_hebb, 0.0)
+    dw = hebb + non_hebb[None, :]
+    if static.inhibitory == "signed":
+        dw = dw * pfn_sign[:, None].astype(dtype)
+    return dw
+
+
+def _project(static: ReSuMeStatic, W, pfn_sign):
+    if not static.sign_preserving:
+        return W
+    s = pfn_sign[:, None]
+    return jnp.where(s > 0, jnp.maximum(W, 0.0), jnp.minimum(W, 0.0))
+
+
 def delta(rule: ReSuMe, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok, actual, actual_ok,
           n_actual, *, delay_ms: float = 1.0):
     """The weight change of one cycle for one target: ``(n_pfn, M)``.
@@ -159,39 +247,10 @@ def delta(rule: ReSuMe, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired
       actual, actual_ok: ``(M, L)`` actual spike times and which slots are used.
       n_actual: ``(M,)`` all actual spikes (may exceed L: the count term always uses every spike).
     """
-    dtype = desired.dtype
-    t_pre = ev_time - (delay_ms if rule.pre_time == "emission" else 0.0) + rule.pre_shift_ms
-    t_pre = _bin(t_pre, rule.discretise_ms)
-    td = _bin(desired, rule.discretise_ms)
-    tl = _bin(actual, rule.discretise_ms)
-    wd = jnp.where(desired_ok, rule.A_d, 0.0).astype(dtype)
-    wl = jnp.where(actual_ok, -rule.A_l, 0.0).astype(dtype)
-    if rule.tau_d == rule.tau_l:  # the symmetric form: one pass over both trains
-        hebb = pair_sums(t_pre, ev_rows, n_pfn, jnp.concatenate([td, tl], 1), jnp.concatenate([wd, wl], 1),
-                         rule.tau_d)
-    else:
-        hebb = pair_sums(t_pre, ev_rows, n_pfn, td, wd, rule.tau_d) + pair_sums(t_pre, ev_rows, n_pfn, tl, wl,
-                                                                                rule.tau_l)
-    n_d = jnp.sum(desired_ok, axis=1).astype(dtype)
-    n_l = n_actual.astype(dtype)
-    scale = 1.0 / n_pfn if rule.a_norm == "inputs" else 1.0
-    non_hebb = (rule.a_d * n_d - rule.a_l * n_l) * scale
-    if rule.a_when == "count_wrong":
-        non_hebb = jnp.where(n_d != n_l, non_hebb, 0.0)
-    dw = hebb + non_hebb[None, :]
-    if rule.inhibitory == "signed":
-        dw = dw * pfn_sign[:, None].astype(dtype)
-    return dw
-
-
-def as_gradient(dw):
-    """The "gradient" whose descent step is the ReSuMe change: ``-dw`` (so ``optax.sgd(1.0)`` is the plain rule)."""
-    return -dw
+    return _change(*_split(rule), ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                   n_actual, delay_ms=delay_ms)
 
 
 def project(rule: ReSuMe, W, pfn_sign):
     """After an update: with ``sign_preserving``, clip every weight to its synapse's initial sign."""
-    if not rule.sign_preserving:
-        return W
-    s = pfn_sign[:, None]
-    return jnp.where(s > 0, jnp.maximum(W, 0.0), jnp.minimum(W, 0.0))
+    return _project(_split(rule)[0], W, pfn_sign)

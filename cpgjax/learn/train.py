@@ -21,6 +21,7 @@ JAX device (``jax.sharding``), padded to a multiple of the device count.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -30,7 +31,6 @@ import numpy as np
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from . import motor as motor_mod
 from . import resume as resume_mod
@@ -38,15 +38,22 @@ from . import targets as targets_mod
 from ..sim import xla_cpu
 from ..cpg.builder import CPGConfig, build_cpg, check_instance_seeds
 from ..sim.inputs import RateSchedule
+from .psd import PSD
+from .rule import Rule
+from .step import Hyper, Span, Static, Target, TargetState, init_target, make_hyper, make_static, step
 from .upstream import CycleInputs, Upstream, cycle_inputs, simulate_upstream, upstream_config
 from ..util.values import MAX_RATE_HZ, is_rate
+
+
+#: the learning rules a configuration may name (:class:`cpgjax.learn.rule.Rule`), by their ``KIND``
+RULES = {r.KIND: r for r in (resume_mod.ReSuMe, PSD)}
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything about training except the network (:class:`~cpgjax.cpg.builder.CPGConfig`) and the targets."""
 
-    rule: resume_mod.ReSuMe = field(default_factory=resume_mod.ReSuMe)
+    rule: Rule = field(default_factory=resume_mod.ReSuMe)  # ReSuMe (the paper's) or any Rule (e.g. PSD)
     optimizer: str = "sgd"  # "sgd" (the plain rule) or "adam" (per-synapse adaptive scaling)
     learning_rate: float = 1.0
     adam_eps: float = 1e-8  # adam's epsilon (pA): >= ~1 keeps the learning window's vanishing tails from being
@@ -55,7 +62,7 @@ class TrainConfig:
     lr_floor: float = 0.0  # the decayed rate never falls below this fraction of learning_rate
     epochs: int = 300
     motor_state: str = "reset"  # or "carry"
-    tonic_rates: tuple = (250.0,)  # Hz; several: the epochs alternate between them, and the targets (given in
+    tonic_hz: tuple = (250.0,)  # Hz; several: the epochs alternate between them, and the targets (given in
     # the first rate's cycle) are scaled to each rate's period (Problem.time_scale), as the pattern should be
     train_cycles: int = 8  # cycles of the upstream run trained on (after the first, the start-up cycle)
     skip_cycles: int = 1
@@ -92,6 +99,9 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self):
+        if not isinstance(self.rule, Rule):
+            raise ValueError(f"TrainConfig.rule = {self.rule!r}: expected a learning rule (split, change, project; "
+                             f"cpgjax.learn.rule.Rule), e.g. ReSuMe() or PSD()")
         if self.optimizer not in ("sgd", "adam"):
             raise ValueError(f"TrainConfig.optimizer = {self.optimizer!r}; expected 'sgd' or 'adam'")
         if self.motor_state not in ("reset", "carry"):
@@ -109,11 +119,11 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} = {v!r} must be an integer >= 1")
         if not (isinstance(self.skip_cycles, (int, np.integer)) and self.skip_cycles >= 0):
             raise ValueError(f"TrainConfig.skip_cycles = {self.skip_cycles!r} must be an integer >= 0")
-        if not isinstance(self.tonic_rates, (tuple, list)):
-            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: expected a tuple of rates in Hz")
-        rates = tuple(self.tonic_rates)
+        if not isinstance(self.tonic_hz, (tuple, list)):
+            raise ValueError(f"TrainConfig.tonic_hz = {self.tonic_hz!r}: expected a tuple of rates in Hz")
+        rates = tuple(self.tonic_hz)
         if not rates or any(not is_rate(r) for r in rates):
-            raise ValueError(f"TrainConfig.tonic_rates = {self.tonic_rates!r}: each must be in (0, {MAX_RATE_HZ:g}] Hz")
+            raise ValueError(f"TrainConfig.tonic_hz = {self.tonic_hz!r}: each must be in (0, {MAX_RATE_HZ:g}] Hz")
         if self.neuron_freeze is not None and not (isinstance(self.neuron_freeze, (int, np.integer)) and
                                                    self.neuron_freeze >= 1):
             raise ValueError(f"TrainConfig.neuron_freeze = {self.neuron_freeze!r} must be an integer >= 1 or None")
@@ -148,15 +158,7 @@ class TrainConfig:
     @property
     def stop_epochs(self) -> int:
         """Consecutive right epochs that stop a target (``learned_epochs``, default one full rotation)."""
-        return self.learned_epochs or len(tuple(self.tonic_rates)) * self.train_cycles
-
-    def make_optimizer(self) -> optax.GradientTransformation:
-        """The optax transformation applied to the negated ReSuMe change (``optax.sgd(1.0)``: the plain rule)."""
-        lr = self.learning_rate
-        if self.lr_decay_epochs:
-            lr = optax.exponential_decay(self.learning_rate, transition_steps=self.lr_decay_epochs,
-                                         decay_rate=math.exp(-1.0), end_value=self.lr_floor * self.learning_rate)
-        return optax.sgd(lr) if self.optimizer == "sgd" else optax.adam(lr, eps=self.adam_eps)
+        return self.learned_epochs or len(tuple(self.tonic_hz)) * self.train_cycles
 
 
 class Problem(NamedTuple):
@@ -195,17 +197,9 @@ class Problem(NamedTuple):
         return self.seeds.size == 1
 
 
-class BucketState(NamedTuple):
-    """Training state of one bucket (``b`` targets, pools padded to ``M``)."""
-
-    W: jnp.ndarray  # (b, n_pfn, M)
-    opt_state: tuple
-    motor: tuple  # LIFState of (b, M) fields ((b, 2, M) with a threshold margin)
-    streak: jnp.ndarray  # (b,) int32 consecutive epochs right
-    done: jnp.ndarray  # (b,) bool stopped
-    done_epoch: jnp.ndarray  # (b,) int32 epoch at which it stopped (-1: not yet)
-    n_streak: jnp.ndarray  # (b, M) int32 consecutive epochs each neuron was right
-    n_frozen: jnp.ndarray  # (b, M) bool neurons whose weights no longer change
+#: training state of one bucket: :class:`~cpgjax.learn.step.TargetState` with a leading batch axis ``b`` on every
+#: field (``W`` ``(b, n_pfn, M)``, motor fields ``(b, M)`` or ``(b, 2, M)``)
+BucketState = TargetState
 
 
 class TrainState(NamedTuple):
@@ -217,9 +211,17 @@ class TrainState(NamedTuple):
 def train_config_from_dict(d: dict, where: str = "train_config") -> "TrainConfig":
     """A :class:`TrainConfig` from its dict (``config_io.config_to_dict``); CheckpointError naming ``where``
     for a field that does not fit."""
-    from .config_io import _num, dataclass_from_dict
+    from .config_io import CheckpointError, dataclass_from_dict
 
-    rule = lambda v: resume_mod.ReSuMe(**{kk: _num(vv) for kk, vv in v.items()})  # noqa: E731
+    def rule(v):
+        v = dict(v)
+        kind = v.pop("kind", "resume")  # configurations written before the rule was named are ReSuMe's
+        if kind not in RULES:
+            raise CheckpointError(f"{where}.rule: unknown kind {kind!r}; known: {sorted(RULES)}")
+        return dataclass_from_dict(RULES[kind], v, f"{where}.rule")
+
+    if "tonic_rates" in d:  # the field's name before the tonic rate had one name across the API
+        d = {("tonic_hz" if k == "tonic_rates" else k): v for k, v in d.items()}
     return dataclass_from_dict(TrainConfig, d, where, {"rule": rule})
 
 
@@ -240,12 +242,12 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
                                    cpg_config.seed)
     seeds, instance_of = np.unique(seeds_b, return_inverse=True)
     cfgs = [cpg_config.replace(seed=int(s)) for s in seeds]
-    R = len(tuple(tc.tonic_rates))
+    R = len(tuple(tc.tonic_hz))
     if upstreams is None:
         ups = []
         for cfg_k in cfgs:
             per_rate = []
-            for rate in tc.tonic_rates:
+            for rate in tc.tonic_hz:
                 t_sim = cpg_config.run_ms(tc.skip_cycles + tc.train_cycles + 2, rate)
                 per_rate.append(simulate_upstream(cfg_k, t_sim, tonic=RateSchedule.constant(rate), x64=tc.x64))
             ups.append(tuple(per_rate))
@@ -258,7 +260,7 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
             raise ValueError(f"upstreams: expected {seeds.size} instance(s) x {R} tonic rate(s), got "
                              f"{len(upstreams)} x {[len(u) for u in upstreams]}")
     for k, per_rate in enumerate(upstreams):
-        for rate, up in zip(tc.tonic_rates, per_rate):
+        for rate, up in zip(tc.tonic_hz, per_rate):
             if up.n_cycles < tc.skip_cycles + tc.train_cycles:
                 raise ValueError(f"at {rate} Hz the CPG (seed {int(seeds[k])}) made {up.n_cycles} complete cycles; "
                                  f"training needs {tc.skip_cycles + tc.train_cycles} (is the rhythm running at this rate?)")
@@ -355,205 +357,54 @@ def _place(tree, b: int):
     return jax.tree_util.tree_map(lambda x: jax.device_put(x, bsh if x.ndim and x.shape[0] == b else rsh), tree)
 
 
-def init_state(p: Problem) -> TrainState:
+def static_of(p: Problem) -> Static:
+    """The program structure of ``p``'s epochs (:class:`~cpgjax.learn.step.Static`)."""
+    tc = p.train_config
+    return make_static(tc, p.cpg_config, p.pfn_sign.shape[1], max(tc.max_spikes, p.d_pad))
+
+
+def init_state(p: Problem, hyper: Hyper | None = None) -> TrainState:
     """Initial weights (the CPG's random ones, columns of padding neurons 0), optimiser and motor state."""
     tc = p.train_config
-    dtype = jnp.float64 if tc.x64 else jnp.float32
-    opt = tc.make_optimizer()
-    bsh, _ = _sharding()
-    out = []
+    static = static_of(p)
     with jax.enable_x64(tc.x64):
+        hyper = make_hyper(tc) if hyper is None else hyper
+        out = []
         for i in range(len(p.buckets)):
-            _, _, mask, W0, _ = _bucket_arrays(p, i)
-            W = jax.device_put(jnp.asarray(W0, dtype), bsh)
-            b = W0.shape[0]
-            st = _motor_rest(p.m_pad[i], dtype, tc.variants, b)
-            M = p.m_pad[i]
-            out.append(_place(BucketState(W, opt.init(W), st, jnp.zeros(b, jnp.int32), jnp.zeros(b, bool),
-                                          jnp.full(b, -1, jnp.int32), jnp.zeros((b, M), jnp.int32),
-                                          jnp.zeros((b, M), bool)), b))
+            _, _, _, W0, _ = _bucket_arrays(p, i)
+            st = jax.vmap(lambda w: init_target(static, hyper, w))(jnp.asarray(W0, static.dtype))
+            out.append(_place(st, W0.shape[0]))
     return TrainState(0, tuple(out), {})
 
 
-class EpochStats(NamedTuple):
-    """Per target ``(b,)``: neurons with the right count, pool size, summed |shift| and matched pairs of the
-    right-count neurons, missed and extra spikes (count differences), learned this epoch."""
+def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask,
+                 pad, inst, e, seed, i, time_scale):
+    """One epoch of one bucket: :func:`cpgjax.learn.step.step` vmapped over its ``b`` targets.
 
-    right: jnp.ndarray
-    neuron_ok: jnp.ndarray  # (b, M) right count and the neuron's mean shift within tol
-    n: jnp.ndarray
-    shift_sum: jnp.ndarray
-    pairs: jnp.ndarray
-    missed: jnp.ndarray
-    extra: jnp.ndarray
-    ok: jnp.ndarray
-
-
-def _one_target(rule, h, delay_ms, n_pfn, chunk, sub, L, tol, noise, margin, hold, aim, prop, W, st, rows, offs,
-                n_steps, ev_time, ev_rows, pfn_sign, desired, dok, mask, key, window=None, tonic_weights=None):
-    """One epoch of one target: simulate the span, the ReSuMe change, the epoch's figures.
-
-    With ``margin`` > 0 (mV) the span is simulated twice, with the threshold raised and lowered by it (``st``
-    then has ``(2, M)`` fields, one state per run): the change is the mean of the two runs' changes and a
-    neuron is right only when it is right in both. ``hold`` (ms or None): right neurons whose spikes all lie
-    within it of their desired ones get no change. ``aim``: ``(gap, lag, guard)`` of :func:`aim_times` (the
-    times the rule and hold aim at), or None. ``window``: () coding window (ms) or None (see
-    ``TrainConfig.window_ms``). ``tonic_weights``: ``CPGConfig.motor_tonic_weights`` (static; None: no tonic
-    input to the motor pool), applied to the simulated weights (the inputs then carry the tonic's arrivals,
-    :func:`cpgjax.learn.upstream.cycle_inputs` with ``tonic=True``)."""
-    dtype = W.dtype
-    goal = desired if aim is None else aim_times(desired, ev_time.astype(dtype), ev_rows < n_pfn,
-                                                 (n_steps * h).astype(dtype), *aim)
-    Ws = W * (1.0 + noise * jax.random.normal(key, W.shape, dtype)) if noise else W
-    merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
-
-    tonic_w = None if tonic_weights is None else tonic_weights(Ws)
-
-    def run(theta, s):
-        return motor_mod.run_span(prop._replace(theta=theta), Ws, s, rows, offs, n_steps, chunk=chunk, sub=sub,
-                                  max_spikes=L, merged=merged, tonic_w=tonic_w)
-
-    n_d = jnp.sum(dok, axis=1)
-
-    def change(rec):
-        act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.learn.upstream)
-        aok = rec.steps >= 0
-        g = goal
-        if window is not None:  # on time in its window: aim at the actual spike (stamps in (w W, (w + 1) W])
-            a = act[:, : desired.shape[1]]
-            win = lambda t: jnp.floor((t - 0.5 * h) / window)  # noqa: E731
-            same = (rec.count == n_d)[:, None] & dok & aok[:, : desired.shape[1]] & (win(desired) == win(a))
-            g = jnp.where(same, a, goal)
-        dw = resume_mod.delta(rule, ev_time.astype(dtype), ev_rows, n_pfn, pfn_sign, g, dok, act, aok,
-                              rec.count, delay_ms=delay_ms)
-        return dw, act, aok, g
-
-    if margin:
-        thetas = prop.theta + jnp.asarray([margin, -margin], dtype)
-        st_end, rec = jax.vmap(run)(thetas, st)
-        dw, act, aok, g = jax.vmap(change)(rec)
-        dw = jnp.mean(dw, axis=0)
-        right_v = (n_d[None] == rec.count) & mask[None]
-        right = jnp.all(right_v, axis=0)
-        diff_v = jnp.where(mask[None], rec.count - n_d[None], 0)
-        diff = jnp.where(diff_v[0] < 0, diff_v[0], jnp.maximum(diff_v[1], 0))  # raised misses, lowered adds
-        max_dev = jnp.max(jax.vmap(lambda gg, a, k: _max_dev(gg, dok, a, k))(g, act, aok), axis=0)
-        act, aok = act[0], aok[0]  # the shift is reported from the raised-threshold run
-    else:
-        st_end, rec = run(prop.theta, st)
-        dw, act, aok, g = change(rec)
-        right = (n_d == rec.count) & mask
-        diff = jnp.where(mask, rec.count - n_d, 0)
-        max_dev = _max_dev(g, dok, act, aok)
-    dw = dw * mask[None, :]
-    if hold is not None:
-        dw = jnp.where((right & (max_dev <= hold))[None, :], 0.0, dw)
-    # equal counts: the time-ordered matching is the optimal one in 1-D
-    both = dok & aok[:, : dok.shape[1]] & right[:, None]
-    shift = jnp.where(both, jnp.abs(desired - act[:, : desired.shape[1]]), 0.0)  # L >= D
-    ssum = jnp.sum(shift)
-    pairs = jnp.sum(both)
-    n = jnp.sum(mask)
-    nr = jnp.sum(right)
-    ok = (nr == n) & (ssum <= tol * jnp.maximum(pairs, 1))
-    neuron_ok = right & (jnp.sum(shift, axis=1) <= tol * jnp.maximum(jnp.sum(both, axis=1), 1))
-    stats = EpochStats(nr, neuron_ok, n, ssum, pairs, jnp.sum(jnp.maximum(-diff, 0)), jnp.sum(jnp.maximum(diff, 0)), ok)
-    return dw, st_end, stats
-
-
-def aim_times(desired, ev_time, ev_ok, cycle_ms, gap, lag, guard):
-    """The times the rule aims at ``(M, D)``: a desired time whose last arrival (``ev_time``, ``(E,)`` sorted,
-    ``ev_ok`` marks real ones) lies more than ``gap`` ms before it moves to the first arrival after it plus
-    ``lag`` (None: no move); with ``guard``, no aim lies later than ``cycle_ms - guard``."""
-    t = desired
-    if gap is not None:
-        et = jnp.where(ev_ok, ev_time, jnp.inf)  # padding events sort last already; inf keeps them out
-        E = et.shape[0]
-        j = jnp.searchsorted(et, t, side="right")  # arrivals at or before t: e < j
-        last = jnp.where(j > 0, et[jnp.maximum(j - 1, 0)], -jnp.inf)
-        nxt = et[jnp.minimum(j, E - 1)]
-        move = (t - last > gap) & jnp.isfinite(nxt) & (j < E)
-        t = jnp.where(move, nxt + lag, t)
-    if guard is not None:
-        t = jnp.minimum(t, cycle_ms - guard)
-    return t
-
-
-def _max_dev(desired, dok, act, aok):
-    """Per neuron ``(M,)``: the largest |desired - actual| over the slot-matched pairs (in time order: the
-    optimal matching in 1-D when the counts agree)."""
-    D = desired.shape[1]
-    return jnp.max(jnp.where(dok & aok[:, :D], jnp.abs(desired - act[:, :D]), 0.0), axis=1)
-
-
-def _motor_rest(m: int, dtype, variants: int, b: int | None = None):
-    """Motor state at rest for a pool of ``m``: ``(m,)`` fields, ``(variants, m)`` with a margin, and a leading
-    batch axis ``b`` if given."""
-    st = motor_mod.motor_init(m, dtype)
-    shape = ((b,) if b is not None else ()) + ((variants,) if variants > 1 else ())
-    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, shape + x.shape), st)
-
-
-def make_epoch_fn(p: Problem, i: int):
-    """The jitted epoch of bucket ``i``: ``(state, inputs, cycle index, pfn_sign, desired, ok, mask, pad, instance,
-    epoch) -> (state, stats)``."""
-    tc = p.train_config
-    h = p.cpg_config.resolution
-    sub = motor_mod.sub_steps(h)
-    chunk = sub * tc.chunk_subs
-    dtype = jnp.float64 if tc.x64 else jnp.float32
-    prop = motor_mod.motor_propagators(h, dtype)
-    n_pfn = p.pfn_sign.shape[1]
-    L = max(tc.max_spikes, p.d_pad)
-    opt = tc.make_optimizer()
-    rule = tc.rule
-    aim = None if tc.aim_gap_ms is None and tc.end_guard_ms is None else (tc.aim_gap_ms, tc.aim_lag_ms,
-                                                                             tc.end_guard_ms)
-    single = lambda W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win: _one_target(  # noqa: E731
-        rule, h, p.cpg_config.delay, n_pfn, chunk, sub, L, tc.tol_ms, tc.weight_noise, tc.margin_mv, tc.hold_ms, aim,
-        prop, W, st, rows, offs, n, et, er, sg, de, dk, mk, ky, win,
-        p.cpg_config.motor_tonic_weights if p.cpg_config.motor_tonic_gain else None)
-    shared = p.shared  # one instance: its inputs broadcast; else each target gathers its instance's
+    ``s``: the bucket's batched state; ``inputs``: every instance's spans (fields ``(K, spans, ...)``), ``c`` the
+    span index; ``pfn_sign`` ``(K, n_pfn)``; ``desired``/``dok`` ``(b, M, D)``, ``mask`` ``(b, M)``, ``pad`` ``(b,)``,
+    ``inst`` ``(b,)`` each target's instance; ``e`` the epoch, ``seed`` the training seed and ``i`` the bucket (the
+    weight noise's keys); ``time_scale`` ``(spans,)``. Returns ``(state, stats)``, batched."""
+    b = s.W.shape[0]
+    keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), i), e), b)
+    shared = pfn_sign.shape[0] == 1  # one instance: its inputs broadcast; else each target gathers its instance's
+    k = 0 if shared else inst
+    span = Span(*[x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
+                                    inputs.ev_rows)], pfn_sign[k], time_scale[c])
     ax = None if shared else 0
-    batched = jax.vmap(single, in_axes=(0, 0, ax, ax, ax, ax, ax, ax, 0, 0, 0, 0, None))
-    base_key = jax.random.key(tc.seed)
-    carry = tc.motor_state == "carry"
-    time_scale = jnp.asarray(p.time_scale, dtype)
+    span_axes = Span(ax, ax, ax, ax, ax, ax, None)
+    one = lambda st, sp, tg, key: step(static, hyper, st, sp, tg, key, e)  # noqa: E731
+    new, stats = jax.vmap(one, in_axes=(0, span_axes, 0, 0))(s, span, Target(desired, dok, mask, pad), keys)
+    return _constrain(new, b), _constrain(stats, b)
 
-    def epoch(s: BucketState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask, pad, inst, e):
-        b = s.W.shape[0]
-        keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(base_key, i), e), b)
-        st = s.motor if carry else _motor_rest(p.m_pad[i], dtype, tc.variants, b)
-        k = 0 if shared else inst  # (b,): every target's instance
-        span = [x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
-                                  inputs.ev_rows)]
-        sign = pfn_sign[k]  # (n_pfn,) or (b, n_pfn)
-        desired = desired * time_scale[c]  # the pattern scaled to this span's period (exactly 1 at the first rate)
-        win = None if tc.window_ms is None else tc.window_ms * time_scale[c]
-        dw, st_end, stats = batched(s.W, st, *span, sign, desired, dok, mask, keys, win)
-        frozen = (s.done | pad)[:, None, None] | s.n_frozen[:, None, :]
-        dw = jnp.where(frozen, 0.0, dw)
-        updates, opt_state = opt.update(resume_mod.as_gradient(dw), s.opt_state, s.W)
-        W = jnp.where(frozen, s.W, optax.apply_updates(s.W, updates))
-        W = jax.vmap(lambda w, sg: resume_mod.project(rule, w, sg), in_axes=(0, ax))(W, sign)
-        streak = jnp.where(stats.ok, s.streak + 1, 0)
-        newly = (~s.done) & (streak >= tc.stop_epochs) & ~pad
-        n_streak = jnp.where(stats.neuron_ok, s.n_streak + 1, 0)
-        n_frozen = s.n_frozen
-        if tc.neuron_freeze is not None:
-            # permanent: releasing a frozen neuron that goes wrong again was tried and made training churn
-            # (small test CPG: 60% right at the end instead of 80%)
-            n_frozen = n_frozen | (n_streak >= tc.neuron_freeze)
-        # a target or neuron that stops now keeps the weights it was right with (not this epoch's update)
-        keep = newly[:, None, None] | (n_frozen & ~s.n_frozen)[:, None, :]
-        W = jnp.where(keep, s.W, W)
-        new = BucketState(W, opt_state, st_end, streak, s.done | newly, jnp.where(newly, e, s.done_epoch),
-                          n_streak, n_frozen)
-        return _constrain(new, b), _constrain(stats, b)
 
-    # Its loops stay on XLA's thread pool: batched, each step's ops are large enough to gain from both cores
-    # (hoisted into one kernel, cpgjax.sim.xla_cpu, 64 targets trained 1.3x slower on 2 cores)
-    return jax.jit(epoch, donate_argnums=(0,),
+@functools.lru_cache(maxsize=None)
+def epoch_fn():
+    """The jitted :func:`bucket_epoch`, one per process: ``static`` is its static argument and the state is donated,
+    so problems of the same structure and shapes (a sweep over :class:`~cpgjax.learn.step.Hyper`) share one
+    compilation. Its loops stay on XLA's thread pool: batched, each step's ops are large enough to gain from both
+    cores (hoisted into one kernel, cpgjax.sim.xla_cpu, 64 targets trained 1.3x slower on 2 cores)."""
+    return jax.jit(bucket_epoch, static_argnums=(0,), donate_argnums=(2,),
                    compiler_options=xla_cpu.THREADED if jax.default_backend() == "cpu" else None)
 
 
@@ -563,29 +414,32 @@ class Trainer:
     ``Trainer(problem).step()`` trains every bucket one epoch, in lockstep; :func:`fit` loops over it.
     """
 
-    def __init__(self, problem: Problem, state: TrainState | None = None):
+    def __init__(self, problem: Problem, state: TrainState | None = None, hyper: Hyper | None = None):
         p = problem
         self.p = p
         tc = p.train_config
         bsh, rsh = _sharding()
         self._bucket_dev = []
-        self._fns = []
+        self.static = static_of(p)
+        fdt = np.float64 if tc.x64 else np.float32
         with jax.enable_x64(tc.x64):
+            #: the traced numbers (:class:`~cpgjax.learn.step.Hyper`); another value of them reuses the compiled epoch
+            self.hyper = jax.device_put(make_hyper(tc) if hyper is None else hyper, rsh)
             self.inputs = CycleInputs(*[jax.device_put(jnp.asarray(x), rsh) for x in (
                 p.inputs.chunk_rows, p.inputs.chunk_offs, p.inputs.n_steps, p.inputs.ev_rows,
-                p.inputs.ev_time.astype(np.float64 if tc.x64 else np.float32))])
+                p.inputs.ev_time.astype(fdt))])
             self.pfn_sign = jax.device_put(jnp.asarray(p.pfn_sign), rsh)
+            self.time_scale = jax.device_put(jnp.asarray(p.time_scale, fdt), rsh)
             for i in range(len(p.buckets)):
                 times, ok, mask, _, inst = _bucket_arrays(p, i)
                 self._bucket_dev.append(tuple(jax.device_put(jnp.asarray(x), bsh) for x in (
-                    times.astype(np.float64 if tc.x64 else np.float32), ok, mask, _pads(p.buckets[i]), inst)))
-                self._fns.append(make_epoch_fn(p, i))
-        self.state = state or init_state(p)
+                    times.astype(fdt), ok, mask, _pads(p.buckets[i]), inst)))
+        self.state = state or init_state(p, self.hyper)
 
     def cycle_of(self, epoch: int) -> int:
         """Index into the training spans for an epoch: rates alternate, cycles advance in order."""
         tc = self.p.train_config
-        R = len(tc.tonic_rates)
+        R = len(tc.tonic_hz)
         return (epoch % R) * tc.train_cycles + (epoch // R) % tc.train_cycles
 
     def step(self) -> dict:
@@ -596,8 +450,10 @@ class Trainer:
         agg = {"frozen": 0, "right": 0, "n": 0, "shift_sum": 0.0, "pairs": 0, "missed": 0, "extra": 0, "ok": 0}
         new = []
         with jax.enable_x64(tc.x64):
-            for i, (fn, bd) in enumerate(zip(self._fns, self._bucket_dev)):
-                s, stats = fn(self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign, *bd, jnp.int32(e))
+            fn = epoch_fn()
+            for i, bd in enumerate(self._bucket_dev):
+                s, stats = fn(self.static, self.hyper, self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign,
+                              *bd, jnp.int32(e), jnp.int32(tc.seed), jnp.int32(i), self.time_scale)
                 new.append(s)
                 real = ~_pads(self.p.buckets[i])
                 for k in agg:
@@ -660,11 +516,9 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
     with the :class:`Trainer` after each epoch; the dict of host numbers it returns joins that epoch's figures
     and the history (checkpointed with it), e.g. the decoded angle error of a gait (:mod:`cpgjax.tasks.walking`).
     """
-    import signal
-    import threading
-
     from tqdm.auto import tqdm
 
+    from ..util.signals import deferred
     from .checkpoint import Checkpointer
 
     if checkpoint_every < 1:
@@ -679,38 +533,30 @@ def fit(problem: Problem, *, out_dir: str | None = None, checkpoint_every: int =
             state = ck.restore(problem, lambda: init_state(problem))
             resumed = state.epoch
     tr = Trainer(problem, state)
-    stop = {"flag": False}
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        def handler(signum, frame):
-            stop["flag"] = True
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-            old[sig] = signal.signal(sig, handler)
     bar = tqdm(total=tc.epochs, initial=tr.state.epoch, disable=not progress, unit="epoch", dynamic_ncols=True,
-               desc=f"ReSuMe {problem.targets.n_targets} targets")
+               desc=f"{type(tc.rule).__name__} {problem.targets.n_targets} targets")
     ran = 0
-    try:
-        while tr.state.epoch < tc.epochs and not tr.all_done and not stop["flag"]:
-            rec = tr.step()
-            if monitor is not None:
-                extra = monitor(tr)
-                rec.update(extra)
-                for k, v in extra.items():
-                    tr.state.history.setdefault(k, []).append(v)
-            ran += 1
-            bar.update(1)
-            bar.set_postfix(right=f"{rec['share_neurons_right']:.3f}", shift=f"{rec['mean_shift_ms']:.2f}ms",
-                            stopped=f"{rec['share_stopped']:.2f}")
-            if ck and tr.state.epoch % checkpoint_every == 0:
+    with deferred() as stop:  # Ctrl-C, SIGTERM, SIGHUP: the epoch finishes, a checkpoint is written
+        try:
+            while tr.state.epoch < tc.epochs and not tr.all_done and not stop:
+                rec = tr.step()
+                if monitor is not None:
+                    extra = monitor(tr)
+                    rec.update(extra)
+                    for k, v in extra.items():
+                        tr.state.history.setdefault(k, []).append(v)
+                ran += 1
+                bar.update(1)
+                bar.set_postfix(right=f"{rec['share_neurons_right']:.3f}", shift=f"{rec['mean_shift_ms']:.2f}ms",
+                                stopped=f"{rec['share_stopped']:.2f}")
+                if ck and tr.state.epoch % checkpoint_every == 0:
+                    ck.save(problem, tr.state)
+                if on_epoch is not None:
+                    on_epoch(rec)
+                if stop_after is not None and ran >= stop_after:
+                    break
+            if ck and (ck.latest_epoch() != tr.state.epoch):
                 ck.save(problem, tr.state)
-            if on_epoch is not None:
-                on_epoch(rec)
-            if stop_after is not None and ran >= stop_after:
-                break
-        if ck and (ck.latest_epoch() != tr.state.epoch):
-            ck.save(problem, tr.state)
-    finally:
-        bar.close()
-        for sig, h in old.items():
-            signal.signal(sig, h)
-    return FitResult(tr, bool(stop["flag"]), resumed)
+        finally:
+            bar.close()
+    return FitResult(tr, bool(stop), resumed)

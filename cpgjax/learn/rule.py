@@ -1,0 +1,43 @@
+"""What a learning rule provides to the trainer (:class:`Rule`), and the rule-agnostic pieces.
+
+A rule is a frozen dataclass of its settings that splits itself into a hashable *structure* (options that
+shape the program: which kernel, clipping, discretisation) and a pytree of *numbers* (its constants, traced by
+the jitted epoch so that a sweep over them compiles once), and two static functions the trainer calls on one
+target: the weight change of one cycle, and the projection applied after each update. ReSuMe
+(:class:`cpgjax.learn.resume.ReSuMe`) and PSD (:class:`cpgjax.learn.psd.PSD`) implement it; a new rule is one
+module with one such class (``tests/test_rules.py`` trains with each).
+"""
+from __future__ import annotations
+
+from typing import Any, Hashable, Protocol, runtime_checkable
+
+
+@runtime_checkable
+class Rule(Protocol):
+    """The learning-rule protocol.
+
+    ``split()`` -> ``(static, hyper)``: ``static`` hashable (a static argument of ``jax.jit``), ``hyper`` a pytree
+    of floats (traced).
+
+    ``change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
+    *, delay_ms)`` -> ``(n_pfn, M)``: the weight change of one cycle for one target. ``ev_time`` ``(E,)`` arrival
+    times at the motor pool (ms from the cycle's time 0, sorted; padding a large time) and ``ev_rows`` ``(E,)``
+    their weight rows (``n_pfn``: padding); ``pfn_sign`` ``(n_pfn,)`` +1 / -1; ``desired``/``desired_ok``
+    ``(M, D)``; ``actual``/``actual_ok`` ``(M, L)``; ``n_actual`` ``(M,)`` every actual spike (may exceed ``L``).
+
+    ``project(static, W, pfn_sign)`` -> ``W``: applied after every update (identity, or a clip).
+    """
+
+    def split(self) -> tuple[Hashable, Any]: ...
+
+    @staticmethod
+    def change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
+               *, delay_ms): ...
+
+    @staticmethod
+    def project(static, W, pfn_sign): ...
+
+
+def as_gradient(dw):
+    """The "gradient" whose descent step is the rule's change: ``-dw`` (so ``optax.sgd(1.0)`` applies the rule)."""
+    return -dw
