@@ -189,7 +189,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     src = make_source("cpg", out=None)
     sent, sent_s = [], []
     n = int(round(seconds / DT))
-    rate0, win0 = src.rate_hz, src.window_ms
+    rate0, win0 = src.tonic_hz, src.window_ms
     with simavr.SimAVR() as board:
         with Driver(board.port, out=None) as d:
             def on_tick(k, t, a):
@@ -214,7 +214,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     out = {k: s[k] for k in ("sent", "acked", "nacked", "lost", "late_ticks", "max_lag_ms", "latency_ms_median",
                              "latency_ms_p99", "source_ms_median", "wall_s")}
     out.update(follow_error_deg(pulses, sent, np.asarray(sent_s), sim_wall))
-    out.update(tonic_before_hz=rate0, tonic_after_hz=src.rate_hz, window_before_ms=win0, window_after_ms=src.window_ms,
+    out.update(tonic_before_hz=rate0, tonic_after_hz=src.tonic_hz, window_before_ms=win0, window_after_ms=src.window_ms,
                decoded_period_before_ms=period_ms(sent[25:half, 4]), decoded_period_after_ms=period_ms(sent[half + 25:, 4]),
                rtf=src.rtf)
     return out

@@ -32,7 +32,7 @@ ckw = kw.pop("cpg", {}); rkw = kw.pop("rule", {}); N = kw.pop("n", 32); tseed = 
 spn = kw.pop("spn", (1, 3))
 cfg = cfg.replace(**ckw) if ckw else cfg
 tc = tc.replace(rule=tc.rule.replace(**rkw), **kw)
-key = hashlib.md5(repr((cfg, tc.tonic_rates, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
+key = hashlib.md5(repr((cfg, tc.tonic_hz, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
 cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up2_{key}.pkl")
 ups = pickle.load(open(cache, "rb")) if os.path.exists(cache) else None
 p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, pool_sizes=pools, upstreams=ups)

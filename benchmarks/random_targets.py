@@ -64,7 +64,7 @@ def aim_stats(p, cfg, tc) -> dict:
         return {}
     import jax
 
-    from cpgjax.learn.train import aim_times
+    from cpgjax.learn.step import aim_times
 
     ci = p.inputs
     with jax.enable_x64(True):

@@ -16,7 +16,7 @@ NEST with 1 and 2 threads (the time of ``nest.Simulate`` only). Medians over the
 ratios. Memory per synapse on the device: the bytes of the engine's device arrays that grow with the
 synapses, over the synapse count.
 
-    python benchmarks/scaling.py                    # the full set of cases; writes results/scaling.json
+    python benchmarks/scaling.py                    # the full set of cases; writes results/scaling.json ({cases, provenance})
     python benchmarks/scaling.py --cases small      # 1k and 3k neurons only
     python benchmarks/scaling.py --tiny             # one 200-neuron case, 0.2 s, no file (keeps it working)
 """
@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from common import cpgjax_runner, nest_run, spike_differences  # noqa: E402
+from common import cpgjax_runner, nest_run, provenance, spike_differences  # noqa: E402
 from cpgjax import CPGConfig, Network, build_cpg, make_params, one_kernel_loops  # noqa: E402
 from cpgjax.sim.inputs import Inputs  # noqa: E402
 
@@ -145,7 +145,7 @@ def main(argv=None):
                 results.append(r)
         os.makedirs(os.path.dirname(a.out), exist_ok=True)
         with open(a.out, "w") as f:  # after every group: a long study keeps what it measured
-            json.dump(results, f, indent=1)
+            json.dump({"cases": results, "rounds": a.rounds, "provenance": provenance()}, f, indent=1)
     return results
 
 

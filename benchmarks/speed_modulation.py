@@ -104,7 +104,7 @@ def main():
     ap.add_argument("--rates", default="150,200,250,300,400,500,600")
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--train-rates", default="250", help="tonic rates trained on (comma list; the paper trained on "
-                    "several in rare cases: TrainConfig.tonic_rates, the pattern scaled to each rate's period)")
+                    "several in rare cases: TrainConfig.tonic_hz, the pattern scaled to each rate's period)")
     ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
     ap.add_argument("--out", default="speed_modulation.json", help="results file name under results/")
     ap.add_argument("--tiny", action="store_true")
@@ -117,7 +117,7 @@ def main():
             cfg = cfg.replace(**cpg_kw)
         except (TypeError, ValueError) as e:
             ap.error(f"--cpg: {e}")
-        tc = tc.replace(tonic_rates=tuple(float(x) for x in a.train_rates.split(",")))
+        tc = tc.replace(tonic_hz=tuple(float(x) for x in a.train_rates.split(",")))
         n, pools = a.n_targets, (5, 250)
         if a.tiny:
             from cpgjax import CPGConfig
@@ -173,7 +173,7 @@ def main():
 
         with open(info) as f:
             tcd = json.load(f)["train_config"]
-        train_rates = ",".join(f"{r:g}" for r in tcd["tonic_rates"])
+        train_rates = ",".join(f"{r:g}" for r in tcd.get("tonic_hz", tcd.get("tonic_rates", ())))  # either name
         changes.update({f"train.{k}": v for k, v in tcd.items()
                         if k in ("margin_mv", "weight_noise", "epochs") and v != ref_t[k]})
     acc = [[M.pool_errors(tg.of(b), cyc) for cyc in runs[base][b]] for b in range(tg.n_targets)]

@@ -57,12 +57,12 @@ def main(argv=None):
     rates = tuple(float(x) for x in a.rates.split(","))
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
-        tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_rates=rates)
+        tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_hz=rates)
         out = a.out or tempfile.mkdtemp(prefix="walk-cpg-")
         encodings = 2
     else:
         cfg = walking.walk_cpg_config(pfn_size=500, w_drive=(200.0, 1100.0))
-        tc = walking.train_config(epochs=a.epochs, tonic_rates=rates)
+        tc = walking.train_config(epochs=a.epochs, tonic_hz=rates)
         out = a.out or os.path.join(HERE, "..", "assets", "walk_cpg")
         encodings = a.encodings
     t0 = time.perf_counter()
@@ -71,7 +71,7 @@ def main(argv=None):
     W, hist2 = tr.W, {}
     ft_rates = tuple(float(x) for x in a.finetune_rates.split(",") if x.strip())
     if ft_rates:
-        tc2 = tc.replace(tonic_rates=ft_rates, learning_rate=a.finetune_lr,
+        tc2 = tc.replace(tonic_hz=ft_rates, learning_rate=a.finetune_lr,
                          lr_decay_epochs=a.finetune_lr_decay or None, epochs=2 if a.tiny else a.finetune_epochs)
         W, hist2 = walking.finetune_walk(cfg, tc2, tr.W, tr.best, margin_ms=a.margin_ms, placement=a.placement,
                                          quantizer=a.quantizer, progress=not a.tiny)

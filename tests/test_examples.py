@@ -1,9 +1,7 @@
 """The examples run, at a tiny size, and do what they say."""
 import os
 import runpy
-import sys
 
-import pytest
 from conftest import require_nest
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")

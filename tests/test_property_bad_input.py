@@ -21,7 +21,7 @@ BAD_INT_POS = BAD_INT + ["0"]
 
 # (subcommand and the arguments that make the rest valid, flag, bad values)
 CASES = [
-    (["run"], "--t-sim", BAD_POS + ["10.05", "1e12"]), (["run"], "--rate", BAD_POS + ["20000"]),
+    (["run"], "--t-sim", BAD_POS + ["10.05", "1e12"]), (["run"], "--tonic", BAD_POS + ["20000"]),
     (["run"], "--seed", BAD_INT), (["run"], "--preset", ["", "nest", "0"]),
     (["preview"], "--seconds", BAD_POS), (["preview"], "--period", BAD_POS), (["preview"], "--fps", BAD_INT_POS),
     (["preview"], "--width", BAD_INT_POS), (["preview"], "--height", BAD_INT_POS), (["preview"], "--gait", ["", "run"]),
@@ -91,7 +91,7 @@ def _constructors():
                   "resolution", "w_chain", "delay", "d_chain", "t_start", "w_drive", "pfn_indegree",
                   "motor_inh_fraction", "w_motor_exc", "tonic"]
     train_fields = ["learning_rate", "epochs", "tol_ms", "margin_mv", "hold_ms", "train_cycles", "skip_cycles",
-                    "tonic_rates", "max_spikes", "bucket_size", "weight_noise", "aim_gap_ms", "end_guard_ms",
+                    "tonic_hz", "max_spikes", "bucket_size", "weight_noise", "aim_gap_ms", "end_guard_ms",
                     "optimizer", "motor_state"]
     rule_fields = ["a_d", "a_l", "A_d", "A_l", "tau_d", "tau_l", "a_norm", "pre_time", "pre_shift_ms",
                    "discretise_ms"]
@@ -140,7 +140,7 @@ def test_public_constructors_refuse_generated_bad_values(ctor_field, value):
                  ("ReSuMe", "discretise_ms", None), ("TrainConfig", "hold_ms", None), ("TrainConfig", "hold_ms", 0),
                  ("TrainConfig", "margin_mv", 0), ("TrainConfig", "skip_cycles", 0), ("TrainConfig", "weight_noise", 0),
                  ("TrainConfig", "aim_gap_ms", None), ("TrainConfig", "aim_gap_ms", 0), ("TrainConfig", "end_guard_ms", None),
-                 ("TrainConfig", "end_guard_ms", 0), ("TrainConfig", "tonic_rates", (1.0,)), ("CPGConfig", "pfn_indegree", 0),
+                 ("TrainConfig", "end_guard_ms", 0), ("TrainConfig", "tonic_hz", (1.0,)), ("CPGConfig", "pfn_indegree", 0),
                  ("RateSchedule", "rates", (1.0,)), ("make_params", "t_ref", 0), ("make_params", "n", 0)}
         name = getattr(ctor, "__name__", "")
         assert (name, field, value) in legal, (name, field, value)

@@ -103,7 +103,7 @@ def test_live_cpg_follows_the_gait_and_speeds_up(readout):
     src = CPGSource(cpg, smoothing=None)
     src.warm_up(1000.0)
     slow = np.array([src.next(0.02) for _ in range(150)])  # 3 s at 250 Hz
-    src.set_rate(400.0)
+    src.set_tonic(400.0)
     src.next(0.02)
     fast = np.array([src.next(0.02) for _ in range(150)])
 

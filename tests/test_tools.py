@@ -54,7 +54,8 @@ def test_cli_run_writes_raster_and_summary(tmp_path):
 @pytest.mark.parametrize("args, msg", [
     (["--t-sim", "nan"], "--t-sim must be a finite time"), (["--t-sim", "inf"], "--t-sim must be a finite time"),
     (["--t-sim", "10.05"], "not a multiple of the 0.1 ms grid"), (["--seed", "-1"], "--seed must be >= 0"),
-    (["--rate", "nan"], "--rate must be a rate in (0, 10000] Hz"), (["--out", "FILE"], "is a file; expected a folder"),
+    (["--tonic", "nan"], "--tonic must be a rate in (0, 10000] Hz"), (["--out", "FILE"], "is a file; expected a folder"),
+    (["--rate", "nan"], "--tonic must be a rate in (0, 10000] Hz"),  # the flag's older name, the same check
 ])
 def test_cli_run_refuses_bad_input_before_it_works(tmp_path, capsys, args, msg):
     """Each of these was once a traceback (nan, 10.05, seed -1) or failed after the whole simulation
@@ -107,18 +108,18 @@ def test_deploy_benchmark_tiny():
 
 
 def test_rhythm_warnings_name_a_broken_rhythm():
-    """cpgjax run --rate 5000 broke the rhythm without a word (phases overlapping by 114 ms, measured with the
+    """cpgjax run --tonic 5000 broke the rhythm without a word (phases overlapping by 114 ms, measured with the
     default CPG); the warnings come from the run's summary."""
     from cpgjax import CPGConfig
     from cpgjax.cli.main import rhythm_warnings
 
     cfg = CPGConfig()
-    ok = {"n_cycles": 3, "phases_in_order": True, "max_overlap_ms": 0.0, "tonic_rate_hz": 250.0}
+    ok = {"n_cycles": 3, "phases_in_order": True, "max_overlap_ms": 0.0, "tonic_hz": 250.0}
     assert rhythm_warnings(ok, cfg) == []
-    broken = dict(ok, phases_in_order=False, max_overlap_ms=114.2, tonic_rate_hz=5000.0)
+    broken = dict(ok, phases_in_order=False, max_overlap_ms=114.2, tonic_hz=5000.0)
     w = rhythm_warnings(broken, cfg)
     assert len(w) == 2 and "not follow each other in order" in w[0] and "overlap by 114 ms" in w[1]
-    assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_rate_hz=150.0), cfg)[0]
+    assert "no complete cycle at 150.0 Hz" in rhythm_warnings(dict(ok, n_cycles=0, tonic_hz=150.0), cfg)[0]
     from cpgjax.cli.main import rate_warning
 
     assert rate_warning(250.0) is None and rate_warning(600.0) is None

@@ -211,7 +211,7 @@ def test_a_period_of_an_odd_number_of_frames_turns_the_model_and_half_frames_do_
 
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     """CPGSource with the shipped CPG's period curve, at 500 Hz: each tick's angles are the spikes of the last
-    20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_rate moves the
+    20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_tonic moves the
     window with the rate."""
     from cpgjax import Simulator, build_cpg
     from cpgjax.sim.inputs import RateSchedule
@@ -219,7 +219,7 @@ def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
 
     w = walking.load_walk_cpg()
     cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
-    src = CPGSource(cpg, rate_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve)
+    src = CPGSource(cpg, tonic_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve)
     win = walking.window_for_rate(w.period_curve, 500.0)
     assert src.window_ms == pytest.approx(win) and win < 16.0
     n = 75
@@ -228,7 +228,7 @@ def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     r = Simulator(cpg.net, cpg.inputs(T, tonic=RateSchedule.constant(500.0)), record_spikes="motor").run(T)
     batch = walking.decode_sliding(r.senders - cpg.indices("motor")[0], r.times, 20.0, n, win, smoothing=None)
     assert np.allclose(live, batch) and live.max() > 30
-    src.set_rate(250.0)
+    src.set_tonic(250.0)
     assert src.window_ms == pytest.approx(20.0)
 
 

@@ -43,7 +43,7 @@ def _run(a) -> int:
         return 2
     from ..util.values import rate_problem
 
-    problem = rate_problem(a.rate, "--rate")
+    problem = rate_problem(a.tonic, "--tonic")
     if problem:
         print(f"cpgjax run: {problem}", file=sys.stderr)
         return 2
@@ -59,19 +59,19 @@ def _run(a) -> int:
     except OSError as e:
         print(f"cpgjax run: --out {a.out!r} cannot be created ({e.strerror})", file=sys.stderr)
         return 2
-    if rate_warning(a.rate):
-        print(f"cpgjax run: WARNING: {rate_warning(a.rate)}", file=sys.stderr)
+    if rate_warning(a.tonic):
+        print(f"cpgjax run: WARNING: {rate_warning(a.tonic)}", file=sys.stderr)
     cfg = {"authors": CPGConfig.authors, "self-sustaining": CPGConfig.self_sustaining}.get(a.preset, CPGConfig)()
     cfg = cfg.replace(seed=a.seed)
-    print(f"cpgjax run: building the {cfg.n_phases}-phase CPG and simulating {a.t_sim:g} ms at {a.rate:g} Hz "
+    print(f"cpgjax run: building the {cfg.n_phases}-phase CPG and simulating {a.t_sim:g} ms at {a.tonic:g} Hz "
           f"(compiles first) ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     cpg = build_cpg(cfg)
-    sim = Simulator(cpg.net, cpg.inputs(a.t_sim, tonic=RateSchedule.constant(a.rate)), x64=a.x64)
+    sim = Simulator(cpg.net, cpg.inputs(a.t_sim, tonic=RateSchedule.constant(a.tonic)), x64=a.x64)
     res = sim.run(a.t_sim, progress=True)
     wall = time.perf_counter() - t0
     summ = analysis.summary(res, cpg)
-    summ.update(preset=a.preset, t_sim_ms=a.t_sim, tonic_rate_hz=a.rate, neurons=cpg.net.n,
+    summ.update(preset=a.preset, t_sim_ms=a.t_sim, tonic_hz=a.tonic, neurons=cpg.net.n,
                 synapses=cpg.net.n_synapses, spikes=int(res.senders.size), wall_s_incl_compile=wall,
                 float64=bool(a.x64))
     with open(os.path.join(a.out, "summary.json"), "w") as f:
@@ -103,13 +103,13 @@ def rhythm_warnings(summ: dict, cfg) -> list:
     rhythm holds does this: 150 Hz stops it, 5000 Hz makes phases overlap by ~110 ms)."""
     out, (lo, hi) = [], RHYTHM_RATES_HZ
     if summ["n_cycles"] < 1:
-        out.append(f"no complete cycle at {summ.get('tonic_rate_hz', '?')} Hz: the rhythm does not run (try {lo:g}-{hi:g} Hz)")
+        out.append(f"no complete cycle at {summ.get('tonic_hz', '?')} Hz: the rhythm does not run (try {lo:g}-{hi:g} Hz)")
     else:
         if not summ["phases_in_order"]:
             out.append("the phases do not follow each other in order: the rhythm is broken")
         if summ["max_overlap_ms"] > cfg.chain_link_ms:
             out.append(f"phases overlap by {summ['max_overlap_ms']:.0f} ms (more than a chain link, "
-                       f"{cfg.chain_link_ms:g} ms): at {summ.get('tonic_rate_hz', '?')} Hz the rhythm no longer "
+                       f"{cfg.chain_link_ms:g} ms): at {summ.get('tonic_hz', '?')} Hz the rhythm no longer "
                        f"holds (it was measured to hold at {lo:g}-{hi:g} Hz)")
     return out
 
@@ -308,7 +308,7 @@ def main(argv=None) -> int:
                    help="default: the paper's CPG; authors: their NEST code as it ran; self-sustaining: chain 380 pA, "
                         "the NPG runs on without the tonic input")
     r.add_argument("--t-sim", type=float, default=3000.0, help="simulated time in ms")
-    r.add_argument("--rate", type=float, default=250.0, help="tonic drive rate in Hz")
+    r.add_argument("--tonic", "--rate", dest="tonic", type=float, default=250.0, help="tonic drive rate in Hz")
     r.add_argument("--seed", type=int, default=0, help="network seed (PFN parameters and connections)")
     r.add_argument("--x64", action="store_true", help="float64 (NEST-exact) mode")
     r.add_argument("--out", default="cpgjax-out", help="output folder")

@@ -1,7 +1,7 @@
 """``cpgjax train | eval | plot | demo``: the trainer's command line (see :mod:`cpgjax.cli.main`).
 
     cpgjax train --targets FILE --out DIR [--config FILE.toml] [--epochs N] [--resume] [...]
-    cpgjax eval DIR [--cycles A-B] [--rate HZ]
+    cpgjax eval DIR [--cycles A-B] [--tonic HZ]
     cpgjax plot DIR
     cpgjax demo [--out DIR] [--n-targets N] [--epochs N]
 
@@ -156,7 +156,7 @@ def _run_bar():
     return update
 
 
-def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = True) -> dict:
+def eval_run(out: str, *, cycles=JUDGED, tonic_hz: float = 250.0, progress: bool = True) -> dict:
     """Re-simulate the full network with the export in ``out``; writes ``eval.json`` and ``eval_spikes.npz``."""
     from ..learn import targets as T
     from ..learn.checkpoint import load_export
@@ -172,7 +172,7 @@ def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = T
     if os.path.exists(tj):
         x64 = bool(json.load(open(tj)).get("train_config", {}).get("x64", False))
     t0 = time.perf_counter()
-    ev = evaluate(cfg, tg, W, cycles=cycles, rate_hz=rate, x64=x64, instance_seeds=seeds,
+    ev = evaluate(cfg, tg, W, cycles=cycles, tonic_hz=tonic_hz, x64=x64, instance_seeds=seeds,
                   progress=_run_bar() if progress else None)
     s = ev.summary()
     per_target = []
@@ -182,7 +182,7 @@ def eval_run(out: str, *, cycles=JUDGED, rate: float = 250.0, progress: bool = T
                            "learned": bool(ev.learned[b]),
                            "mean_shift_ms": float(sh.mean()) if sh.size else None,
                            "share_right": float(np.mean([e.right / e.n_neurons for e in row]))})
-    s.update(rate_hz=rate, eval_s=time.perf_counter() - t0, per_target=per_target)
+    s.update(tonic_hz=tonic_hz, eval_s=time.perf_counter() - t0, per_target=per_target)
     with open(os.path.join(out, "eval.json"), "w") as f:
         json.dump(s, f, indent=1)
     np.savez(os.path.join(out, "eval_spikes.npz"), onsets_ms=ev.onsets_ms,
@@ -344,16 +344,15 @@ def main_train(a) -> int:
 
 
 def main_eval(a) -> int:
-    import math
 
     if not os.path.isdir(a.dir):
         raise UsageError(f"{a.dir}: no such training folder")
     from ..util.values import rate_problem
 
-    problem = rate_problem(a.rate, "--rate")
+    problem = rate_problem(a.tonic, "--tonic")
     if problem:
         raise UsageError(problem)
-    s = eval_run(a.dir, cycles=_parse_cycles(a.cycles), rate=a.rate)
+    s = eval_run(a.dir, cycles=_parse_cycles(a.cycles), tonic_hz=a.tonic)
     rows = [{"target": r["target"], "pool": r["n_motor"], "learned": r["learned"], "mean shift ms": _fmt(r["mean_shift_ms"]),
              "neurons right": _fmt(r["share_right"], 3)} for r in s["per_target"]]
     print(_table(rows, ["target", "pool", "learned", "mean shift ms", "neurons right"]))
@@ -429,7 +428,7 @@ def add_parsers(sub) -> None:
     e.add_argument("dir")
     e.add_argument("--cycles", default="6-9", help="judged cycles of the continuous run (default 6-9: after the "
                                                   "start-up transient)")
-    e.add_argument("--rate", type=float, default=250.0, help="tonic rate of the judging run (Hz)")
+    e.add_argument("--tonic", "--rate", dest="tonic", type=float, default=250.0, help="tonic rate of the judging run (Hz)")
     p = sub.add_parser("plot", help="figures of a training folder (Fig. 3, Fig. 4, training curves)")
     p.add_argument("dir")
     d = sub.add_parser("demo", help="the main job: train random targets, print the errors, write the figures")

@@ -118,8 +118,8 @@ def summary(res: SimResult, cpg: CPG) -> dict:
     return d
 
 
-def npg_period(cfg, rate: float) -> float:
-    """Median period (ms) of ``cfg``'s NPG alone at a constant tonic ``rate`` (Hz): a run of 12 nominal cycles,
+def npg_period(cfg, tonic_hz: float) -> float:
+    """Median period (ms) of ``cfg``'s NPG alone at a constant tonic ``tonic_hz`` (Hz): a run of 12 nominal cycles,
     from its third cycle on. The PFN and the motor pool feed nothing back to the NPG, so this is the whole
     network's period, at a fraction of the cost."""
     from .builder import build_cpg
@@ -127,19 +127,19 @@ def npg_period(cfg, rate: float) -> float:
     from ..sim.inputs import RateSchedule
 
     npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
-    t = cfg.run_ms(12, rate, margin=1.0)
-    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(rate)), record_spikes=["H0", "T0"]).run(t)
+    t = cfg.run_ms(12, tonic_hz, margin=1.0)
+    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(tonic_hz)), record_spikes=["H0", "T0"]).run(t)
     p = periods(res, npg)
     if p.size < 4:
-        raise ValueError(f"the NPG of this config does not cycle at {rate:g} Hz ({p.size + 1} cycle onsets)")
+        raise ValueError(f"the NPG of this config does not cycle at {tonic_hz:g} Hz ({p.size + 1} cycle onsets)")
     return float(np.median(p[2:]))
 
 
-def motor_tonic_gain_for(cfg, rates=(250.0, 500.0)) -> float:
+def motor_tonic_gain_for(cfg, tonic_hz=(250.0, 500.0)) -> float:
     """The ``CPGConfig.motor_tonic_gain`` that cancels the rate-dependent part of the motor neurons' mean PFN
-    input between ``rates``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG
+    input between the tonic rates ``tonic_hz``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG
     (:func:`npg_period` at each rate)."""
-    lo, hi = (float(r) for r in rates)
+    lo, hi = (float(r) for r in tonic_hz)
     if not (0 < lo < hi):
-        raise ValueError(f"rates = {rates!r}: expected two tonic rates 0 < lo < hi (Hz)")
+        raise ValueError(f"tonic_hz = {tonic_hz!r}: expected two tonic rates 0 < lo < hi (Hz)")
     return 1000.0 * (1.0 / npg_period(cfg, hi) - 1.0 / npg_period(cfg, lo)) / (hi - lo)

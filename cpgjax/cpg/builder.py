@@ -133,11 +133,11 @@ class CPGConfig:
         summed PFN weights ``W`` ``(n_pfn, M)`` (NumPy or JAX); None when the gain is 0 (no such input)."""
         return -self.motor_tonic_gain * W.sum(axis=0) if self.motor_tonic_gain else None
 
-    def run_ms(self, cycles: float, rate_hz: float = 250.0, *, margin: float = 1.3) -> float:
-        """Simulated time (ms, on the grid) long enough for ``cycles`` CPG cycles at tonic ``rate_hz``: the
-        configured period, stretched by ``250 / rate_hz`` below 250 Hz (the rhythm slows there; above it the
+    def run_ms(self, cycles: float, tonic_hz: float = 250.0, *, margin: float = 1.3) -> float:
+        """Simulated time (ms, on the grid) long enough for ``cycles`` CPG cycles at tonic ``tonic_hz``: the
+        configured period, stretched by ``250 / tonic_hz`` below 250 Hz (the rhythm slows there; above it the
         250 Hz period bounds it), times ``margin`` for the start-up and the period's spread."""
-        period = sum(self.phase_durations) * max(1.0, 250.0 / rate_hz)
+        period = sum(self.phase_durations) * max(1.0, 250.0 / tonic_hz)
         return round(cycles * period * margin / self.resolution) * self.resolution
 
     def n_interneurons(self, k: int) -> int:
@@ -368,70 +368,74 @@ def _draw_motor_weights(rng, cfg: CPGConfig, inh: np.ndarray, n_motor: int) -> n
                     rng.uniform(*cfg.w_motor_exc, (n_pfn, n_motor)))
 
 
-def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
-    """Build the CPG network of ``cfg`` (deterministic in ``cfg.seed``).
-
-    ``motor_weights``: PFN->motor weights ``(n_pfn_total, n_motor)`` (pA) to use instead of the random
-    initial ones (trained or constructed weights); every other part of the network is unchanged.
-    """
-    rng = np.random.default_rng(cfg.seed)
-    b = NetworkBuilder(cfg.resolution)
+def _add_neurons(b: NetworkBuilder, cfg: CPGConfig, rng):
+    """Every population, in the network's order: per phase H, I, T, Q; the PFN per phase (its Table-1
+    parameters drawn here, before any connection); the IN per phase; the motor pool."""
     K = cfg.n_phases
     mods = []
     for k in range(K):
-        n_i = cfg.n_interneurons(k)
         H = b.add(f"H{k}", make_params(1))
-        I = b.add(f"I{k}", make_params(n_i))
+        I = b.add(f"I{k}", make_params(cfg.n_interneurons(k)))
         T = b.add(f"T{k}", make_params(1))
         Q = b.add(f"Q{k}", make_params(1))
         mods.append((H, I, T, Q))
     pfn_params = [_pfn_params(cfg, cfg.pfn_size, rng) for _ in range(K)]
     pfns = [b.add(f"pfn{k}", pfn_params[k]) for k in range(K)]
     ins = [b.add(f"in{k}", make_params(cfg.pfn_size)) for k in range(K)]
-    motor = b.add("motor", make_params(cfg.n_motor))
+    return mods, pfn_params, pfns, ins, b.add("motor", make_params(cfg.n_motor))
+
+
+def _connect_phase(b: NetworkBuilder, cfg: CPGConfig, mods, k: int) -> np.ndarray:
+    """Phase ``k``'s NPG module: the chain H -> I... -> T, the persistent neurons' autapses, Q and the
+    inhibition of the other phases, T's hand-over to the next phase. Returns the persistent neurons (H, I)."""
+    H, I, T, Q = mods[k]
     d, dc = cfg.delay, cfg.d_chain
-    for k, (H, I, T, Q) in enumerate(mods):
-        chain = np.concatenate([H, I, T])
-        persistent = np.concatenate([H, I])
-        b.populations[f"chain{k}"] = (int(H[0]), int(T[0]) + 1)
-        b.populations[f"npg{k}"] = (int(H[0]), int(Q[0]) + 1)
-        b.connect(persistent, persistent, cfg.w_autapse, d)
-        b.connect(persistent, Q, cfg.w_chain_to_q, d)
-        b.connect(chain[:-1], chain[1:], cfg.w_chain, dc)
-        b.connect(chain[1:], chain[:-1], cfg.w_chain_back, d)
-        b.connect(T, np.concatenate([Q, persistent]), cfg.w_t_inhibit, d)
-        b.connect(T, mods[(k + 1) % K][0], cfg.w_t_next, d)
-        others = np.concatenate([np.concatenate([m[0], m[1], m[2]]) for j, m in enumerate(mods) if j != k])
-        b.connect(Q, others, cfg.w_q_inhibit, d)
-        if cfg.pfn_size:
-            P, IN = pfns[k], ins[k]
-            b.connect(P, IN, cfg.w_pfn_to_in, d)
-            b.connect(IN, IN, cfg.w_in_autapse, d)
-            w_in_pfn = np.full(P.size, cfg.w_in_to_pfn)
-            if cfg.drive_scaling == "rheobase":  # keep the IN's veto in proportion to the drive it must stop
-                pp = pfn_params[k]
-                w_in_pfn = w_in_pfn * np.maximum(1.0, drive_scale(pp.V_th - pp.E_L, pp.C_m, pp.tau_m, pp.I_e))
-            b.connect(IN, P, w_in_pfn, d)
-            b.connect(T, IN, cfg.w_t_to_in, d)
-            subs = np.array_split(P, persistent.size)
-            for j, (drv, sub) in enumerate(zip(persistent, subs)):
-                a0 = int(sub[0])
-                b.populations[f"pfn{k}.{j}"] = (a0, a0 + sub.size)
-                w = rng.uniform(*cfg.w_drive, sub.size)
-                if cfg.drive_scaling == "rheobase":
-                    local = sub - int(P[0])
-                    pp = pfn_params[k]
-                    w = w * drive_scale(pp.V_th[local] - pp.E_L[local], pp.C_m[local], pp.tau_m[local], pp.I_e[local])
-                dd = d
-                if cfg.drive_delay is not None:
-                    lo, hi = delay_to_steps(cfg.drive_delay, cfg.resolution, where="CPGConfig.drive_delay")
-                    dd = rng.integers(lo, hi + 1, sub.size) * cfg.resolution
-                b.connect(np.full(sub.size, drv), sub, w, dd)
-                pre = rng.integers(0, sub.size, (sub.size, cfg.pfn_indegree))
-                wi = rng.uniform(*cfg.w_pfn_inhib, (sub.size, cfg.pfn_indegree))
-                b.connect(sub[pre], np.repeat(sub, cfg.pfn_indegree).reshape(sub.size, -1), wi, d)
-    K0 = int(mods[0][0][0])
-    b.populations["npg"] = (K0, int(mods[-1][3][0]) + 1)
+    chain = np.concatenate([H, I, T])
+    persistent = np.concatenate([H, I])
+    b.populations[f"chain{k}"] = (int(H[0]), int(T[0]) + 1)
+    b.populations[f"npg{k}"] = (int(H[0]), int(Q[0]) + 1)
+    b.connect(persistent, persistent, cfg.w_autapse, d)
+    b.connect(persistent, Q, cfg.w_chain_to_q, d)
+    b.connect(chain[:-1], chain[1:], cfg.w_chain, dc)
+    b.connect(chain[1:], chain[:-1], cfg.w_chain_back, d)
+    b.connect(T, np.concatenate([Q, persistent]), cfg.w_t_inhibit, d)
+    b.connect(T, mods[(k + 1) % len(mods)][0], cfg.w_t_next, d)
+    others = np.concatenate([np.concatenate([m[0], m[1], m[2]]) for j, m in enumerate(mods) if j != k])
+    b.connect(Q, others, cfg.w_q_inhibit, d)
+    return persistent
+
+
+def _connect_pfn(b: NetworkBuilder, cfg: CPGConfig, rng, k: int, P, IN, T, persistent, pp) -> None:
+    """Phase ``k``'s pattern forming network ``P`` (parameters ``pp``) and its inhibiting network ``IN``: the IN's
+    veto, T's reset of the IN, one sub-population per persistent chain neuron driven by it (drive weights
+    and delays drawn here), and the PFN's sparse lateral inhibition."""
+    d = cfg.delay
+    b.connect(P, IN, cfg.w_pfn_to_in, d)
+    b.connect(IN, IN, cfg.w_in_autapse, d)
+    w_in_pfn = np.full(P.size, cfg.w_in_to_pfn)
+    if cfg.drive_scaling == "rheobase":  # keep the IN's veto in proportion to the drive it must stop
+        w_in_pfn = w_in_pfn * np.maximum(1.0, drive_scale(pp.V_th - pp.E_L, pp.C_m, pp.tau_m, pp.I_e))
+    b.connect(IN, P, w_in_pfn, d)
+    b.connect(T, IN, cfg.w_t_to_in, d)
+    for j, (drv, sub) in enumerate(zip(persistent, np.array_split(P, persistent.size))):
+        a0 = int(sub[0])
+        b.populations[f"pfn{k}.{j}"] = (a0, a0 + sub.size)
+        w = rng.uniform(*cfg.w_drive, sub.size)
+        if cfg.drive_scaling == "rheobase":
+            local = sub - int(P[0])
+            w = w * drive_scale(pp.V_th[local] - pp.E_L[local], pp.C_m[local], pp.tau_m[local], pp.I_e[local])
+        dd = d
+        if cfg.drive_delay is not None:
+            lo, hi = delay_to_steps(cfg.drive_delay, cfg.resolution, where="CPGConfig.drive_delay")
+            dd = rng.integers(lo, hi + 1, sub.size) * cfg.resolution
+        b.connect(np.full(sub.size, drv), sub, w, dd)
+        pre = rng.integers(0, sub.size, (sub.size, cfg.pfn_indegree))
+        wi = rng.uniform(*cfg.w_pfn_inhib, (sub.size, cfg.pfn_indegree))
+        b.connect(sub[pre], np.repeat(sub, cfg.pfn_indegree).reshape(sub.size, -1), wi, d)
+
+
+def _name_populations(b: NetworkBuilder, cfg: CPGConfig, mods, pfns, ins, motor) -> None:
+    b.populations["npg"] = (int(mods[0][0][0]), int(mods[-1][3][0]) + 1)
     if cfg.pfn_size:
         b.populations["pfn"] = (int(pfns[0][0]), int(pfns[-1][-1]) + 1)
         b.populations["in"] = (int(ins[0][0]), int(ins[-1][-1]) + 1)
@@ -439,8 +443,11 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
     for j in range(cfg.n_joints):
         a0 = int(motor[0]) + j * cfg.neurons_per_joint if motor.size else b._n
         b.populations[f"joint{j}"] = (a0, a0 + cfg.neurons_per_joint)
-    all_pfn = np.concatenate(pfns) if pfns else np.zeros(0, np.int64)
-    n_pfn = all_pfn.size
+
+
+def _motor_layer(cfg: CPGConfig, rng, n_pfn: int, motor_weights):
+    """Which PFN neurons inhibit the motor pool, the RNG state the initial weights are drawn from, and the
+    weights ``(n_pfn, n_motor)``: drawn, or ``motor_weights`` (checked) in their place."""
     inh = np.zeros(n_pfn, bool)
     inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
     motor_state = rng.bit_generator.state
@@ -452,7 +459,28 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
         if (~np.isfinite(mw)).any():
             raise ValueError("motor_weights must be finite")
         W = mw
-    if n_pfn and cfg.n_motor:
-        b.all_to_all(all_pfn, motor, W, d)
-    net = b.build()
-    return CPG(cfg, net, inh, W, all_pfn.astype(np.int64), motor_state)
+    return inh, motor_state, W
+
+
+def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
+    """Build the CPG network of ``cfg`` (deterministic in ``cfg.seed``).
+
+    ``motor_weights``: PFN->motor weights ``(n_pfn_total, n_motor)`` (pA) to use instead of the random
+    initial ones (trained or constructed weights); every other part of the network is unchanged.
+
+    The steps (one RNG, drawn in this order): the neurons, then per phase its NPG module and its PFN + IN,
+    the population names, the motor layer.
+    """
+    rng = np.random.default_rng(cfg.seed)
+    b = NetworkBuilder(cfg.resolution)
+    mods, pfn_params, pfns, ins, motor = _add_neurons(b, cfg, rng)
+    for k in range(cfg.n_phases):
+        persistent = _connect_phase(b, cfg, mods, k)
+        if cfg.pfn_size:
+            _connect_pfn(b, cfg, rng, k, pfns[k], ins[k], mods[k][2], persistent, pfn_params[k])
+    _name_populations(b, cfg, mods, pfns, ins, motor)
+    all_pfn = np.concatenate(pfns) if pfns else np.zeros(0, np.int64)
+    inh, motor_state, W = _motor_layer(cfg, rng, all_pfn.size, motor_weights)
+    if all_pfn.size and cfg.n_motor:
+        b.all_to_all(all_pfn, motor, W, cfg.delay)
+    return CPG(cfg, b.build(), inh, W, all_pfn.astype(np.int64), motor_state)

@@ -14,10 +14,8 @@ shared instance), and ``OUT/cpg_config.json`` beside it. :func:`load_export` rea
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
-import math
 import os
 import tempfile
 from typing import NamedTuple

@@ -55,7 +55,7 @@ def run_full(cpg_config: CPGConfig, weights, n_motor, t_sim: float, *, tonic: Ra
     return res, cpg, np.concatenate([[0], np.cumsum(n_motor)])
 
 
-def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1, 6), rate_hz: float = 250.0,
+def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1, 6), tonic_hz: float = 250.0,
              tonic: RateSchedule | None = None, x64: bool = False, tol_ms: float = 3.0, matching: str = "optimal",
              group_neurons: int = 2000, progress=None, instance_seeds=None) -> Evaluation:
     """Re-simulate the full network with the trained ``weights`` ``(B, n_pfn, >= max n_motor)`` and judge
@@ -71,7 +71,7 @@ def evaluate(cpg_config: CPGConfig, targets: Targets, weights, *, cycles=range(1
     B = targets.n_targets
     if W.ndim != 3 or W.shape[0] != B or W.shape[2] < int(targets.n_motor.max()):
         raise ValueError(f"weights have shape {W.shape}; expected ({B}, n_pfn, >= {int(targets.n_motor.max())})")
-    tonic = tonic or RateSchedule.constant(rate_hz)
+    tonic = tonic or RateSchedule.constant(tonic_hz)
     t_sim = cpg_config.run_ms(cycles.max() + 2.5, min(tonic.rates), margin=1.1)
     seeds = check_instance_seeds(instance_seeds, B, cpg_config.seed)
     groups = []  # (seed, targets): pools of one instance side by side, up to group_neurons per run

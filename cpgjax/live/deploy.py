@@ -82,7 +82,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
                     print(f"cpgjax deploy: constructing PFN->motor weights that play the {readout_gait!r} gait "
                           "once per CPG cycle (not learned: --readout constructed) ...", file=out, flush=True)
                 W, _ = gait_readout_weights(build_cpg(cfg), readout_gait)
-        src = CPGSource(build_cpg(cfg, motor_weights=W), rate_hz=tonic_hz, x64=x64, smoothing=smoothing,
+        src = CPGSource(build_cpg(cfg, motor_weights=W), tonic_hz=tonic_hz, x64=x64, smoothing=smoothing,
                         period_curve=curve)
         if out:
             print(f"cpgjax deploy: compiling and warming the live CPG up ({warmup_ms:.0f} ms simulated) ...",
@@ -93,7 +93,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         if src.motor_spikes == 0:
             src.close()
             raise ValueError(f"the live CPG made no motor spike in its {warmup_ms + 200:.0f} ms warm-up (tonic "
-                             f"{src.rate_hz:g} Hz): it would stream 0 degrees to every servo; refusing")
+                             f"{src.tonic_hz:g} Hz): it would stream 0 degrees to every servo; refusing")
         if out:
             print(f"cpgjax deploy: live CPG ({src.cpg.net.n} neurons) runs at {src.rtf:.1f}x real time here",
                   file=out, flush=True)

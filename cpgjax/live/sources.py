@@ -147,7 +147,7 @@ class CPGSource:
 
     Args:
       cpg: a built :class:`cpgjax.CPG` (its motor weights are what gets decoded), or None for the default.
-      rate_hz: tonic drive rate (None: the config's initial rate); :meth:`set_rate` changes it live.
+      tonic_hz: tonic drive rate (None: the config's initial rate); :meth:`set_tonic` changes it live.
       code: the population code (default: N = 25 per joint, 20 ms windows).
       x64: float64 engine (NEST arithmetic) instead of float32.
       smoothing: optional time constant (windows) of an exponential moving average of the decoded angles,
@@ -164,7 +164,7 @@ class CPGSource:
     ``rtf``: simulated time / compute time so far (the real-time factor); ``compute_s``, ``sim_ms``.
     """
 
-    def __init__(self, cpg=None, *, rate_hz: float | None = None, code=None, x64: bool = False,
+    def __init__(self, cpg=None, *, tonic_hz: float | None = None, code=None, x64: bool = False,
                  smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True,
                  period_curve: dict | None = None):
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
@@ -178,7 +178,7 @@ class CPGSource:
         if np.isfinite(cfg.tonic_stop):
             raise ValueError("CPGSource drives the tonic input live: use a config without tonic_stop")
         self.h = cfg.resolution
-        rate0 = cfg.tonic.rates[0] if rate_hz is None else float(rate_hz)
+        rate0 = cfg.tonic.rates[0] if tonic_hz is None else float(tonic_hz)
         inputs = self.cpg.inputs(0.0)  # tonic generator 0 (regular) is filled live; starter spike kept
         inputs.horizon_ms = None  # the drive is extended live, tick by tick: no fixed horizon
         self.kind = cfg.tonic_kind
@@ -189,7 +189,7 @@ class CPGSource:
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))
         self.period_curve = period_curve
         self.window_ms = self._window(rate0)
-        self.rate_hz = rate0
+        self.tonic_hz = rate0
         self.sim = Simulator(self.cpg.net, inputs, record_spikes="motor", x64=x64,
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
@@ -212,37 +212,37 @@ class CPGSource:
         self._error = None
         self._closed = False
 
-    def _window(self, rate_hz: float) -> float:
+    def _window(self, tonic_hz: float) -> float:
         if self.period_curve is None:
             return self.code.window_ms
         from ..tasks.walking import window_for_rate
 
-        return window_for_rate(self.period_curve, rate_hz, window_ms=self.code.window_ms)
+        return window_for_rate(self.period_curve, tonic_hz, window_ms=self.code.window_ms)
 
-    def set_rate(self, rate_hz: float):
+    def set_tonic(self, tonic_hz: float):
         """Tonic drive rate (Hz) from the next simulated chunk on (see ``lookahead_ms``); a regular drive's
         new rate acts one engine window (1 ms) into it, since the engine already holds the input spikes of
         its next window."""
-        rate_hz = float(rate_hz)
+        tonic_hz = float(tonic_hz)
         if self.drive is not None:
-            self.drive.rate = rate_hz
+            self.drive.rate = tonic_hz
         else:
-            if not (np.isfinite(rate_hz) and rate_hz >= 0):
-                raise ValueError(f"tonic rate {rate_hz} Hz must be finite and >= 0")
+            if not (np.isfinite(tonic_hz) and tonic_hz >= 0):
+                raise ValueError(f"tonic rate {tonic_hz} Hz must be finite and >= 0")
             p = self.sim.inputs.poisson[0]
             t, s = self.sim.t_ms, p.schedule
             keep = [i for i, x in enumerate(s.times) if x < t]
             sched = RateSchedule(tuple(s.times[i] for i in keep) + (t,), tuple(s.rates[i] for i in keep)
-                                 + (rate_hz,)) if t > 0 else RateSchedule.constant(rate_hz)
+                                 + (tonic_hz,)) if t > 0 else RateSchedule.constant(tonic_hz)
             self.sim.inputs.poisson[0] = dataclasses.replace(p, schedule=sched)
-        self.window_ms = self._window(rate_hz)
-        self.rate_hz = rate_hz
+        self.window_ms = self._window(tonic_hz)
+        self.tonic_hz = tonic_hz
 
     def speed_up(self, factor: float):
-        self.set_rate(self.rate_hz * factor)
+        self.set_tonic(self.tonic_hz * factor)
 
     def describe(self) -> str:
-        return f"live CPG, tonic {self.rate_hz:.1f} Hz ({self.kind})"
+        return f"live CPG, tonic {self.tonic_hz:.1f} Hz ({self.kind})"
 
     def warm_up(self, ms: float = 1200.0, dt: float = allbot.CONTROL_DT_S) -> None:
         """Compile and run the first ``ms`` (a CPG cycle sizes the engine's buffers; it is then running)."""

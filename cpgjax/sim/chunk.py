@@ -63,6 +63,54 @@ def generator_input(st: Static, dev: DeviceNet, gen_events, L: int, dtype):
     return buf.reshape(L // m, m, C)
 
 
+def _poisson_rows(st: Static, dev: DeviceNet, pois_rate, key, t, dtype):
+    """A window's Poisson arrivals ``(m, C)``: every count at once, ``(m, P)``, by inverting the CDF."""
+    m, C, h = st.block, st.cols, st.resolution
+    lam = pois_rate[:, dev.pois_gen] * (h / 1000.0)
+    u = jax.random.uniform(jax.random.fold_in(key, t), lam.shape, dtype)
+    term = jnp.exp(-lam)
+    cdf = term
+    count = jnp.zeros_like(lam)
+    for k in range(1, _POISSON_TERMS):
+        count = count + (u > cdf)
+        term = term * lam / k
+        cdf = cdf + term
+    return col_add(jnp.zeros((m, C), dtype), dev.pois_off, count * dev.pois_w, st.one_kernel)
+
+
+def _write_bands(st: Static, dev: DeviceNet, band_rings, mult, t):
+    """A window's spikes ``mult`` ``(m, N)`` into the bands' rings. The rows of steps t+d .. t+d+m-1 of a band
+    are written by this window only, so each band has its own ring that is only ever overwritten (no
+    read-modify-write, which makes XLA copy). The update is materialised first (barrier): fused into the
+    update, XLA rewrites the whole ring."""
+    R = st.ring_rows
+    vals = lax.optimization_barrier(tuple(mult[:, slo: slo + ln] * wb for (slo, ln, dd, c0), wb in
+                                          zip(st.bands, dev.bands)))
+    return tuple(lax.dynamic_update_slice(br, v, ((t + dd) % R, jnp.int32(0)))
+                 for br, v, (slo, ln, dd, c0) in zip(band_rings, vals, st.bands))
+
+
+def _next_rows(st: Static, dev: DeviceNet, ring, band_rings, gen_next, t):
+    """The next window's arrivals ``(m, C)``: its ring rows, the generator table's rows and the bands'."""
+    R, C, m = st.ring_rows, st.cols, st.block
+    rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
+    if st.n_gen:  # here, not at the start of the window: added there, XLA fused it into every LIF step of
+        rows = add_generator_rows(st, dev, rows, gen_next)  # the window and recomputed them (CPG 2.7x slower)
+    if st.bands:
+        # One concatenate of column pieces: per-band .at[].add lowers to a (slow) scatter, and
+        # dynamic_update_slice into rows makes XLA copy rows once per band.
+        parts = {}
+        for br, (slo, ln, dd, c0) in zip(band_rings, st.bands):
+            p = lax.dynamic_slice(br, ((t + m) % R, jnp.int32(0)), (m, ln))
+            parts[(c0, ln)] = parts[(c0, ln)] + p if (c0, ln) in parts else p
+        pieces, at = [], 0
+        for (c0, ln) in sorted(parts):
+            pieces += [rows[:, at:c0], rows[:, c0: c0 + ln] + parts[(c0, ln)]]
+            at = c0 + ln
+        rows = jnp.concatenate(pieces + [rows[:, at:]], axis=1)
+    return rows
+
+
 @partial(jax.jit, static_argnums=0)
 def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     """One chunk: ``lax.scan`` over windows of ``m = st.block`` steps (``m`` <= the smallest neuron->neuron delay).
@@ -80,7 +128,6 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     ``L = n_windows * m`` steps, time-major.
     """
     N, R, C, m = st.n, st.ring_rows, st.cols, st.block
-    h = st.resolution
     dtype = carry.ring.dtype
 
     # The inner loop carries the LIF state packed, ((k, N) floats, (N,) refractory counts): carried as
@@ -118,17 +165,8 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
         gen_next, pois_rate, dc_amp = x  # (m, T) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
         lif, ring, rows, band_rings, t, maxc, key = carry
         ring = lax.dynamic_update_slice(ring, jnp.zeros((m * C,), dtype), ((t % R) * C,))
-        if st.n_pois_gen:  # the window's Poisson counts at once, (m, P), by inverting the CDF
-            lam = pois_rate[:, dev.pois_gen] * (h / 1000.0)
-            u = jax.random.uniform(jax.random.fold_in(key, t), lam.shape, dtype)
-            term = jnp.exp(-lam)
-            cdf = term
-            count = jnp.zeros_like(lam)
-            for k in range(1, _POISSON_TERMS):
-                count = count + (u > cdf)
-                term = term * lam / k
-                cdf = cdf + term
-            rows = rows + col_add(jnp.zeros((m, C), dtype), dev.pois_off, count * dev.pois_w, st.one_kernel)
+        if st.n_pois_gen:
+            rows = rows + _poisson_rows(st, dev, pois_rate, key, t, dtype)
         # DC arrives through dc_amp (see _chunk_xs), not through the ring: (m, N) per step
         xs_in = (rows, col_add(jnp.zeros((m, N), dtype), dev.dc_col, dc_amp[:, dev.dc_gen], st.one_kernel)) \
             if st.n_dc_gen else rows
@@ -147,13 +185,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
             lif = unpack(c)
         counts = [jnp.int32(0)] * len(st.K)
         mult = spiked.astype(dtype)  # (m, N)
-        # Bands: the rows of steps t+d .. t+d+m-1 of a band are written by this window only, so each band
-        # has its own ring that is only ever overwritten (no read-modify-write, which makes XLA copy).
-        # The update is materialised first (barrier): fused into the update, XLA rewrites the whole ring.
-        vals = lax.optimization_barrier(tuple(mult[:, slo: slo + ln] * wb for (slo, ln, dd, c0), wb in
-                                              zip(st.bands, dev.bands)))
-        band_rings = tuple(lax.dynamic_update_slice(br, v, ((t + dd) % R, jnp.int32(0)))
-                           for br, v, (slo, ln, dd, c0) in zip(band_rings, vals, st.bands))
+        band_rings = _write_bands(st, dev, band_rings, mult, t)
         for i, (b, K, nblk, sl, once) in enumerate(
                 zip(dev.buckets, st.K, st.bucket_rows, st.bucket_slices, st.bucket_once)):
             kernel = deliver_loop if st.one_kernel else deliver  # one kernel: no scatter in the loop
@@ -162,21 +194,7 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
             rec_s = jnp.packbits(spiked, axis=1)  # (m, ceil(N/8)) uint8: 8x less to write and copy out
         if counts:
             maxc = jnp.maximum(maxc, jnp.stack(counts))
-        rows = lax.dynamic_slice(ring, (((t + m) % R) * C,), (m * C,)).reshape(m, C)
-        if st.n_gen:  # here, not at the start of the window: added there, XLA fused it into every LIF step of
-            rows = add_generator_rows(st, dev, rows, gen_next)  # the window and recomputed them (CPG 2.7x slower)
-        if st.bands:
-            # One concatenate of column pieces: per-band .at[].add lowers to a (slow) scatter, and
-            # dynamic_update_slice into rows makes XLA copy rows once per band.
-            parts = {}
-            for br, (slo, ln, dd, c0) in zip(band_rings, st.bands):
-                p = lax.dynamic_slice(br, ((t + m) % R, jnp.int32(0)), (m, ln))
-                parts[(c0, ln)] = parts[(c0, ln)] + p if (c0, ln) in parts else p
-            pieces, at = [], 0
-            for (c0, ln) in sorted(parts):
-                pieces += [rows[:, at:c0], rows[:, c0: c0 + ln] + parts[(c0, ln)]]
-                at = c0 + ln
-            rows = jnp.concatenate(pieces + [rows[:, at:]], axis=1)
+        rows = _next_rows(st, dev, ring, band_rings, gen_next, t)
         return Carry(lif, ring, rows, band_rings, t + m, maxc, key), (rec_s, rec_v)
 
     pois, dc = xs

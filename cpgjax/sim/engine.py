@@ -308,13 +308,9 @@ class Simulator:
             bi["K"] = kk
         return False
 
-    def run(self, t_ms: float, *, progress: bool = False) -> SimResult:
-        """Advance by ``t_ms`` (a whole number of steps) and return what was recorded in that span.
-        ``progress``: a tqdm bar over the simulated time (it also behaves in a redirected log).
-
-        The engine advances in windows of ``m`` steps; a span that is not a multiple of ``m`` is simulated
-        to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
-        """
+    def _check_span(self, t_ms: float) -> int:
+        """The steps of a run of ``t_ms``; refused when it is not a whole number of steps, passes the int32 step
+        counter, would record more V_m than the memory budget, or follows a run that ended inside a window."""
         h, m = self.static.resolution, self.static.block
         if not is_finite(t_ms):
             raise ValueError(f"t_sim = {t_ms!r}: expected a finite number of ms")
@@ -333,18 +329,49 @@ class Simulator:
         if hz is not None and (self.t_ms + t_ms) > hz + 1e-9:
             warnings.warn(f"the inputs were built for {hz:g} ms and this run goes to {self.t_ms + t_ms:g} ms: their "
                           f"regular drive ends at {hz:g} ms (build them for the whole run, e.g. cpg.inputs(t_sim))",
-                          stacklevel=2)
+                          stacklevel=3)
         if n_steps < 0 or abs(n_steps * h - t_ms) > 1e-6 * max(1.0, t_ms):
             raise ValueError(f"t_sim = {t_ms} ms must be a non-negative multiple of the resolution {h} ms")
         if self._ragged:
             raise RuntimeError("the previous run ended inside a window of "
                                f"{m} steps; continue only from runs that are multiples of {m * h} ms")
+        return n_steps
+
+    def _spikes_of(self, spk, keep: int):
+        """``(steps within the chunk, user ids)`` of a chunk's recorded spikes (its first ``keep`` steps)."""
+        spk = np.asarray(spk)[:keep]
+        if self.static.record_all_spikes:  # packed bits: unpack only the nonzero bytes (spikes are sparse)
+            tt, bb = np.nonzero(spk)
+            bits = np.unpackbits(spk[tt, bb][:, None], axis=1).astype(bool)  # (k, 8), MSB first
+            r, c = np.nonzero(bits)
+            tt, ii = tt[r], bb[r] * 8 + c
+        else:
+            tt, ii = np.nonzero(spk)
+        return tt, self.rec_spike_ids[ii]
+
+    def _run_chunk(self, xs, gen_ev):
+        """One chunk from the current state, re-run with larger bucket capacities until every window fit."""
+        while True:
+            start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
+            carry, out = chunk_mod.chunk(self.static, self.dev, start, xs, gen_ev)
+            if self._fits(carry):
+                return carry, out
+
+    def run(self, t_ms: float, *, progress: bool = False) -> SimResult:
+        """Advance by ``t_ms`` (a whole number of steps) and return what was recorded in that span.
+        ``progress``: a tqdm bar over the simulated time (it also behaves in a redirected log).
+
+        The engine advances in windows of ``m`` steps; a span that is not a multiple of ``m`` is simulated
+        to the end of its last window and its records cut at ``t_ms``; such a run must be the last one.
+        """
+        from tqdm.auto import tqdm
+
+        h, m = self.static.resolution, self.static.block
+        n_steps = self._check_span(t_ms)
         t_start = int(self.carry.t)
         total = -(-n_steps // m) * m
         chunk = max(m, (self._chunk_max // m) * m)
         sp_steps, sp_ids, vs = [], [], []
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=round(total * h), unit="ms", desc="simulating", disable=not progress, mininterval=1.0)
         with jax.enable_x64(self.x64), bar:
             if not self._primed:
@@ -360,25 +387,12 @@ class Simulator:
             done = 0
             while done < total:
                 L = min(chunk, total - done)
-                xs = self._chunk_xs(t_start + done, L)
                 gen_ev = self._gen_events(gen_slices[done // chunk]) if gen_slices else ()
-                while True:
-                    start = self.carry._replace(maxcount=np.zeros(self.carry.maxcount.shape, np.int32))
-                    carry, (spk, v) = chunk_mod.chunk(self.static, self.dev, start, xs, gen_ev)
-                    if self._fits(carry):
-                        break
-                self.carry = carry
+                self.carry, (spk, v) = self._run_chunk(self._chunk_xs(t_start + done, L), gen_ev)
                 keep = min(L, n_steps - done)
-                spk = np.asarray(spk)[:keep]
-                if self.static.record_all_spikes:  # packed bits: unpack only the nonzero bytes (spikes are sparse)
-                    tt, bb = np.nonzero(spk)
-                    bits = np.unpackbits(spk[tt, bb][:, None], axis=1).astype(bool)  # (k, 8), MSB first
-                    r, c = np.nonzero(bits)
-                    tt, ii = tt[r], bb[r] * 8 + c
-                else:
-                    tt, ii = np.nonzero(spk)
+                tt, ids = self._spikes_of(spk, keep)
                 sp_steps.append(tt + t_start + done)
-                sp_ids.append(self.rec_spike_ids[ii])
+                sp_ids.append(ids)
                 if self.rec_v_ids.size:
                     vs.append(np.asarray(v)[:keep])
                 done += L
@@ -387,11 +401,10 @@ class Simulator:
         steps = np.concatenate(sp_steps) if sp_steps else np.zeros(0, np.int64)
         ids = np.concatenate(sp_ids) if sp_ids else np.zeros(0, np.int64)
         o = np.lexsort((ids, steps))
-        v = np.concatenate(vs) if vs else np.zeros((n_steps, 0))
         return SimResult(
             senders=ids[o].astype(np.int64),
             times=stamp_ms(steps[o] + 1, h),
-            v=v,
+            v=np.concatenate(vs) if vs else np.zeros((n_steps, 0)),
             v_times=stamp_ms(np.arange(t_start, t_start + n_steps) + 1, h),
             v_ids=self.rec_v_ids.copy(),
             t_sim=t_ms,

@@ -341,31 +341,38 @@ def one_kernel_applies() -> bool:
     return jax.default_backend() == "cpu" and xla_cpu.one_kernel_loops()
 
 
-def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
-              k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
-              budget: int | None = None, propagators=nest_propagators, merge_channels: bool | None = None,
-              one_kernel: bool | None = None) -> Plan:
-    """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
-    buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
-    propagators, NEST's by default; ``merge_channels``: one synaptic channel, None: where it applies, see
-    :func:`merged_applies`; ``one_kernel``: the window loop without scatters, None: on the CPU where XLA
-    compiles such loops as one kernel, see :func:`one_kernel_applies`). Host work only; call inside
-    ``jax.enable_x64(x64)``."""
-    k_override = k_override or {}
-    budget = memory_budget() if budget is None else budget
+class _Synapses(NamedTuple):
+    """Every synapse in the internal numbering, sorted by (pre, delay, column), and how the sources group."""
+
+    pre: np.ndarray
+    col: np.ndarray
+    w: np.ndarray
+    d: np.ndarray
+    deg: np.ndarray  # (n + generators,) out-degree per source
+    starts: np.ndarray  # (n + generators + 1,) first synapse of each source
+    classes: np.ndarray  # (n + generators,) out-degree class per source (-1: none)
+    perm: np.ndarray  # internal -> user id
+    inv: np.ndarray  # user -> internal id
+    bands: list  # (first source, length, delay, first column, weights)
+    block: int  # m: steps per window
+
+
+def _channels(net: Network, x64: bool, merge_channels: bool | None) -> bool:
+    """Whether the run uses one synaptic channel (where it applies, or as asked; a request that cannot hold is
+    refused)."""
     applies = merged_applies(net, x64)
     merged = applies if merge_channels is None else bool(merge_channels)
     if merged and not applies:
         why = ("float64 is NEST's arithmetic, two channels" if x64 else
                "some neuron has tau_syn_ex != tau_syn_in")
         raise ValueError(f"merge_channels=True: {why}; leave merge_channels=None (merged where it applies)")
-    n, h = net.n, net.resolution
-    dtype = jnp.float64 if x64 else jnp.float32
-    gens = inp.spike_generators
-    for kind, items in (("spike generator", gens), ("poisson drive", inp.poisson), ("dc input", inp.dc)):
-        for i, g in enumerate(items):
-            _check_targets(g.targets, n, f"{kind} {i}")
-    # Merge neuron->neuron synapses; the window size m is the smallest delay (capped).
+    return merged
+
+
+def _synapses(net: Network, gens, block: int | None, use_bands: bool, merged: bool) -> _Synapses:
+    """Merge the neuron->neuron synapses, choose the window ``m`` (the smallest delay, capped), renumber the
+    neurons by out-degree class, split off the bands, add the generators' synapses and sort."""
+    n = net.n
     epre, ecol, ew, ed, _ = _merge(net.pre.astype(np.int64), net.post.astype(np.int64), net.weight,
                                    net.delay.astype(np.int64), n, n_src=n)
     m = int(min(_MAX_BLOCK, ed.min(initial=_MAX_BLOCK))) if block is None else int(block)
@@ -377,7 +384,6 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     perm, inv, cls_int, band_mask, bands = _renumber(epre, ecol, ew, ed, m, n, use_bands)
     if merged:  # a band's columns: the one channel
         bands = [(s0, ln, dd, c0 % n, wb) for s0, ln, dd, c0, wb in bands]
-    band_info = [{"sources": b_[1], "delay": b_[2]} for b_ in bands]
     keep = ~band_mask
     chan = ecol[keep] >= n
     g_pre = [np.full(g.targets.shape, n + i, np.int64) for i, g in enumerate(gens)]
@@ -385,86 +391,139 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
     post = np.concatenate([inv[ecol[keep] - chan * n]] + [inv[g.targets] for g in gens]).astype(np.int64)
     w = np.concatenate([ew[keep]] + [g.weights for g in gens])
     d = np.concatenate([ed[keep]] + [g.delays for g in gens]).astype(np.int64)
-    n_src = n + len(gens)
-    pre, col, w, d, deg = _merge(pre, post, w, d, 0 if merged else n, n_src=n_src)
-    # the ring holds neuron->neuron arrivals only (generators arrive through each chunk's input table)
-    max_d = int(max(d[pre < n].max(initial=1), max([b_[2] for b_ in bands], default=1)))
-    R = m * (-(-(max_d + 2 * m) // m))  # a multiple of m: a window's slots are contiguous
-    C = (n if merged else 2 * n) + 1
-    item = np.dtype(np.float64 if x64 else np.float32).itemsize
-    need = (R * C + R * sum(b_[1] for b_ in bands)) * item
-    if need > budget:
-        raise ValueError(f"the ring buffer would need {need / 2**30:.1f} GiB (longest delay {max_d * h:g} ms = "
-                         f"{max_d} steps x {C} columns), over the memory budget of {budget / 2**30:.1f} "
-                         "GiB (Simulator(memory_budget_gb=...) or $CPGJAX_MEMORY_BUDGET_GB); shorten the delays")
+    pre, col, w, d, deg = _merge(pre, post, w, d, 0 if merged else n, n_src=n + len(gens))
     order = np.lexsort((col, d, pre))
     pre, col, w, d = pre[order], col[order], w[order], d[order]
     starts = np.concatenate([[0], np.cumsum(deg)])
     classes = np.where(deg > 0, np.ceil(np.log2(np.maximum(deg, 1))).astype(int), -1)
     classes[:n] = np.where(deg[:n] > 0, np.maximum(cls_int, classes[:n]), -1)
-    buckets, Ks, rows, slices, onces = [], [], [], [], []
-    ref_int = ref_steps_of(net.params.t_ref, h)[perm]
-    bucket_info = []
-    for c in sorted(set(classes[:n][classes[:n] >= 0].tolist())):
-        bk, K, nblk, sl, once, info = _bucket(c, np.nonzero(classes[:n] == c)[0], deg, starts, d, col, w, C, m,
-                                              ref_int, k_override, dtype)
-        buckets.append(bk)
-        Ks.append(K)
-        rows.append(nblk)
-        slices.append(sl)
-        onces.append(once)
-        bucket_info.append(info)
-    # The generator table: every column (T = C) where the generators reach over half of them, else only
-    # the columns they reach (the CPG: ~30 of 4,235), mapped back by dev.gen_cols
-    is_gen = pre >= n
-    gcols = np.unique(col[is_gen])
-    gen_compact = bool(2 * gcols.size < C - 1)
-    T = gcols.size + 1 if gen_compact else C
-    tcol = col.copy()
-    if gen_compact:
-        tcol[is_gen] = np.searchsorted(gcols, col[is_gen])
-    gen_tables, gen_info = [], []
-    gen_table = np.full(len(gens), -1, np.int64)
-    gen_row = np.zeros(len(gens), np.int64)
-    for c in sorted(set(classes[n:][classes[n:] >= 0].tolist())):
-        srcs = n + np.nonzero(classes[n:] == c)[0]
-        gen_table[srcs - n], gen_row[srcs - n] = len(gen_tables), np.arange(srcs.size)
-        tab, info = _gen_table(c, srcs, deg, starts, d, tcol, w, T, dtype)
-        gen_tables.append(tab)
-        gen_info.append(info)
-    gen_max_delay = int(d[is_gen].max(initial=0))
+    return _Synapses(pre, col, w, d, deg, starts, classes, perm, inv, bands, m)
+
+
+def _ring_size(sy: _Synapses, n: int, h: float, merged: bool, x64: bool, budget: int) -> tuple[int, int]:
+    """``(R, C)``: ring rows (a multiple of ``m``, so a window's slots are contiguous) and columns; refused over
+    the memory budget. The ring holds neuron->neuron arrivals only (generators arrive through each chunk's
+    input table)."""
+    m = sy.block
+    max_d = int(max(sy.d[sy.pre < n].max(initial=1), max([b_[2] for b_ in sy.bands], default=1)))
+    R = m * (-(-(max_d + 2 * m) // m))
+    C = (n if merged else 2 * n) + 1
+    item = np.dtype(np.float64 if x64 else np.float32).itemsize
+    need = (R * C + R * sum(b_[1] for b_ in sy.bands)) * item
+    if need > budget:
+        raise ValueError(f"the ring buffer would need {need / 2**30:.1f} GiB (longest delay {max_d * h:g} ms = "
+                         f"{max_d} steps x {C} columns), over the memory budget of {budget / 2**30:.1f} "
+                         "GiB (Simulator(memory_budget_gb=...) or $CPGJAX_MEMORY_BUDGET_GB); shorten the delays")
+    return R, C
+
+
+def _neuron_buckets(sy: _Synapses, net: Network, C: int, k_override: dict, dtype):
+    """One bucket per out-degree class of the neurons: ``(buckets, Ks, rows, slices, onces, info)``."""
+    n = net.n
+    ref_int = ref_steps_of(net.params.t_ref, net.resolution)[sy.perm]
+    out = ([], [], [], [], [], [])
+    for c in sorted(set(sy.classes[:n][sy.classes[:n] >= 0].tolist())):
+        for lst, x in zip(out, _bucket(c, np.nonzero(sy.classes[:n] == c)[0], sy.deg, sy.starts, sy.d, sy.col, sy.w,
+                                       C, sy.block, ref_int, k_override, dtype)):
+            lst.append(x)
+    return out
+
+
+class _GenTables(NamedTuple):
+    tables: list
+    info: list
+    table_of: np.ndarray  # (generators,) which table holds each generator
+    row_of: np.ndarray  # (generators,) its row there
+    cols: np.ndarray  # ring columns the generators reach
+    compact: bool  # the table has only those columns (mapped back by DeviceNet.gen_cols)
+    width: int  # T
+    max_delay: int
+
+
+def _generator_tables(sy: _Synapses, n: int, n_gens: int, C: int, dtype) -> _GenTables:
+    """The generators' tables, one per out-degree class: every column (``T = C``) where the generators reach
+    over half of them, else only the columns they reach (the CPG: ~30 of 4,235)."""
+    is_gen = sy.pre >= n
+    gcols = np.unique(sy.col[is_gen])
+    compact = bool(2 * gcols.size < C - 1)
+    T = gcols.size + 1 if compact else C
+    tcol = sy.col.copy()
+    if compact:
+        tcol[is_gen] = np.searchsorted(gcols, sy.col[is_gen])
+    tables, info = [], []
+    table_of = np.full(n_gens, -1, np.int64)
+    row_of = np.zeros(n_gens, np.int64)
+    for c in sorted(set(sy.classes[n:][sy.classes[n:] >= 0].tolist())):
+        srcs = n + np.nonzero(sy.classes[n:] == c)[0]
+        table_of[srcs - n], row_of[srcs - n] = len(tables), np.arange(srcs.size)
+        tab, inf = _gen_table(c, srcs, sy.deg, sy.starts, sy.d, tcol, sy.w, T, dtype)
+        tables.append(tab)
+        info.append(inf)
+    return _GenTables(tables, info, table_of, row_of, gcols, compact, int(T), int(sy.d[is_gen].max(initial=0)))
+
+
+def _drives(inp: Inputs, inv, n: int, merged: bool, dtype) -> dict:
+    """The Poisson and DC inputs' device arrays (columns in the internal numbering)."""
     pois_off, pois_w, pois_gen = [], [], []
     for i, p in enumerate(inp.poisson):
         if p.delays.size and (p.delays != p.delays[0]).any():
             raise ValueError(f"poisson drive {i}: all its connections must share one delay")
-        c = inv[p.targets] + np.where(p.weights <= 0, 0 if merged else n, 0)
-        pois_off.append(c)
+        pois_off.append(inv[p.targets] + np.where(p.weights <= 0, 0 if merged else n, 0))
         pois_w.append(p.weights)
         pois_gen.append(np.full(p.targets.shape, i))
-    dc_col, dc_gen = [], []
-    for i, dc in enumerate(inp.dc):
-        dc_col.append(inv[dc.targets])
-        dc_gen.append(np.full(dc.targets.shape, i))
+    dc_col = [inv[dc.targets] for dc in inp.dc]
+    dc_gen = [np.full(dc.targets.shape, i) for i, dc in enumerate(inp.dc)]
     cat = lambda xs, dt: jnp.asarray(np.concatenate(xs) if xs else np.zeros(0), dt)  # noqa: E731
+    return dict(pois_off=cat(pois_off, jnp.int32), pois_w=cat(pois_w, dtype), pois_gen=cat(pois_gen, jnp.int32),
+                dc_col=cat(dc_col, jnp.int32), dc_gen=cat(dc_gen, jnp.int32))
+
+
+def _recording(net: Network, record_spikes, record_v, perm, inv):
+    """``(all, internal ids recorded, user ids in the order recorded, user ids of V_m)``."""
     rec_all = isinstance(record_spikes, str) and record_spikes == "all"
-    rec_s = np.arange(n, dtype=np.int32) if rec_all else record_indices(net, record_spikes)
-    rec_spike_ids = perm[rec_s] if rec_all else rec_s  # user ids, in the order recorded
-    rec_s_int = rec_s if rec_all else inv[rec_s]
-    rec_v_ids = record_indices(net, record_v)
+    rec_s = np.arange(net.n, dtype=np.int32) if rec_all else record_indices(net, record_spikes)
+    return rec_all, (rec_s if rec_all else inv[rec_s]), (perm[rec_s] if rec_all else rec_s), \
+        record_indices(net, record_v)
+
+
+def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, x64: bool = False, key=None,
+              k_override: dict | None = None, block: int | None = None, use_bands: bool = False,
+              budget: int | None = None, propagators=nest_propagators, merge_channels: bool | None = None,
+              one_kernel: bool | None = None) -> Plan:
+    """Plan a run of ``net`` under ``inp`` (arguments as for :class:`cpgjax.Simulator`; ``budget``: bytes a
+    buffer may take, default :func:`memory_budget`; ``propagators(params, h)``: the exact-integration
+    propagators, NEST's by default; ``merge_channels``: one synaptic channel, None: where it applies, see
+    :func:`merged_applies`; ``one_kernel``: the window loop without scatters, None: on the CPU where XLA
+    compiles such loops as one kernel, see :func:`one_kernel_applies`). Host work only; call inside
+    ``jax.enable_x64(x64)``.
+
+    The steps: the channel mode, the synapses (merged, renumbered, sorted; :func:`_synapses`), the ring's size,
+    the neurons' buckets, the generators' tables, the Poisson and DC drives, the recorded ids; then the device
+    arrays, the static sizes and the initial state."""
+    k_override = k_override or {}
+    budget = memory_budget() if budget is None else budget
+    merged = _channels(net, x64, merge_channels)
+    n, h = net.n, net.resolution
+    dtype = jnp.float64 if x64 else jnp.float32
+    gens = inp.spike_generators
+    for kind, items in (("spike generator", gens), ("poisson drive", inp.poisson), ("dc input", inp.dc)):
+        for i, g in enumerate(items):
+            _check_targets(g.targets, n, f"{kind} {i}")
+    sy = _synapses(net, gens, block, use_bands, merged)
+    m, perm, inv, bands = sy.block, sy.perm, sy.inv, sy.bands
+    R, C = _ring_size(sy, n, h, merged, x64, budget)
+    buckets, Ks, rows, slices, onces, bucket_info = _neuron_buckets(sy, net, C, k_override, dtype)
+    gt = _generator_tables(sy, n, len(gens), C, dtype)
+    rec_all, rec_s_int, rec_spike_ids, rec_v_ids = _recording(net, record_spikes, record_v, perm, inv)
     iparams = type(net.params)(*[np.asarray(f)[perm] for f in net.params])
-    prop = propagators(iparams, h)
     dev = DeviceNet(
-        prop=cast_propagators(prop, dtype),
+        prop=cast_propagators(propagators(iparams, h), dtype),
         E_L=jnp.asarray(iparams.E_L, dtype),
         buckets=tuple(buckets),
-        gen_tables=tuple(gen_tables),
-        gen_cols=jnp.asarray(gcols if gen_compact else np.zeros(0), jnp.int32),
+        gen_tables=tuple(gt.tables),
+        gen_cols=jnp.asarray(gt.cols if gt.compact else np.zeros(0), jnp.int32),
         bands=tuple(jnp.asarray(b_[4], dtype) for b_ in bands),
-        pois_off=cat(pois_off, jnp.int32),
-        pois_w=cat(pois_w, dtype),
-        pois_gen=cat(pois_gen, jnp.int32),
-        dc_col=cat(dc_col, jnp.int32),
-        dc_gen=cat(dc_gen, jnp.int32),
+        **_drives(inp, inv, n, merged, dtype),
         rec_spikes=jnp.asarray(rec_s_int, jnp.int32),
         rec_v=jnp.asarray(inv[rec_v_ids], jnp.int32),
     )
@@ -472,7 +531,7 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
                     bucket_rows=tuple(rows), bucket_slices=tuple(slices), bucket_once=tuple(onces),
                     bands=tuple((b_[0], b_[1], b_[2], b_[3]) for b_ in bands), resolution=h,
                     n_pois_gen=len(inp.poisson), n_dc_gen=len(inp.dc), record_all_spikes=rec_all, merged=merged,
-                    gen_width=int(T) if gens else 0, gen_compact=gen_compact and bool(gens),
+                    gen_width=gt.width if gens else 0, gen_compact=gt.compact and bool(gens),
                     one_kernel=one_kernel_applies() if one_kernel is None else bool(one_kernel))
     memory_bytes = int(sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(dev))
                        + (R * C + R * sum(b_[1] for b_ in bands)) * np.dtype(dtype).itemsize)
@@ -487,5 +546,6 @@ def make_plan(net: Network, inp: Inputs, *, record_spikes="all", record_v=None, 
         maxcount=jnp.zeros(len(buckets), jnp.int32),
         key=key,
     )
-    return Plan(dev, static, carry, dtype, perm, inv, rec_spike_ids, rec_v_ids, ev_step, ev_gen, gen_table,
-                gen_row, gen_max_delay, bucket_info, gen_info, band_info, memory_bytes)
+    return Plan(dev, static, carry, dtype, perm, inv, rec_spike_ids, rec_v_ids, ev_step, ev_gen, gt.table_of,
+                gt.row_of, gt.max_delay, bucket_info, gt.info, [{"sources": b_[1], "delay": b_[2]} for b_ in bands],
+                memory_bytes)

@@ -214,7 +214,7 @@ def gait_at_run(gait, onsets_ms, t_ms) -> np.ndarray:
 CURVE_RATES_HZ: tuple[float, ...] = (200.0, 250.0, 300.0, 350.0, 400.0, 450.0, 500.0, 550.0, 600.0)  # the rhythm's range
 
 
-def period_curve(cfg: CPGConfig, rates_hz=CURVE_RATES_HZ, *, cycles: int = 6) -> dict:
+def period_curve(cfg: CPGConfig, tonic_hz=CURVE_RATES_HZ, *, cycles: int = 6) -> dict:
     """The CPG's period (ms) at each tonic rate: the NPG alone simulated (the PFN and the motor pool feed
     nothing back), the median of ``cycles`` cycles after the start-up one. ``{rate: period or None}``."""
     from .. import Simulator, build_cpg
@@ -223,7 +223,7 @@ def period_curve(cfg: CPGConfig, rates_hz=CURVE_RATES_HZ, *, cycles: int = 6) ->
 
     npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0))
     out = {}
-    for rate in rates_hz:
+    for rate in tonic_hz:
         T = cfg.run_ms(cycles + 2, rate)
         r = Simulator(npg.net, npg.inputs(T, tonic=RateSchedule.constant(float(rate))), record_spikes=["H0", "T0"]).run(T)
         p = np.diff(analysis.cycle_onsets(r, npg))[1:]
@@ -231,8 +231,8 @@ def period_curve(cfg: CPGConfig, rates_hz=CURVE_RATES_HZ, *, cycles: int = 6) ->
     return out
 
 
-def window_for_rate(curve: dict, rate_hz: float, *, base_hz: float = SLOW_HZ, window_ms: float = 20.0) -> float:
-    """The decoding window (ms) at tonic rate ``rate_hz``: ``window_ms`` scaled by the CPG's period there over
+def window_for_rate(curve: dict, tonic_hz: float, *, base_hz: float = SLOW_HZ, window_ms: float = 20.0) -> float:
+    """The decoding window (ms) at tonic rate ``tonic_hz``: ``window_ms`` scaled by the CPG's period there over
     its period at ``base_hz`` (the rate the pattern was encoded at), interpolated in log rate on ``curve``.
 
     The learned pattern is time-normalised: at a faster drive each motor neuron fires its spikes of a cycle
@@ -243,7 +243,7 @@ def window_for_rate(curve: dict, rate_hz: float, *, base_hz: float = SLOW_HZ, wi
         raise ValueError(f"period curve {curve}: needs at least two rates with a rhythm")
     r, p = np.log([x for x, _ in pts]), np.array([y for _, y in pts])
     per = lambda x: float(np.interp(np.log(x), r, p))  # noqa: E731  (clamped at the ends of the curve)
-    return window_ms * per(rate_hz) / per(base_hz)
+    return window_ms * per(tonic_hz) / per(base_hz)
 
 
 def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code: PopulationCode | None = None,
@@ -330,8 +330,8 @@ def train_config(**kw):
     _, tc = recommended()
     base = dict(window_ms=PopulationCode().window_ms, epochs=600)
     base.update(kw)
-    if "tonic_rates" in base:
-        base["tonic_rates"] = tuple(base["tonic_rates"])
+    if "tonic_hz" in base:
+        base["tonic_hz"] = tuple(base["tonic_hz"])
     return tc.replace(**base)
 
 
