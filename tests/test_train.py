@@ -253,16 +253,16 @@ def test_aim_changes_training_only_through_the_aimed_times(upstream64, targets3)
 def test_per_target_instances_train_as_each_alone_with_one_upstream_per_instance(monkeypatch, targets3):
     """instance_seeds: each target trains on the CPG of its own seed (its upstream simulated once per seed),
     exactly as when it is trained alone on that network; the instances really differ."""
-    import cpgjax.learn.train as train_mod
+    import cpgjax.learn.layout as layout_mod
 
     calls = []
-    real = train_mod.simulate_upstream
+    real = layout_mod.simulate_upstream
 
     def counting(cfg, *a, **k):
         calls.append(cfg.seed)
         return real(cfg, *a, **k)
 
-    monkeypatch.setattr(train_mod, "simulate_upstream", counting)
+    monkeypatch.setattr(layout_mod, "simulate_upstream", counting)
     tc = TEST_TRAIN.replace(x64=True)
     seeds = [11, 5, 11]
     p = prepare(TEST_CPG, tc, targets3, instance_seeds=seeds)

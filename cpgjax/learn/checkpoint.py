@@ -1,6 +1,6 @@
 """Checkpoints (orbax) and the weight export that other tools read.
 
-A checkpoint of a training run is its :class:`~cpgjax.cpg.builder.CPGConfig`, :class:`~cpgjax.learn.train.TrainConfig`,
+A checkpoint of a training run is its :class:`~cpgjax.cpg.builder.CPGConfig`, :class:`~cpgjax.learn.config.TrainConfig`,
 targets, trained state (weights, optimiser and motor state, stopping flags), history and the cpgjax
 version. Orbax writes each step into a temporary folder and renames it when complete, so a process killed
 at any moment leaves the previous checkpoint intact; an unfinished one is never picked up. Every array

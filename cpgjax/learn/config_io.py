@@ -1,6 +1,6 @@
 """Configurations to and from JSON-able dicts (checkpoints, exports, results files), and the error a
 configuration or checkpoint that cannot be used raises. The bottom of the training stack: it imports only
-the network's configuration. ``TrainConfig`` reads itself (:func:`cpgjax.learn.train.train_config_from_dict`)."""
+the network's configuration. ``TrainConfig`` reads itself (:func:`cpgjax.learn.config.train_config_from_dict`)."""
 from __future__ import annotations
 
 import dataclasses

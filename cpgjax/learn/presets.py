@@ -7,7 +7,7 @@ def recommended():
     """The network and training settings the benchmarks found best (benchmarks/README.md, lever table)."""
     from ..cpg.builder import CPGConfig
     from .resume import ReSuMe
-    from .train import TrainConfig
+    from .config import TrainConfig
 
     cfg = CPGConfig(pfn_size=1000, w_drive=(200.0, 1100.0))
     rule = ReSuMe(a_when="count_wrong", tau_d=8.0, tau_l=8.0, pre_time="emission")

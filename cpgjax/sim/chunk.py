@@ -9,6 +9,7 @@ capacity that of ``gen_events``). Its array arguments are a plan's :class:`~cpgj
 from __future__ import annotations
 
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -111,29 +112,20 @@ def _next_rows(st: Static, dev: DeviceNet, ring, band_rings, gen_next, t):
     return rows
 
 
-@partial(jax.jit, static_argnums=0)
-def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
-    """One chunk: ``lax.scan`` over windows of ``m = st.block`` steps (``m`` <= the smallest neuron->neuron delay).
+class _Steps(NamedTuple):
+    pack: object  # LIFState -> the carried form ((k, N) floats, (N,) refractory counts)
+    unpack: object
+    step: object  # (LIFState, step inputs) -> (LIFState, (spiked, recorded spikes, recorded V_m))
+    inner: object  # step on the packed state (the inner scan's body)
+    unrolled: bool  # the inner scan unrolled (see the window loop)
 
-    No spike emitted inside a window reaches a neuron inside the same window, so the window's arrivals are
-    read up front (``rows``, carried from the previous window, which added its rows of the generator table,
-    :func:`generator_input`), its ``m`` LIF steps run in an inner scan, and then all its spikes are
-    delivered at once. The ring only ever sees a chain of writes followed by one read per window, so XLA
-    updates it in place.
 
-    ``xs``: per-window inputs ``(n_windows, m, ...)`` (:meth:`cpgjax.Simulator._chunk_xs`); ``gen_events``:
-    the generator events for the arrivals of steps ``t + m`` to ``t + m + L - 1`` (one window ahead: each
-    window adds the next one's rows to ``rows``), relative to ``t + m`` (see :func:`generator_input`; the
-    first window's arrivals are added by :func:`prime`). Returns ``(carry, (spikes (L, ...), V_m (L, n_v)))``,
-    ``L = n_windows * m`` steps, time-major.
-    """
-    N, R, C, m = st.n, st.ring_rows, st.cols, st.block
-    dtype = carry.ring.dtype
-
-    # The inner loop carries the LIF state packed, ((k, N) floats, (N,) refractory counts): carried as
-    # seven arrays, XLA copied each of them in every step (merged: the inhibitory fields stay 0, not carried)
+def _lif_steps(st: Static, dev: DeviceNet, dtype) -> _Steps:
+    """The LIF steps of a window. The inner loop carries the LIF state packed, ((k, N) floats, (N,) refractory
+    counts): carried as seven arrays, XLA copied each of them in every step (merged: the inhibitory fields stay
+    0, not carried)."""
+    N = st.n
     fields = ("y3", "y0", "dI_ex", "I_ex") if st.merged else ("y3", "y0", "dI_ex", "I_ex", "dI_in", "I_in")
-
     unrolled = not (st.merged or st.one_kernel) and len(fields) * N * jnp.dtype(dtype).itemsize > _UNROLL_STATE_BYTES
 
     def pack(lif):
@@ -160,6 +152,30 @@ def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
     def inner(c, x):
         lif, ys = step(unpack(c), x)
         return pack(lif), ys
+
+    return _Steps(pack, unpack, step, inner, unrolled)
+
+
+@partial(jax.jit, static_argnums=0)
+def chunk(st: Static, dev: DeviceNet, carry: Carry, xs, gen_events):
+    """One chunk: ``lax.scan`` over windows of ``m = st.block`` steps (``m`` <= the smallest neuron->neuron delay).
+
+    No spike emitted inside a window reaches a neuron inside the same window, so the window's arrivals are
+    read up front (``rows``, carried from the previous window, which added its rows of the generator table,
+    :func:`generator_input`), its ``m`` LIF steps run in an inner scan, and then all its spikes are
+    delivered at once. The ring only ever sees a chain of writes followed by one read per window, so XLA
+    updates it in place.
+
+    ``xs``: per-window inputs ``(n_windows, m, ...)`` (:meth:`cpgjax.Simulator._chunk_xs`); ``gen_events``:
+    the generator events for the arrivals of steps ``t + m`` to ``t + m + L - 1`` (one window ahead: each
+    window adds the next one's rows to ``rows``), relative to ``t + m`` (see :func:`generator_input`; the
+    first window's arrivals are added by :func:`prime`). Returns ``(carry, (spikes (L, ...), V_m (L, n_v)))``,
+    ``L = n_windows * m`` steps, time-major.
+    """
+    N, R, C, m = st.n, st.ring_rows, st.cols, st.block
+    dtype = carry.ring.dtype
+
+    pack, unpack, step, inner, unrolled = _lif_steps(st, dev, dtype)
 
     def window(carry: Carry, x):
         gen_next, pois_rate, dc_amp = x  # (m, T) generator arrivals of the NEXT window; (m, Gp), (m, Gd) this one
