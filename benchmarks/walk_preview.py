@@ -1,6 +1,6 @@
-"""Pictures of the learned walking CPG: the paper's Fig. 6 (motor raster, decoded angle of each joint beside
-the gait's) at 250 and 500 Hz, and a 2 x 2 video: the replayed gait (left) and the CPG-driven walk (right), at
-the CPG's 250 Hz period (top) and 500 Hz period (bottom).
+"""Pictures of the learned walking CPG at several speeds: the paper's Fig. 6 (motor raster, decoded angle of each
+joint beside the gait's) at 250, 375 and 500 Hz, and a video with one labelled row per tonic rate: the replayed
+gait at the CPG's period there (left) and the CPG-driven walk (right).
 
     python benchmarks/walk_preview.py                 # docs/walk_cpg/: fig6.png, walk_side_by_side.mp4/.gif
     python benchmarks/walk_preview.py --tiny          # 2 s, small frames, into a temporary folder (the tests)
@@ -16,13 +16,26 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 import numpy as np  # noqa: E402
 
-from cpgjax.sim.inputs import RateSchedule  # noqa: E402
-from cpgjax.robot.figures import walk_figure  # noqa: E402
 from cpgjax.robot import gaits, preview  # noqa: E402
-from cpgjax.tasks import walking
-from cpgjax.robot.allbot import CONTROL_DT_S as DT
+from cpgjax.robot.allbot import CONTROL_DT_S as DT  # noqa: E402
+from cpgjax.robot.figures import walk_figure  # noqa: E402
+from cpgjax.sim.inputs import RateSchedule  # noqa: E402
+from cpgjax.tasks import walking  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+#: the tonic rates shown: the two trained ones and one between them
+RATES_HZ = (walking.SLOW_HZ, 0.5 * (walking.SLOW_HZ + walking.FAST_HZ), walking.FAST_HZ)
+
+
+def label(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` (H, W, 3) uint8 with ``text`` in a dark band along its top."""
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(frame)
+    d = ImageDraw.Draw(im)
+    d.rectangle([0, 0, im.width, 13], fill=(20, 20, 20))
+    d.text((3, 1), text, fill=(255, 255, 255))
+    return np.asarray(im)
 
 
 def main(argv=None):
@@ -34,24 +47,26 @@ def main(argv=None):
     T = 2.0 if a.tiny else a.seconds
     out = tempfile.mkdtemp(prefix="walk-preview-") if a.tiny else a.out
     os.makedirs(out, exist_ok=True)
-    size = (96, 72) if a.tiny else (240, 180)
+    size = (120, 90) if a.tiny else (240, 180)
     w = walking.load_walk_cpg()
     walks = {f"learned CPG, tonic {r:g} Hz": walking.network_walk(w.cpg_config, w.W, w.period_curve,
                                                                    RateSchedule.constant(r), T)
-             for r in (walking.SLOW_HZ, walking.FAST_HZ)}
+             for r in RATES_HZ}
     fig = os.path.join(out, "fig6.png")
-    walk_figure(fig, walks, seconds=min(T, 3.0))
+    walk_figure(fig, walks, seconds=min(T, 3.0), dpi=50)
     tmp = tempfile.mkdtemp(prefix="walk-frames-")
     grid, metrics = [], {}
-    for title, net in walks.items():
+    for r, net in zip(RATES_HZ, walks.values()):
         P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
         t = np.arange(len(net.commands)) * DT
         row = []
-        for name, cmd in ((f"replay_{P:.3f}s", gaits.commands(t, P, "walk")), (f"cpg_{title.split()[-2]}hz", net.commands)):
-            r = preview.render(cmd, DT, tmp, name=name, fps=25, width=size[0], height=size[1],
-                               gif_width=size[0], progress=False)
-            row.append(r["frames"])
-            metrics[name] = {k: r["metrics"][k] for k in ("forward_cm", "fell", "heading_drift_deg")}
+        for name, text, cmd in ((f"replay_{r:g}hz", f"{r:g} Hz: gait replayed, period {P:.2f} s",
+                                 gaits.commands(t, P, "walk")),
+                                (f"cpg_{r:g}hz", f"{r:g} Hz: learned CPG", net.commands)):
+            rr = preview.render(cmd, DT, tmp, name=name, fps=25, width=size[0], height=size[1],
+                                gif_width=size[0], progress=False)
+            row.append([label(f, text) for f in rr["frames"]])
+            metrics[name] = {k: rr["metrics"][k] for k in ("forward_cm", "fell", "heading_drift_deg")}
         grid.append(row)
     import imageio.v2 as imageio
 
@@ -62,8 +77,9 @@ def main(argv=None):
         for f in frames:
             wr.append_data(f)
     gif = os.path.join(out, "walk_side_by_side.gif")
-    imageio.mimsave(gif, [f[::3, ::3] for f in frames[::5]], duration=200, loop=0)
-    res = {"files": [fig, mp4, gif], "metrics": metrics}
+    imageio.mimsave(gif, [f[::2, ::2] for f in frames[::5]], duration=200, loop=0)
+    res = {"files": [fig, mp4, gif], "metrics": metrics, "rates_hz": list(RATES_HZ), "frames": n,
+           "frame_shape": list(frames[0].shape)}
     print(res)
     return res
 

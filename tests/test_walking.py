@@ -272,4 +272,12 @@ def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
     import walk_preview
 
     res = walk_preview.main(["--tiny"])
-    assert all(os.path.getsize(f) > 0 for f in res["files"]) and set(res["metrics"]) >= {"cpg_250hz", "cpg_500hz"}
+    assert all(os.path.getsize(f) > 0 for f in res["files"])
+    assert res["rates_hz"] == [250.0, 375.0, 500.0]
+    assert set(res["metrics"]) == {f"{k}_{r}hz" for k in ("replay", "cpg") for r in (250, 375, 500)}
+    assert res["frame_shape"] == [3 * 90, 2 * 120, 3]  # one row per rate: replay | CPG
+    import imageio.v2 as imageio
+
+    first = imageio.get_reader(res["files"][1]).get_data(0)
+    band = first[2:11, 5:60].astype(int)  # each panel's label: light text on a dark band
+    assert band.max() > 150 and np.median(band) < 60

@@ -227,7 +227,8 @@ def plot_run(out: str, *, n_show: int = 4) -> list:
 
 
 def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cycles: int = 3) -> str:
-    """The paper's Fig. 4 for one trained target: its motor raster at each tonic rate."""
+    """The paper's Fig. 4 for one trained target: its motor raster at each tonic rate, and one run that
+    switches from the first rate to the last in the middle of a cycle (cycle onsets dashed, the switch red)."""
     from ..cpg import analysis, plots
     from ..learn.checkpoint import load_export
     from ..learn.evaluate import run_full
@@ -236,15 +237,24 @@ def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cy
     e = load_export(out)
     cfg, W, n_motor, seeds = e.cpg_config, e.W, e.n_motor, e.instance_seed
     b = int(np.argsort(n_motor)[len(n_motor) // 4]) if target is None else target
-    runs = []
-    for r in rates:
-        t_sim = cfg.run_ms(n_cycles + 1.5, r, margin=1.0)
-        res, cpg, off = run_full(cfg.replace(seed=int(seeds[b])), W[b: b + 1], n_motor[b: b + 1], t_sim,
-                                 tonic=RateSchedule.constant(r))
+    cfg_b = cfg.replace(seed=int(seeds[b]))
+
+    def raster(schedule, t_sim):
+        res, cpg, off = run_full(cfg_b, W[b: b + 1], n_motor[b: b + 1], t_sim, tonic=schedule)
         a, _ = cpg.net.populations["motor"]
         s, t = res.of("motor")
-        on = analysis.cycle_onsets(res, cpg)
-        runs.append((f"{n_motor[b]} motor neurons, tonic input {r:g} Hz (dashed: cycle onsets)", s - a, t, on))
+        return s - a, t, analysis.cycle_onsets(res, cpg)
+
+    runs, first_onsets = [], None
+    for r in rates:
+        s, t, on = raster(RateSchedule.constant(r), cfg.run_ms(n_cycles + 1.5, r, margin=1.0))
+        first_onsets = on if first_onsets is None else first_onsets
+        runs.append((f"{n_motor[b]} motor neurons, tonic input {r:g} Hz (dashed: cycle onsets)", s, t, on))
+    lo, hi = float(rates[0]), float(rates[-1])
+    if lo != hi and len(first_onsets) >= 3:  # the switch half-way through the second cycle at the first rate
+        t_sw = round(float(0.5 * (first_onsets[1] + first_onsets[2])), 1)
+        s, t, on = raster(RateSchedule((0.0, t_sw), (lo, hi)), cfg.run_ms(n_cycles + 1.5, lo, margin=1.0))
+        runs.append((f"tonic input {lo:g} -> {hi:g} Hz at {t_sw:g} ms, mid-cycle (red)", s, t, on, [t_sw]))
     p = os.path.join(out, "fig4_speed.png")
     plots.speed_modulation(p, runs)
     return p

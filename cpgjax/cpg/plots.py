@@ -92,14 +92,17 @@ def learned_pattern(path: str, desired: list, actual: list, *, title: str = "", 
 
 def speed_modulation(path: str, runs: list) -> None:
     """The paper's Fig. 4: motor rasters of the same trained CPG at several tonic rates, cycle boundaries
-    marked. ``runs``: list of ``(label, neurons, times_ms, cycle_onsets_ms)``."""
+    marked. ``runs``: list of ``(label, neurons, times_ms, cycle_onsets_ms)``, each optionally with a fifth
+    item, the times (ms) at which the tonic rate changed (drawn red)."""
     plt = _plt()
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), sharex=True)
     axes = np.atleast_1d(axes)
-    for ax, (label, nn, tt, on) in zip(axes, runs):
+    for ax, (label, nn, tt, on, *switch) in zip(axes, runs):
         ax.plot(tt, nn, "|", ms=3, color="tab:blue")
         for t in on:
             ax.axvline(t, color="k", lw=0.8, ls="--")
+        for t in (switch[0] if switch else ()):
+            ax.axvline(t, color="tab:red", lw=1.5)
         ax.set_ylabel("motor neuron")
         ax.set_title(label, fontsize=9)
     axes[-1].set_xlabel("time (ms)")

@@ -7,7 +7,8 @@ from ..cpg.plots import _plt
 from . import allbot
 
 
-def walk_figure(path: str, walks: dict, *, seconds: float = 3.0, tick_ms: float = allbot.SERVO_FRAME_MS) -> None:
+def walk_figure(path: str, walks: dict, *, seconds: float = 3.0, tick_ms: float = allbot.SERVO_FRAME_MS,
+                dpi: int = 70) -> None:
     """The paper's Fig. 6 for a learned gait: per run (``{title: NetworkWalk}``, one column each) the motor raster
     (8 joints x N neurons) over the first ``seconds``, and each joint's decoded angle (raw and smoothed) beside
     the gait's at the CPG's phase."""
@@ -32,5 +33,5 @@ def walk_figure(path: str, walks: dict, *, seconds: float = 3.0, tick_ms: float 
         ax[1, c].legend(fontsize=7, ncol=3, loc="upper right")
         ax[-1, c].set_xlabel("time (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=70)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
