@@ -31,8 +31,40 @@ def _after_cut(d, key):
     return [d[key]["after_cut"][r] for r in ("250.0", "400.0", "500.0")]
 
 
+def _generator_driven(d):
+    return [c for c in d["cases"] if "Poisson" not in c.get("input", "")]
+
+
+def _random(d):
+    return [c for c in d["cases"] if c["case"].startswith("random")]
+
+
+def _generator_only(d):
+    return {"cases": _generator_driven(d)}
+
+
 #: (document, text with {} fields, results file, [(value of the results, format), ...])
 CLAIMS = [
+    ("benchmarks/README.md", "or on the CPG: {} of {} spikes.", "scaling.json",
+     [(lambda d: sum(c["spikes_differing_f64"] for c in _generator_driven(d)), "d"),
+      (lambda d: sum(c["nest_spikes"] for c in _generator_driven(d)), ",d")]),
+    ("benchmarks/README.md", "cpgjax float32 is {}-{}x NEST with 2 threads (medians over the rounds) on the random networks and\n  {}x on the CPG. The lowest round is {}x", "scaling.json",
+     [(lambda d: min(c["ratio_vs_nest_2threads"] for c in _random(d)), ".2f"),
+      (lambda d: max(c["ratio_vs_nest_2threads"] for c in _random(d)), ".2f"),
+      (lambda d: d["cases"][-1]["ratio_vs_nest_2threads"], ".2f"),
+      (lambda d: min(min(c["ratio_vs_nest_2threads_per_round"]) for c in d["cases"]), ".2f")]),
+    ("benchmarks/README.md", "- Float64 is {}-{}x NEST with 2 threads.", "scaling.json",
+     [(lambda d: min(c["ratio_f64_vs_nest_2threads"] for c in d["cases"]), ".2f"),
+      (lambda d: max(c["ratio_f64_vs_nest_2threads"] for c in d["cases"]), ".2f")]),
+    ("README.md", "and on the {} generator-driven random\n  networks and the CPG of `scaling.json` (up to {} neurons and {} M synapses; {} of {} spikes\n  differ)", "scaling.json",
+     [(lambda d: len(_random(_generator_only(d))), "d"), (lambda d: max(c["neurons"] for c in d["cases"]), ",d"),
+      (lambda d: max(c["synapses"] for c in d["cases"]) / 1e6, ".0f"),
+      (lambda d: sum(c["spikes_differing_f64"] for c in _generator_driven(d)), "d"),
+      (lambda d: sum(c["nest_spikes"] for c in _generator_driven(d)), ",d")]),
+    ("README.md", "On random networks the ratio is\n  {}-{}x (medians over the rounds; the lowest round {}x; `scaling.json`).", "scaling.json",
+     [(lambda d: min(c["ratio_vs_nest_2threads"] for c in _random(d)), ".2f"),
+      (lambda d: max(c["ratio_vs_nest_2threads"] for c in _random(d)), ".2f"),
+      (lambda d: min(min(c["ratio_vs_nest_2threads_per_round"]) for c in _random(d)), ".2f")]),
     ("README.md", "({} neurons, {} M synapses, {} s) runs in {}-{} s in\n  float32", "simulate.json",
      [(lambda d: d["neurons"], "d"), (lambda d: d["synapses"] / 1e6, ".2f"), (lambda d: d["t_sim_ms"] / 1000, ".0f"),
       (lambda d: min(d["cpgjax_f32_runs_s"]), ".2f"), (lambda d: max(d["cpgjax_f32_runs_s"]), ".2f")]),
@@ -126,7 +158,45 @@ def check(claims=CLAIMS, root=ROOT) -> list[str]:
     return bad
 
 
+#: the script that writes each results file (a name's prefix stands for every file that starts with it)
+MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "gait.py --sweep-only",
+           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "deploy": "deploy.py",
+           "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
+           "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
+           "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py"}
+INDEX_START, INDEX_END = "<!-- results index: python benchmarks/claims.py --index -->", "<!-- end of the results index -->"
+
+
+def made_by(name: str) -> str | None:
+    stem = name.rsplit(".", 1)[0]
+    best = max((k for k in MADE_BY if stem == k or stem.startswith(k + "_")), key=len, default=None)
+    return MADE_BY.get(best)
+
+
+def index_table(root=ROOT) -> str:
+    """The table of every JSON results file: the script that made it, its commit (``+`` where the tree had
+    uncommitted changes), the CPU and the versions it records."""
+    rows = ["| results file | made by | commit | CPU (cores) | jax | NEST | MuJoCo |", "|---|---|---|---|---|---|---|"]
+    for name in sorted(os.listdir(RESULTS if root == ROOT else os.path.join(root, "benchmarks", "results"))):
+        if not name.endswith(".json"):
+            continue
+        with open(os.path.join(root, "benchmarks", "results", name)) as f:
+            d = json.load(f)
+        p = d.get("provenance") if isinstance(d, dict) else None
+        if p is None:
+            rows.append(f"| `{name}` | `{made_by(name)}` | (not recorded) | | | | |")
+            continue
+        v = p.get("versions", {})
+        commit = (p.get("commit") or "?") + ("+" if p.get("tree_dirty") else "")
+        rows.append(f"| `{name}` | `{made_by(name)}` | {commit} | {p.get('cpu', '?')} ({p.get('cpu_count', '?')}) | "
+                    f"{v.get('jax') or '-'} | {v.get('nest-simulator') or '-'} | {v.get('mujoco') or '-'} |")
+    return "\n".join(rows)
+
+
 def main() -> int:
+    if sys.argv[1:] == ["--index"]:
+        print(index_table())
+        return 0
     bad = check()
     for b in bad:
         print(b, file=sys.stderr)

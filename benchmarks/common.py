@@ -76,7 +76,10 @@ def provenance() -> dict:
     except OSError:
         pass
     return {"commit": git("rev-parse", "--short", "HEAD") or None,
-            "tree_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+            # uncommitted changes to the code: the results folder itself (a study that writes its file as it goes)
+            # does not count
+            "tree_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                                   ":(exclude)benchmarks/results")),
             "versions": {n: version(n) for n in ("cpgjax", "jax", "jaxlib", "numpy", "nest-simulator", "mujoco")},
             "cpu": cpu, "cpu_count": os.cpu_count(), "python": platform.python_version()}
 

@@ -34,7 +34,12 @@ cfg = cfg.replace(**ckw) if ckw else cfg
 tc = tc.replace(rule=tc.rule.replace(**rkw), **kw)
 key = hashlib.md5(repr((cfg, tc.tonic_hz, tc.skip_cycles, tc.train_cycles, tc.x64)).encode()).hexdigest()[:10]
 cache = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"cpgjax_levers_up2_{key}.pkl")
-ups = pickle.load(open(cache, "rb")) if os.path.exists(cache) else None
+ups = None
+if os.path.exists(cache):
+    try:  # a cache written by another version of cpgjax (moved modules) is simulated afresh
+        ups = pickle.load(open(cache, "rb"))
+    except (ImportError, AttributeError, pickle.UnpicklingError, EOFError):
+        ups = None
 p = prepare(cfg, tc, n_random=N, target_seed=tseed, spikes_per_neuron=spn, pool_sizes=pools, upstreams=ups)
 if ups is None: pickle.dump(p.upstreams, open(cache, "wb"))
 tr = Trainer(p)

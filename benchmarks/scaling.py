@@ -19,6 +19,7 @@ synapses, over the synapse count.
     python benchmarks/scaling.py                    # the full set of cases; writes results/scaling.json ({cases, provenance})
     python benchmarks/scaling.py --cases small      # 1k and 3k neurons only
     python benchmarks/scaling.py --tiny             # one 200-neuron case, 0.2 s, no file (keeps it working)
+    python benchmarks/scaling.py --table            # the README's table of results/scaling.json
 """
 from __future__ import annotations
 
@@ -115,6 +116,30 @@ def one_case(name, net, inp, t_sim, rounds, no_nest):
     return out
 
 
+def table(path: str) -> str:
+    """The README's table of a results file written by this script (markdown)."""
+    with open(path) as f:
+        cases = json.load(f)["cases"]
+    head = ("| network | input | min delay | rate | cpgjax f32 / f64 | scatter kernels f32 (one kernel's gain) | "
+            "NEST 1 / 2 threads | ratio vs NEST 2 threads, median [per round] | float64 spikes differing from NEST's "
+            "trains (of NEST's) | device bytes per synapse | compile (f32) | build cpgjax / NEST |")
+    rows = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for c in cases:
+        name = c["case"]
+        if name.startswith("random"):
+            n, k = c["neurons"], c["synapses"]
+            name = f"{n // 1000}k / {k // 1000000}M random" if k >= 10**6 and k % 10**6 == 0 else f"{n // 1000}k / {k // 1000}k random"
+        inp = "Poisson" if "Poisson" in c.get("input", "") else ("tonic" if "tonic" in c.get("input", "") else "generators")
+        pr = ", ".join(f"{x:.2f}" for x in c["ratio_vs_nest_2threads_per_round"])
+        diff = "n/a (own draws)" if inp == "Poisson" else f"{c['spikes_differing_f64']:,}"
+        rows.append(f"| {name} | {inp} | {c['min_delay_ms']:g} ms | {c['rate_hz']:.1f} Hz | {c['cpgjax_f32_s']:.2f} / "
+                    f"{c['cpgjax_f64_s']:.2f} s | {c['cpgjax_f32_scatter_s']:.2f} s ({c['one_kernel_speedup_f32']:.2f}x) | "
+                    f"{c['nest_1thread_s']:.2f} / {c['nest_2threads_s']:.2f} s | **{c['ratio_vs_nest_2threads']:.2f}** [{pr}] | "
+                    f"{diff} ({c['nest_spikes']:,}) | {c['device_bytes_per_synapse']:.1f} | {c['cpgjax_f32_compile_s']:.1f} s | "
+                    f"{c['cpgjax_build_s']:.2f} / {c['nest_build_s']:.2f} s |")
+    return "\n".join(rows)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-sim", type=float, default=2000.0)
@@ -122,8 +147,12 @@ def main(argv=None):
     ap.add_argument("--cases", default="small,large,cpg", help="comma separated: small, large, cpg")
     ap.add_argument("--tiny", action="store_true")
     ap.add_argument("--no-nest", action="store_true")
+    ap.add_argument("--table", action="store_true", help="print the README's table of --out and stop")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "scaling.json"))
     a = ap.parse_args(argv)
+    if a.table:
+        print(table(a.out))
+        return []
     results = []
     if a.tiny:
         net, inp = random_case(200, 20, 1.0, 340.0, 20.0, 200.0)

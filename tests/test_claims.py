@@ -11,7 +11,7 @@ import claims  # noqa: E402
 
 #: Results files made before results recorded their provenance (commit, versions, CPU). Each is to be rerun;
 #: the test fails when one of them gains its provenance, so the list only shrinks.
-NOT_YET_RERUN = {"gait.json", "walk_gap.json", "scaling.json"}
+NOT_YET_RERUN: set = set()  # every results file records where it was made
 
 
 def test_every_quoted_figure_matches_its_results_file():
@@ -53,3 +53,15 @@ def test_results_files_record_where_they_were_made():
                 gained.append(name)
     assert not lacking, f"results files without provenance: {lacking}"
     assert not gained, f"rerun with provenance, take them off NOT_YET_RERUN: {gained}"
+
+
+def test_the_results_index_in_benchmarks_readme_is_current():
+    """benchmarks/README.md opens with the table of every results file and where it was made; it is the one
+    ``python benchmarks/claims.py --index`` writes from the files themselves."""
+    text = open(os.path.join(ROOT, "benchmarks", "README.md")).read()
+    assert claims.INDEX_START in text and claims.INDEX_END in text
+    table = text.split(claims.INDEX_START, 1)[1].split(claims.INDEX_END, 1)[0].strip()
+    assert table == claims.index_table(), "rerun: python benchmarks/claims.py --index, and paste the table"
+    for name in os.listdir(os.path.join(ROOT, "benchmarks", "results")):
+        if name.endswith(".json"):
+            assert claims.made_by(name), f"{name}: no script in claims.MADE_BY"
