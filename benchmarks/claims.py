@@ -45,6 +45,10 @@ def _generator_only(d):
 
 #: (document, text with {} fields, results file, [(value of the results, format), ...])
 CLAIMS = [
+    ("benchmarks/README.md", "| patterns surviving, per-phase normalisation | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation.json",
+     [(lambda d, r=r: 100 * d[f"share_pattern_survives_{r}hz_per_phase"], ".0f%") for r in (200, 300, 400, 500, 600)]),
+    ("benchmarks/README.md", "| neurons with the 250 Hz count (worst cycle) | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation.json",
+     [(lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".0f%") for r in (200, 300, 400, 500, 600)]),
     ("benchmarks/README.md", "or on the CPG: {} of {} spikes.", "scaling.json",
      [(lambda d: sum(c["spikes_differing_f64"] for c in _generator_driven(d)), "d"),
       (lambda d: sum(c["nest_spikes"] for c in _generator_driven(d)), ",d")]),

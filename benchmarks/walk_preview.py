@@ -77,7 +77,7 @@ def main(argv=None):
         for f in frames:
             wr.append_data(f)
     gif = os.path.join(out, "walk_side_by_side.gif")
-    imageio.mimsave(gif, [f[::2, ::2] for f in frames[::5]], duration=200, loop=0)
+    imageio.mimsave(gif, [f[::3, ::3] for f in frames[::5]], duration=200, loop=0)
     res = {"files": [fig, mp4, gif], "metrics": metrics, "rates_hz": list(RATES_HZ), "frames": n,
            "frame_shape": list(frames[0].shape)}
     print(res)
