@@ -72,7 +72,7 @@ CLAIMS = [
     ("README.md", "({} neurons, {} M synapses, {} s) runs in {}-{} s in\n  float32", "simulate.json",
      [(lambda d: d["neurons"], "d"), (lambda d: d["synapses"] / 1e6, ".2f"), (lambda d: d["t_sim_ms"] / 1000, ".0f"),
       (lambda d: min(d["cpgjax_f32_runs_s"]), ".2f"), (lambda d: max(d["cpgjax_f32_runs_s"]), ".2f")]),
-    ("README.md", "{}-{}x faster than NEST with 2 threads per interleaved round (median {}x),\n  with the same count of {} spikes",
+    ("README.md", "{}-{}x faster than NEST with 2 threads per interleaved round (ratio of the medians {}x),\n  with the same count of {} spikes",
      "simulate.json", [(lambda d: min(d["ratio_vs_nest_2threads_per_round"]), ".2f"),
                        (lambda d: max(d["ratio_vs_nest_2threads_per_round"]), ".2f"),
                        (lambda d: d["ratio_vs_nest_2threads"], ".2f"),
