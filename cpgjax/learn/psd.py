@@ -22,7 +22,8 @@ from typing import Any, ClassVar, NamedTuple
 import jax.numpy as jnp
 
 from ..util.values import is_finite
-from .resume import _project, pair_sums
+from .resume import pair_sums
+from .rule import keep_sign
 
 
 class PSDStatic(NamedTuple):
@@ -80,4 +81,4 @@ class PSD:
 
     @staticmethod
     def project(static: PSDStatic, W, pfn_sign):
-        return _project(static, W, pfn_sign)
+        return keep_sign(W, pfn_sign) if static.sign_preserving else W

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ..util.values import is_finite
-from .rule import as_gradient
+from .rule import as_gradient, keep_sign
 
 __all__ = ["ReSuMe", "PRESETS", "ReSuMeStatic", "ReSuMeHyper", "pair_sums", "delta", "project", "as_gradient"]
 
@@ -230,10 +230,7 @@ def _change(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: i
 
 
 def _project(static: ReSuMeStatic, W, pfn_sign):
-    if not static.sign_preserving:
-        return W
-    s = pfn_sign[:, None]
-    return jnp.where(s > 0, jnp.maximum(W, 0.0), jnp.minimum(W, 0.0))
+    return keep_sign(W, pfn_sign) if static.sign_preserving else W
 
 
 def delta(rule: ReSuMe, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok, actual, actual_ok,

@@ -1,4 +1,5 @@
-"""What a learning rule provides to the trainer (:class:`Rule`), and the rule-agnostic pieces.
+"""What a learning rule provides to the trainer (:class:`Rule`), and the rule-agnostic pieces (the optax
+convention, the sign clip).
 
 A rule is a frozen dataclass of its settings that splits itself into a hashable *structure* (options that
 shape the program: which kernel, clipping, discretisation) and a pytree of *numbers* (its constants, traced by
@@ -10,6 +11,8 @@ module with one such class (``tests/test_rules.py`` trains with each).
 from __future__ import annotations
 
 from typing import Any, Hashable, Protocol, runtime_checkable
+
+import jax.numpy as jnp
 
 
 @runtime_checkable
@@ -36,6 +39,13 @@ class Rule(Protocol):
 
     @staticmethod
     def project(static, W, pfn_sign): ...
+
+
+def keep_sign(W, pfn_sign):
+    """Every weight ``(n_pfn, M)`` clipped to its synapse's initial sign (``pfn_sign`` ``(n_pfn,)`` +1 / -1): the
+    authors' rule that no synapse changes sign, for a rule's ``project``."""
+    s = pfn_sign[:, None]
+    return jnp.where(s > 0, jnp.maximum(W, 0.0), jnp.minimum(W, 0.0))
 
 
 def as_gradient(dw):
