@@ -5,7 +5,9 @@ simulated once (:func:`cpgjax.learn.upstream.simulate_upstream`) for every netwo
 instance shared by every target by default; ``prepare(..., instance_seeds=...)`` gives each target the CPG
 of its own seed, and each target's motor layer then reads its instance's PFN arrivals); each epoch is one CPG cycle of
 that run, in turn, on which every target's motor pool is simulated (:func:`cpgjax.learn.motor.run_span`) and the
-ReSuMe change (:func:`cpgjax.learn.resume.delta`) is passed through an optax optimiser. Pools of different sizes
+rule's change (ReSuMe by default, :func:`cpgjax.learn.resume.delta`; any :class:`cpgjax.learn.rule.Rule`) is passed
+through an optax optimiser: one target's epoch is :func:`cpgjax.learn.step.step`, vmapped over a bucket here
+(:func:`bucket_epoch`) and compiled once per program structure (:func:`epoch_fn`). Pools of different sizes
 share a batch: targets are sorted by size into buckets padded to their largest pool (padding neurons get no
 input and no update). The motor state is reset at each cycle's time 0 (``motor_state="reset"``) or carried
 from the previous cycle (``"carry"``: the epochs then walk through consecutive cycles of the continuous run,
