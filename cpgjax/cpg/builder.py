@@ -52,6 +52,12 @@ PFN_PARAM_RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+def motor_tonic_weights(gain: float, W):
+    """The tonic input's weights onto the motor neurons, ``(M,)``: ``-gain`` times each neuron's summed PFN weights
+    ``W`` ``(n_pfn, M)`` (NumPy or JAX); None when ``gain`` is 0 (no such input)."""
+    return -gain * W.sum(axis=0) if gain else None
+
+
 @dataclass(frozen=True)
 class CPGConfig:
     """Everything that defines a CPG instance. Times in ms, weights in pA, rates in Hz."""
@@ -129,9 +135,9 @@ class CPGConfig:
         return self.n_joints * self.neurons_per_joint
 
     def motor_tonic_weights(self, W):
-        """The tonic input's weights onto the motor neurons, ``(M,)``: ``-motor_tonic_gain`` times each neuron's
-        summed PFN weights ``W`` ``(n_pfn, M)`` (NumPy or JAX); None when the gain is 0 (no such input)."""
-        return -self.motor_tonic_gain * W.sum(axis=0) if self.motor_tonic_gain else None
+        """The tonic input's weights onto the motor neurons, ``(M,)`` (:func:`motor_tonic_weights` with this
+        config's ``motor_tonic_gain``); None when the gain is 0 (no such input)."""
+        return motor_tonic_weights(self.motor_tonic_gain, W)
 
     def run_ms(self, cycles: float, tonic_hz: float = 250.0, *, margin: float = 1.3) -> float:
         """Simulated time (ms, on the grid) long enough for ``cycles`` CPG cycles at tonic ``tonic_hz``: the

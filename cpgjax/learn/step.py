@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import optax
 
 from . import motor as motor_mod
+from ..cpg.builder import motor_tonic_weights
 from .rule import Rule, as_gradient
 
 
@@ -223,7 +224,7 @@ def simulate_and_change(static: Static, hyper: Hyper, W, motor, span: Span, targ
         hyper.aim_gap_ms if static.aim else None, hyper.aim_lag_ms, hyper.end_guard_ms if static.guard else None)
     Ws = W * (1.0 + hyper.weight_noise * jax.random.normal(key, W.shape, dtype)) if static.noise else W
     merged = dtype != jnp.float64  # float32: one merged synaptic channel (1.6x faster); float64: the engine's
-    tonic_w = -static.tonic_gain * Ws.sum(axis=0) if static.tonic_gain else None  # CPGConfig.motor_tonic_weights
+    tonic_w = motor_tonic_weights(static.tonic_gain, Ws)
     prop = motor_mod.motor_propagators(h, dtype)
     window = hyper.window_ms * span.time_scale if static.window else None
 
