@@ -17,8 +17,9 @@ The drive of every PFN neuron (its weight from its chain neuron, pA) is read fro
 latency to drive.
 
     python benchmarks/pfn_timing.py [--levers base,tonic_pfn_80,...] [--rates 150,...,600] [--tiny]
+    python benchmarks/pfn_timing.py --calibrate 0,25,50,75,100,120,135,150   # a per-neuron tonic weight's bound
 
-Writes benchmarks/results/pfn_timing.json (not with --tiny).
+Writes benchmarks/results/pfn_timing.json (pfn_timing_calibration.json with --calibrate; neither with --tiny).
 """
 from __future__ import annotations
 
@@ -197,14 +198,72 @@ def drive_table(ref: Map, run: Map, steady: int, n_bins: int = 4) -> list:
     return out
 
 
+def calibrate(weights, t_sim: float, steady: int, tiny: bool, rate: float = 500.0) -> dict:
+    """The bound of a per-neuron tonic weight onto the PFN. The trainer's network is run with one weight
+    ``w_tonic_pfn`` for every PFN neuron, for each of ``weights``, at 250 Hz and at ``rate``; each neuron's
+    whole-cycle error at ``rate`` (ms) is read per weight. Per weight: the error's median |e|, p90 |e| and mean,
+    and the share of PFN neurons firing at both rates. Per neuron, the weight that zeroes its error (linear
+    between the two grid weights around its sign change) or, without a sign change in the range, the grid weight
+    of smallest |e|: the residual of that choice is what a per-neuron calibration could reach at best (each
+    neuron's error read with every other neuron at the same grid weight; the PFN's own inhibition, -1 to -3 pA,
+    couples them a little)."""
+    E, per_w = [], {}
+    for w in weights:
+        cfg = upstream_config(CPGConfig(**BASE, w_tonic_pfn=float(w)))
+        if tiny:
+            cfg = cfg.replace(phase_durations=(200.0, 200.0), pfn_size=100, pfn_indegree=50)
+        ref, run = Map(cfg, 250.0, t_sim), Map(cfg, rate, t_sim)
+        phi0, _, _ = ref.steady(steady)
+        phi1, _, _ = run.steady(steady)
+        e = (phi1 - phi0) * float(np.median(run.period[steady:]))
+        E.append(e)
+        per_w[f"{w:g}"] = {**_stats(e), "pfn_fire_share_both": float(np.isfinite(e).mean())}
+        print(f"calibrate: w_tonic_pfn {w:g}: median |e| {per_w[f'{w:g}']['median_abs_ms']}", file=sys.stderr,
+              flush=True)
+    E, wv = np.array(E), np.asarray(weights, float)
+    best, resid, crossed = np.full(E.shape[1], np.nan), np.full(E.shape[1], np.nan), np.zeros(E.shape[1], bool)
+    for i in range(E.shape[1]):
+        ok = np.isfinite(E[:, i])
+        if not ok.any():
+            continue
+        w_i, e_i = wv[ok], E[ok, i]
+        j = int(np.argmin(np.abs(e_i)))
+        best[i], resid[i] = w_i[j], e_i[j]
+        for k in range(w_i.size - 1):
+            if e_i[k] * e_i[k + 1] <= 0 and e_i[k] != e_i[k + 1]:
+                best[i] = w_i[k] + (w_i[k + 1] - w_i[k]) * e_i[k] / (e_i[k] - e_i[k + 1])
+                resid[i], crossed[i] = 0.0, True
+                break
+    fin = np.isfinite(best)
+    return {"rate_hz": rate, "weights_pa": [float(w) for w in weights], "per_weight": per_w,
+            "per_neuron": {"share_with_zero_in_range": float(crossed[fin].mean()) if fin.any() else None,
+                           "best_weight_quantiles_pa": {f"p{q}": float(np.percentile(best[fin], q))
+                                                        for q in (5, 25, 50, 75, 95)} if fin.any() else None,
+                           "residual_best_of_grid": _stats(resid)}}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--levers", default=",".join(LEVERS))
     ap.add_argument("--rates", default="150,200,250,300,400,500,600")
     ap.add_argument("--t-sim", type=float, default=9000.0)
     ap.add_argument("--steady", type=int, default=5, help="first cycle of the steady map (the trainer's skip_cycles)")
+    ap.add_argument("--calibrate", default=None, help="instead: the per-neuron tonic weight's bound over these "
+                    "weights onto the PFN (pA, comma list), 250 against 500 Hz; writes pfn_timing_calibration.json")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args(argv)
+    if a.calibrate is not None:
+        try:
+            weights = [float(x) for x in a.calibrate.split(",")]
+        except ValueError:
+            ap.error(f"--calibrate: expected a comma list of weights (pA), got {a.calibrate!r}")
+        if any(w < 0 for w in weights) or len(weights) < 2:
+            ap.error("--calibrate: at least two weights, each >= 0 pA")
+        t_sim, steady = (2500.0, 1) if a.tiny else (a.t_sim, a.steady)
+        out = {"network": {"base": BASE}, "t_sim_ms": t_sim, "steady_from_cycle": steady,
+               "calibration": calibrate(weights, t_sim, steady, a.tiny)}
+        return report(out, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
+                                        "pfn_timing_calibration.json"), write=not a.tiny)
     rates = [float(x) for x in a.rates.split(",")]
     if 250.0 not in rates:
         ap.error("--rates must include 250 (the reference rate)")

@@ -97,6 +97,17 @@ def fidelity(ref_cycles, cycles, warp):
     return worst_right, worst_shift
 
 
+def training_summary(info: dict, blocks: int = 10) -> dict:
+    """How the training went, from a training folder's ``train.json``: epochs run, each target's stopping epoch
+    (-1: never), the training time, and the share of motor neurons right in training over each tenth of the
+    epochs (mean per block: a plateau shows as equal blocks)."""
+    right = np.asarray(info["history"]["share_neurons_right"], float)
+    parts = np.array_split(right, min(blocks, right.size)) if right.size else []
+    return {"epochs_run": int(info["epochs_run"]), "stopped_epoch": [int(x) for x in info["stopped_epoch"]],
+            "train_s": float(info["train_s"]),
+            "share_neurons_right_by_tenth": [round(float(x.mean()), 4) for x in parts]}
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--dir", default=None, help="a training folder (cpgjax train --out DIR)")
@@ -166,13 +177,15 @@ def main():
     rec_cfg, rec_tc = recommended()
     ref_d, got_d, ref_t = config_to_dict(rec_cfg), config_to_dict(cfg), config_to_dict(rec_tc)
     changes = {k: v for k, v in got_d.items() if ref_d.get(k) != v}  # the trained network against the recommended one
-    train_rates = a.train_rates
+    train_rates, training = a.train_rates, None
     info = os.path.join(a.dir, "train.json")
     if os.path.exists(info):
         import json
 
         with open(info) as f:
-            tcd = json.load(f)["train_config"]
+            info = json.load(f)
+        tcd = info["train_config"]
+        training = training_summary(info)
         train_rates = ",".join(f"{r:g}" for r in tcd.get("tonic_hz", tcd.get("tonic_rates", ())))  # either name
         changes.update({f"train.{k}": v for k, v in tcd.items()
                         if k in ("margin_mv", "weight_noise", "epochs") and v != ref_t[k]})
@@ -180,7 +193,8 @@ def main():
     agg = M.aggregate([e for row in acc for e in row])
     accuracy = {"rate_hz": base, "share_learned": float(np.mean([all(e.learned(3.0) for e in row) for row in acc])),
                 "mean_shift_ms": agg["mean_shift_ms"], "share_neurons_right": agg["share_neurons_right"]}
-    out = {"cpg_changes": changes, "accuracy_at_base_rate": accuracy, "n_targets": tg.n_targets, "train_rates": train_rates, "rates": table,
+    out = {"cpg_changes": changes, "accuracy_at_base_rate": accuracy, "n_targets": tg.n_targets, "train_rates": train_rates,
+           "training": training, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            **{f"share_pattern_survives_{k}hz": table[k]["share_survives"] for k in table if k != f"{base:g}"},
            **{f"share_pattern_survives_{k}hz_per_phase": table[k].get("share_survives_per_phase") for k in table

@@ -180,6 +180,8 @@ def test_benchmarks_run_at_tiny_size(script, args):
         periods = [out["rates"][r]["period_ms"] for r in rates]
         assert all(b < a for a, b in zip(periods, periods[1:])), periods  # a faster drive, a shorter cycle
         assert out["rates"][min(rates, key=lambda r: abs(float(r) - 250))]["share_survives"] == 1.0  # itself
+        tr = out["training"]  # the training folder's history, summarised (3 epochs: one block each)
+        assert tr["epochs_run"] == 3 and len(tr["stopped_epoch"]) == 2 and len(tr["share_neurons_right_by_tenth"]) == 3
     elif script == "levers.py":
         assert 0.0 <= out["full_learned"] <= 1.0
     else:

@@ -59,6 +59,22 @@ def test_pfn_timing_benchmark_finds_the_tonic_lever_shortens_latencies():
     assert out["levers"]["base"]["rates"]["250"]["cycle_normalised"]["median_abs_ms"] == 0.0  # its own reference
 
 
+def test_pfn_timing_calibration_bounds_a_per_neuron_tonic_weight():
+    """The per-neuron tonic weight's bound at a tiny size (measured: median |e| 3.95 ms without the tonic, 1.28 ms
+    at 100 pA; 47.5% of the neurons change sign between the two; best of the two per neuron: median 0.20 ms,
+    p90 2.82 ms): the lever works on the bulk, a per-neuron choice leaves a tail of neurons it cannot reach."""
+    import pfn_timing
+
+    cal = pfn_timing.main(["--tiny", "--calibrate", "0,100"])["calibration"]
+    off, on = cal["per_weight"]["0"], cal["per_weight"]["100"]
+    assert off["median_abs_ms"] > 3.0 and on["median_abs_ms"] < 0.5 * off["median_abs_ms"]
+    pn = cal["per_neuron"]
+    assert 0.2 < pn["share_with_zero_in_range"] < 0.8
+    assert pn["residual_best_of_grid"]["median_abs_ms"] < 0.5 < 2.0 < pn["residual_best_of_grid"]["p90_abs_ms"]
+    with pytest.raises(SystemExit):
+        pfn_timing.main(["--tiny", "--calibrate", "100"])  # one weight: nothing to calibrate between
+
+
 def test_warped_motor_replays_the_full_network_exactly():
     """The ideal-warp benchmark's motor replay (spike generators carrying the upstream's PFN spikes) at scale 1
     reproduces the motor spikes of the full network, spike for spike; with the mean compensation at scale 1
