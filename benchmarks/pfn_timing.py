@@ -52,6 +52,7 @@ LEVERS = {
     "authors": "authors",  # CPGConfig.authors()
 }
 LATENCY_BINS = (0.0, 5.0, 10.0, 20.0, 40.0, 1e9)
+BROKEN_MS = 20.0  # calibration: a median |whole-cycle error| above this means the PFN no longer follows its phase
 
 
 def lever_config(name: str, tiny: bool) -> CPGConfig:
@@ -206,7 +207,8 @@ def calibrate(weights, t_sim: float, steady: int, tiny: bool, rate: float = 500.
     between the two grid weights around its sign change) or, without a sign change in the range, the grid weight
     of smallest |e|: the residual of that choice is what a per-neuron calibration could reach at best (each
     neuron's error read with every other neuron at the same grid weight; the PFN's own inhibition, -1 to -3 pA,
-    couples them a little)."""
+    couples them a little). A weight whose median |e| exceeds ``BROKEN_MS`` (the tonic alone then fires PFN
+    neurons out of their phase) is reported and not chosen from."""
     E, per_w = [], {}
     for w in weights:
         cfg = upstream_config(CPGConfig(**BASE, w_tonic_pfn=float(w)))
@@ -220,7 +222,11 @@ def calibrate(weights, t_sim: float, steady: int, tiny: bool, rate: float = 500.
         per_w[f"{w:g}"] = {**_stats(e), "pfn_fire_share_both": float(np.isfinite(e).mean())}
         print(f"calibrate: w_tonic_pfn {w:g}: median |e| {per_w[f'{w:g}']['median_abs_ms']}", file=sys.stderr,
               flush=True)
-    E, wv = np.array(E), np.asarray(weights, float)
+    # a weight at which the tonic alone fires PFN neurons out of their phase is no calibration: the map breaks
+    # (median |e| of hundreds of ms); such weights are reported but not chosen from
+    usable = [w for w in weights if (per_w[f"{w:g}"]["median_abs_ms"] or np.inf) < BROKEN_MS]
+    keep = [i for i, w in enumerate(weights) if w in usable]
+    E, wv = np.array(E)[keep], np.asarray(usable, float)
     best, resid, crossed = np.full(E.shape[1], np.nan), np.full(E.shape[1], np.nan), np.zeros(E.shape[1], bool)
     for i in range(E.shape[1]):
         ok = np.isfinite(E[:, i])
@@ -235,11 +241,17 @@ def calibrate(weights, t_sim: float, steady: int, tiny: bool, rate: float = 500.
                 resid[i], crossed[i] = 0.0, True
                 break
     fin = np.isfinite(best)
-    return {"rate_hz": rate, "weights_pa": [float(w) for w in weights], "per_weight": per_w,
+    rest = fin & ~crossed
+    return {"rate_hz": rate, "weights_pa": [float(w) for w in weights], "weights_used_pa": [float(w) for w in usable],
+            "per_weight": per_w,
             "per_neuron": {"share_with_zero_in_range": float(crossed[fin].mean()) if fin.any() else None,
                            "best_weight_quantiles_pa": {f"p{q}": float(np.percentile(best[fin], q))
                                                         for q in (5, 25, 50, 75, 95)} if fin.any() else None,
-                           "residual_best_of_grid": _stats(resid)}}
+                           # the neurons no usable weight brings to zero: their smallest |e| on the grid
+                           "share_without_zero": float(rest[fin].mean()) if fin.any() else None,
+                           "residual_without_zero": _stats(resid[rest]),
+                           # every firing neuron, a zeroed one counted as 0 (linear between grid weights: idealised)
+                           "residual_all": _stats(resid)}}
 
 
 def main(argv=None):

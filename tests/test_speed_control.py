@@ -61,8 +61,8 @@ def test_pfn_timing_benchmark_finds_the_tonic_lever_shortens_latencies():
 
 def test_pfn_timing_calibration_bounds_a_per_neuron_tonic_weight():
     """The per-neuron tonic weight's bound at a tiny size (measured: median |e| 3.95 ms without the tonic, 1.28 ms
-    at 100 pA; 47.5% of the neurons change sign between the two; best of the two per neuron: median 0.20 ms,
-    p90 2.82 ms): the lever works on the bulk, a per-neuron choice leaves a tail of neurons it cannot reach."""
+    at 100 pA; 47.5% of the neurons change sign between the two; the other 52.5% keep median |e| 1.86 ms at their better
+    weight; over all neurons median 0.20 ms, p90 2.82 ms): the lever works on the bulk, a per-neuron choice leaves a tail of neurons it cannot reach."""
     import pfn_timing
 
     cal = pfn_timing.main(["--tiny", "--calibrate", "0,100"])["calibration"]
@@ -70,7 +70,9 @@ def test_pfn_timing_calibration_bounds_a_per_neuron_tonic_weight():
     assert off["median_abs_ms"] > 3.0 and on["median_abs_ms"] < 0.5 * off["median_abs_ms"]
     pn = cal["per_neuron"]
     assert 0.2 < pn["share_with_zero_in_range"] < 0.8
-    assert pn["residual_best_of_grid"]["median_abs_ms"] < 0.5 < 2.0 < pn["residual_best_of_grid"]["p90_abs_ms"]
+    assert pn["share_without_zero"] == pytest.approx(1.0 - pn["share_with_zero_in_range"])
+    assert pn["residual_all"]["median_abs_ms"] < 0.5 < 2.0 < pn["residual_all"]["p90_abs_ms"]
+    assert pn["residual_without_zero"]["median_abs_ms"] > 0.5  # the neurons no weight in range zeroes
     with pytest.raises(SystemExit):
         pfn_timing.main(["--tiny", "--calibrate", "100"])  # one weight: nothing to calibrate between
 
