@@ -128,6 +128,39 @@ CLAIMS = [
     ("benchmarks/README.md", "the first cycle after the cut takes {}-{} ms", "self_sustaining.json",
      [(lambda d: min(x["periods_after_cut_ms"][0] for x in _after_cut(d, "self_sustaining")), ".0f"),
       (lambda d: max(x["periods_after_cut_ms"][0] for x in _after_cut(d, "self_sustaining")), ".0f")]),
+    *[("benchmarks/README.md", f"| {row} | `{cfg}.toml` | " + " | ".join(["{} ({})"] * 4) + " | {}, {} ms |",
+       f"speed_lever_{cfg}.json",
+       [v for r in (300, 400, 500, 600) for v in (
+           (lambda d, r=r: 100 * d["rates"][str(r)]["share_survives"], ".0f%"),
+           (lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".1f%"))]
+       + [(lambda d: 100 * d["accuracy_at_base_rate"]["share_learned"], ".0f%"),
+          (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")])
+      for row, cfg in (("both, trained over 250 + 500 Hz, 900 epochs", "levers_rates_2_900"),
+                       ("both, trained over 250, 300, 400, 500, 600 Hz, 1500 epochs", "levers_rates_5_1500"))],
+    ("benchmarks/README.md", "(two rates: {}-{}%, {} of 8 targets stopped; five rates: {}-{}%, none stopped)",
+     "speed_lever_levers_rates_2_900.json",
+     [(lambda d: 100 * min(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
+      (lambda d: 100 * max(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
+      (lambda d: sum(e >= 0 for e in d["training"]["stopped_epoch"]), "d"),
+      (lambda d: 100 * min(json.load(open(os.path.join(RESULTS, "speed_lever_levers_rates_5_1500.json")))["training"]
+                           ["share_neurons_right_by_tenth"][2:]), ".1f"),
+      (lambda d: 100 * max(json.load(open(os.path.join(RESULTS, "speed_lever_levers_rates_5_1500.json")))["training"]
+                           ["share_neurons_right_by_tenth"][2:]), ".1f")]),
+    ("benchmarks/README.md", "| median / p90 of \\|error\\| | " + " | ".join(["{} / {}"] * 7) + " | {} / {} |",
+     "pfn_timing_calibration.json",
+     [v for w in ("0", "25", "50", "75", "100", "120", "135") for v in (
+         (lambda d, w=w: d["calibration"]["per_weight"][w]["median_abs_ms"], ".2f"),
+         (lambda d, w=w: d["calibration"]["per_weight"][w]["p90_abs_ms"], ".2f"))]
+     + [(lambda d: d["calibration"]["per_weight"]["150"]["median_abs_ms"], ".0f"),
+        (lambda d: d["calibration"]["per_weight"]["150"]["p90_abs_ms"], ".0f")]),
+    ("benchmarks/README.md", "weights, or else its smallest |error|; every other neuron at the same grid weight, which ignores their weak mutual\n"
+     "inhibition, so this is a bound): {}% of the neurons can be zeroed; the other {}% are late at every usable weight and\n"
+     "keep a median |error| of {} ms (p90 {} ms). Over all neurons the p90 stays at {} ms", "pfn_timing_calibration.json",
+     [(lambda d: 100 * d["calibration"]["per_neuron"]["share_with_zero_in_range"], ".0f"),
+      (lambda d: 100 * d["calibration"]["per_neuron"]["share_without_zero"], ".0f"),
+      (lambda d: d["calibration"]["per_neuron"]["residual_without_zero"]["median_abs_ms"], ".2f"),
+      (lambda d: d["calibration"]["per_neuron"]["residual_without_zero"]["p90_abs_ms"], ".2f"),
+      (lambda d: d["calibration"]["per_neuron"]["residual_all"]["p90_abs_ms"], ".2f")]),
     ("benchmarks/README.md", "The stop input (at 6 s) ends it within {} ms", "self_sustaining.json",
      [(lambda d: d["self_sustaining"]["last_npg_spike_with_stop_ms"] - d["self_sustaining"]["stop_input_at_ms"], ".1f")]),
 ]
