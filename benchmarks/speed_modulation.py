@@ -100,12 +100,14 @@ def fidelity(ref_cycles, cycles, warp):
 def training_summary(info: dict, blocks: int = 10) -> dict:
     """How the training went, from a training folder's ``train.json``: epochs run, each target's stopping epoch
     (-1: never), the training time, and the share of motor neurons right in training over each tenth of the
-    epochs (mean per block: a plateau shows as equal blocks)."""
+    epochs (mean per block: a plateau shows as equal blocks), and the PFN jitter trained over, if any."""
     right = np.asarray(info["history"]["share_neurons_right"], float)
     parts = np.array_split(right, min(blocks, right.size)) if right.size else []
     return {"epochs_run": int(info["epochs_run"]), "stopped_epoch": [int(x) for x in info["stopped_epoch"]],
             "train_s": float(info["train_s"]),
-            "share_neurons_right_by_tenth": [round(float(x.mean()), 4) for x in parts]}
+            "share_neurons_right_by_tenth": [round(float(x.mean()), 4) for x in parts],
+            # trained over jittered copies of the PFN raster (speed_jitter.py): their spread and number
+            "upstream_jitter": info.get("upstream_jitter")}
 
 
 def main():

@@ -141,3 +141,46 @@ def test_per_phase_time_normalisation_maps_each_phase_onto_the_reference():
     assert S.fidelity(ref_cycles, moved, S.per_phase_warp(cyc[:1], ref)) == (1.0, 0.0)
     right, shift = S.fidelity(ref_cycles, moved, 1000.0 / 700.0)
     assert right == 1.0 and shift > 10.0
+
+
+def test_jittered_upstream_moves_each_pfn_neuron_by_one_offset():
+    """Every PFN neuron's spikes move by one whole number of steps of its own (spread ~ sd), the cycles and the
+    tonic stay, the spikes stay sorted; sd 0 is the raster itself; a bad sd is refused."""
+    from cpgjax.learn.upstream import jittered, simulate_upstream
+
+    cfg = CPGConfig(**SMALL)
+    up = simulate_upstream(cfg, 1500.0)
+    j = jittered(up, 1.0, seed=3)
+    assert np.all(np.diff(j.steps) >= 0)
+    np.testing.assert_array_equal(j.onsets, up.onsets)
+    np.testing.assert_array_equal(j.tonic_steps, up.tonic_steps)
+    shifts = []
+    for r in np.unique(up.rows):
+        a, b = np.sort(up.steps[up.rows == r]), np.sort(j.steps[j.rows == r])
+        assert a.size == b.size and np.unique(b - a).size == 1  # one offset per neuron
+        shifts.append(int(b[0] - a[0]))
+    sd_steps = np.std(shifts)
+    assert 7 < sd_steps < 13  # 1 ms = 10 steps
+    same = jittered(up, 0.0, seed=3)
+    np.testing.assert_array_equal(same.steps, up.steps)
+    np.testing.assert_array_equal(same.rows, up.rows)
+    with pytest.raises(ValueError, match="sd_ms"):
+        jittered(up, -1.0, seed=0)
+
+
+def test_speed_jitter_trains_over_the_copies_and_records_them():
+    """The benchmark at a tiny size: one training span per copy and the raster (rates all 250 Hz), the folder
+    loads for the judge and says what it was trained over."""
+    import json as _json
+    import speed_jitter
+
+    out = speed_jitter.main(["--tiny", "--copies", "2", "--jitter-ms", "0.5", "--epochs", "3"])
+    info = _json.load(open(os.path.join(out["out"], "train.json")))
+    assert info["train_config"]["tonic_hz"] == [250.0, 250.0, 250.0]
+    assert info["upstream_jitter"] == {"sd_ms": 0.5, "copies": 2, "seeds": [1, 2]}
+    assert info["epochs_run"] == 3 and len(info["history"]["cycle"]) == 3
+    assert sorted(set(info["history"]["cycle"])) == [0, 2, 4]  # one span of each upstream (2 cycles each)
+    from cpgjax.learn.checkpoint import load_weights
+
+    cfg, W, n_motor = load_weights(out["out"])
+    assert W.shape[0] == 2 and len(n_motor) == 2  # both targets exported

@@ -88,6 +88,20 @@ def simulate_upstream(cfg: CPGConfig, t_sim: float, *, tonic: RateSchedule | Non
                     if cfg.tonic_kind == "regular" else np.zeros(0, np.int64))
 
 
+def jittered(up: Upstream, sd_ms: float, seed: int) -> Upstream:
+    """``up`` with every PFN neuron's spikes moved by one offset of its own, drawn from N(0, ``sd_ms``) ms and
+    rounded to the grid (seeded by ``seed``): the timing residual of a PFN that keeps its volleys' order only
+    roughly. The cycles (``onsets``) and the tonic generator stay; a spike moved before the run's start is
+    dropped. A copy to train over beside ``up`` makes the motor layer keep its pattern under such residuals."""
+    if not (np.isfinite(sd_ms) and sd_ms >= 0):
+        raise ValueError(f"sd_ms = {sd_ms!r}: expected a standard deviation >= 0 ms")
+    shift = np.round(np.random.default_rng(seed).normal(0.0, sd_ms, up.n_pfn) / up.resolution).astype(np.int64)
+    steps = up.steps + shift[up.rows]
+    keep = steps >= 0
+    o = np.argsort(steps[keep], kind="stable")
+    return up._replace(rows=up.rows[keep][o], steps=steps[keep][o])
+
+
 class CycleInputs(NamedTuple):
     """PFN arrivals of ``N`` cycle spans, padded to common sizes (leading axis: the cycle).
 
