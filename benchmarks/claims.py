@@ -137,6 +137,13 @@ CLAIMS = [
           (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")])
       for row, cfg in (("both, trained over 250 + 500 Hz, 900 epochs", "levers_rates_2_900"),
                        ("both, trained over 250, 300, 400, 500, 600 Hz, 1500 epochs", "levers_rates_5_1500"))],
+    ("benchmarks/README.md", "| both, trained at 250 Hz over the PFN and 2 copies jittered by 1 ms, 900 epochs | `speed_jitter.py` "
+     "(below) | " + " | ".join(["{} ({})"] * 4) + " | {}, {} ms |", "speed_lever_levers_jitter_1ms.json",
+     [v for r in (300, 400, 500, 600) for v in (
+         (lambda d, r=r: 100 * d["rates"][str(r)]["share_survives"], ".0f%"),
+         (lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".1f%"))]
+     + [(lambda d: d["training"]["upstream_jitter"]["sd_ms"] == 1.0 and 100 * d["accuracy_at_base_rate"]["share_learned"], ".0f%"),
+        (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
     ("benchmarks/README.md", "(two rates: {}-{}%, {} of 8 targets stopped; five rates: {}-{}%, none stopped)",
      "speed_lever_levers_rates_2_900.json",
      [(lambda d: 100 * min(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
