@@ -91,7 +91,7 @@ def test_per_target_instances_are_exported_and_judged_on_their_own_network(tmp_p
 
 @pytest.mark.parametrize("toml, msg", [
     ("[cpg]\npfn_sise = 3\n", r"\[cpg\] has no field 'pfn_sise'"),
-    ("[train]\nepochs = -1\n", r"TrainConfig.epochs = -1 must be an integer >= 1"),
+    ("[train]\nepochs = -1\n", r"TrainConfig.epochs = -1: expected an integer >= 1"),
     ("[rule]\ntau_d = 0\n", r"ReSuMe.tau_d = 0 ms must be > 0"),
     ("[other]\n", r"unknown table\(s\) \['other'\]"),
     ("not toml = = 1", "not valid TOML"),

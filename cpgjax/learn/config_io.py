@@ -17,6 +17,8 @@ class CheckpointError(ValueError):
 
 
 def _jsonable(x):
+    if hasattr(x, "as_flat_dict"):  # a configuration in groups, stored flat (cpgjax.learn.config.TrainConfig)
+        return {k: _jsonable(v) for k, v in x.as_flat_dict().items()}
     if dataclasses.is_dataclass(x):
         kind = {"kind": x.KIND} if isinstance(getattr(x, "KIND", None), str) else {}  # a learning rule's name
         return {**kind, **{f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}}
