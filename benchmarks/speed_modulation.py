@@ -191,12 +191,19 @@ def main():
         train_rates = ",".join(f"{r:g}" for r in tcd.get("tonic_hz", tcd.get("tonic_rates", ())))  # either name
         changes.update({f"train.{k}": v for k, v in tcd.items()
                         if k in ("margin_mv", "weight_noise", "epochs") and v != ref_t[k]})
+    construction = None
+    made = os.path.join(a.dir, "construct.json")
+    if os.path.exists(made):  # weights constructed, not trained (speed_construct.py)
+        import json
+
+        with open(made) as f:
+            construction = json.load(f)
     acc = [[M.pool_errors(tg.of(b), cyc) for cyc in runs[base][b]] for b in range(tg.n_targets)]
     agg = M.aggregate([e for row in acc for e in row])
     accuracy = {"rate_hz": base, "share_learned": float(np.mean([all(e.learned(3.0) for e in row) for row in acc])),
                 "mean_shift_ms": agg["mean_shift_ms"], "share_neurons_right": agg["share_neurons_right"]}
     out = {"cpg_changes": changes, "accuracy_at_base_rate": accuracy, "n_targets": tg.n_targets, "train_rates": train_rates,
-           "training": training, "rates": table,
+           "training": training, "construction": construction, "rates": table,
            "period_ms": {k: v["period_ms"] for k, v in table.items()},
            **{f"share_pattern_survives_{k}hz": table[k]["share_survives"] for k in table if k != f"{base:g}"},
            **{f"share_pattern_survives_{k}hz_per_phase": table[k].get("share_survives_per_phase") for k in table

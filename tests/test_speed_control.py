@@ -184,3 +184,55 @@ def test_speed_jitter_trains_over_the_copies_and_records_them():
 
     cfg, W, n_motor = load_weights(out["out"])
     assert W.shape[0] == 2 and len(n_motor) == 2  # both targets exported
+
+
+def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
+    """construct_readout: one weight of WEIGHT_PA per desired spike, on excitatory PFN neurons that fire once per
+    cycle in every run given, aimed within the PFN's coverage; in the full network each neuron then fires as
+    often as desired (the count holds) near its desired times; bad arguments are refused."""
+    from cpgjax.learn.readout import WEIGHT_PA, construct_readout, cycle_map
+    from cpgjax.learn.upstream import simulate_upstream
+    from cpgjax.learn.train import TrainConfig, prepare
+    from cpgjax.sim.inputs import RateSchedule
+
+    cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
+    p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2), None, n_random=2, pool_sizes=(4, 6), target_seed=1)
+    ref = p.upstreams[0][0]
+    other = simulate_upstream(cfg, cfg.run_ms(6, 400.0), tonic=RateSchedule.constant(400.0))
+    sign = p.pfn_sign[0]
+    W, info = construct_readout(ref, p.targets, sign, cycles=[2, 3], others=[other])
+    n_spikes = np.bincount(p.targets.target, minlength=2)
+    for b in range(2):
+        nz = W[b] != 0
+        assert np.all(W[b][nz] == WEIGHT_PA) and nz.sum() <= n_spikes[b]  # one synapse per desired spike
+        assert np.all(sign[np.any(nz, axis=1)] > 0)  # excitatory neurons only
+    m_ref, m_oth = cycle_map(ref, [2, 3]), cycle_map(other, [2, 3])
+    rows = np.flatnonzero(np.any(W != 0, axis=(0, 2)))
+    assert m_ref.reliable[rows].all() and m_oth.reliable[rows].all()
+    assert 0.5 < info["share_of_pfn"] <= 1.0 and info["aim_error"]["median_ms"] < 3.0  # a sparse PFN (400 neurons)
+    # weighing the residual trades aim for timing that holds (each choice's argmin: the implementation's check)
+    _, info_r = construct_readout(ref, p.targets, sign, cycles=[2, 3], others=[other], residual_weight=0.5)
+    assert info_r["residual_of_chosen"]["median_ms"] <= info["residual_of_chosen"]["median_ms"]
+    assert info_r["aim_error"]["median_ms"] >= info["aim_error"]["median_ms"]
+    # judged in the full network at the reference rate: the counts are the desired ones, the spikes near them
+    from cpgjax.learn.evaluate import evaluate
+
+    ev = evaluate(cfg, p.targets, W, cycles=[2, 3])
+    assert ev.summary()["share_neurons_right"] >= 0.9
+    with pytest.raises(ValueError, match="weight_pa"):
+        construct_readout(ref, p.targets, sign, cycles=[2], weight_pa=-1.0)
+    with pytest.raises(ValueError, match="pfn_sign"):
+        construct_readout(ref, p.targets, sign[:3], cycles=[2])
+
+
+def test_speed_construct_writes_a_folder_the_judge_reads():
+    import json as _json
+    import speed_construct
+
+    out = speed_construct.main(["--tiny", "--calibrate", "400", "--residual-weight", "0.5"])
+    info = _json.load(open(os.path.join(out["out"], "construct.json")))
+    assert info["calibration_rates_hz"] == [400.0] and info["residual_weight"] == 0.5 and info["n_targets"] == 2
+    from cpgjax.learn.checkpoint import load_weights
+
+    cfg, W, n_motor = load_weights(out["out"])
+    assert W.shape[0] == 2 and (W > 0).sum() >= 2

@@ -1,0 +1,82 @@
+"""A constructed readout across tonic rates: one strong PFN synapse per desired spike instead of learned weights.
+
+Random targets as ``cpgjax train --random N`` draws them, on the recommended network (plus ``--cpg`` changes);
+the weights come from :func:`cpgjax.learn.readout.construct_readout` (no training): the PFN neurons that fire
+exactly once per cycle in the trainer's cycles at 250 Hz and at each ``--calibrate`` rate are the candidates, and
+each desired spike gets the candidate whose arrival best aims it, weighing its largest time-normalised move
+across the calibration rates by ``--residual-weight``. The result is a folder like ``cpgjax train --out``
+(``targets.npz``, the weights, and ``construct.json``: how well the choice could aim); judge it with
+``python benchmarks/speed_modulation.py --dir DIR --rates 200,250,300,400,500,600 --out speed_lever_NAME.json``.
+
+    python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600]
+                                         [--residual-weight 1] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from common import dict_arg  # noqa: E402
+from cpgjax.learn import targets as T  # noqa: E402
+from cpgjax.learn.checkpoint import export_weights  # noqa: E402
+from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.readout import construct_readout  # noqa: E402
+from cpgjax.learn.train import prepare  # noqa: E402
+from cpgjax.learn.upstream import simulate_upstream  # noqa: E402
+from cpgjax.sim.inputs import RateSchedule  # noqa: E402
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=None, help="the folder to write (default: a temporary one)")
+    ap.add_argument("--n-targets", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
+    ap.add_argument("--calibrate", default="300,400,500,600", help="calibration rates (Hz, comma list; '' none)")
+    ap.add_argument("--residual-weight", type=float, default=1.0)
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
+    ap.add_argument("--tiny", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        rates = [float(x) for x in a.calibrate.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--calibrate {a.calibrate!r}: expected a comma list of rates in Hz")
+    if a.n_targets < 1:
+        ap.error("--n-targets must be >= 1")
+    cfg, tc = recommended()
+    try:
+        cfg = cfg.replace(**dict_arg(ap, "--cpg", a.cpg))
+    except (TypeError, ValueError) as e:
+        ap.error(str(e))
+    n, pools = a.n_targets, (5, 250)
+    if a.tiny:
+        from cpgjax import CPGConfig
+
+        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+        n, pools, rates = min(n, 2), (3, 6), rates[:1]
+    p = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=a.seed)
+    cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))  # the trainer's cycles
+    others = [simulate_upstream(cfg, cfg.run_ms(cycles[-1] + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
+    try:
+        W, info = construct_readout(p.upstreams[0][0], p.targets, p.pfn_sign[0], cycles=cycles, others=others,
+                                    residual_weight=a.residual_weight)
+    except ValueError as e:
+        ap.error(str(e))
+    out = a.out or tempfile.mkdtemp(prefix="speedconstruct-")
+    os.makedirs(out, exist_ok=True)
+    T.save(os.path.join(out, "targets.npz"), p.targets)
+    export_weights(out, cfg, W, p.targets.n_motor)
+    info = {**info, "calibration_rates_hz": rates, "cycles": cycles, "n_targets": p.targets.n_targets}
+    with open(os.path.join(out, "construct.json"), "w") as f:
+        json.dump(info, f)
+    print(json.dumps({"out": out, **info}))
+    return {"out": out, **info}
+
+
+if __name__ == "__main__":
+    main()
