@@ -62,7 +62,8 @@ def cycle_map(up: Upstream, cycles) -> CycleMap:
 
 
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
-                      latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0):
+                      latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
+                      end_guard_ms: float = 1.0):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -71,11 +72,14 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     ones); ``others``: upstreams at calibration rates, read in the same cycles. Every candidate fires exactly once
     per cycle in all of them. Its residual is the larger of its spread from cycle to cycle at ``ref`` and its
     largest move at another rate (the median over the cycles there, time-normalised: at a rate whose period is no
-    whole number of tonic periods, the tonic's phase moves from cycle to cycle)."""
+    whole number of tonic periods, the tonic's phase moves from cycle to cycle). A desired spike is aimed no later
+    than ``end_guard_ms`` before the cycle's end, and only at neurons whose motor spike comes before it: a spike
+    that slips past the end counts in the next cycle (a wrong count in both)."""
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
-    if not (np.isfinite(latency_ms) and latency_ms >= 0 and np.isfinite(residual_weight) and residual_weight >= 0):
-        raise ValueError(f"latency_ms = {latency_ms!r} and residual_weight = {residual_weight!r} must be >= 0")
+    for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name} = {v!r}: expected a finite number >= 0")
     sign = np.asarray(pfn_sign)
     if sign.shape != (ref.n_pfn,):
         raise ValueError(f"pfn_sign has shape {sign.shape}; expected ({ref.n_pfn},)")
@@ -92,12 +96,14 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     W = np.zeros((targets.n_targets, ref.n_pfn, int(targets.n_motor.max(initial=0))), np.float32)
     aim, used = [], []
     t_c, r_c = base.time_ms[cand], residual[cand]
+    last = base.period_ms - end_guard_ms
+    late = np.where(t_c + latency_ms > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
     for b in range(targets.n_targets):
         for i, ts in enumerate(targets.of(b)):
             for t in ts:
-                k = int(np.argmin(np.abs(t_c - (t - latency_ms)) + residual_weight * r_c))
+                k = int(np.argmin(np.abs(t_c - (min(t, last) - latency_ms)) + residual_weight * r_c + late))
                 W[b, cand[k], i] = weight_pa
-                aim.append(t_c[k] - (t - latency_ms))
+                aim.append(t_c[k] + latency_ms - t)
                 used.append(r_c[k])
     aim, used = np.abs(np.asarray(aim)), np.asarray(used)
 
@@ -107,7 +113,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
-               "weight_pa": weight_pa, "residual_weight": residual_weight}
+               "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms}
 
 
 __all__ = ["WEIGHT_PA", "LATENCY_MS", "CycleMap", "cycle_map", "construct_readout"]
