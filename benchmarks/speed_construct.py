@@ -9,7 +9,7 @@ across the calibration rates by ``--residual-weight``. The result is a folder li
 ``python benchmarks/speed_modulation.py --dir DIR --rates 200,250,300,400,500,600 --out speed_lever_NAME.json``.
 
     python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600]
-                                         [--residual-weight 1] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
+                                         [--residual-weight 1 | --aim-window 1.5] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
 """
 from __future__ import annotations
 
@@ -39,6 +39,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
     ap.add_argument("--calibrate", default="300,400,500,600", help="calibration rates (Hz, comma list; '' none)")
     ap.add_argument("--residual-weight", type=float, default=1.0)
+    ap.add_argument("--aim-window", type=float, default=None, help="ms: the least residual among the candidates "
+                    "that aim within this (instead of the weighted sum)")
     ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args(argv)
@@ -64,7 +66,7 @@ def main(argv=None) -> dict:
     others = [simulate_upstream(cfg, cfg.run_ms(cycles[-1] + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
     try:
         W, info = construct_readout(p.upstreams[0][0], p.targets, p.pfn_sign[0], cycles=cycles, others=others,
-                                    residual_weight=a.residual_weight)
+                                    residual_weight=a.residual_weight, aim_window_ms=a.aim_window)
     except ValueError as e:
         ap.error(str(e))
     out = a.out or tempfile.mkdtemp(prefix="speedconstruct-")

@@ -214,6 +214,8 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
     _, info_r = construct_readout(ref, p.targets, sign, cycles=[2, 3], others=[other], residual_weight=0.5)
     assert info_r["residual_of_chosen"]["median_ms"] <= info["residual_of_chosen"]["median_ms"]
     assert info_r["aim_error"]["median_ms"] >= info["aim_error"]["median_ms"]
+    _, info_w = construct_readout(ref, p.targets, sign, cycles=[2, 3], others=[other], aim_window_ms=1.0)
+    assert info_w["residual_of_chosen"]["median_ms"] <= info["residual_of_chosen"]["median_ms"]
     # judged in the full network at the reference rate: the counts are the desired ones, the spikes near them
     from cpgjax.learn.evaluate import evaluate
 

@@ -63,7 +63,7 @@ def cycle_map(up: Upstream, cycles) -> CycleMap:
 
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
-                      end_guard_ms: float = 1.0):
+                      end_guard_ms: float = 1.0, aim_window_ms: float | None = None):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -74,10 +74,13 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     largest move at another rate (the median over the cycles there, time-normalised: at a rate whose period is no
     whole number of tonic periods, the tonic's phase moves from cycle to cycle). A desired spike is aimed no later
     than ``end_guard_ms`` before the cycle's end, and only at neurons whose motor spike comes before it: a spike
-    that slips past the end counts in the next cycle (a wrong count in both)."""
+    that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
+    weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
+    does)."""
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
-    for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms)):
+    for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
+                    ("aim_window_ms", 0.0 if aim_window_ms is None else aim_window_ms)):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} = {v!r}: expected a finite number >= 0")
     sign = np.asarray(pfn_sign)
@@ -101,7 +104,10 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     for b in range(targets.n_targets):
         for i, ts in enumerate(targets.of(b)):
             for t in ts:
-                k = int(np.argmin(np.abs(t_c - (min(t, last) - latency_ms)) + residual_weight * r_c + late))
+                off = np.abs(t_c - (min(t, last) - latency_ms)) + late
+                near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
+                k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else \
+                    int(np.argmin(off + residual_weight * r_c))
                 W[b, cand[k], i] = weight_pa
                 aim.append(t_c[k] + latency_ms - t)
                 used.append(r_c[k])
@@ -113,7 +119,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
-               "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms}
+               "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
+               "aim_window_ms": aim_window_ms}
 
 
 __all__ = ["WEIGHT_PA", "LATENCY_MS", "CycleMap", "cycle_map", "construct_readout"]
