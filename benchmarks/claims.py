@@ -144,6 +144,22 @@ CLAIMS = [
          (lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".1f%"))]
      + [(lambda d: d["training"]["upstream_jitter"]["sd_ms"] == 1.0 and 100 * d["accuracy_at_base_rate"]["share_learned"], ".0f%"),
         (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
+    *[("benchmarks/README.md", f"| {row} | {n} | " + " | ".join(["{} ({})"] * 5) + " | {}, {} ms |", f"{name}.json",
+       [v for r in (200, 300, 400, 500, 600) for v in (
+           (lambda d, r=r: 100 * d["rates"][str(r)]["share_survives"], ".0f%"),
+           (lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".1f%"))]
+       + [(lambda d, n=n: d["n_targets"] == n and 100 * d["accuracy_at_base_rate"]["share_learned"], ".0f%"),
+          (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")])
+      for row, n, name in (
+          ("constructed, aim only (`--residual-weight 0`)", 8, "speed_lever_construct_tonic_pfn_100"),
+          ("constructed, residual weight 1, calibrated at 300-600 Hz", 8, "speed_lever_construct_tonic_pfn_100_rw1"),
+          ("constructed, residual weight 0.5, calibrated at 200-600 Hz", 16, "speed_lever_construct16_rw05"))],
+    ("README.md", "300-600 Hz, and with PFN neurons chosen for timing that holds, all {} random patterns of one run at 200-400 Hz",
+     "speed_lever_construct16_rw05.json",
+     [(lambda d: all(d["rates"][r]["share_survives"] == 1.0 for r in ("200", "300", "400")) and d["n_targets"], "d")]),
+    ("benchmarks/README.md", "chosen neurons' largest move across 300-600 Hz is {} ms (median)",
+     "speed_lever_construct_tonic_pfn_100.json",
+     [(lambda d: d["construction"]["residual_of_chosen"]["median_ms"], ".1f")]),
     ("benchmarks/README.md", "(two rates: {}-{}%, {} of 8 targets stopped; five rates: {}-{}%, none stopped)",
      "speed_lever_levers_rates_2_900.json",
      [(lambda d: 100 * min(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
