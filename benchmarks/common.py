@@ -20,6 +20,40 @@ def walk_args(argv, name: str, extra=None):
     return a, (2.0 if a.tiny else 20.0)
 
 
+def lever_args(ap, out_help: str) -> None:
+    """The arguments of a speed-lever script that makes a folder for ``speed_modulation.py --dir``: ``--out``,
+    ``--n-targets``, ``--seed`` (the targets ``cpgjax train --random N --seed S`` draws), ``--cpg`` and ``--tiny``."""
+    ap.add_argument("--out", default=None, help=out_help)
+    ap.add_argument("--n-targets", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
+    ap.add_argument("--tiny", action="store_true")
+
+
+def lever_problem(ap, a, train_changes: dict | None = None):
+    """The recommended network and settings with ``--cpg`` (and ``train_changes``), and the random targets of
+    :func:`lever_args`' options laid out (``cpgjax.learn.train.prepare``); with ``--tiny``, a small CPG and 2 small
+    targets. Returns ``(cfg, tc, problem)``; a bad change is ``ap.error`` naming it."""
+    from cpgjax import CPGConfig
+    from cpgjax.learn.presets import recommended
+    from cpgjax.learn.train import prepare
+
+    if a.n_targets < 1:
+        ap.error("--n-targets must be >= 1")
+    cfg, tc = recommended()
+    try:
+        cfg = cfg.replace(**dict_arg(ap, "--cpg", a.cpg))
+        tc = tc.replace(**(train_changes or {}))
+    except (TypeError, ValueError) as e:
+        ap.error(str(e))
+    n, pools = a.n_targets, (5, 250)
+    if a.tiny:
+        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
+        tc = tc.replace(epochs=min(tc.epochs, 4), train_cycles=2)
+        n, pools = min(n, 2), (3, 6)
+    return cfg, tc, prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=a.seed)
+
+
 def replay_stretches(period_s: float, T: float, dt: float | None = None) -> list:
     """The walk gait replayed at ``period_s`` on ``dt`` s frames: the metrics (``cpgjax.robot.sim.metrics``) of
     three ``T`` s stretches of a ``2 T`` s replay, starting at 0, 1/3 and 2/3 of ``T``, each from a standing start."""

@@ -22,46 +22,29 @@ import tempfile
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import dict_arg  # noqa: E402
+from common import lever_args, lever_problem  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
 from cpgjax.learn.checkpoint import export_weights  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
 from cpgjax.learn.readout import construct_readout  # noqa: E402
-from cpgjax.learn.train import prepare  # noqa: E402
 from cpgjax.learn.upstream import simulate_upstream  # noqa: E402
 from cpgjax.sim.inputs import RateSchedule  # noqa: E402
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default=None, help="the folder to write (default: a temporary one)")
-    ap.add_argument("--n-targets", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
+    lever_args(ap, "the folder to write (default: a temporary one)")
     ap.add_argument("--calibrate", default="300,400,500,600", help="calibration rates (Hz, comma list; '' none)")
     ap.add_argument("--residual-weight", type=float, default=1.0)
     ap.add_argument("--aim-window", type=float, default=None, help="ms: the least residual among the candidates "
                     "that aim within this (instead of the weighted sum)")
-    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
-    ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args(argv)
     try:
         rates = [float(x) for x in a.calibrate.split(",") if x.strip()]
     except ValueError:
         ap.error(f"--calibrate {a.calibrate!r}: expected a comma list of rates in Hz")
-    if a.n_targets < 1:
-        ap.error("--n-targets must be >= 1")
-    cfg, tc = recommended()
-    try:
-        cfg = cfg.replace(**dict_arg(ap, "--cpg", a.cpg))
-    except (TypeError, ValueError) as e:
-        ap.error(str(e))
-    n, pools = a.n_targets, (5, 250)
+    cfg, tc, p = lever_problem(ap, a)
     if a.tiny:
-        from cpgjax import CPGConfig
-
-        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
-        n, pools, rates = min(n, 2), (3, 6), rates[:1]
-    p = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=a.seed)
+        rates = rates[:1]
     cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))  # the trainer's cycles
     others = [simulate_upstream(cfg, cfg.run_ms(cycles[-1] + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
     try:

@@ -26,43 +26,24 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import dict_arg  # noqa: E402
+from common import dict_arg, lever_args, lever_problem  # noqa: E402
 from cpgjax.cli.train import train_run  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
-from cpgjax.learn.train import prepare  # noqa: E402
 from cpgjax.learn.upstream import jittered  # noqa: E402
 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", default=None, help="the training folder to write (default: a temporary one)")
-    ap.add_argument("--n-targets", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
+    lever_args(ap, "the training folder to write (default: a temporary one)")
     ap.add_argument("--jitter-ms", type=float, default=1.0)
     ap.add_argument("--copies", type=int, default=2)
     ap.add_argument("--epochs", type=int, default=900)
-    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
     ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the recommended settings")
-    ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args(argv)
     if not a.jitter_ms >= 0:
         ap.error(f"--jitter-ms {a.jitter_ms}: expected a standard deviation >= 0 ms")
-    if a.copies < 1 or a.n_targets < 1 or a.epochs < 1:
-        ap.error("--copies, --n-targets and --epochs must each be >= 1")
-    cfg, tc = recommended()
-    try:
-        cfg = cfg.replace(**dict_arg(ap, "--cpg", a.cpg))
-        tc = tc.replace(**dict_arg(ap, "--train", a.train), epochs=a.epochs)
-    except (TypeError, ValueError) as e:
-        ap.error(str(e))
-    n, pools = a.n_targets, (5, 250)
-    if a.tiny:
-        from cpgjax import CPGConfig
-
-        cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))
-        tc = tc.replace(epochs=min(a.epochs, 4), train_cycles=2)
-        n, pools = min(n, 2), (3, 6)
-    base = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=a.seed)
+    if a.copies < 1 or a.epochs < 1:
+        ap.error("--copies and --epochs must each be >= 1")
+    cfg, tc, base = lever_problem(ap, a, {**dict_arg(ap, "--train", a.train), "epochs": a.epochs})
     up = base.upstreams[0][0]
     ups = (up,) + tuple(jittered(up, a.jitter_ms, seed=k + 1) for k in range(a.copies))
     tc = tc.replace(tonic_hz=tuple(tc.tonic_hz) * len(ups))
