@@ -154,6 +154,7 @@ CLAIMS = [
           ("constructed, aim only (`--residual-weight 0`)", 8, "speed_lever_construct_tonic_pfn_100"),
           ("constructed, residual weight 1, calibrated at 300-600 Hz", 8, "speed_lever_construct_tonic_pfn_100_rw1"),
           ("constructed, residual weight 0.5, calibrated at 200-600 Hz", 16, "speed_lever_construct16_rw05"),
+          ("constructed, residual weight 0.75, calibrated at 300-600 Hz", 16, "speed_lever_construct16_rw075"),
           ("constructed, least residual within 1.5 ms of the aim (`--aim-window 1.5`), calibrated at 200-600 Hz", 16,
            "speed_lever_construct16_window15"))],
     ("README.md", "300-600 Hz, and with PFN neurons chosen for timing that holds, all {} random patterns of one run at 200-400 Hz",
