@@ -8,7 +8,7 @@ across the calibration rates by ``--residual-weight``. The result is a folder li
 (``targets.npz``, the weights, and ``construct.json``: how well the choice could aim); judge it with
 ``python benchmarks/speed_modulation.py --dir DIR --rates 200,250,300,400,500,600 --out speed_lever_NAME.json``.
 
-    python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600]
+    python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600] [--cycles 1-9]
                                          [--residual-weight 1 | --aim-window 1.5] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
 """
 from __future__ import annotations
@@ -34,6 +34,8 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser()
     lever_args(ap, "the folder to write (default: a temporary one)")
     ap.add_argument("--calibrate", default="300,400,500,600", help="calibration rates (Hz, comma list; '' none)")
+    ap.add_argument("--cycles", default=None, help="FIRST-LAST: the cycles the candidates must fire once in (default: "
+                    "the trainer's, 5-7); 1-9 takes the start-up cycles in, their spread then weighs as a residual")
     ap.add_argument("--residual-weight", type=float, default=1.0)
     ap.add_argument("--aim-window", type=float, default=None, help="ms: the least residual among the candidates "
                     "that aim within this (instead of the weighted sum)")
@@ -46,6 +48,14 @@ def main(argv=None) -> dict:
     if a.tiny:
         rates = rates[:1]
     cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))  # the trainer's cycles
+    if a.cycles is not None:
+        try:
+            lo, hi = (int(x) for x in a.cycles.split("-"))
+        except ValueError:
+            ap.error(f"--cycles {a.cycles!r}: expected FIRST-LAST, e.g. 1-9")
+        if not 0 <= lo <= hi < p.upstreams[0][0].n_cycles:
+            ap.error(f"--cycles {a.cycles}: the upstream run has cycles 0-{p.upstreams[0][0].n_cycles - 1}")
+        cycles = list(range(lo, hi + 1))
     others = [simulate_upstream(cfg, cfg.run_ms(cycles[-1] + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
     try:
         W, info = construct_readout(p.upstreams[0][0], p.targets, p.pfn_sign[0], cycles=cycles, others=others,
