@@ -9,6 +9,7 @@ across the calibration rates by ``--residual-weight``. The result is a folder li
 ``python benchmarks/speed_modulation.py --dir DIR --rates 200,250,300,400,500,600 --out speed_lever_NAME.json``.
 
     python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600] [--cycles 1-9]
+                                         [--judge speed_construct_startup.json]
                                          [--residual-weight 1 | --aim-window 1.5] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
 """
 from __future__ import annotations
@@ -22,7 +23,9 @@ import tempfile
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from common import lever_args, lever_problem  # noqa: E402
+import numpy as np  # noqa: E402
+
+from common import lever_args, lever_problem, report  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
 from cpgjax.learn.checkpoint import export_weights  # noqa: E402
 from cpgjax.learn.readout import construct_readout  # noqa: E402
@@ -37,6 +40,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--cycles", default=None, help="FIRST-LAST: the cycles the candidates must fire once in (default: "
                     "the trainer's, 5-7); 1-9 takes the start-up cycles in, their spread then weighs as a residual")
     ap.add_argument("--residual-weight", type=float, default=1.0)
+    ap.add_argument("--judge", default=None, help="also judge cycles 1-9 at 250 Hz in the full network and write "
+                    "this results file (a name under results/)")
     ap.add_argument("--aim-window", type=float, default=None, help="ms: the least residual among the candidates "
                     "that aim within this (instead of the weighted sum)")
     a = ap.parse_args(argv)
@@ -69,8 +74,38 @@ def main(argv=None) -> dict:
     info = {**info, "calibration_rates_hz": rates, "cycles": cycles, "n_targets": p.targets.n_targets}
     with open(os.path.join(out, "construct.json"), "w") as f:
         json.dump(info, f)
-    print(json.dumps({"out": out, **info}))
-    return {"out": out, **info}
+    summary = {"out": out, **info}
+    if a.judge is not None:  # the start-up and the steady cycles judged as random_targets.py does, at 250 Hz
+        summary = {"construction": info, **judge_cycles(cfg, p.targets, W, tc.tol_ms)}
+        return report(summary, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
+                                            os.path.basename(a.judge)), write=not a.tiny)
+    print(json.dumps(summary))
+    return summary
+
+
+def judge_cycles(cfg, targets, W, tol_ms: float) -> dict:
+    """The weights in one continuous full-network run at 250 Hz, cycles 1-9: the share of targets learned (every
+    neuron's count right, mean shift within ``tol_ms``, in each cycle) over cycles 1-3, 1-9 and 6-9 (the trainer's
+    judged ones), each cycle's own share and mean shift, and the aggregate over cycles 6-9 and 1-5."""
+    from cpgjax.learn import metrics as M
+    from cpgjax.learn.evaluate import evaluate
+
+    cycles = list(range(1, 10))
+    ev = evaluate(cfg, targets, W, cycles=cycles)
+
+    def learned(sel):
+        return float(np.mean([all(row[j].learned(tol_ms) for j, c in enumerate(cycles) if c in sel) for row in ev.errors]))
+
+    steady = M.aggregate([row[j] for row in ev.errors for j, c in enumerate(cycles) if c >= 6])
+    per_cycle = [{"cycle": c, "share_learned": learned({c}),
+                  "mean_shift_ms": M.aggregate([row[j] for row in ev.errors])["mean_shift_ms"]}
+                 for j, c in enumerate(cycles)]
+    return {"n_targets": targets.n_targets, "share_learned": learned(set(range(6, 10))),
+            "mean_shift_ms": steady["mean_shift_ms"], "share_neurons_right": steady["share_neurons_right"],
+            "share_spikes_within_1ms": steady["share_spikes_within_1ms"],
+            "share_learned_cycles_1_3": learned({1, 2, 3}), "share_learned_cycles_1_9": learned(set(cycles)),
+            "startup_cycles_1_5": M.aggregate([row[j] for row in ev.errors for j, c in enumerate(cycles) if c <= 5]),
+            "per_cycle": per_cycle}
 
 
 if __name__ == "__main__":

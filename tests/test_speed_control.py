@@ -231,6 +231,9 @@ def test_speed_construct_writes_a_folder_the_judge_reads():
     import json as _json
     import speed_construct
 
+    judged = speed_construct.main(["--tiny", "--calibrate", "", "--cycles", "1-3", "--judge", "x.json"])
+    assert judged["construction"]["cycles"] == [1, 2, 3] and len(judged["per_cycle"]) == 9
+    assert 0.0 <= judged["share_learned_cycles_1_9"] <= judged["share_learned_cycles_1_3"] <= 1.0
     out = speed_construct.main(["--tiny", "--calibrate", "400", "--residual-weight", "0.5"])
     info = _json.load(open(os.path.join(out["out"], "construct.json")))
     assert info["calibration_rates_hz"] == [400.0] and info["residual_weight"] == 0.5 and info["n_targets"] == 2
