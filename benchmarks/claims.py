@@ -160,6 +160,8 @@ CLAIMS = [
     ("README.md", "300-600 Hz, and with PFN neurons chosen for timing that holds, all {} random patterns of one run at 200-400 Hz",
      "speed_lever_construct16_rw05.json",
      [(lambda d: all(d["rates"][r]["share_survives"] == 1.0 for r in ("200", "300", "400")) and d["n_targets"], "d")]),
+    ("benchmarks/README.md", "Both stages took {} s on the 2 cores (`train_wall_s`", "walk_cpg.json",
+     [(lambda d: d["train_wall_s"], ".0f")]),
     ("benchmarks/README.md", "chosen neurons' largest move across 300-600 Hz is {} ms (median)",
      "speed_lever_construct_tonic_pfn_100.json",
      [(lambda d: d["construction"]["residual_of_chosen"]["median_ms"], ".1f")]),

@@ -87,7 +87,7 @@ def main(argv=None):
              "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}
     os.makedirs(out, exist_ok=True)
     export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
-    res = {"export": os.path.relpath(out, os.path.join(HERE, "..")) if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,
+    res = {"export": _portable([os.path.abspath(out)])[0] if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,
            "chosen_encoding": tr.best, "decoded_rmse_deg_final_per_encoding": tr.final_rmse_deg.tolist(),
            "train_wall_s": wall, "epochs_run": len(hist), "period_curve_ms": extra["period_curve_ms"],
            "per_epoch": {k: tr.history[k] for k in ("decoded_rmse_deg", "share_neurons_right", "missed", "extra")
