@@ -292,13 +292,21 @@ def _phase_streams(board, rng, streams):
         t = time.monotonic() + 0.3
         for s, (period, n) in enumerate(streams):
             cmds = triangle(n)
-            rx0 = len(board.received)
-            for ts, c in zip(send_times(len(cmds), t + 0.002 * s, period, 0.002, rng), cmds):
-                while (dt := ts - time.monotonic()) > 0:
-                    time.sleep(dt - 0.001 if dt > 0.002 else 0)
-                d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
-            time.sleep(0.15)
-            rx = board.received[rx0:]
+            for _attempt in range(STALL_RETRIES + 1):
+                rx0 = len(board.received)
+                for ts, c in zip(send_times(len(cmds), t + 0.002 * s, period, 0.002, rng), cmds):
+                    while (dt := ts - time.monotonic()) > 0:
+                        time.sleep(dt - 0.001 if dt > 0.002 else 0)
+                    d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
+                time.sleep(0.15)
+                rx = board.received[rx0:]
+                t = time.monotonic() + 0.05
+                gaps_ms = np.diff([r[0] for r in rx]) / 1e3
+                if np.all(np.abs(gaps_ms - 1e3 * period) <= STALL_MS):
+                    break  # sent as designed: judge it
+            else:  # the harness never kept its timing: a fault of this machine, said as such
+                raise AssertionError(f"stream {s}: arrivals off the +-2 ms design by more than {STALL_MS} ms in "
+                                     f"{STALL_RETRIES + 1} tries (largest gap {gaps_ms.max():.1f} ms)")
             p = board.snapshot()
             total = 0
             for i in range(8):
@@ -306,8 +314,14 @@ def _phase_streams(board, rng, streams):
                 w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
                 total += slips(180.0 - w if allbot.FLIPPED[i] else w, cmds[:, i])[0]
             bad.append(total)
-            t = time.monotonic() + 0.05
     return bad
+
+
+#: a stream whose frames reached the simulated board more than this far off their designed gap (the period, +-2 ms
+#: of jitter per frame: 4 ms at most, plus the UART) was not sent as designed: a host or simulator stall of this
+#: machine (measured: gaps up to 72 ms in about half the runs on a loaded 2-core machine), not the firmware's
+#: behaviour; it is sent again, at most STALL_RETRIES times
+STALL_MS, STALL_RETRIES = 6.0, 3
 
 
 @needs_tools
