@@ -317,11 +317,11 @@ def _phase_streams(board, rng, streams):
     return bad
 
 
-#: a stream whose frames reached the simulated board more than this far off their designed gap (the period, +-2 ms
-#: of jitter per frame: 4 ms at most, plus the UART) was not sent as designed: a host or simulator stall of this
-#: machine (measured: gaps up to 72 ms in about half the runs on a loaded 2-core machine), not the firmware's
-#: behaviour; it is sent again, at most STALL_RETRIES times
-STALL_MS, STALL_RETRIES = 6.0, 3
+#: a stream whose frames reached the simulated board more than this far off their designed gap was not sent as
+#: designed: a host or simulator stall of this machine (measured: gaps up to 72 ms in about half the runs on a loaded
+#: 2-core machine), not the firmware's behaviour; it is sent again, at most STALL_RETRIES times. 8 ms: the frame
+#: lock's margin, half a 20 ms servo frame, less the designed +-2 ms of host jitter
+STALL_MS, STALL_RETRIES = 8.0, 6
 
 
 @needs_tools
