@@ -20,6 +20,7 @@ import time
 import jax
 import numpy as np
 
+from ..learn import readout as _readout
 from .. import CPGConfig, PopulationCode, Simulator, build_cpg
 from ..sim.inputs import RateSchedule, RegularDrive
 from ..util.values import is_finite
@@ -334,8 +335,8 @@ class CPGSource:
 
 
 #: PFN->motor weight that makes a resting NEST-default motor neuron fire exactly one spike (~3.7 ms after the
-#: PFN spike): 1000 pA gives none, 3000 pA two (tests/test_sources.py pins this).
-READOUT_WEIGHT_PA: float = 2000.0
+#: PFN spike): 1000 pA gives none, 3000 pA two (tests/test_sources.py pins this); the constructed readout's own
+READOUT_WEIGHT_PA: float = _readout.WEIGHT_PA
 
 
 def gait_readout_weights(cpg, kind: str = "walk", *, warmup_cycles: int = 2, weight: float = READOUT_WEIGHT_PA):
