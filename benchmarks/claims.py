@@ -175,15 +175,14 @@ CLAIMS = [
     ("benchmarks/README.md", "chosen neurons' largest move across 300-600 Hz is {} ms (median)",
      "speed_lever_construct_tonic_pfn_100.json",
      [(lambda d: d["construction"]["residual_of_chosen"]["median_ms"], ".1f")]),
-    ("benchmarks/README.md", "(two rates: {}-{}%, {} of 8 targets stopped; five rates: {}-{}%, none stopped)",
-     "speed_lever_levers_rates_2_900.json",
+    ("benchmarks/README.md", "(two rates: {}-{}%, {} of 8 targets stopped;", "speed_lever_levers_rates_2_900.json",
      [(lambda d: 100 * min(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
       (lambda d: 100 * max(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
-      (lambda d: sum(e >= 0 for e in d["training"]["stopped_epoch"]), "d"),
-      (lambda d: 100 * min(json.load(open(os.path.join(RESULTS, "speed_lever_levers_rates_5_1500.json")))["training"]
-                           ["share_neurons_right_by_tenth"][2:]), ".1f"),
-      (lambda d: 100 * max(json.load(open(os.path.join(RESULTS, "speed_lever_levers_rates_5_1500.json")))["training"]
-                           ["share_neurons_right_by_tenth"][2:]), ".1f")]),
+      (lambda d: sum(e >= 0 for e in d["training"]["stopped_epoch"]), "d")]),
+    ("benchmarks/README.md", "five rates: {}-{}%, none stopped)", "speed_lever_levers_rates_5_1500.json",
+     [(lambda d: 100 * min(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
+      (lambda d: 100 * max(d["training"]["share_neurons_right_by_tenth"][2:]), ".1f"),
+      (lambda d: all(e < 0 for e in d["training"]["stopped_epoch"]) or None, "")]),
     ("benchmarks/README.md", "| median / p90 of \\|error\\| | " + " | ".join(["{} / {}"] * 7) + " | {} / {} |",
      "pfn_timing_calibration.json",
      [v for w in ("0", "25", "50", "75", "100", "120", "135") for v in (
