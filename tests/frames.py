@@ -30,3 +30,53 @@ def slips(values: np.ndarray, cmds: np.ndarray, tol: float = 1.0) -> tuple[int, 
         bad = int(np.sum(np.abs(values[d:d + len(tri)] - tri) > tol))
         best = min(best, bad)
     return best, len(tri)
+
+
+def frame_arrivals(chunks, frame_len: int, n: int) -> np.ndarray:
+    """When each of ``n`` frames of ``frame_len`` bytes was complete on the board ``(n,)``, from the chunks the
+    board got ``[(time, n_bytes)]`` (several frames may share a chunk after a stall)."""
+    ends = np.cumsum([b for _, b in chunks])
+    assert ends.size and ends[-1] == frame_len * n, f"{ends[-1] if ends.size else 0} bytes for {n} frames of {frame_len}"
+    return np.array([t for t, _ in chunks])[np.searchsorted(ends, frame_len * np.arange(1, n + 1))]
+
+
+def stalls(arrivals_us: np.ndarray, period_s: float, stall_ms: float) -> np.ndarray:
+    """The frames (indices into ``arrivals_us``) that arrived more than ``stall_ms`` off their designed gap after
+    the one before: a stall of the sending machine or the simulator, not of the firmware."""
+    gaps_ms = np.diff(arrivals_us) / 1e3
+    return np.nonzero(np.abs(gaps_ms - 1e3 * period_s) > stall_ms)[0] + 1
+
+
+def segment_slips(pulse_t_us, values, arrivals_us, cmds, breaks, guard: int = 2, tol: float = 1.0,
+                  window_us: float = 60e3) -> dict:
+    """One servo's pulses (rise times ``pulse_t_us``, values ``values``) against its commands ``cmds``
+    ``(LEAD + n,)`` that arrived at ``arrivals_us`` ``(LEAD + n,)``, with the stream broken at the frames
+    ``breaks`` (stalls): each piece between breaks must show its commands at one constant latency of its own
+    (a stall may move the latency once; within a piece no frame may repeat or be skipped). The judged frames
+    within ``guard`` of a break are excused. Returns ``bad`` (judged frames off, not excused), ``excused``,
+    ``judged``, ``near`` (frames within ``guard`` of a break), ``latency`` (per piece, in servo frames from the
+    piece's first arrival) and ``off_at`` (the frames, as indices into ``cmds``, of ``bad``)."""
+    n = len(cmds) - LEAD
+    edges = sorted({0, n, *[b - LEAD for b in breaks if LEAD < b < LEAD + n]})
+    near = np.zeros(n, bool)
+    for b in edges[1:-1]:
+        near[max(0, b - guard):b + guard] = True
+    bad = excused = 0
+    latency, off_at = [], []
+    for a, e in zip(edges[:-1], edges[1:]):
+        seg = cmds[LEAD + a:LEAD + e]
+        keep = (pulse_t_us > arrivals_us[LEAD + a]) & (pulse_t_us < arrivals_us[LEAD + e - 1] + window_us)
+        v = values[keep]
+        best = None
+        for d in range(0, len(v) - len(seg) + 1):
+            off = np.abs(v[d:d + len(seg)] - seg) > tol
+            if best is None or off.sum() < best[1].sum():
+                best = (d, off)
+        if best is None:  # the piece's pulses do not cover it: every frame of it is off
+            best = (-1, np.ones(len(seg), bool))
+        latency.append(best[0])
+        off = best[1]
+        excused += int(np.sum(off & near[a:e]))
+        bad += int(np.sum(off & ~near[a:e]))
+        off_at += [LEAD + a + int(j) for j in np.nonzero(off & ~near[a:e])[0]]
+    return dict(bad=bad, excused=excused, judged=n, latency=latency, near=int(near.sum()), off_at=off_at)

@@ -13,6 +13,7 @@ import pytest
 
 from cpgjax.robot import allbot, firmware, protocol as P, servo, simavr
 from cpgjax.robot.serial import Driver
+from cpgjax.util.timing import prompt_threads
 
 MISSING = simavr.missing_tools()
 if MISSING and os.environ.get("CPGJAX_REQUIRE_FIRMWARE"):
@@ -136,20 +137,29 @@ def test_slew_limit(board, drv):
 
 @needs_tools
 def test_watchdog_moves_to_neutral_and_reports(board, drv):
-    events = []
-    drv.link.on_event = lambda code, detail, value: events.append((time.monotonic(), code, value))
-    sent = []
-    drv.stream(Const(np.full(8, 100.0)), 0.5, on_tick=lambda k, t, a: sent.append(time.monotonic()))
-    t_last = sent[-1]
-    assert np.abs(board.widths_us() - servo.pulse_us(servo.written_angles(np.full(8, 100.0)))).max() < 10
-    time.sleep(0.8)
-    ev = [e for e in events if e[1] == P.EV_WATCHDOG]
-    assert len(ev) == 1
-    host_delay = ev[0][0] - t_last
-    fw_ms = ev[0][2]
-    print(f"\nwatchdog: tripped {fw_ms} ms after the last frame (firmware clock), EVENT seen by the host "
-          f"{1000 * host_delay:.0f} ms after the last send")
-    assert 250 <= fw_ms <= 260 and 0.23 <= host_delay <= 0.35
+    """The watchdog trips 250 ms after the last frame on the firmware's clock, every time; the host sees its
+    EVENT 230-350 ms after its last send. The host's figure also holds a stall of this machine (seen: 688 ms
+    once under the full suite), so a try off it is made again, at most twice, each try printed."""
+    tries = []
+    for _ in range(3):
+        events = []
+        drv.link.on_event = lambda code, detail, value: events.append((time.monotonic(), code, value))
+        sent = []
+        drv.stream(Const(np.full(8, 100.0)), 0.5, on_tick=lambda k, t, a: sent.append(time.monotonic()))
+        t_last = sent[-1]
+        assert np.abs(board.widths_us() - servo.pulse_us(servo.written_angles(np.full(8, 100.0)))).max() < 10
+        time.sleep(0.8)
+        ev = [e for e in events if e[1] == P.EV_WATCHDOG]
+        assert len(ev) == 1
+        host_delay = ev[0][0] - t_last
+        fw_ms = ev[0][2]
+        print(f"\nwatchdog: tripped {fw_ms} ms after the last frame (firmware clock), EVENT seen by the host "
+              f"{1000 * host_delay:.0f} ms after the last send")
+        assert 250 <= fw_ms <= 260 and host_delay >= 0.23
+        tries.append(host_delay)
+        if host_delay <= 0.35:
+            break
+    assert min(tries) <= 0.35, tries
     want = servo.pulse_us(servo.written_angles(np.full(8, allbot.NEUTRAL_DEG)))
     assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
     st = drv.status()
@@ -280,48 +290,64 @@ def _cmd(pid) -> str:
         return ""
 
 
-def _phase_streams(board, rng, streams):
+def _phase_streams(board, rng, streams, stall=None):
     """Stream ``streams`` ``[(period_s, n_frames)]`` of triangle commands to ``board`` (each starting 2 ms later
-    on the host's grid than the one before, with +-2 ms of jitter per frame, 0.2 s apart); returns, per stream,
-    the servo pulses off the constant-latency ideal (``frames.slips`` over the 8 servos)."""
-    from frames import send_times, slips, triangle
+    on the host's grid than the one before, with +-2 ms of jitter per frame, 0.2 s apart); ``stall``: ``(frame,
+    seconds)``, the host holds every stream from that frame on back by that long. Returns, per stream, the judge
+    of ``frames.segment_slips`` summed over the 8 servos, with the frames where it arrived off its design
+    (``stalls``)."""
+    from frames import frame_arrivals, segment_slips, send_times, stalls, triangle
 
-    bad = []
-    with Driver(board.port, out=None, reconnect_s=0) as d:
+    out = []
+    with Driver(board.port, out=None, reconnect_s=0) as d, prompt_threads():
         d.connect()
         t = time.monotonic() + 0.3
         for s, (period, n) in enumerate(streams):
             cmds = triangle(n)
-            for _attempt in range(STALL_RETRIES + 1):
-                rx0 = len(board.received)
-                for ts, c in zip(send_times(len(cmds), t + 0.002 * s, period, 0.002, rng), cmds):
-                    while (dt := ts - time.monotonic()) > 0:
-                        time.sleep(dt - 0.001 if dt > 0.002 else 0)
-                    d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
-                time.sleep(0.15)
-                rx = board.received[rx0:]
-                t = time.monotonic() + 0.05
-                gaps_ms = np.diff([r[0] for r in rx]) / 1e3
-                if np.all(np.abs(gaps_ms - 1e3 * period) <= STALL_MS):
-                    break  # sent as designed: judge it
-            else:  # the harness never kept its timing in any try: the last one is judged as sent, and said so
-                print(f"\nstream {s}: arrivals off the +-2 ms design by more than {STALL_MS} ms in every one of "
-                      f"{STALL_RETRIES + 1} tries (largest gap {gaps_ms.max():.1f} ms); judged as sent")
+            rx0 = len(board.received)
+            late = np.zeros(len(cmds))
+            if stall:
+                late[stall[0]:] = stall[1]
+            for ts, c in zip(send_times(len(cmds), t + 0.002 * s, period, 0.002, rng) + late, cmds):
+                while (dt := ts - time.monotonic()) > 0:
+                    time.sleep(dt - 0.001 if dt > 0.002 else 0)
+                d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
+            time.sleep(0.15)
+            t = time.monotonic() + 0.05
+            frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
+            arr = frame_arrivals(board.received[rx0:], frame_len, len(cmds))
+            brk = stalls(arr, period, STALL_MS)
             p = board.snapshot()
-            total = 0
+            tot = dict(bad=0, excused=0, judged=0, near=0, latency=[], stalls=[int(b) for b in brk], off_at=set(),
+                       gaps_ms=np.diff(arr) / 1e3)
             for i in range(8):
-                q = p[(p[:, 0] == i) & (p[:, 1] > rx[0][0]) & (p[:, 1] < rx[-1][0] + 60e3)]
+                q = p[p[:, 0] == i]
                 w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
-                total += slips(180.0 - w if allbot.FLIPPED[i] else w, cmds[:, i])[0]
-            bad.append(total)
-    return bad
+                r = segment_slips(q[:, 1], 180.0 - w if allbot.FLIPPED[i] else w, arr, cmds[:, i], brk)
+                for k in ("bad", "excused", "judged", "near"):
+                    tot[k] += r[k]
+                tot["latency"].append(r["latency"])
+                tot["off_at"].update(r["off_at"])
+            out.append(tot)
+    return out
 
 
-#: a stream whose frames reached the simulated board more than this far off their designed gap was not sent as
-#: designed: a host or simulator stall of this machine (measured: gaps up to 72 ms in about half the runs on a loaded
-#: 2-core machine), not the firmware's behaviour; it is sent again, at most STALL_RETRIES times. 8 ms: the frame
-#: lock's margin, half a 20 ms servo frame, less the designed +-2 ms of host jitter
-STALL_MS, STALL_RETRIES = 8.0, 6
+#: a frame that reached the simulated board more than this far off its designed gap after the one before marks a
+#: stall of the sending host or of the simulator (measured on a loaded 2-core machine: gaps up to 72 ms), not the
+#: firmware's behaviour: the stream is judged in pieces between stalls, each at one latency of its own, and the
+#: frames within 2 of a stall are excused (measured with stalls of 30-70 ms put in by hand: the lock shows one
+#: latency again from the frame after). 8 ms: the frame lock's margin, half a 20 ms servo frame, less the
+#: designed +-2 ms of host jitter
+STALL_MS = 8.0
+
+
+def _report(name, res):
+    for k, r in enumerate(res):
+        if r["stalls"]:
+            print(f"\n{name} {k}: stalls at frames {r['stalls']}: {r['excused']} of {r['judged']} servo frames excused")
+        for f in sorted(r["off_at"])[:5]:
+            print(f"{name} {k}: frame {f} off; arrival gaps (ms) around it: {np.round(r['gaps_ms'][max(0, f - 4):f + 3], 1)}")
+    return [r["bad"] for r in res]
 
 
 @needs_tools
@@ -329,18 +355,37 @@ def test_frames_at_every_phase_of_the_servo_frame_keep_one_latency(board):
     """The firmware on simavr gets streams that land at 10 phases of its servo frame (2 ms apart) and two that
     sweep through every phase (the host 0.35% slow, then fast), with +-2 ms of host jitter. Every servo pulse
     shows the commands at one constant latency: none repeats a frame, none skips one (a slew step off, before the
-    frame lock). The harness's arrival times (``SimAVR.received``) mark each stream."""
-    bad = _phase_streams(board, np.random.default_rng(0), [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)])
+    frame lock). The harness's arrival times (``SimAVR.received``) mark each stream and its stalls, if any: then
+    each piece between stalls keeps one latency, and at least half of every stream is judged away from one."""
+    res = _phase_streams(board, np.random.default_rng(0), [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)])
+    bad = _report("stream", res)
     print(f"\nframe lock: pulses off the constant-latency ideal per stream: {bad}")
     assert bad == [0] * 12, bad
+    assert all(r["near"] <= r["judged"] / 2 for r in res), [(r["near"], r["judged"]) for r in res]
+
+
+@needs_tools
+def test_a_host_stall_moves_the_latency_once(board):
+    """The host holds the stream back by 45 ms at frame 60 (a machine's stall, put in by hand): the judge finds
+    that one stall, and the servo frames show the commands at one latency from their arrival before it and at one
+    after it (the same, or one servo frame apart: the lock re-centres), no frame repeated or skipped in either."""
+    from frames import LEAD
+
+    (r,) = _phase_streams(board, np.random.default_rng(1), [(0.020, 120)], stall=(LEAD + 60, 0.045))
+    print(f"\nhost stall of 45 ms: stalls at {r['stalls']}, latencies per servo {r['latency']}, "
+          f"{r['excused']} excused, {r['bad']} off")
+    assert LEAD + 60 in r["stalls"] and len(r["stalls"]) <= 3, r["stalls"]
+    if r["stalls"] == [LEAD + 60]:  # no stall of the machine's own: the move is exactly the one put in
+        assert all(len(lat) == 2 and abs(lat[1] - lat[0]) <= 1 for lat in r["latency"]), r["latency"]
+    assert r["bad"] == 0
 
 
 @needs_tools
 def test_without_the_frame_lock_the_phase_sweeps_slip(tmp_path_factory):
     """The negative control: the same firmware built without its frame lock (``FRAME_LOCK 0``) slips in both
-    sweeps, where frames cross the servo frame's update."""
+    sweeps, where frames cross the servo frame's update, away from any stall."""
     elf = simavr.build_variant(tmp_path_factory.mktemp("fw-nolock"), frame_lock=False)
     with simavr.SimAVR(elf=elf) as b:
-        bad = _phase_streams(b, np.random.default_rng(0), [(0.02007, 300), (0.01993, 300)])
+        bad = _report("no-lock sweep", _phase_streams(b, np.random.default_rng(0), [(0.02007, 300), (0.01993, 300)]))
     print(f"\nno frame lock: pulses off the constant-latency ideal per sweep: {bad}")
     assert all(x > 0 for x in bad), bad

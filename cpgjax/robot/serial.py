@@ -23,6 +23,7 @@ import numpy as np
 import serial as pyserial
 from serial.tools import list_ports
 
+from ..util.timing import prompt_threads
 from . import allbot, protocol as P
 
 
@@ -405,7 +406,13 @@ class Driver:
     def stream(self, source, seconds: float | None = None, *, on_tick=None, keys=None) -> StreamStats:
         """Send ``source.next(dt)`` (degrees ``(8,)``) at ``rate_hz`` for ``seconds`` (None: until the source
         ends, :meth:`request_stop`, ``q`` or Ctrl-C). ``on_tick(k, t, angles)`` runs after each frame.
-        ``keys``: a :class:`KeyReader` whose keys change the source's speed live (``+``/``-``), stop (``q``)."""
+        ``keys``: a :class:`KeyReader` whose keys change the source's speed live (``+``/``-``), stop (``q``).
+        While it streams, the process's threads take turns every 0.5 ms (``util.timing.prompt_threads``), so that
+        the link's reader thread does not hold a frame back."""
+        with prompt_threads():
+            return self._stream(source, seconds, on_tick=on_tick, keys=keys)
+
+    def _stream(self, source, seconds, *, on_tick, keys) -> StreamStats:
         if self.link is None and not self.dry_run:
             self.connect()
         dt = 1.0 / self.rate_hz

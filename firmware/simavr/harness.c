@@ -7,7 +7,9 @@
  *   PTY <slave path>                       once, when the pty is ready (and --link PATH points at it)
  *   P <servo> <rise_us> <width_us>          each completed pulse on servo pin <servo> (simulated time, us)
  *   T <sim_us> <wall_us>                    once a second: simulated vs wall-clock time
- *   R <sim_us> <n>                          n bytes from the host handed to the UART (simulated time, us)
+ *   R <sim_us> <n>                          n bytes from the host handed to the UART (simulated time, us): at
+ *                                           the simulated time of their wall-clock arrival, so that a
+ *                                           simulation running behind the wall clock does not move them
  * The simulation is throttled to wall-clock time (the firmware's millis() and watchdog then match the host's
  * clock); if the host is slower than real time the T lines show it. SIGTERM/SIGINT end it.
  */
@@ -127,20 +129,26 @@ int main(int argc, char **argv) {
   printf("PTY %s\n", slave_name);
   uint64_t t0 = wall_us(), next_report = 1000000;
   uint8_t inbuf[256];
-  int in_n = 0, in_pos = 0;
+  int in_n = 0, in_pos = 0, in_said = 0;
+  uint64_t in_due = 0;
   unsigned long iter = 0;
   while (!stop_flag) {
     int st = avr_run(avr);
     if (st == cpu_Done || st == cpu_Crashed) { fprintf(stderr, "harness: cpu stopped (%d)\n", st); break; }
     if ((++iter & 511) == 0) {
+      uint64_t sim = avr->cycle / (avr->frequency / 1000000);
       if (in_pos == in_n) {
         ssize_t r = read(master_fd, inbuf, sizeof(inbuf));
         in_n = r > 0 ? (int)r : 0;
         in_pos = 0;
-        if (in_n) printf("R %.3f %d\n", avr->cycle / (avr->frequency / 1e6), in_n);
+        in_due = wall_us() - t0;  // the host's bytes enter the UART at the simulated time they arrived
+        in_said = 0;
       }
-      while (in_pos < in_n && xon) avr_raise_irq(uart_in, inbuf[in_pos++]);
-      uint64_t sim = avr->cycle / (avr->frequency / 1000000);
+      if (in_pos < in_n && sim >= in_due) {  // a simulation behind the wall clock catches up first
+        if (!in_said) printf("R %.3f %d\n", avr->cycle / (avr->frequency / 1e6), in_n);
+        in_said = 1;
+        while (in_pos < in_n && xon) avr_raise_irq(uart_in, inbuf[in_pos++]);
+      }
       uint64_t wall = wall_us() - t0;
       if (realtime && sim > wall + 500) usleep((useconds_t)(sim - wall));
       if (sim >= next_report) {
