@@ -10,7 +10,8 @@ across the calibration rates by ``--residual-weight``. The result is a folder li
 
     python benchmarks/speed_construct.py --out DIR [--n-targets 8] [--calibrate 300,400,500,600] [--cycles 1-9]
                                          [--judge speed_construct_startup.json]
-                                         [--residual-weight 1 | --aim-window 1.5] [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
+                                         [--residual-weight 1 | --aim-window 1.5] [--tune-latency] [--train-epochs N]
+                                         [--cpg "{'w_tonic_pfn': 100.0}"] [--tiny]
 """
 from __future__ import annotations
 
@@ -28,9 +29,7 @@ import numpy as np  # noqa: E402
 from common import lever_args, lever_problem, report  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
 from cpgjax.learn.checkpoint import export_weights  # noqa: E402
-from cpgjax.learn.readout import construct_readout  # noqa: E402
-from cpgjax.learn.upstream import simulate_upstream  # noqa: E402
-from cpgjax.sim.inputs import RateSchedule  # noqa: E402
+from cpgjax.learn.readout import constructed_start  # noqa: E402
 
 
 def main(argv=None) -> dict:
@@ -44,7 +43,13 @@ def main(argv=None) -> dict:
                     "this results file (a name under results/)")
     ap.add_argument("--aim-window", type=float, default=None, help="ms: the least residual among the candidates "
                     "that aim within this (instead of the weighted sum)")
+    ap.add_argument("--tune-latency", action="store_true", help="set each synapse's weight so that its motor "
+                    "spike lands on the desired time (construct_readout's tune_latency)")
+    ap.add_argument("--train-epochs", type=int, default=0, help="then train the constructed synapses' weights (only "
+                    "those) with the recommended trainer for this many epochs at 250 Hz")
     a = ap.parse_args(argv)
+    if a.train_epochs < 0:
+        ap.error("--train-epochs must be >= 0")
     try:
         rates = [float(x) for x in a.calibrate.split(",") if x.strip()]
     except ValueError:
@@ -61,26 +66,53 @@ def main(argv=None) -> dict:
         if not 0 <= lo <= hi < p.upstreams[0][0].n_cycles:
             ap.error(f"--cycles {a.cycles}: the upstream run has cycles 0-{p.upstreams[0][0].n_cycles - 1}")
         cycles = list(range(lo, hi + 1))
-    others = [simulate_upstream(cfg, cfg.run_ms(cycles[-1] + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
     try:
-        W, info = construct_readout(p.upstreams[0][0], p.targets, p.pfn_sign[0], cycles=cycles, others=others,
-                                    residual_weight=a.residual_weight, aim_window_ms=a.aim_window)
+        p, info = constructed_start(p, calibrate_hz=rates, cycles=cycles, residual_weight=a.residual_weight,
+                                    aim_window_ms=a.aim_window, tune_latency=a.tune_latency)
     except ValueError as e:
         ap.error(str(e))
+    W = p.start_weights
+    if a.train_epochs:  # the trainer's rule on the constructed synapses only, at the first rate
+        from cpgjax.learn.train import fit
+
+        tr = fit(p._replace(train_config=p.train_config.replace(epochs=a.train_epochs)), progress=False).trainer
+        W = tr.weights()
+        info["training"] = {"epochs": a.train_epochs, "support_only": True, "ran_epochs": int(tr.state.epoch),
+                            "stopped": int((tr.stopped_epochs() >= 0).sum())}
     out = a.out or tempfile.mkdtemp(prefix="speedconstruct-")
     os.makedirs(out, exist_ok=True)
     T.save(os.path.join(out, "targets.npz"), p.targets)
     export_weights(out, cfg, W, p.targets.n_motor)
-    info = {**info, "calibration_rates_hz": rates, "cycles": cycles, "n_targets": p.targets.n_targets}
+    info = {**info, "n_targets": p.targets.n_targets}
     with open(os.path.join(out, "construct.json"), "w") as f:
         json.dump(info, f)
     summary = {"out": out, **info}
     if a.judge is not None:  # the start-up and the steady cycles judged as random_targets.py does, at 250 Hz
-        summary = {"construction": info, **judge_cycles(cfg, p.targets, W, tc.tol_ms)}
+        summary = {"construction": info, **judge_cycles(cfg, p.targets, W, tc.tol_ms),
+                   "startup_map": startup_map(p.upstreams[0][0])}
         return report(summary, os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
                                             os.path.basename(a.judge)), write=not a.tiny)
     print(json.dumps(summary))
     return summary
+
+
+def startup_map(up) -> list:
+    """Per cycle 1-9 of the 250 Hz upstream (those it has): its period (ms, onset to onset) and how far the PFN's
+    arrivals (each neuron firing once there and in every steady cycle, 6-9) lie from their steady times, measured
+    from that cycle's onset (median, 10th and 90th percentile, ms)."""
+    from cpgjax.learn.readout import cycle_map
+
+    cycles = list(range(1, min(10, up.n_cycles)))
+    ref = cycle_map(up, [c for c in cycles if c >= 6] or cycles[-1:])
+    out = []
+    for c in cycles:
+        m = cycle_map(up, [c])
+        ok = m.reliable & ref.reliable
+        d = m.time_ms[ok] - ref.time_ms[ok]
+        out.append({"cycle": c, "period_ms": round(float((up.onsets[c + 1] - up.onsets[c]) * up.resolution), 3),
+                    "pfn_move_median_ms": float(np.median(d)), "pfn_move_p10_ms": float(np.percentile(d, 10)),
+                    "pfn_move_p90_ms": float(np.percentile(d, 90)), "n_pfn": int(ok.sum())})
+    return out
 
 
 def judge_cycles(cfg, targets, W, tol_ms: float) -> dict:

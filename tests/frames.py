@@ -40,11 +40,12 @@ def frame_arrivals(chunks, frame_len: int, n: int) -> np.ndarray:
     return np.array([t for t, _ in chunks])[np.searchsorted(ends, frame_len * np.arange(1, n + 1))]
 
 
-def stalls(arrivals_us: np.ndarray, period_s: float, stall_ms: float) -> np.ndarray:
-    """The frames (indices into ``arrivals_us``) that arrived more than ``stall_ms`` off their designed gap after
-    the one before: a stall of the sending machine or the simulator, not of the firmware."""
-    gaps_ms = np.diff(arrivals_us) / 1e3
-    return np.nonzero(np.abs(gaps_ms - 1e3 * period_s) > stall_ms)[0] + 1
+def stalls(arrivals_us: np.ndarray, due_s: np.ndarray, stall_ms: float) -> np.ndarray:
+    """The frames (indices) that arrived more than ``stall_ms`` off their designed send times ``due_s`` (host
+    seconds, the same monotonic clock as the arrivals' microseconds), after the stream's median delay: a stall of
+    the sending machine or the simulator, not of the firmware."""
+    delay_ms = (np.asarray(arrivals_us) / 1e3 - np.asarray(due_s) * 1e3)
+    return np.flatnonzero(np.abs(delay_ms - np.median(delay_ms)) > stall_ms)
 
 
 def segment_slips(pulse_t_us, values, arrivals_us, cmds, breaks, guard: int = 2, tol: float = 1.0,

@@ -227,6 +227,63 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
         construct_readout(ref, p.targets, sign[:3], cycles=[2])
 
 
+def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
+    """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.5 ms at 1300 pA,
+    2.1 ms at 2800 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims
+    each desired spike that has a candidate 2.1-4.5 ms before it within the grid, with weights in that range (on
+    this sparse 400-neuron PFN the median aim error halves at least), and in the full network the counts hold and
+    the spikes land closer than the untuned readout's."""
+    from cpgjax.learn.evaluate import evaluate
+    from cpgjax.learn.readout import LATENCY_MS, TUNE_PA, WEIGHT_PA, construct_readout, latency_curve
+    from cpgjax.learn.train import TrainConfig, prepare
+
+    w, lat = latency_curve()
+    assert np.all(np.diff(lat) <= 0) and lat[0] == pytest.approx(4.5) and lat[-1] == pytest.approx(2.1)
+    assert lat[np.argmin(np.abs(w - WEIGHT_PA))] == pytest.approx(LATENCY_MS)
+    cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
+    p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2), None, n_random=2, pool_sizes=(4, 6), target_seed=1)
+    ref, sign = p.upstreams[0][0], p.pfn_sign[0]
+    W0, info0 = construct_readout(ref, p.targets, sign, cycles=[2, 3])
+    W, info = construct_readout(ref, p.targets, sign, cycles=[2, 3], tune_latency=True)
+    nz = W[W != 0]
+    assert nz.min() >= TUNE_PA[0] and nz.max() <= TUNE_PA[1] and info["tune_latency"]
+    assert info["aim_error"]["median_ms"] <= info0["aim_error"]["median_ms"] / 2  # measured: 0.58 against 1.60 ms
+    s0 = evaluate(cfg, p.targets, W0, cycles=[2, 3]).summary()
+    s1 = evaluate(cfg, p.targets, W, cycles=[2, 3]).summary()
+    assert s1["share_neurons_right"] >= 0.9 and s1["mean_shift_ms"] < s0["mean_shift_ms"]
+
+
+def test_constructed_start_trains_only_its_own_synapses():
+    """constructed_start: each target starts at its constructed readout with support_only on; the trainer's rule
+    then changes those weights only (every other weight stays exactly 0, none turns inhibitory), and it moves
+    them: started untuned (2000 pA each), some weight changes and every count stays right; bad calibration rates
+    are refused. (At this learning rate the rule moves a 2000 pA synapse by about 1 pA per epoch: the mean shift
+    stays where the construction put it.)"""
+    from cpgjax.learn.evaluate import evaluate
+    from cpgjax.learn.readout import WEIGHT_PA, constructed_start
+    from cpgjax.learn.train import TrainConfig, fit, prepare
+
+    cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
+    p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2, epochs=6, tol_ms=0.5), None, n_random=2, pool_sizes=(4, 6),
+                target_seed=1)
+    q, info = constructed_start(p, calibrate_hz=(400.0,), tune_latency=False, residual_weight=0.0)
+    assert q.train_config.support_only and info["calibration_rates_hz"] == [400.0] and info["cycles"] == [2, 3]
+    W0 = q.start_weights
+    assert set(np.unique(W0)) == {0.0, WEIGHT_PA}
+    W = fit(q, progress=False).trainer.weights()
+    assert np.all(W[W0 == 0] == 0) and np.all(W >= 0)
+    assert np.any(W[W0 != 0] != WEIGHT_PA)
+    s0 = evaluate(cfg, p.targets, W0, cycles=[2, 3]).summary()
+    s1 = evaluate(cfg, p.targets, W, cycles=[2, 3]).summary()
+    print(f"\nconstructed start, 2000 pA each: mean shift {s0['mean_shift_ms']:.2f} ms; trained on its support: "
+          f"{s1['mean_shift_ms']:.2f} ms")
+    assert s1["share_neurons_right"] >= s0["share_neurons_right"]
+    with pytest.raises(ValueError, match="calibrate_hz"):
+        constructed_start(p, calibrate_hz=(-5.0,))
+    with pytest.raises(ValueError, match="support_only"):
+        TrainConfig(support_only="yes")
+
+
 def test_speed_construct_writes_a_folder_the_judge_reads():
     import json as _json
     import speed_construct

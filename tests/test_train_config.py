@@ -13,7 +13,7 @@ from cpgjax.learn.resume import ReSuMe
 
 def test_every_field_is_in_exactly_one_group():
     names = [f.name for cls in GROUPS.values() for f in dataclasses.fields(cls)]
-    assert len(names) == len(set(names)) == len(FIELD_GROUP) == 25  # and the rule: the 26 fields it had flat
+    assert len(names) == len(set(names)) == len(FIELD_GROUP) == 26  # and the rule (25 fields when split; support_only since)
     assert {f.name for f in dataclasses.fields(TrainConfig)} == {"rule", *GROUPS}
 
 

@@ -140,8 +140,12 @@ class Transforms:
     # right count whose actual spike lies in the same window as its desired one is on time there for the rule
     # and for hold (the rule aims at the actual spike, a zero change); the errors, the stopping and the judge
     # still measure against the desired times. Scaled with the period at other tonic rates. None: off
+    support_only: bool = False  # only the weights that start nonzero change (a constructed start, one synapse per
+    # desired spike, keeps that support and the rule tunes those weights; a weight driven to 0 stays 0)
 
     def __post_init__(self):
+        if not isinstance(self.support_only, (bool, np.bool_)):
+            _bad("support_only", self.support_only, "True or False")
         if self.hold_ms is not None and not _real(self.hold_ms, 0, 100):
             _bad("hold_ms", self.hold_ms, "a time in [0, 100) ms, or None")
         if not _real(self.weight_noise, 0, 1):

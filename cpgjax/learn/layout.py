@@ -46,6 +46,8 @@ class Problem(NamedTuple):
     time_scale: np.ndarray  # (R * train_cycles,) desired times are multiplied by this in each training span:
     # the shortest cycle at that span's rate over the one at the first rate (1 at the first rate); a pattern is
     # learned time-normalised, compressed with the period as the paper's Fig. 4 shows
+    start_weights: np.ndarray | None = None  # (B, n_pfn, max n_motor): where each target starts instead of the
+    # drawn initial weights (a constructed readout, :func:`cpgjax.learn.readout.constructed_start`); None: drawn
 
     @property
     def instance_seeds(self) -> np.ndarray:
@@ -161,7 +163,7 @@ def _bucket_arrays(p: Problem, i: int):
     inst = p.instance_of[real]
     W0 = np.zeros((real.size, p.pfn_sign.shape[1], M))
     for j, n in enumerate(sub.n_motor):  # each target starts where build_cpg starts a pool of its size
-        W0[j, :, :n] = p.init_weights[inst[j]](int(n))
+        W0[j, :, :n] = p.init_weights[inst[j]](int(n)) if p.start_weights is None else p.start_weights[real[j], :, :n]
     return tuple(_pad_batch(x, idx.size) for x in (times, ok, mask, W0, inst.astype(np.int32)))
 
 

@@ -17,6 +17,7 @@ time in a cycle is its arrival (emission + delay) from the cycle's first step.
 """
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -28,6 +29,38 @@ from .upstream import Upstream
 #: 3000 pA: two; tests/test_sources.py), and the latency of that spike after the PFN spike's arrival
 WEIGHT_PA = 2000.0
 LATENCY_MS = 2.7
+
+
+#: the weights a one-spike synapse may take when its latency is tuned (``latency_range_ms``): the motor neuron fires
+#: once from about 1200 pA (latency 5.3 ms) to about 2850 pA (2.0 ms); 3000 pA fires it twice
+TUNE_PA = (1300.0, 2800.0)
+
+
+@functools.lru_cache(maxsize=4)
+def latency_curve(resolution: float = 0.1, lo_pa: float = TUNE_PA[0], hi_pa: float = TUNE_PA[1],
+                  step_pa: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(weights_pa, latency_ms)``: the latency of a resting motor neuron's (NEST defaults) one spike after a
+    single PFN arrival of each weight, simulated in float64 by the engine, on the ``resolution`` grid; the latency
+    falls with the weight. Only weights that give exactly one spike are listed."""
+    from ..sim.engine import Simulator
+    from ..sim.inputs import Inputs
+    from ..sim.network import NetworkBuilder
+    from ..sim.neuron import make_params
+
+    w = np.arange(lo_pa, hi_pa + step_pa / 2, step_pa)
+    b = NetworkBuilder(resolution)
+    m = b.add("m", make_params(w.size))
+    inp = Inputs()
+    t0, delay = 10.0, 1.0
+    for i, wi in enumerate(w):
+        inp.add_spike_generator([t0], m[i:i + 1], float(wi), delay, resolution)
+    r = Simulator(b.build(), inp, x64=True).run(40.0)
+    counts = np.bincount(np.asarray(r.senders) - int(m[0]), minlength=w.size)
+    first = np.full(w.size, np.nan)
+    for i in range(w.size):
+        first[i] = np.asarray(r.times)[np.asarray(r.senders) == int(m[0]) + i].min(initial=np.inf)
+    keep = counts == 1
+    return w[keep], np.round(first[keep] - (t0 + delay), 6)
 
 
 class CycleMap(NamedTuple):
@@ -63,7 +96,7 @@ def cycle_map(up: Upstream, cycles) -> CycleMap:
 
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
-                      end_guard_ms: float = 1.0, aim_window_ms: float | None = None):
+                      end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -76,7 +109,10 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     than ``end_guard_ms`` before the cycle's end, and only at neurons whose motor spike comes before it: a spike
     that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
-    does)."""
+    does). ``tune_latency``: each synapse's weight is set within ``TUNE_PA`` so that its one motor spike lands on
+    the desired time (:func:`latency_curve`: 2.1-4.5 ms after the arrival), so any candidate arriving in that
+    window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then
+    only name the untuned default)."""
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
     for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
@@ -100,16 +136,28 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     aim, used = [], []
     t_c, r_c = base.time_ms[cand], residual[cand]
     last = base.period_ms - end_guard_ms
-    late = np.where(t_c + latency_ms > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
+    if tune_latency:
+        curve_w, curve_lat = latency_curve(ref.resolution)
+        lat_lo, lat_hi = float(curve_lat.min()), float(curve_lat.max())
+    else:
+        lat_lo = lat_hi = latency_ms
+    late = np.where(t_c + lat_lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
     for b in range(targets.n_targets):
         for i, ts in enumerate(targets.of(b)):
             for t in ts:
-                off = np.abs(t_c - (min(t, last) - latency_ms)) + late
+                want = min(t, last) - t_c  # the latency that would aim it exactly
+                off = np.maximum(np.maximum(lat_lo - want, want - lat_hi), 0.0) + late
                 near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
                 k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else \
                     int(np.argmin(off + residual_weight * r_c))
-                W[b, cand[k], i] = weight_pa
-                aim.append(t_c[k] + latency_ms - t)
+                lat = float(np.clip(want[k], lat_lo, lat_hi))
+                if tune_latency:  # the weight whose latency is nearest the one wanted
+                    j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
+                    j = int(j[j.size // 2])  # the middle of the weights that give it: away from both edges
+                    W[b, cand[k], i], lat = curve_w[j], float(curve_lat[j])
+                else:
+                    W[b, cand[k], i] = weight_pa
+                aim.append(t_c[k] + lat - t)
                 used.append(r_c[k])
     aim, used = np.abs(np.asarray(aim)), np.asarray(used)
 
@@ -120,7 +168,34 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
                "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
-               "aim_window_ms": aim_window_ms}
+               "aim_window_ms": aim_window_ms, "tune_latency": tune_latency}
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "CycleMap", "cycle_map", "construct_readout"]
+def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cycles=None, residual_weight: float = 0.75,
+                      tune_latency: bool = True, **kw):
+    """``(problem, info)``: ``problem`` (:class:`cpgjax.learn.layout.Problem`, one network instance) starting every
+    target from a constructed readout (``start_weights``) and with ``support_only`` on, so that the trainer's rule
+    then tunes the constructed synapses' weights only. The readout is built on the problem's upstream at its
+    first tonic rate, in ``cycles`` (default: the training cycles), with the PFN's timing measured at
+    ``calibrate_hz`` (a property of the network: no target is given at those rates); ``residual_weight``,
+    ``tune_latency`` and ``kw`` go to :func:`construct_readout`."""
+    from ..sim.inputs import RateSchedule
+    from .upstream import simulate_upstream
+
+    if not problem.shared:
+        raise ValueError(f"a constructed start needs one network instance; this problem has {problem.seeds.size}")
+    tc, cfg = problem.train_config, problem.cpg_config
+    if cycles is None:
+        cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))
+    rates = [float(r) for r in calibrate_hz]
+    bad = [r for r in rates if not (np.isfinite(r) and 0 < r <= 5000)]
+    if bad:
+        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, 5000] Hz")
+    others = [simulate_upstream(cfg, cfg.run_ms(max(cycles) + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
+    W, info = construct_readout(problem.upstreams[0][0], problem.targets, problem.pfn_sign[0], cycles=cycles,
+                                others=others, residual_weight=residual_weight, tune_latency=tune_latency, **kw)
+    info = {**info, "calibration_rates_hz": rates, "cycles": [int(c) for c in cycles]}
+    return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
+
+
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "constructed_start"]

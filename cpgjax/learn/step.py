@@ -57,6 +57,7 @@ class Static(NamedTuple):
     optimizer: str  # "sgd" or "adam"
     lr_decay_epochs: float | None
     carry: bool  # motor state carried from cycle to cycle ("carry") or reset ("reset")
+    support_only: bool = False  # only nonzero weights change
 
     @property
     def dtype(self):
@@ -136,7 +137,8 @@ def make_static(tc, cpg_config, n_pfn: int, max_spikes: int) -> Static:
                   aim=tc.aim_gap_ms is not None, guard=tc.end_guard_ms is not None, noise=tc.weight_noise > 0,
                   window=tc.window_ms is not None, neuron_freeze=tc.neuron_freeze, stop_epochs=tc.stop_epochs,
                   rule=type(tc.rule), rule_static=rule_static, tonic_gain=float(cpg_config.motor_tonic_gain),
-                  optimizer=tc.optimizer, lr_decay_epochs=tc.lr_decay_epochs, carry=tc.motor_state == "carry")
+                  optimizer=tc.optimizer, lr_decay_epochs=tc.lr_decay_epochs, carry=tc.motor_state == "carry",
+                  support_only=bool(tc.support_only))
 
 
 def make_hyper(tc, dtype=None) -> Hyper:
@@ -318,8 +320,12 @@ def step(static: Static, hyper: Hyper, state: TargetState, span: Span, target: T
     g = gates(static, hyper, state, target, ch, stats)
     dw = jnp.where(g.held[None, :], 0.0, ch.dw)
     dw = jnp.where(g.frozen[None, :], 0.0, dw)
+    if static.support_only:
+        dw = jnp.where(state.W != 0, dw, 0.0)
     updates, opt_state = make_optimizer(static, hyper).update(as_gradient(dw), state.opt_state, state.W)
     W = jnp.where(g.frozen[None, :], state.W, optax.apply_updates(state.W, updates))
+    if static.support_only:
+        W = jnp.where(state.W != 0, W, 0.0)
     W = static.rule.project(static.rule_static, W, span.pfn_sign)
     W = jnp.where(g.keep[None, :], state.W, W)  # a target or neuron that stops now keeps the weights it was right with
     new = TargetState(W, opt_state, ch.motor, g.streak, state.done | g.newly, jnp.where(g.newly, epoch, state.done_epoch),
