@@ -141,10 +141,12 @@ def test_device_types_and_unknown_types_are_refused(ftype):
     assert r[0].type == P.NACK and P.parse_nack(r[0].payload)[:2] == (P.BAD_TYPE, ftype)
 
 
-def _lock_run(core, rng, lock=True):
+def _lock_run(core, rng, lock=True, hiccups=None):
     """Streams at 10 phases of the servo frame (2 ms apart) and two slow sweeps through every phase (+-0.07 ms per
-    frame), each with +-2 ms of host jitter. Returns the frames off the constant-latency ideal, per stream."""
-    from frames import send_times, slips, triangle
+    frame), each with +-2 ms of host jitter. ``hiccups``: ``(share, lo_ms, hi_ms)``, that share of the judged
+    frames leaves the host U(lo, hi) ms late, each on its own. Returns the frames off the constant-latency ideal,
+    per stream (with hiccups: only those more than 2 frames from one)."""
+    from frames import LEAD, send_times, slips, triangle
 
     if not lock:
         core._lock_on_frame = lambda now: None
@@ -155,14 +157,56 @@ def _lock_run(core, rng, lock=True):
     for (period, n), t in zip(streams, starts):
         cmds = triangle(n)
         times = send_times(len(cmds), t, period, 0.002, rng)
+        late = np.zeros(len(cmds), bool)
+        if hiccups:
+            late[LEAD:] = rng.random(n) < hiccups[0]
+            times = times + np.where(late, rng.uniform(hiccups[1], hiccups[2], len(cmds)) / 1e3, 0.0)
         out = []
         for k, (ts, c) in enumerate(zip(times, cmds)):
             out += core.tick(ts)[1]
             set_angles(core, c, ts, seq=k & 0xFF)
         out += core.tick(times[-1] + 0.2)[1]  # a gap: the watchdog moves the servos to neutral
         vals = np.array([a for _, a in out])
-        bad.append(sum(slips(vals[:, i], cmds[:, i])[0] for i in range(8)))
+        if not hiccups:
+            bad.append(sum(slips(vals[:, i], cmds[:, i])[0] for i in range(8)))
+            continue
+        near = np.zeros(n, bool)
+        for j in np.flatnonzero(late[LEAD:]):
+            near[max(0, j - 2):j + 3] = True
+        bad.append(sum(int((_offs(vals[:, i], cmds[LEAD:, i]) & ~near).sum()) for i in range(8)))
     return bad
+
+
+def _offs(values, tri, tol=1.0):
+    """The judged frames off at the one latency that fits best (``frames.slips``'s choice), as a mask."""
+    fits = [np.abs(values[d:d + len(tri)] - tri) > tol for d in range(len(values) - len(tri) + 1)]
+    return min(fits, key=lambda off: off.sum())
+
+
+def test_one_late_frame_does_not_move_the_frame_lock():
+    """Host hiccups: 3% of the frames leave 6-10 ms late, each on its own. The lock re-centres only on a second
+    late frame in a row (``LOCK_LATE_RUN``): no servo frame more than 2 frames from a hiccup leaves the
+    constant-latency ideal. Re-centring on every late frame (the lock before) slipped 1429 of 7552 such frames:
+    it put the frames after a hiccup early, where the slow shrink takes ~75 frames back."""
+    from cpgjax.robot import emulator
+
+    core = fresh()
+    hello(core)
+    bad = _lock_run(core, np.random.default_rng(0), hiccups=(0.03, 6.0, 10.0))
+    assert bad == [0] * 12, bad
+    import pathlib  # the firmware's constant is the emulator's
+    import re
+
+    src = (pathlib.Path(__file__).parents[1] / "firmware" / "allbot_relay" / "allbot_relay.ino").read_text()
+    assert int(re.search(r"#define LOCK_LATE_RUN (\d+)", src).group(1)) == emulator.LOCK_LATE_RUN
+    old = emulator.LOCK_LATE_RUN
+    try:  # the negative control: re-centre on every late frame
+        emulator.LOCK_LATE_RUN = 1
+        core = fresh()
+        hello(core)
+        assert sum(_lock_run(core, np.random.default_rng(0), hiccups=(0.03, 6.0, 10.0))) > 500
+    finally:
+        emulator.LOCK_LATE_RUN = old
 
 
 def test_frame_lock_keeps_every_frame_at_one_latency():

@@ -304,25 +304,31 @@ def _phase_streams(board, rng, streams, stall=None):
         t = time.monotonic() + 0.3
         for s, (period, n) in enumerate(streams):
             cmds = triangle(n)
-            rx0 = len(board.received)
             late = np.zeros(len(cmds))
             if stall:
                 late[stall[0]:] = stall[1]
-            due = send_times(len(cmds), t + 0.002 * s, period, 0.002, rng) + late
-            for ts, c in zip(due, cmds):
-                while (dt := ts - time.monotonic()) > 0:
-                    time.sleep(dt - 0.001 if dt > 0.002 else 0)
-                d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
-            time.sleep(0.15)
-            t = time.monotonic() + 0.05
-            frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
-            arr = frame_arrivals(board.received[rx0:], frame_len, len(cmds))
-            brk = stalls(arr, due, STALL_MS)
+            tries = []
+            for _ in range(TRIES):
+                rx0 = len(board.received)
+                due = send_times(len(cmds), t + 0.002 * s, period, 0.002, rng) + late
+                for ts, c in zip(due, cmds):
+                    while (dt := ts - time.monotonic()) > 0:
+                        time.sleep(dt - 0.001 if dt > 0.002 else 0)
+                    d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
+                time.sleep(0.15)
+                t = time.monotonic() + 0.05
+                frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
+                arr = frame_arrivals(board.received[rx0:], frame_len, len(cmds))
+                brk = stalls(arr, due, STALL_MS)
+                tries.append((brk.size, arr, brk))
+                if brk.size <= STALL_SHARE * len(cmds):
+                    break  # sent as designed, or nearly: judged
+            _, arr, brk = min(tries, key=lambda x: x[0])  # else the try the machine kept best
             if stall:
                 brk = np.union1d(brk, [stall[0]]).astype(int)  # the stall put in: a break by design
             p = board.snapshot()
             tot = dict(bad=0, excused=0, judged=0, near=0, latency=[], stalls=[int(b) for b in brk], off_at=set(),
-                       gaps_ms=np.diff(arr) / 1e3)
+                       gaps_ms=np.diff(arr) / 1e3, tries=[x[0] for x in tries])
             for i in range(8):
                 q = p[p[:, 0] == i]
                 w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
@@ -342,12 +348,17 @@ def _phase_streams(board, rng, streams, stall=None):
 #: at one latency of its own, and the frames within 2 of a stall are excused (with stalls of 30-70 ms put in by
 #: hand the lock shows one latency again from the frame after)
 STALL_MS = 3.0
+#: a stream with more stalls than this share of its frames was not sent as designed (a loaded machine: 10% and
+#: more of the frames, where idle it is 0-7%); it is sent again, at most TRIES times in all, and the try with the
+#: fewest stalls is judged
+STALL_SHARE, TRIES = 0.08, 3
 
 
 def _report(name, res):
     for k, r in enumerate(res):
         if r["stalls"]:
-            print(f"\n{name} {k}: stalls at frames {r['stalls']}: {r['excused']} of {r['judged']} servo frames excused")
+            print(f"\n{name} {k}: stalls at frames {r['stalls']}: {r['excused']} of {r['judged']} servo frames excused"
+                  + (f" (stalls per try: {r['tries']})" if len(r["tries"]) > 1 else ""))
         for f in sorted(r["off_at"])[:5]:
             print(f"{name} {k}: frame {f} off; arrival gaps (ms) around it: {np.round(r['gaps_ms'][max(0, f - 4):f + 3], 1)}")
     return [r["bad"] for r in res]

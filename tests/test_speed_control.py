@@ -228,17 +228,17 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
 
 
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
-    """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.5 ms at 1300 pA,
-    2.1 ms at 2800 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims
-    each desired spike that has a candidate 2.1-4.5 ms before it within the grid, with weights in that range (on
-    this sparse 400-neuron PFN the median aim error halves at least), and in the full network the counts hold and
+    """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.0 ms at 1400 pA,
+    2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims
+    each desired spike alone in its neuron (30 ms each side) that has a candidate 2.2-4.0 ms before it within the grid, with weights in that range (on
+    this sparse 400-neuron PFN the median aim error falls by a third at least), and in the full network the counts hold and
     the spikes land closer than the untuned readout's."""
     from cpgjax.learn.evaluate import evaluate
     from cpgjax.learn.readout import LATENCY_MS, TUNE_PA, WEIGHT_PA, construct_readout, latency_curve
     from cpgjax.learn.train import TrainConfig, prepare
 
     w, lat = latency_curve()
-    assert np.all(np.diff(lat) <= 0) and lat[0] == pytest.approx(4.5) and lat[-1] == pytest.approx(2.1)
+    assert np.all(np.diff(lat) <= 0) and lat[0] == pytest.approx(4.0) and lat[-1] == pytest.approx(2.2)
     assert lat[np.argmin(np.abs(w - WEIGHT_PA))] == pytest.approx(LATENCY_MS)
     cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
     p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2), None, n_random=2, pool_sizes=(4, 6), target_seed=1)
@@ -247,7 +247,7 @@ def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     W, info = construct_readout(ref, p.targets, sign, cycles=[2, 3], tune_latency=True)
     nz = W[W != 0]
     assert nz.min() >= TUNE_PA[0] and nz.max() <= TUNE_PA[1] and info["tune_latency"]
-    assert info["aim_error"]["median_ms"] <= info0["aim_error"]["median_ms"] / 2  # measured: 0.58 against 1.60 ms
+    assert info["aim_error"]["median_ms"] <= info0["aim_error"]["median_ms"] * 2 / 3  # measured: 0.88 against 1.60 ms
     s0 = evaluate(cfg, p.targets, W0, cycles=[2, 3]).summary()
     s1 = evaluate(cfg, p.targets, W, cycles=[2, 3]).summary()
     assert s1["share_neurons_right"] >= 0.9 and s1["mean_shift_ms"] < s0["mean_shift_ms"]

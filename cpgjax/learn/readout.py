@@ -31,9 +31,14 @@ WEIGHT_PA = 2000.0
 LATENCY_MS = 2.7
 
 
-#: the weights a one-spike synapse may take when its latency is tuned (``latency_range_ms``): the motor neuron fires
-#: once from about 1200 pA (latency 5.3 ms) to about 2850 pA (2.0 ms); 3000 pA fires it twice
-TUNE_PA = (1300.0, 2800.0)
+#: the weights a one-spike synapse may take when its latency is tuned (``tune_latency``): a resting motor neuron
+#: fires once from about 1200 pA (latency 5.3 ms) to about 2850 pA (2.0 ms), 3000 pA fires it twice; the range
+#: keeps a margin from both edges (a neuron not quite at rest: measured, 2725 pA fired twice 20 ms after a 1305 pA
+#: spike, whose late spike leaves charge behind)
+TUNE_PA = (1400.0, 2600.0)
+#: a desired spike with another of the same neuron within this much (ms, before or after) keeps the untuned weight:
+#: the neuron is not at rest there (about 3 membrane time constants), and the latency curve does not hold
+TUNE_GAP_MS = 30.0
 
 
 @functools.lru_cache(maxsize=4)
@@ -110,9 +115,9 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
     does). ``tune_latency``: each synapse's weight is set within ``TUNE_PA`` so that its one motor spike lands on
-    the desired time (:func:`latency_curve`: 2.1-4.5 ms after the arrival), so any candidate arriving in that
+    the desired time (:func:`latency_curve`: 2.2-4.0 ms after the arrival), so any candidate arriving in that
     window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then
-    only name the untuned default)."""
+    only name the default, kept by a desired spike with another of its neuron within ``TUNE_GAP_MS``)."""
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
     for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
@@ -141,17 +146,19 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         lat_lo, lat_hi = float(curve_lat.min()), float(curve_lat.max())
     else:
         lat_lo = lat_hi = latency_ms
-    late = np.where(t_c + lat_lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
     for b in range(targets.n_targets):
         for i, ts in enumerate(targets.of(b)):
             for t in ts:
+                tune = tune_latency and np.sum(np.abs(np.asarray(ts) - t) < TUNE_GAP_MS) == 1  # alone near t
+                lo, hi = (lat_lo, lat_hi) if tune else (latency_ms, latency_ms)
                 want = min(t, last) - t_c  # the latency that would aim it exactly
-                off = np.maximum(np.maximum(lat_lo - want, want - lat_hi), 0.0) + late
+                late = np.where(t_c + lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
+                off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late
                 near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
                 k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else \
                     int(np.argmin(off + residual_weight * r_c))
-                lat = float(np.clip(want[k], lat_lo, lat_hi))
-                if tune_latency:  # the weight whose latency is nearest the one wanted
+                lat = float(np.clip(want[k], lo, hi))
+                if tune:  # the weight whose latency is nearest the one wanted
                     j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
                     j = int(j[j.size // 2])  # the middle of the weights that give it: away from both edges
                     W[b, cand[k], i], lat = curve_w[j], float(curve_lat[j])
@@ -198,4 +205,4 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "constructed_start"]
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "constructed_start"]

@@ -24,6 +24,11 @@ import numpy as np
 from . import allbot, protocol as P, servo
 
 
+#: the frame lock re-centres at once on this many SET_ANGLES in a row landing within 4 ms of the update (the
+#: firmware's ``LOCK_LATE_RUN``, checked against allbot_relay.ino by the tests)
+LOCK_LATE_RUN = 2
+
+
 @dataclass(frozen=True)
 class RelayConfig:
     """What the firmware is built with (``firmware/allbot_relay/config.h`` comes from the same constants)."""
@@ -60,7 +65,7 @@ class RelayCore:
         self.next_frame = now
         # the frame lock, as in the firmware: the servo frames follow the host's SET_ANGLES
         self.last_update = now
-        self.arrivals, self.single_run, self.idle_frames = 0, 0, 255
+        self.arrivals, self.single_run, self.idle_frames, self.late_run = 0, 0, 255, 0
         self._extra, self._restart_next = 0.0, None
         self._due: list = []  # servo frames run but not yet returned by tick()
         self.watchdog_trips = 0
@@ -141,19 +146,21 @@ class RelayCore:
         before an update and none races a frame boundary (the firmware's ``lock_on_frame``). A new stream (none
         for 3 frames) updates at once and puts the next update a frame and a half after this arrival; then each
         frame is stretched or shrunk by an eighth of the phase error (-80 us .. +1 ms), or re-centred at once when
-        a frame lands within 4 ms of the update. Other host rates leave the frames as they are."""
+        a second frame in a row lands within 4 ms of the update (``LOCK_LATE_RUN``; one alone is a host hiccup).
+        Other host rates leave the frames as they are."""
         F = self.cfg.servo_frame_s
         since = now - self.last_update
         self.arrivals += 1
         if self.idle_frames >= 3:
             self.next_frame = now
             self._restart_next = now + 1.5 * F
-            self.idle_frames = self.single_run = 0
+            self.idle_frames = self.single_run = self.late_run = 0
             return
         if self.arrivals != 1 or self.single_run < 2 or since >= F:
             return
         e = since - F / 2
-        self._extra = e if since > F - 0.004 else float(np.clip(e / 8, -80e-6, 1e-3))
+        self.late_run = min(self.late_run + 1, 255) if since > F - 0.004 else 0
+        self._extra = e if self.late_run >= LOCK_LATE_RUN else float(np.clip(e / 8, -80e-6, 1e-3))
 
     def _lock_on_update(self):
         self.single_run = min(self.single_run + 1, 255) if self.arrivals == 1 else 0

@@ -10,8 +10,9 @@
 //   servo frame (10 ms before the frame's update) and none races a frame boundary. The first SET_ANGLES of a
 //   stream restarts the servo frame at once (after the pulse being sent, never cutting one); from then on
 //   each frame is stretched or shrunk by a fraction of the phase error (-80 us .. +1 ms per frame), and a
-//   frame that lands late (within 4 ms of the update) stretches the frame to re-centre it. Host rates other
-//   than one frame per servo frame leave the frames as they are.
+//   second frame in a row that lands late (within 4 ms of the update) stretches the frame to re-centre it (one
+//   late frame alone is a host hiccup and gets the fraction). Host rates other than one frame per servo frame
+//   leave the frames as they are.
 // * Watchdog: while streaming, no valid frame for WATCHDOG_MS -> every servo moves to neutral (45 deg) and an
 //   EVENT is sent; the next SET_ANGLES resumes. STOP moves to neutral and holds until the next HELLO.
 // * The receiver resynchronises after garbage and never acts on a frame with a bad type, length or CRC;
@@ -44,7 +45,8 @@ static uint16_t slot_pulse = 0;
 #define LOCK_PHASE (FRAME_TICKS / 2)          // where a frame should land: half a frame before the update
 #define LOCK_MIN_EXTRA (-160)                 // -80 us per frame (the last slot's gap is >= 100 us)
 #define LOCK_MAX_EXTRA 2000                   // +1 ms per frame while tracking
-#define LOCK_LATE (FRAME_TICKS - 8000)        // a frame within 4 ms of the update: stretch to re-centre
+#define LOCK_LATE (FRAME_TICKS - 8000)        // a frame within 4 ms of the update: stretch to re-centre ...
+#define LOCK_LATE_RUN 2                       // ... when this many frames in a row land there (one is a hiccup)
 
 ISR(TIMER1_COMPA_vect) {
   if (pin_high) {
@@ -106,6 +108,7 @@ static void slew_step(void) {
 static uint8_t arrivals = 0;      // SET_ANGLES in the current servo frame
 static uint8_t single_run = 0;    // consecutive servo frames with exactly one SET_ANGLES
 static uint8_t idle_frames = 255; // consecutive servo frames with none (a new stream after >= 3)
+static uint8_t late_run = 0;      // consecutive SET_ANGLES that landed within 4 ms of the update
 
 // A SET_ANGLES arrived: keep the servo frames in step with the host's (see the header).
 static void lock_on_frame(void) {
@@ -125,13 +128,17 @@ static void lock_on_frame(void) {
     interrupts();
     idle_frames = 0;
     single_run = 0;
+    late_run = 0;
     return;
   }
   // not one frame per servo frame (yet), or inside a frame already stretched: leave the frames be
   if (arrivals != 1 || single_run < 2 || since >= FRAME_TICKS) return;
   int32_t e = (int32_t)since - LOCK_PHASE;       // > 0: landed late in the frame -> stretch the next one
-  int32_t extra = since > LOCK_LATE ? e : e / 8;  // late: re-centre at once (<= +10 ms); else a fraction
-  if (since <= LOCK_LATE) {
+  if (since > LOCK_LATE) { if (late_run < 255) late_run++; } else late_run = 0;
+  // late again: re-centre at once (<= +10 ms); else a fraction. One late frame alone is a host hiccup: re-centring
+  // on it would put the frames after it early, where the slow shrink (-80 us per frame) takes ~75 frames back
+  int32_t extra = late_run >= LOCK_LATE_RUN ? e : e / 8;
+  if (late_run < LOCK_LATE_RUN) {
     if (extra < LOCK_MIN_EXTRA) extra = LOCK_MIN_EXTRA;
     if (extra > LOCK_MAX_EXTRA) extra = LOCK_MAX_EXTRA;
   }
