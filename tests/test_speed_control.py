@@ -204,7 +204,7 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
     n_spikes = np.bincount(p.targets.target, minlength=2)
     for b in range(2):
         nz = W[b] != 0
-        assert np.all(W[b][nz] == WEIGHT_PA) and nz.sum() <= n_spikes[b]  # one synapse per desired spike
+        assert np.all(W[b][nz] == WEIGHT_PA) and nz.sum() == n_spikes[b]  # one synapse per desired spike, its own
         assert np.all(sign[np.any(nz, axis=1)] > 0)  # excitatory neurons only
     m_ref, m_oth = cycle_map(ref, [2, 3]), cycle_map(other, [2, 3])
     rows = np.flatnonzero(np.any(W != 0, axis=(0, 2)))

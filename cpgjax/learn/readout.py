@@ -114,7 +114,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     than ``end_guard_ms`` before the cycle's end, and only at neurons whose motor spike comes before it: a spike
     that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
-    does). ``tune_latency``: each synapse's weight is set within ``TUNE_PA`` so that its one motor spike lands on
+    does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight is set within ``TUNE_PA`` so that its one motor spike lands on
     the desired time (:func:`latency_curve`: 2.2-4.0 ms after the arrival), so any candidate arriving in that
     window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then
     only name the default, kept by a desired spike with another of its neuron within ``TUNE_GAP_MS``)."""
@@ -148,15 +148,19 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         lat_lo = lat_hi = latency_ms
     for b in range(targets.n_targets):
         for i, ts in enumerate(targets.of(b)):
+            taken = np.zeros(cand.size)  # inf where a PFN neuron already plays one of this neuron's spikes
             for t in ts:
                 tune = tune_latency and np.sum(np.abs(np.asarray(ts) - t) < TUNE_GAP_MS) == 1  # alone near t
                 lo, hi = (lat_lo, lat_hi) if tune else (latency_ms, latency_ms)
                 want = min(t, last) - t_c  # the latency that would aim it exactly
                 late = np.where(t_c + lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
-                off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late
+                off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late + taken
                 near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
                 k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else \
                     int(np.argmin(off + residual_weight * r_c))
+                if not np.isfinite(off[k]):
+                    raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike at {t:.1f} ms "
+                                     f"(each of its {len(ts)} spikes needs one of the {cand.size} candidates)")
                 lat = float(np.clip(want[k], lo, hi))
                 if tune:  # the weight whose latency is nearest the one wanted
                     j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
@@ -164,6 +168,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                     W[b, cand[k], i], lat = curve_w[j], float(curve_lat[j])
                 else:
                     W[b, cand[k], i] = weight_pa
+                taken[k] = np.inf  # one synapse plays one spike: two spikes on one would merge into one
                 aim.append(t_c[k] + lat - t)
                 used.append(r_c[k])
     aim, used = np.abs(np.asarray(aim)), np.asarray(used)
