@@ -156,7 +156,17 @@ CLAIMS = [
           ("constructed, residual weight 0.5, calibrated at 200-600 Hz", 16, "speed_lever_construct16_rw05"),
           ("constructed, residual weight 0.75, calibrated at 300-600 Hz", 16, "speed_lever_construct16_rw075"),
           ("constructed, least residual within 1.5 ms of the aim (`--aim-window 1.5`), calibrated at 200-600 Hz", 16,
-           "speed_lever_construct16_window15"))],
+           "speed_lever_construct16_window15"),
+          ("constructed, each weight tuned to aim (`--tune-latency`), residual weight 0.75, calibrated at 300-600 Hz", 16,
+           "speed_lever_construct16_tuned"))],
+    ("benchmarks/README.md", "{} of 16 each), and at 250 Hz every target is learned with a", "speed_lever_construct16_tuned.json",
+     [(lambda d: d["construction"]["tune_latency"] and d["n_targets"] == 16
+       and d["accuracy_at_base_rate"]["share_learned"] == 1.0
+       and min(16 * d["rates"][r]["share_survives"] for r in ("300", "400", "500")), ".0f")]),
+    ("benchmarks/README.md", "  mean shift of {} ms (", "speed_lever_construct16_tuned.json",
+     [(lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", " ms ({} ms untuned)", "speed_lever_construct16_rw075.json",
+     [(lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
     ("README.md", "300-600 Hz, and with PFN neurons chosen for timing that holds, all {} random patterns of one run at 200-400 Hz",
      "speed_lever_construct16_rw05.json",
      [(lambda d: all(d["rates"][r]["share_survives"] == 1.0 for r in ("200", "300", "400")) and d["n_targets"], "d")]),
@@ -170,6 +180,31 @@ CLAIMS = [
      + [(lambda d: max(x["mean_shift_ms"] for x in d["per_cycle"][4:]), ".2f")]),
     ("benchmarks/README.md", "in cycle 4 every one of them is off by {} ms on average", "speed_construct_startup16.json",
      [(lambda d: d["per_cycle"][3]["share_learned"] == 0.0 and d["per_cycle"][3]["mean_shift_ms"], ".2f")]),
+    ("README.md", "all {} are learned at 250 Hz ({} ms) and all 16 hold at 300, 400 and 500 Hz", "speed_lever_construct16_tuned.json",
+     [(lambda d: d["accuracy_at_base_rate"]["share_learned"] == 1.0 and all(
+         d["rates"][r]["share_survives"] == 1.0 for r in ("300", "400", "500")) and d["n_targets"], "d"),
+      (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", "| the same with each weight tuned to aim (`--tune-latency`) | {} | {} | {} | {} | {} | - |",
+     "speed_construct_startup16_tuned.json",
+     [(lambda d: d["construction"]["tune_latency"] and 100 * d["share_learned"], ".1f%"), (lambda d: d["mean_shift_ms"], ".2f"),
+      (lambda d: 100 * d["share_learned_cycles_1_3"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_9"], ".0f%"),
+      (lambda d: 100 * d["startup_cycles_1_5"]["share_neurons_right"], ".1f%")]),
+    ("benchmarks/README.md", "the steady cycles come to {} ms and cycles 1-3 stay\nright ({}, {}, {} ms), but cycle 4 is again off for "
+     "every target ({} ms)", "speed_construct_startup16_tuned.json",
+     [(lambda d: max(x["mean_shift_ms"] for x in d["per_cycle"][4:]), ".2f")]
+     + [(lambda d, c=c: d["per_cycle"][c]["mean_shift_ms"], ".2f") for c in (0, 1, 2)]
+     + [(lambda d: d["per_cycle"][3]["share_learned"] == 0.0 and d["per_cycle"][3]["mean_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", "the NPG's first cycles are {}, {}, {} and then {} ms\nlong before it locks at {} ms",
+     "speed_construct_startup16_tuned.json",
+     [(lambda d, c=c: d["startup_map"][c]["period_ms"], ".1f") for c in (0, 1, 2, 3)]
+     + [(lambda d: max(x["period_ms"] for x in d["startup_map"][4:]) == min(x["period_ms"] for x in d["startup_map"][4:])
+         and d["startup_map"][4]["period_ms"], ".1f")]),
+    ("benchmarks/README.md", "In cycles 1-3 the PFN arrives {}-{} ms early (median) against its onset,\nand in cycle 4 {} ms late "
+     "for most neurons (10th to 90th percentile {} to {} ms)", "speed_construct_startup16_tuned.json",
+     [(lambda d: -max(x["pfn_move_median_ms"] for x in d["startup_map"][:3]), ".1f"),
+      (lambda d: -min(x["pfn_move_median_ms"] for x in d["startup_map"][:3]), ".1f"),
+      (lambda d: d["startup_map"][3]["pfn_move_median_ms"], ".1f"),
+      (lambda d: d["startup_map"][3]["pfn_move_p10_ms"], ".1f"), (lambda d: d["startup_map"][3]["pfn_move_p90_ms"], ".1f")]),
     ("benchmarks/README.md", "Both stages took {} s on the 2 cores (`train_wall_s`", "walk_cpg.json",
      [(lambda d: d["train_wall_s"], ".0f")]),
     ("benchmarks/README.md", "chosen neurons' largest move across 300-600 Hz is {} ms (median)",
