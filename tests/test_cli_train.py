@@ -194,3 +194,37 @@ def test_benchmarks_run_at_tiny_size(script, args):
             assert abs(e["ratio"] - e["nest_s"] / e["cpgjax_s"]) < 1e-6 * e["ratio"]  # one round: the same run
         # the fixed costs are in: the job costs more than its epochs alone
         assert out["end_to_end_b1"]["cpgjax_s"] > out["job_epochs"] * out["cpgjax_s_per_target_epoch_b1"]
+
+
+def test_construct_builds_a_readout_that_eval_judges(tmp_path, capsys):
+    """``cpgjax train --construct RATES``: a tuned constructed readout calibrated at those rates, no epoch run
+    (one synapse per desired spike, weights in the tuning range, every other weight 0), recorded in train.json
+    and judged by ``cpgjax eval``; with ``--epochs`` the rule then tunes those synapses only; bad rates and
+    per-target instances are usage errors naming the flag."""
+    from cpgjax.learn.readout import TUNE_PA, WEIGHT_PA
+
+    cfg, tp = write(tmp_path)
+    out = str(tmp_path / "built")
+    assert main(["train", "--targets", tp, "--out", out, "--config", cfg, "--construct", "400"]) == 0
+    z = np.load(os.path.join(out, "weights.npz"))
+    W, n_spikes = z["W"], np.bincount(T.load(tp).target, minlength=2)
+    nz = W[W != 0]
+    assert [int((W[b] != 0).sum()) for b in range(2)] == n_spikes.tolist()
+    assert np.all((nz >= TUNE_PA[0]) & (nz <= TUNE_PA[1]) | (nz == WEIGHT_PA))
+    info = json.load(open(os.path.join(out, "train.json")))
+    assert info["epochs_run"] == 0 and info["construction"]["calibration_rates_hz"] == [400.0]
+    assert info["construction"]["tune_latency"] and info["train_config"]["support_only"]
+    assert main(["eval", out, "--cycles", "1-2"]) == 0
+    assert json.load(open(os.path.join(out, "eval.json")))["share_neurons_right"] >= 0.9
+    out2 = str(tmp_path / "tuned")
+    assert main(["train", "--targets", tp, "--out", out2, "--config", cfg, "--construct", "400", "--epochs", "2"]) == 0
+    W2 = np.load(os.path.join(out2, "weights.npz"))["W"]
+    assert np.all(W2[W == 0] == 0) and json.load(open(os.path.join(out2, "train.json")))["epochs_run"] >= 1
+    capsys.readouterr()
+    assert main(["train", "--targets", tp, "--out", str(tmp_path / "x"), "--config", cfg, "--construct", "fast"]) == 2
+    assert "--construct 'fast'" in capsys.readouterr().err
+    assert main(["train", "--targets", tp, "--out", str(tmp_path / "y"), "--config", cfg, "--construct", "-3"]) == 2
+    assert "calibrate_hz" in capsys.readouterr().err
+    assert main(["train", "--targets", tp, "--out", str(tmp_path / "z"), "--config", cfg, "--construct", "400",
+                 "--instances", "per-target"]) == 2
+    assert "--instances per-target" in capsys.readouterr().err

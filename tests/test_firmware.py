@@ -131,8 +131,12 @@ def test_slew_limit(board, drv):
     moving = np.nonzero(a > 45.5)[0][0]
     arrived = np.nonzero(a > 134.5)[0][0]
     t_move = (w0[arrived, 1] - w0[moving - 1, 1]) / 1000.0
-    print(f"\nslew: 90 degrees in {t_move:.0f} ms (600 deg/s: 150 ms), largest step {d.max():.2f} deg per frame")
-    assert 130 <= t_move <= 180
+    frames = int(arrived - moving + 1)
+    print(f"\nslew: 90 degrees in {frames} servo frames, {t_move:.0f} ms (600 deg/s: 7.5 frames of 20 ms, 150 ms), "
+          f"largest step {d.max():.2f} deg per frame")
+    # the limit is per servo frame: 12 deg each, so 90 deg take 8 (7.5); the frame lock may stretch a frame (a new
+    # stream's restart, a re-centre: measured 163 ms idle, 193 ms once under the full suite), so time is no measure
+    assert 7 <= frames <= 9 and 130 <= t_move <= 250, (frames, t_move)
 
 
 @needs_tools

@@ -112,9 +112,12 @@ def _fmt(x, nd=2):
 
 
 def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_every: int = 10, progress: bool = True,
-              upstreams=None, instance_seeds=None):
+              upstreams=None, instance_seeds=None, construct=None, tune: bool = True):
     """Train, export the weights and write ``train.json``; returns (FitResult, problem). ``instance_seeds``:
-    one network seed per target (:func:`cpgjax.learn.train.prepare`), None for one shared instance."""
+    one network seed per target (:func:`cpgjax.learn.train.prepare`), None for one shared instance.
+    ``construct``: calibration rates (Hz): every target starts at a tuned constructed readout
+    (:func:`cpgjax.learn.readout.constructed_start`) and the rule then tunes only its synapses for the config's
+    epochs; ``tune=False`` keeps the construction as it is (no epoch runs)."""
     from ..learn import targets as T
     from ..learn.checkpoint import export_weights
     from ..learn.train import fit, prepare
@@ -122,11 +125,22 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
     problem = prepare(cfg, tc, targets, upstreams=upstreams, instance_seeds=instance_seeds)
+    built = None
+    if construct is not None:
+        from ..learn.readout import constructed_start
+
+        problem, built = constructed_start(problem, calibrate_hz=construct, tune_latency=True)
+        tc = problem.train_config
     t1 = time.perf_counter()
     T.save(os.path.join(out, "targets.npz"), problem.targets)
     stop_after = int(os.environ["CPGJAX_TEST_STOP_AFTER"]) if os.environ.get("CPGJAX_TEST_STOP_AFTER") else None
-    res = fit(problem, out_dir=out, checkpoint_every=checkpoint_every, resume=resume, progress=progress,
-              stop_after=stop_after)
+    if tune:
+        res = fit(problem, out_dir=out, checkpoint_every=checkpoint_every, resume=resume, progress=progress,
+                  stop_after=stop_after)
+    else:
+        from ..learn.train import FitResult, Trainer
+
+        res = FitResult(Trainer(problem), False, None)  # epoch 0: the constructed weights
     t2 = time.perf_counter()
     tr = res.trainer
     from ..learn.checkpoint import config_to_dict
@@ -135,7 +149,7 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
     info = {"train_config": config_to_dict(tc), "n_targets": problem.targets.n_targets,
             "epochs_run": tr.state.epoch, "interrupted": res.interrupted, "resumed_from": res.resumed_from,
             "stopped_epoch": tr.stopped_epochs().tolist(), "upstream_s": t1 - t0, "train_s": t2 - t1,
-            "cycle_ms": problem.cycle_ms, "history": tr.state.history}
+            "cycle_ms": problem.cycle_ms, "history": tr.state.history, "construction": built}
     with open(os.path.join(out, "train.json"), "w") as f:
         json.dump(info, f)
     return res, problem
@@ -340,8 +354,22 @@ def main_train(a) -> int:
 
         p = prepare(cfg, tc, None, n_random=a.random, target_seed=a.seed, instance_seeds=seeds)
         targets, ups = p.targets, p.upstreams
-    res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every,
-                             upstreams=ups, instance_seeds=seeds)
+    construct = None
+    if a.construct is not None:
+        try:
+            construct = [float(x) for x in a.construct.split(",") if x.strip()]
+        except ValueError:
+            raise UsageError(f"--construct {a.construct!r}: expected a comma list of tonic rates in Hz") from None
+        if seeds is not None:
+            raise UsageError("--construct builds on one network: it cannot go with --instances per-target")
+    try:
+        res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every,
+                                 upstreams=ups, instance_seeds=seeds, construct=construct,
+                                 tune=construct is None or a.epochs is not None)
+    except ValueError as e:
+        if construct is None:
+            raise
+        raise UsageError(f"--construct {a.construct}: {e}") from None
     tr = res.trainer
     h = tr.state.history
     print(f"trained {problem.targets.n_targets} targets for {tr.state.epoch} epochs"
@@ -431,6 +459,10 @@ def add_parsers(sub) -> None:
     t.add_argument("--instances", default="shared", choices=["shared", "per-target"],
                    help="one network instance for every target (default), or one per target: target b trains on "
                         "the CPG of seed CPGConfig.seed + b, each instance's upstream simulated once")
+    t.add_argument("--construct", default=None, metavar="RATES",
+                   help="instead of learning from drawn weights: a readout constructed for patterns that hold across "
+                        "tonic rates (one synapse per desired spike, weight tuned to aim it), calibrated at these rates "
+                        "(Hz, comma list, e.g. 300,400,500,600); --epochs N then tunes those synapses with the rule")
     t.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     t.add_argument("--force", action="store_true", help="start afresh over an earlier training in --out")
     t.add_argument("--checkpoint-every", type=int, default=10, help="epochs between checkpoints")
