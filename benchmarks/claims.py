@@ -158,7 +158,18 @@ CLAIMS = [
           ("constructed, least residual within 1.5 ms of the aim (`--aim-window 1.5`), calibrated at 200-600 Hz", 16,
            "speed_lever_construct16_window15"),
           ("constructed, each weight tuned to aim (`--tune-latency`), residual weight 0.75, calibrated at 300-600 Hz", 16,
-           "speed_lever_construct16_tuned"))],
+           "speed_lever_construct16_tuned"),
+          ("the same, calibrated at 200-600 Hz", 16, "speed_lever_construct16_tuned_200_600"))],
+    ("benchmarks/README.md", "pattern holds at 200, 300, 400 and 500 Hz and all are learned at 250 Hz ({} ms)",
+     "speed_lever_construct16_tuned_200_600.json",
+     [(lambda d: d["construction"]["tune_latency"] and d["construction"]["calibration_rates_hz"] == [200.0, 300.0, 400.0, 500.0, 600.0]
+       and all(d["rates"][r]["share_survives"] == 1.0 for r in ("200", "300", "400", "500"))
+       and d["accuracy_at_base_rate"]["share_learned"] == 1.0 and d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", "hold: {} of the neurons).", "speed_lever_construct16_tuned_200_600.json",
+     [(lambda d: d["rates"]["600"]["share_survives"] == 0.0 and 100 * d["rates"]["600"]["neurons_same_count_worst_cycle"], ".1f%")]),
+    ("README.md", "(`speed_lever_construct16_tuned.json`), and calibrated at 200 Hz too, at {}-{} Hz", "speed_lever_construct16_tuned_200_600.json",
+     [(lambda d: min(int(r) for r in d["rates"] if d["rates"][r]["share_survives"] == 1.0), "d"),
+      (lambda d: max(int(r) for r in d["rates"] if d["rates"][r]["share_survives"] == 1.0), "d")]),
     ("benchmarks/README.md", "{} of 16 each), and at 250 Hz every target is learned with a", "speed_lever_construct16_tuned.json",
      [(lambda d: d["construction"]["tune_latency"] and d["n_targets"] == 16
        and d["accuracy_at_base_rate"]["share_learned"] == 1.0
