@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..util.values import MAX_RATE_HZ, is_rate
 from . import targets as targets_mod
 from .upstream import Upstream
 
@@ -114,10 +115,11 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     than ``end_guard_ms`` before the cycle's end, and only at neurons whose motor spike comes before it: a spike
     that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
-    does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight is set within ``TUNE_PA`` so that its one motor spike lands on
-    the desired time (:func:`latency_curve`: 2.2-4.0 ms after the arrival), so any candidate arriving in that
-    window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then
-    only name the default, kept by a desired spike with another of its neuron within ``TUNE_GAP_MS``)."""
+    does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight
+    is set within ``TUNE_PA`` so that its one motor spike lands on the desired time (:func:`latency_curve`:
+    2.2-4.0 ms after the arrival), so any candidate arriving in that window aims exactly and the choice among them
+    is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
+    with another of its neuron within ``TUNE_GAP_MS``)."""
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
     for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
@@ -199,10 +201,10 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     tc, cfg = problem.train_config, problem.cpg_config
     if cycles is None:
         cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))
-    rates = [float(r) for r in calibrate_hz]
-    bad = [r for r in rates if not (np.isfinite(r) and 0 < r <= 5000)]
+    bad = [r for r in calibrate_hz if not is_rate(r)]
     if bad:
-        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, 5000] Hz")
+        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, {MAX_RATE_HZ:g}] Hz")
+    rates = [float(r) for r in calibrate_hz]
     others = [simulate_upstream(cfg, cfg.run_ms(max(cycles) + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
     W, info = construct_readout(problem.upstreams[0][0], problem.targets, problem.pfn_sign[0], cycles=cycles,
                                 others=others, residual_weight=residual_weight, tune_latency=tune_latency, **kw)
