@@ -20,16 +20,25 @@ def send_times(n: int, t0: float, period_s: float, jitter_s: float, rng) -> np.n
     return t0 + period_s * np.arange(n) + (rng.uniform(-jitter_s, jitter_s, n) if jitter_s else 0.0)
 
 
+def best_fit(values: np.ndarray, seg: np.ndarray, tol: float = 1.0):
+    """``(d, off)``: the offset ``d`` into ``values`` at which ``seg`` fits best (the fewest entries more than
+    ``tol`` off; the first such ``d``) and the mask ``off`` ``(len(seg),)`` of those entries there; None when
+    ``values`` is shorter than ``seg``."""
+    best = None
+    for d in range(0, len(values) - len(seg) + 1):
+        off = np.abs(values[d:d + len(seg)] - seg) > tol
+        if best is None or off.sum() < best[1].sum():
+            best = (d, off)
+    return best
+
+
 def slips(values: np.ndarray, cmds: np.ndarray, tol: float = 1.0) -> tuple[int, int]:
     """One servo's output values (one per servo frame, from around the stream's start to after its end) against
     its commands ``cmds`` ``(LEAD + n,)``: (the frames of the judged part that differ by more than ``tol`` deg from
     the commands at the one latency that fits best, the frames judged)."""
     tri = cmds[LEAD:]
-    best = len(tri)
-    for d in range(0, len(values) - len(tri) + 1):
-        bad = int(np.sum(np.abs(values[d:d + len(tri)] - tri) > tol))
-        best = min(best, bad)
-    return best, len(tri)
+    fit = best_fit(values, tri, tol)
+    return (len(tri) if fit is None else int(fit[1].sum())), len(tri)
 
 
 def frame_arrivals(chunks, frame_len: int, n: int) -> np.ndarray:
@@ -67,12 +76,7 @@ def segment_slips(pulse_t_us, values, arrivals_us, cmds, breaks, guard: int = 2,
     for a, e in zip(edges[:-1], edges[1:]):
         seg = cmds[LEAD + a:LEAD + e]
         keep = (pulse_t_us > arrivals_us[LEAD + a]) & (pulse_t_us < arrivals_us[LEAD + e - 1] + window_us)
-        v = values[keep]
-        best = None
-        for d in range(0, len(v) - len(seg) + 1):
-            off = np.abs(v[d:d + len(seg)] - seg) > tol
-            if best is None or off.sum() < best[1].sum():
-                best = (d, off)
+        best = best_fit(values[keep], seg, tol)
         if best is None:  # the piece's pulses do not cover it: every frame of it is off
             best = (-1, np.ones(len(seg), bool))
         latency.append(best[0])

@@ -146,7 +146,7 @@ def _lock_run(core, rng, lock=True, hiccups=None):
     frame), each with +-2 ms of host jitter. ``hiccups``: ``(share, lo_ms, hi_ms)``, that share of the judged
     frames leaves the host U(lo, hi) ms late, each on its own. Returns the frames off the constant-latency ideal,
     per stream (with hiccups: only those more than 2 frames from one)."""
-    from frames import LEAD, send_times, slips, triangle
+    from frames import LEAD, best_fit, send_times, slips, triangle
 
     if not lock:
         core._lock_on_frame = lambda now: None
@@ -173,14 +173,8 @@ def _lock_run(core, rng, lock=True, hiccups=None):
         near = np.zeros(n, bool)
         for j in np.flatnonzero(late[LEAD:]):
             near[max(0, j - 2):j + 3] = True
-        bad.append(sum(int((_offs(vals[:, i], cmds[LEAD:, i]) & ~near).sum()) for i in range(8)))
+        bad.append(sum(int((best_fit(vals[:, i], cmds[LEAD:, i])[1] & ~near).sum()) for i in range(8)))
     return bad
-
-
-def _offs(values, tri, tol=1.0):
-    """The judged frames off at the one latency that fits best (``frames.slips``'s choice), as a mask."""
-    fits = [np.abs(values[d:d + len(tri)] - tri) > tol for d in range(len(values) - len(tri) + 1)]
-    return min(fits, key=lambda off: off.sum())
 
 
 def test_one_late_frame_does_not_move_the_frame_lock():

@@ -311,6 +311,7 @@ def _phase_streams(board, rng, streams, stall=None):
             late = np.zeros(len(cmds))
             if stall:
                 late[stall[0]:] = stall[1]
+            frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
             tries = []
             for _ in range(TRIES):
                 rx0 = len(board.received)
@@ -321,7 +322,6 @@ def _phase_streams(board, rng, streams, stall=None):
                     d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
                 time.sleep(0.15)
                 t = time.monotonic() + 0.05
-                frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
                 arr = frame_arrivals(board.received[rx0:], frame_len, len(cmds))
                 brk = stalls(arr, due, STALL_MS)
                 tries.append((brk.size, arr, brk))
