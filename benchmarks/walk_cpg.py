@@ -51,10 +51,18 @@ def main(argv=None):
     ap.add_argument("--placement", default="random", choices=("random", "even"))
     ap.add_argument("--quantizer", default="diffuse", choices=QUANTIZERS,
                     help="how a window's angle becomes a count (cpgjax.cpg.coding)")
+    ap.add_argument("--readout", default="learned", choices=("learned", "constructed"),
+                    help="learned: ReSuMe (the stages above); constructed: no training, one strong synapse per desired "
+                    "spike from a PFN neuron chosen for its timing across the calibration rates, on the network with "
+                    "the tonic input reaching the PFN (cpgjax.tasks.walking.construct_walk)")
+    ap.add_argument("--calibrate", default=",".join(f"{r:g}" for r in walking.CALIBRATE_HZ),
+                    help="--readout constructed: the calibration rates (Hz, comma separated)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
     rates = tuple(float(x) for x in a.rates.split(","))
+    if a.readout == "constructed":
+        return _constructed(a, argv)
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
         tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_hz=rates)
@@ -95,6 +103,36 @@ def main(argv=None):
            "per_epoch_joint_rmse_deg_every_50": tr.history.get("decoded_rmse_deg_joint", [])[::50],
            "finetune_per_epoch": {k: hist2[k] for k in ("decoded_rmse_deg", "share_neurons_right", "missed", "extra")
                                   if k in hist2}}
+    return report(res, a.results, write=not a.tiny)
+
+
+def _constructed(a, argv):
+    """--readout constructed: the walking CPG with the tonic input reaching the PFN (w_tonic_pfn = 100 pA) and a
+    constructed readout; no epoch is run."""
+    try:
+        cal = tuple(float(x) for x in a.calibrate.split(",") if x.strip())
+    except ValueError:
+        raise SystemExit(f"--calibrate {a.calibrate!r}: expected tonic rates in Hz, comma separated") from None
+    if a.tiny:
+        cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
+        out, cycles, cal, curve_rates = a.out or tempfile.mkdtemp(prefix="walk-cpg-"), range(1, 3), cal[:1], (250.0, 500.0)
+    else:
+        cfg = walking.walk_cpg_config(pfn_size=500, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
+        out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
+    t0 = time.perf_counter()
+    W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
+                                         quantizer=a.quantizer)
+    wall = time.perf_counter() - t0
+    curve = walking.period_curve(cfg, curve_rates)
+    extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",
+             "construction": info, "encoding_seed": 0, "margin_ms": a.margin_ms, "placement": "random",
+             "quantizer": a.quantizer, "cycle_ms": gt.cycle_ms,
+             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}
+    os.makedirs(out, exist_ok=True)
+    export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
+    res = {"export": _portable([os.path.abspath(out)])[0] if not a.tiny else out, "readout": "constructed",
+           "cycle_ms": gt.cycle_ms, "construct_wall_s": wall, "construction": info,
+           "period_curve_ms": extra["period_curve_ms"]}
     return report(res, a.results, write=not a.tiny)
 
 

@@ -281,3 +281,48 @@ def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
     first = imageio.get_reader(res["files"][1]).get_data(0)
     band = first[2:11, 5:60].astype(int)  # each panel's label: light text on a dark band
     assert band.max() > 150 and np.median(band) < 60
+
+
+@pytest.mark.parametrize("scale", [1.0, 914.0 / 1448.0, 1690.4 / 1448.0])
+def test_aligned_windows_read_the_encoded_angles_at_any_period(scale):
+    """The walk's targets (1448 ms cycle, random placement) played time-normalised at another period (the
+    cycle scaled by ``scale``) from cycle onsets at 7.3 ms + k P: the cycle-aligned windows of the scaled length
+    read every encoded window's angle exactly (the code's own quantisation, no aliasing), in every cycle, with
+    the windows' ends on the scaled grid; the cycle's last 8 ms (too short for a window inside the 5 ms margins)
+    is no window, as in the encoding, and a window cut by the run's end is left out."""
+    gt = walking.gait_targets("walk", 1448.0, seed=2, quantizer="diffuse")
+    P, w = 1448.0 * scale, 20.0 * scale
+    on = 7.3 + np.arange(3) * P
+    nn = np.tile(gt.targets.neuron, 3)
+    tt = np.concatenate([o + np.round(gt.targets.time_ms * scale / 0.1) * 0.1 for o in on])
+    end = on[-1] + 0.5 * P
+    ends, ang = walking.cycle_windows(nn, tt, on, w, end)
+    k = gt.window_ends_ms.size
+    assert ends.size == 2 * k + int(0.5 * P // w)
+    whole = ang[: 2 * k].reshape(2, k, 8)
+    exact = walking.decode_cycle(gt.targets.neuron, gt.targets.time_ms, gt.window_ends_ms)
+    assert np.allclose(whole[0], exact, atol=1e-9) and np.allclose(whole[1], exact, atol=1e-9)
+    assert np.allclose(ends[:k], on[0] + np.arange(1, k + 1) * w) and ends[k] == pytest.approx(on[1] + w)
+
+
+def test_aligned_decoder_is_causal_and_straight_between_windows():
+    """decode_aligned: a command at tick t depends only on spikes up to t (spikes added later leave every
+    earlier command alone); between two windows' ends (read one window late) it is the straight line through
+    their angles; before the first window ends the robot's neutral (45 deg)."""
+    rng = np.random.default_rng(0)
+    nn = rng.integers(0, 200, 3000)
+    tt = np.round(rng.uniform(0, 1500, 3000), 1)
+    on = np.array([3.0, 703.0])
+    a = walking.decode_aligned(nn, tt, on, 20.0, 75, 18.0)
+    late = tt > 900.0
+    b = walking.decode_aligned(np.append(nn[~late], nn[late][::-1]), np.append(tt[~late], tt[late][::2].repeat(2)[: late.sum()]),
+                               on, 20.0, 75, 18.0)
+    assert np.array_equal(a[: 900 // 20], b[: 900 // 20]) and not np.array_equal(a, b)
+    ends, ang = walking.cycle_windows(nn, tt, on, 18.0, 1500.0)
+    t = 20.0 * 30 - 18.0  # tick 30, read one window late
+    i = np.searchsorted(ends, t)
+    f = (t - ends[i - 1]) / (ends[i] - ends[i - 1])
+    assert np.allclose(a[29], ang[i - 1] + f * (ang[i] - ang[i - 1]))
+    assert np.all(a[0] == 45.0) and ends[0] == 21.0
+    with pytest.raises(ValueError, match="decoding window"):
+        walking.cycle_windows(nn, tt, on, 0.0, 1500.0)

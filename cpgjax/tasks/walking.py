@@ -238,12 +238,17 @@ def window_for_rate(curve: dict, tonic_hz: float, *, base_hz: float = SLOW_HZ, w
     The learned pattern is time-normalised: at a faster drive each motor neuron fires its spikes of a cycle
     in a shorter cycle, so a fixed 20 ms window would count ``1 / scale`` times the encoded spikes (1.41x at
     500 Hz: a 45 degree hip read as 64). The window follows the period, and ``n / N * 180`` stays the angle."""
+    return window_ms * period_at(curve, tonic_hz) / period_at(curve, base_hz)
+
+
+def period_at(curve: dict, tonic_hz: float) -> float:
+    """The CPG's period (ms) at ``tonic_hz`` on a :func:`period_curve`, interpolated in log rate (clamped at the
+    ends of the curve)."""
     pts = sorted((float(r), float(p)) for r, p in curve.items() if p)
     if len(pts) < 2:
         raise ValueError(f"period curve {curve}: needs at least two rates with a rhythm")
     r, p = np.log([x for x, _ in pts]), np.array([y for _, y in pts])
-    per = lambda x: float(np.interp(np.log(x), r, p))  # noqa: E731  (clamped at the ends of the curve)
-    return window_ms * per(tonic_hz) / per(base_hz)
+    return float(np.interp(np.log(tonic_hz), r, p))
 
 
 def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code: PopulationCode | None = None,
@@ -265,6 +270,114 @@ def decode_sliding(neurons, times, tick_ms: float, n_ticks: int, window_ms, code
     return np.degrees(code.smooth(code.angles_of(out), smoothing)[0])
 
 
+def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: PopulationCode | None = None, *,
+                  margin_ms: float = MARGIN_MS, anchor_ref_ms=None, ref_cycle_ms: float | None = None):
+    """The motor spikes counted in the coding windows of the encoded cycle, time-normalised into the CPG's own
+    cycles: from each anchor (``onsets_ms``, sorted run times; by default every one a cycle onset) a spike's time
+    in the encoded cycle is the anchor's (``anchor_ref_ms``, 0 by default) plus the time since it over the scale
+    ``window_ms / code.window_ms`` (``window_ms`` a number, one per anchor, or a function of the anchor's time,
+    ms: the window at the tonic rate then). An anchor at 0 starts a cycle; one at a phase's onset in the encoded cycle (a phase
+    anchor) restarts the count there, so that phases that scale unlike the whole cycle keep their windows. The
+    windows are :func:`gait_targets`' (``ref_cycle_ms``: the encoded cycle, default the scaled run's own: whole
+    windows and the last, shorter one only where it has room inside its margins, ``2 margin_ms`` + 2 steps);
+    spikes past the next anchor's time or the cycle's last window are no window's; a window only partly reached
+    before the next anchor (or ``end_ms``) counts in proportion where at least that room of it was reached.
+    Returns ``(ends_ms (K,), angles_deg (K, 8))``: each window's end in run time and its decoded angles, in time
+    order. No window straddles two of the encoded ones."""
+    code = code or PopulationCode()
+    W, h = code.window_ms, code.resolution
+    room = (2 * margin_ms + 2 * h) / W  # the shortest window, in windows
+    neurons, times = np.asarray(neurons, np.int64), np.asarray(times, np.float64)
+    order = np.argsort(times, kind="stable")
+    joint, times = neurons[order] // code.neurons_per_joint, times[order]
+    anchors = np.asarray(onsets_ms, np.float64)
+    if callable(window_ms):
+        win_of = np.array([float(window_ms(a)) for a in anchors])
+    else:
+        win_of = np.broadcast_to(np.asarray(window_ms, np.float64), anchors.shape)
+    ref = np.zeros(anchors.size) if anchor_ref_ms is None else np.asarray(anchor_ref_ms, np.float64)
+    if ref.shape != anchors.shape:
+        raise ValueError(f"anchor_ref_ms has shape {ref.shape}; expected one per anchor {anchors.shape}")
+    eps = 1e-6  # stamps lie on the 0.1 ms grid: (a, b] as [a + eps, b + eps)
+    bounds = np.append(anchors, max(float(end_ms), anchors[-1] if anchors.size else 0.0))
+    ends, counts = [], []
+    cyc = np.cumsum(ref == 0)  # the cycle of each anchor (a phase anchor before the first onset: cycle 0)
+    for c in np.unique(cyc[cyc > 0]):
+        js = np.flatnonzero(cyc == c)
+        scale = [float(win_of[j]) / W for j in js]
+        if not all(np.isfinite(x) and x > 0 for x in scale):
+            raise ValueError(f"decoding window {[x * W for x in scale]} ms at {anchors[js[0]]:.1f} ms: expected a length > 0")
+        P = ref_cycle_ms if ref_cycle_ms is not None else (bounds[js[-1] + 1] - anchors[js[0]]) / scale[0]
+        n_full = int((P + eps) // W)
+        grid = np.append((np.arange(n_full) + 1) * W, [P] if P - n_full * W >= room * W - eps else [])
+        lo = np.append(0.0, grid[:-1])
+        cnt = np.zeros((grid.size, code.n_joints))
+        cover = np.zeros(grid.size)
+        t_end = np.full(grid.size, np.nan)
+        for q, j in enumerate(js):  # each anchor's stretch of run time, mapped into the encoded cycle
+            r0, r_cap = ref[j], (ref[js[q + 1]] if q + 1 < js.size else np.inf)
+            a0, a1 = anchors[j], bounds[j + 1]
+            r1 = min(r0 + (a1 - a0) / scale[q], r_cap)
+            i0, i1 = np.searchsorted(times, [a0 + eps, a1 + eps])
+            tau = r0 + (times[i0:i1] - a0) / scale[q]
+            keep = tau <= r1 + eps
+            k = np.searchsorted(grid, tau[keep] - eps)  # windows (lo, hi]
+            ok = k < grid.size
+            np.add.at(cnt, (k[ok], joint[i0:i1][keep][ok]), 1)
+            cover += np.clip(np.minimum(grid, r1) - np.maximum(lo, r0), 0, None)
+            inside = (grid > r0 + eps) & (grid <= r1 + eps)
+            t_end[inside] = a0 + (grid[inside] - r0) * scale[q]
+            part = (lo < r1 - eps) & (grid > r1 + eps)  # reached in part: its end is where this stretch ends
+            if j == anchors.size - 1:
+                cover[part] = -np.inf  # cut by the run's end, not by an anchor: not complete
+            t_end[part & np.isnan(t_end)] = a0 + (r1 - r0) * scale[q]
+        width = grid - lo
+        use = (cover >= np.minimum(room * W, width) - eps) & np.isfinite(t_end)
+        for i in np.flatnonzero(use):
+            counts.append(cnt[i] * (W / min(cover[i], width[i])))  # a short or partly reached window scaled up
+            ends.append(t_end[i])
+    if not ends:
+        return np.zeros(0), np.zeros((0, code.n_joints))
+    ends, counts = np.asarray(ends), np.asarray(counts)
+    o = np.argsort(ends, kind="stable")
+    return ends[o], np.degrees(code.angles_of(counts[o]))
+
+
+def decode_aligned(neurons, times, onsets_ms, tick_ms: float, n_ticks: int, window_ms,
+                   code: PopulationCode | None = None, *, before_deg: float = allbot.NEUTRAL_DEG, **anchors) -> np.ndarray:
+    """Servo commands ``(n_ticks, 8)`` (degrees) at the control ticks ``t_k = (k + 1) tick_ms``, from the
+    windows of :func:`cycle_windows` (``window_ms``: a number or a function of time, ms; ``anchors``: its phase
+    anchors, ``anchor_ref_ms``, ``ref_cycle_ms`` and ``anchor_window_ms``, the window from each anchor on, which
+    ``window_ms`` is otherwise): the straight line
+    through the completed windows' angles (each at its window's end), read one window late (at ``t_k - w``; where
+    the next window is not complete by ``t_k``, after a cycle's short rest, the last one held), so that every
+    command is known at its tick (causal). Before the first window ends: ``before_deg`` on every servo (the
+    robot stands at neutral until the pattern's first window is read).
+
+    The decoder of :func:`network_walk`. Unlike :func:`decode_sliding`, its windows never straddle two coding
+    windows, at any period: a sliding 20 ms window read every 20 ms at another period mixes neighbouring windows'
+    counts, and the robot's diagonal pairs, half a cycle apart, were read at different offsets and walked in a
+    curve (benchmarks/README.md, speed control). No moving average: the line is smooth already, and the
+    exponential one turned the model at the fast rates."""
+    code = code or PopulationCode()
+    t = (np.arange(n_ticks) + 1) * float(tick_ms)
+    win = window_ms if callable(window_ms) else (lambda x, w=float(window_ms): np.full(np.shape(x), w))
+    aw = anchors.pop("anchor_window_ms", None)
+    ends, ang = cycle_windows(neurons, times, onsets_ms, window_ms if aw is None else aw,
+                              float(t[-1]) if n_ticks else 0.0, code, **anchors)
+    rest = np.full(code.n_joints, float(before_deg))
+    out = np.tile(rest, (n_ticks, 1))
+    if ends.size:
+        at = t - np.asarray(win(t), np.float64)
+        for i in range(code.n_joints):
+            out[:, i] = np.interp(at, ends, ang[:, i])
+        known = np.searchsorted(ends, t + 1e-6) - 1  # the last window ended by each tick
+        hold = (known >= 0) & (at > ends[np.maximum(known, 0)])  # the next window is not complete yet: hold
+        out[hold] = ang[known[hold]]
+        out[known < 0] = rest
+    return out
+
+
 #: Simulated before the robot is driven (ms): the CPG's start-up and first motor spikes (the robot stands).
 WARMUP_MS: float = 2000.0
 
@@ -272,9 +385,9 @@ WARMUP_MS: float = 2000.0
 class NetworkWalk(NamedTuple):
     """A walk driven by the full network: the decoded commands and the run's rhythm."""
 
-    commands: np.ndarray  # (n_ticks, 8) degrees, every 20 ms from the end of the warm-up, smoothed
-    raw: np.ndarray  # (n_ticks, 8) the same unsmoothed
-    wanted: np.ndarray  # (n_ticks, 8) the gait at the CPG's phase at each raw window's middle (NaN outside)
+    commands: np.ndarray  # (n_ticks, 8) degrees, every 20 ms from the end of the warm-up (sliding: smoothed)
+    raw: np.ndarray  # (n_ticks, 8) the same unsmoothed (aligned: the commands themselves)
+    wanted: np.ndarray  # (n_ticks, 8) the gait at the CPG's phase each raw command stands for (NaN outside)
     onsets_ms: np.ndarray  # cycle onsets of the run (from the run's t = 0)
     phase_intervals: list  # per phase: (n, 2) [start, end] ms
     window_ms: np.ndarray  # (n_ticks,) decoding window at each tick
@@ -288,12 +401,75 @@ class NetworkWalk(NamedTuple):
         return float(np.median(p[1:])) if p.size > 1 else None
 
 
+#: The decoders of :func:`network_walk`: ``cycle`` (:func:`decode_aligned`, windows from each cycle onset: the
+#: default), ``phase`` (the same with every phase's onset as an anchor) and ``sliding`` (:func:`decode_sliding`
+#: with its moving average: the decoder before the speed study)
+DECODERS = ("cycle", "phase", "sliding")
+
+
+def phase_curve(cfg: CPGConfig, tonic_hz=CURVE_RATES_HZ, *, cycles: int = 6) -> dict:
+    """Each phase's duration (ms, from its onset to the next phase's; the last to the next cycle's onset) at each
+    tonic rate: the NPG alone simulated, the median over ``cycles`` cycles after the start-up one.
+    ``{rate: (d_0, ..., d_{K-1})}`` (their sum: the period there). The phases do not all scale like the cycle:
+    the phase-anchored decoder scales each by its own (:func:`phase_windows`)."""
+    from .. import Simulator, build_cpg
+    from ..cpg import analysis
+    from ..sim.inputs import RateSchedule
+
+    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0))
+    out = {}
+    for rate in tonic_hz:
+        T = cfg.run_ms(cycles + 2, rate)
+        r = Simulator(npg.net, npg.inputs(T, tonic=RateSchedule.constant(float(rate))),
+                      record_spikes=analysis.phase_markers(cfg.n_phases)).run(T)
+        iv = analysis.phase_intervals(r, npg)
+        on = iv[0][:, 0]
+        d = np.full((max(on.size - 2, 0), cfg.n_phases), np.nan)
+        for c in range(d.shape[0]):  # the cycles after the start-up one
+            a, b = on[c + 1], on[c + 2]
+            t = [a] + [float(x[np.searchsorted(x[:, 0], a)][0]) if np.searchsorted(x[:, 0], a) < x.shape[0] else np.nan
+                       for x in iv[1:]] + [b]
+            d[c] = np.diff(t)
+        ok = np.isfinite(d).all(axis=1)
+        if not ok.any():
+            raise RuntimeError(f"the CPG's phases did not run at {rate:g} Hz")
+        out[float(rate)] = tuple(float(x) for x in np.median(d[ok], axis=0))
+    return out
+
+
+def phase_durations_at(pcurve: dict, tonic_hz: float) -> np.ndarray:
+    """Each phase's duration ``(K,)`` (ms) at ``tonic_hz`` on a :func:`phase_curve`, interpolated in log rate
+    (clamped at its ends)."""
+    pts = sorted((float(r), np.asarray(v, np.float64)) for r, v in pcurve.items() if v is not None)
+    if len(pts) < 2:
+        raise ValueError(f"phase curve {pcurve}: needs at least two rates")
+    r, d = np.log([x for x, _ in pts]), np.stack([v for _, v in pts])
+    return np.array([np.interp(np.log(tonic_hz), r, d[:, k]) for k in range(d.shape[1])])
+
+
+def phase_windows(pcurve: dict, tonic_hz: float, *, base_hz: float = SLOW_HZ, window_ms: float = 20.0) -> np.ndarray:
+    """The decoding window (ms) of each phase ``(K,)`` at ``tonic_hz``: ``window_ms`` scaled by that phase's
+    duration there over its duration at ``base_hz`` (the rate the pattern was encoded at)."""
+    return window_ms * phase_durations_at(pcurve, tonic_hz) / phase_durations_at(pcurve, base_hz)
+
+
+def phase_offsets(pcurve: dict, base_hz: float = SLOW_HZ) -> tuple[float, ...]:
+    """Each phase's onset in the encoded cycle (ms from phase 0's): the durations at ``base_hz`` summed."""
+    return tuple(float(x) for x in np.append(0.0, np.cumsum(phase_durations_at(pcurve, base_hz))[:-1]))
+
+
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
-                 tick_ms: float = allbot.SERVO_FRAME_MS, x64: bool = False, warmup_ms: float = WARMUP_MS) -> NetworkWalk:
+                 tick_ms: float = allbot.SERVO_FRAME_MS, x64: bool = False, warmup_ms: float = WARMUP_MS,
+                 decoder: str = "cycle", pcurve: dict | None = None) -> NetworkWalk:
     """Simulate the whole CPG (the engine, one continuous run) with PFN->motor weights ``W`` ``(n_pfn, 200)``
     under a tonic ``schedule`` (a :class:`~cpgjax.sim.inputs.RateSchedule`, times from the run's start), and decode
-    its motor spikes into servo commands at each control tick after ``warmup_ms``; the window follows the
-    period at each tick's rate (:func:`window_for_rate` on ``curve``)."""
+    its motor spikes into servo commands at each control tick after ``warmup_ms`` with ``decoder`` (one of
+    :data:`DECODERS`); the window follows the period at the rate in force (:func:`window_for_rate` on
+    ``curve``): for ``cycle`` at each cycle onset; ``phase`` anchors every phase's onset in the run to its onset
+    in the encoded cycle (at 250 Hz), each phase's window following that phase's own duration at the rate in
+    force at its onset (``pcurve``: :func:`phase_curve`, measured when None)."""
+    if decoder not in DECODERS:
+        raise ValueError(f"decoder {decoder!r}: expected one of {DECODERS}")
     from .. import Simulator, build_cpg
     from ..cpg import analysis
 
@@ -306,13 +482,34 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     n_t = int(round(1000.0 * seconds / tick_ms))
     ticks = warmup_ms + (np.arange(n_t) + 1) * tick_ms
     code = PopulationCode.of(cfg)
-    seg = np.searchsorted(np.asarray(schedule.times), ticks, side="right") - 1  # the schedule segment of each tick
-    win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])[seg]
+    seg_win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])
+    seg_t = np.asarray(schedule.times, np.float64)
+    win_at = lambda t: seg_win[np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)]  # noqa: E731  (run time)
+    win = win_at(ticks)
     sh = tt - warmup_ms
-    cmd = decode_sliding(nn, sh, tick_ms, n_t, win, code)
-    raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
     on = analysis.cycle_onsets(r, cpg)
-    wanted = gait_at_run(gait, on, ticks - win / 2)
+    if decoder == "sliding":
+        cmd = decode_sliding(nn, sh, tick_ms, n_t, win, code)
+        raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
+        lag = win / 2  # each command counts the window ending at its tick
+    else:
+        kw, anchors = {}, on
+        if decoder == "phase":
+            pc = pcurve if pcurve is not None else phase_curve(cfg)
+            offs = phase_offsets(pc)
+            iv = analysis.phase_intervals(r, cpg)
+            anchors = np.concatenate([iv[k][:, 0] for k in range(cfg.n_phases)])
+            phase = np.concatenate([np.full(iv[k].shape[0], k) for k in range(cfg.n_phases)])
+            o = np.argsort(anchors, kind="stable")
+            anchors, phase = anchors[o], phase[o]
+            rate_at = np.asarray(schedule.rates, np.float64)[
+                np.maximum(np.searchsorted(seg_t, anchors, side="right") - 1, 0)]
+            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) for x in set(rate_at.tolist())}
+            kw = dict(anchor_ref_ms=np.asarray(offs)[phase], ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))),
+                      anchor_window_ms=np.array([pw[x][k] for x, k in zip(rate_at.tolist(), phase)]))
+        cmd = raw = decode_aligned(nn, sh, anchors - warmup_ms, tick_ms, n_t, lambda t: win_at(t + warmup_ms), code, **kw)
+        lag = 1.5 * win  # the line through window ends (each the gait at its window's middle), read one window late
+    wanted = gait_at_run(gait, on, ticks - lag)
     return NetworkWalk(cmd, raw, wanted, on, analysis.phase_intervals(r, cpg), win, nn, sh)
 
 
@@ -427,3 +624,40 @@ def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", mar
     p = p._replace(init_weights=(lambda n: W0[:, :n],))  # start from the given weights, not the CPG's draw
     fr = train_mod.fit(p, progress=progress, monitor=decoded_error_monitor(p, gt, code=PopulationCode.of(cfg)))
     return fr.trainer.weights()[0], fr.trainer.state.history
+
+
+#: Tonic rates (Hz) a constructed walking readout is calibrated at (:func:`construct_walk`): the network's own
+#: timing there, no target given; 250 Hz is the reference, and 350, 450 and 550 Hz are left out to judge it.
+CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
+
+
+def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
+                   quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75):
+    """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
+    encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
+    by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
+    of ``calibrate_hz`` (the network's own timing there: no target is given at those rates), in ``cycles`` of
+    each run (0: the first). Returns ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
+    from ..cpg.builder import build_cpg
+    from ..learn import readout as readout_mod
+    from ..learn.upstream import simulate_upstream
+    from ..sim.inputs import RateSchedule
+    from ..util.values import MAX_RATE_HZ, is_rate
+
+    bad = [r for r in calibrate_hz if not is_rate(r)]
+    if bad:
+        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, {MAX_RATE_HZ:g}] Hz")
+    cycles = [int(c) for c in cycles]
+    if not cycles or min(cycles) < 0:
+        raise ValueError(f"cycles {cycles}: expected cycle indices >= 0 (0: the first)")
+    run = lambda r: simulate_upstream(cfg, cfg.run_ms(max(cycles) + 3, r), tonic=RateSchedule.constant(float(r)))  # noqa: E731
+    ref = run(SLOW_HZ)
+    if ref.n_cycles < max(cycles) + 1:
+        raise RuntimeError(f"the CPG ran {ref.n_cycles} complete cycles at {SLOW_HZ:g} Hz; cycles {cycles} need more")
+    cycle_ms = float(np.median(np.diff(ref.onsets)[cycles]) * cfg.resolution)
+    gt = gait_targets(gait, cycle_ms, code=PopulationCode.of(cfg), seed=seed, margin_ms=margin_ms, quantizer=quantizer)
+    sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
+    W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles,
+                                            others=[run(r) for r in calibrate_hz], residual_weight=residual_weight)
+    info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms}
+    return W[0, :, : cfg.n_motor], gt, info
