@@ -86,7 +86,7 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, walking.CURVE_RATES_HZ if not a.tiny else (250.0, 500.0))
     hist = tr.history.get("decoded_rmse_deg", [])
-    extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk",
+    extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "decoder": "sliding",
              "encoding_seed": tr.best, "margin_ms": a.margin_ms, "placement": a.placement,
              "quantizer": a.quantizer,
              "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
@@ -125,6 +125,7 @@ def _constructed(a, argv):
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, curve_rates)
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",
+             "decoder": "cycle",
              "construction": info, "encoding_seed": 0, "margin_ms": a.margin_ms, "placement": "random",
              "quantizer": a.quantizer, "cycle_ms": gt.cycle_ms,
              "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}

@@ -17,6 +17,9 @@ or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 
 * ``gait``: the gait itself at the run's phase (no code), raw and through the same smoothing;
 * ``noise``: the replayed gait at the CPG's period with Gaussian noise added to every command (0.5 and 3 deg,
   8 draws each): the spread of the model's speed and heading under small command changes;
+* ``decoders_across_rates``: the perfect code (diffused, random placement) at every rate of ``gait.py``'s sweep,
+  time-normalised onto cycles of the CPG's period there, decoded by the sliding windows (smoothed) and by the
+  cycle-aligned decoder (``walking.decode_aligned``), beside the gait replayed at that period;
 * ``start_spread``: 40 s of the network at 250 and at 500 Hz, and its 20 s stretches starting every 2 s, each
   walked from a standing start (and the replay's the same way): how much one 20 s walk's heading drift is
   the luck of when it starts;
@@ -78,7 +81,8 @@ def main(argv=None):
     a, T = walk_args(argv, "walk_gap")
     w = walking.load_walk_cpg()
     code = PopulationCode.of(w.cpg_config)
-    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T)
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T,
+                               decoder=walking.decoder_of(w))
     on = net.onsets_ms - walking.WARMUP_MS  # from the start of the drive
     n_t = net.commands.shape[0]
     ok = ~np.isnan(net.wanted[:, 0])
@@ -118,9 +122,39 @@ def main(argv=None):
         out["noise"][f"{sd:g}_deg"] = {"forward_cm": f.tolist(), "heading_drift_deg": h.tolist(),
                                        "forward_cm_min_median_max": [f.min(), float(np.median(f)), f.max()],
                                        "fell": sum(r["fell"] for r in runs)}
+    out["decoders_across_rates"] = decoders_across_rates(w, T, (250.0, 500.0) if a.tiny else SWEEP_HZ)
     out["start_spread"] = start_spread(w, T, windows=2 if a.tiny else 11)
     out["frame_parity"] = frame_parity(w, T)
     return report(out, a.out, write=not a.tiny)
+
+
+SWEEP_HZ = tuple(range(200, 601, 50))  # gait.py's cpg_rate_sweep rates
+
+
+def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
+    """The perfect code (the shipped encoding's targets, diffused, random placement) played at each tonic rate
+    of ``rates``: time-normalised onto cycles of the CPG's period there (``period_curve``; cycle onsets every
+    period from the drive's start), decoded by the sliding windows with their moving average (the decoder the
+    learned CPG is judged with) and by the cycle-aligned decoder (``walking.decode_aligned``); each walked
+    ``T`` s beside the gait replayed at that period. What the decoder alone does to the walk at other rates."""
+    code = PopulationCode.of(w.cpg_config)
+    gt = walking.gait_targets("walk", float(w.meta["cycle_ms"]), code=code, seed=int(w.meta["encoding_seed"]),
+                              quantizer="diffuse")
+    n_t = int(round(T / DT))
+    out = {}
+    for rate in rates:
+        P = walking.period_at(w.period_curve, rate)
+        s = P / gt.cycle_ms
+        on = np.arange(int(1000.0 * T / P) + 2) * P
+        nn = np.tile(gt.targets.neuron, on.size - 1)
+        tt = np.concatenate([o + np.round(gt.targets.time_ms * s / 0.1) * 0.1 for o in on[:-1]])
+        win = walking.window_for_rate(w.period_curve, rate, window_ms=code.window_ms)
+        row = {"period_s": P / 1000.0,
+               "sliding_smoothed": _walk(walking.decode_sliding(nn, tt, 20.0, n_t, win, code)),
+               "cycle": _walk(walking.decode_aligned(nn, tt, on, 20.0, n_t, win, code)),
+               "replay": _walk(gaits.commands(np.arange(n_t) * DT, P / 1000.0, "walk"))}
+        out[f"{rate:g}_hz"] = row
+    return out
 
 
 def frame_parity(w, T: float) -> dict:
@@ -153,7 +187,8 @@ def start_spread(w, T: float, windows: int) -> dict:
     n = int(round(T / DT))
     offs = np.linspace(0, n, windows).astype(int)
     for rate in (walking.SLOW_HZ, walking.FAST_HZ):
-        net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T)
+        net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T,
+                                   decoder=walking.decoder_of(w))
         P = net.period_ms / 1000.0
         base = gaits.commands(np.arange(2 * n) * DT, P, "walk")
         row = {"cpg_period_s": P, "starts_s": (offs * DT).tolist()}

@@ -152,7 +152,8 @@ def test_shipped_walking_cpg_loads_and_walks():
     w = walking.load_walk_cpg()
     assert w.W.shape == (w.cpg_config.n_phases * w.cpg_config.pfn_size, 200)
     assert w.cpg_config.phase_durations == walking.WALK_PHASES_MS
-    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0)
+    assert walking.decoder_of(w) == "sliding"  # the decoder it was made and judged with
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0, decoder="sliding")
     tot, per = walking.decoded_error(net)
     ok = ~np.isnan(net.wanted[:, 0])
     assert tot < 18.0 and per.shape == (8,) and walking.rmse_deg(net.commands[ok], net.wanted[ok])[0] < 10.0
@@ -189,6 +190,9 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
         row = out["start_spread"][rate]
         assert row["starts_s"] == [0.0, 2.0] and len(row["cpg"]["heading_drift_deg"]) == 2
         assert 0 <= row["replay"]["share_drift_below_15deg"] <= 1
+    dr = out["decoders_across_rates"]
+    assert set(dr) == {"250_hz", "500_hz"} and dr["500_hz"]["period_s"] < dr["250_hz"]["period_s"]
+    assert {"sliding_smoothed", "cycle", "replay"} <= set(dr["500_hz"]) and not dr["250_hz"]["cycle"]["fell"]
     fp = out["frame_parity"]
     assert fp["odd_49_frames"]["frames_per_period"] == pytest.approx(49.0)
     assert set(fp["odd_49_frames"]) >= {"frame_20_ms", "frame_10_ms"} and "frame_10_ms" not in fp["even_50_frames"]
@@ -326,3 +330,72 @@ def test_aligned_decoder_is_causal_and_straight_between_windows():
     assert np.all(a[0] == 45.0) and ends[0] == 21.0
     with pytest.raises(ValueError, match="decoding window"):
         walking.cycle_windows(nn, tt, on, 0.0, 1500.0)
+
+
+def test_phase_anchors_that_scale_like_the_cycle_give_the_cycle_windows():
+    """cycle_windows with every phase's onset as an anchor (the phase decoder), where each phase lasts its
+    encoded duration times the cycle's scale: the same windows and angles as from the cycle onsets alone; with
+    phase 2 starting 6 ms late in the run, the windows of phases 0-1 stay and phase 2's move with its anchor."""
+    gt = walking.gait_targets("walk", 1448.0, seed=4, quantizer="diffuse")
+    scale, offs = 0.8, np.array([0.0, 343.1, 724.0, 1067.1])
+    on = 11.0 + np.arange(3) * 1448.0 * scale
+    nn = np.tile(gt.targets.neuron, 2)
+    tt = np.concatenate([o + np.round(gt.targets.time_ms * scale / 0.1) * 0.1 for o in on[:2]])
+    anchors = np.sort(np.concatenate([o + offs * scale for o in on]))
+    ref = np.tile(offs, 3)
+    a = walking.cycle_windows(nn, tt, on, 20.0 * scale, on[-1])
+    b = walking.cycle_windows(nn, tt, anchors, 20.0 * scale, on[-1], anchor_ref_ms=ref, ref_cycle_ms=1448.0)
+    assert np.allclose(a[0], b[0]) and np.allclose(a[1], b[1])
+    late = anchors.copy()
+    late[2::4] += 6.0
+    c = walking.cycle_windows(nn, tt, late, 20.0 * scale, on[-1], anchor_ref_ms=ref, ref_cycle_ms=1448.0)
+    first = b[0] <= on[0] + 724.0 * scale + 1e-6
+    assert np.allclose(c[0][: first.sum()], b[0][first]) and np.allclose(c[1][: first.sum()], b[1][first])
+    with pytest.raises(ValueError, match="anchor_ref_ms"):
+        walking.cycle_windows(nn, tt, anchors, 16.0, on[-1], anchor_ref_ms=ref[:-1])
+
+
+def test_walk_cpg_benchmark_tiny_constructs_a_loadable_walking_cpg():
+    """benchmarks/walk_cpg.py --tiny --readout constructed: no training; every weight is 0 or the one-spike
+    weight, on excitatory PFN neurons only, the tonic input reaches the PFN, and the export loads as a walking
+    CPG recording how it was made."""
+    import os
+    import sys
+
+    from cpgjax import build_cpg
+    from cpgjax.learn.readout import WEIGHT_PA
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_cpg
+
+    res = walk_cpg.main(["--tiny", "--readout", "constructed"])
+    w = walking.load_walk_cpg(res["export"])
+    assert w.meta["readout"] == "constructed" and w.cpg_config.w_tonic_pfn == 100.0
+    assert walking.decoder_of(w) == "cycle"
+    assert set(np.unique(w.W).tolist()) == {0.0, WEIGHT_PA}
+    assert not (w.W[build_cpg(w.cpg_config).pfn_inhibitory] != 0).any() and (w.W > 0).any()
+    assert res["construction"]["calibration_rates_hz"] == [200.0]
+    with pytest.raises(SystemExit, match="--calibrate"):
+        walk_cpg.main(["--tiny", "--readout", "constructed", "--calibrate", "fast"])
+
+
+def test_a_rate_switch_within_a_cycle_changes_the_windows_at_the_switch():
+    """rate_anchors + cycle_windows: a cycle played at scale 1 up to 700 ms after its onset and at scale 0.7 from
+    there (a tonic switch mid-cycle) reads every window's encoded angle, with the windows 20 ms long before the
+    switch and 14 ms after it; without the switch's anchor the windows after it straddle the encoded ones."""
+    gt = walking.gait_targets("walk", 1448.0, seed=5, quantizer="diffuse")
+    t = gt.targets.time_ms
+    on0, sw = 4.0, 700.0
+    run_t = np.where(t <= sw, t, sw + (t - sw) * 0.7)
+    tt = on0 + np.round(run_t / 0.1) * 0.1
+    P = sw + (1448.0 - sw) * 0.7
+    on = np.array([on0, on0 + P])
+    win = lambda x, k=0: 20.0 if x < on0 + sw else 14.0  # noqa: E731
+    a, ref, aw = walking.rate_anchors(on, np.zeros(2), [on0 + sw], win)
+    assert np.allclose(a, [on0, on0 + sw, on0 + P]) and np.allclose(ref, [0.0, sw, 0.0]) and np.allclose(aw, [20, 14, 14])
+    ends, ang = walking.cycle_windows(gt.targets.neuron, tt, a, aw, on[-1], anchor_ref_ms=ref)
+    exact = walking.decode_cycle(gt.targets.neuron, t, gt.window_ends_ms)
+    assert ends.size == gt.window_ends_ms.size and np.allclose(ang, exact)
+    assert np.allclose(np.diff(ends)[:30], 20.0) and np.allclose(np.diff(ends)[40:-1], 14.0)
+    _, plain = walking.cycle_windows(gt.targets.neuron, tt, on, [20.0, 20.0], on[-1])
+    assert plain.shape[0] < exact.shape[0] or not np.allclose(plain[: exact.shape[0]], exact)

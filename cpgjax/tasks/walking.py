@@ -281,7 +281,8 @@ def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: Pop
     windows are :func:`gait_targets`' (``ref_cycle_ms``: the encoded cycle, default the scaled run's own: whole
     windows and the last, shorter one only where it has room inside its margins, ``2 margin_ms`` + 2 steps);
     spikes past the next anchor's time or the cycle's last window are no window's; a window only partly reached
-    before the next anchor (or ``end_ms``) counts in proportion where at least that room of it was reached.
+    before the next anchor counts where at least that room of it was reached (its spikes come compressed, not
+    fewer: its count is not scaled), one cut by ``end_ms`` not at all.
     Returns ``(ends_ms (K,), angles_deg (K, 8))``: each window's end in run time and its decoded angles, in time
     order. No window straddles two of the encoded ones."""
     code = code or PopulationCode()
@@ -298,6 +299,8 @@ def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: Pop
     ref = np.zeros(anchors.size) if anchor_ref_ms is None else np.asarray(anchor_ref_ms, np.float64)
     if ref.shape != anchors.shape:
         raise ValueError(f"anchor_ref_ms has shape {ref.shape}; expected one per anchor {anchors.shape}")
+    now = anchors < float(end_ms)  # anchors from end_ms on are not reached yet
+    anchors, ref, win_of = anchors[now], ref[now], win_of[now]
     eps = 1e-6  # stamps lie on the 0.1 ms grid: (a, b] as [a + eps, b + eps)
     bounds = np.append(anchors, max(float(end_ms), anchors[-1] if anchors.size else 0.0))
     ends, counts = [], []
@@ -307,7 +310,7 @@ def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: Pop
         scale = [float(win_of[j]) / W for j in js]
         if not all(np.isfinite(x) and x > 0 for x in scale):
             raise ValueError(f"decoding window {[x * W for x in scale]} ms at {anchors[js[0]]:.1f} ms: expected a length > 0")
-        P = ref_cycle_ms if ref_cycle_ms is not None else (bounds[js[-1] + 1] - anchors[js[0]]) / scale[0]
+        P = ref_cycle_ms if ref_cycle_ms is not None else ref[js[-1]] + (bounds[js[-1] + 1] - anchors[js[-1]]) / scale[-1]
         n_full = int((P + eps) // W)
         grid = np.append((np.arange(n_full) + 1) * W, [P] if P - n_full * W >= room * W - eps else [])
         lo = np.append(0.0, grid[:-1])
@@ -334,7 +337,7 @@ def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: Pop
         width = grid - lo
         use = (cover >= np.minimum(room * W, width) - eps) & np.isfinite(t_end)
         for i in np.flatnonzero(use):
-            counts.append(cnt[i] * (W / min(cover[i], width[i])))  # a short or partly reached window scaled up
+            counts.append(cnt[i] * (W / width[i]))  # the encoded cycle's short last window scaled up, as encoded
             ends.append(t_end[i])
     if not ends:
         return np.zeros(0), np.zeros((0, code.n_joints))
@@ -399,6 +402,34 @@ class NetworkWalk(NamedTuple):
         """The run's CPG period: the median cycle after the start-up one (None with fewer than two)."""
         p = np.diff(self.onsets_ms)
         return float(np.median(p[1:])) if p.size > 1 else None
+
+
+def rate_anchors(anchors_ms, ref_ms, changes_ms, window_of, phase=None, *, code_window_ms: float = 20.0):
+    """The anchors of :func:`cycle_windows` for a run whose tonic rate changes at ``changes_ms``: the given
+    anchors (sorted run times, ``ref_ms`` their times in the encoded cycle, ``phase`` their phase indices, all 0 by
+    default), and one more at each change, whose time in the encoded cycle continues from the anchor before it
+    (the windows go on, at the new rate's length from there: a switch within a cycle changes the windows at the
+    switch, not at the next cycle). ``window_of(t, phase)``: the window (ms) of that phase at the rate in force at
+    run time ``t`` (``code_window_ms`` at the encoded rate). Returns ``(anchors, ref, windows)``, sorted, one
+    window per anchor."""
+    a = np.asarray(anchors_ms, np.float64)
+    ref = np.asarray(ref_ms, np.float64)
+    ph = np.zeros(a.size, np.int64) if phase is None else np.asarray(phase, np.int64)
+    t_out, r_out, w_out = [], [], []
+    ch = sorted(float(x) for x in np.asarray(changes_ms, np.float64).ravel())
+    i = 0
+    for j in range(a.size):
+        nxt = a[j + 1] if j + 1 < a.size else np.inf
+        t0, r0, w = a[j], ref[j], float(window_of(a[j], ph[j]))
+        t_out.append(t0), r_out.append(r0), w_out.append(w)
+        while i < len(ch) and ch[i] <= t0:
+            i += 1
+        while i < len(ch) and ch[i] < nxt:  # a change inside this anchor's stretch: a virtual anchor there
+            r0 = r0 + (ch[i] - t0) * (code_window_ms / w)
+            t0, w = ch[i], float(window_of(ch[i], ph[j]))
+            t_out.append(t0), r_out.append(r0), w_out.append(w)
+            i += 1
+    return np.asarray(t_out), np.asarray(r_out), np.asarray(w_out)
 
 
 #: The decoders of :func:`network_walk`: ``cycle`` (:func:`decode_aligned`, windows from each cycle onset: the
@@ -488,26 +519,30 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     win = win_at(ticks)
     sh = tt - warmup_ms
     on = analysis.cycle_onsets(r, cpg)
+    changes = seg_t[(seg_t > 0) & (seg_t < T)]  # the schedule's rate changes during the run
     if decoder == "sliding":
         cmd = decode_sliding(nn, sh, tick_ms, n_t, win, code)
         raw = decode_sliding(nn, sh, tick_ms, n_t, win, code, smoothing=None)
         lag = win / 2  # each command counts the window ending at its tick
     else:
-        kw, anchors = {}, on
+        rates = np.asarray(schedule.rates, np.float64)
+        rate_of = lambda t: rates[np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)]  # noqa: E731
         if decoder == "phase":
             pc = pcurve if pcurve is not None else phase_curve(cfg)
-            offs = phase_offsets(pc)
             iv = analysis.phase_intervals(r, cpg)
-            anchors = np.concatenate([iv[k][:, 0] for k in range(cfg.n_phases)])
+            real = np.concatenate([iv[k][:, 0] for k in range(cfg.n_phases)])
             phase = np.concatenate([np.full(iv[k].shape[0], k) for k in range(cfg.n_phases)])
-            o = np.argsort(anchors, kind="stable")
-            anchors, phase = anchors[o], phase[o]
-            rate_at = np.asarray(schedule.rates, np.float64)[
-                np.maximum(np.searchsorted(seg_t, anchors, side="right") - 1, 0)]
-            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) for x in set(rate_at.tolist())}
-            kw = dict(anchor_ref_ms=np.asarray(offs)[phase], ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))),
-                      anchor_window_ms=np.array([pw[x][k] for x, k in zip(rate_at.tolist(), phase)]))
-        cmd = raw = decode_aligned(nn, sh, anchors - warmup_ms, tick_ms, n_t, lambda t: win_at(t + warmup_ms), code, **kw)
+            o = np.argsort(real, kind="stable")
+            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) for x in set(rates.tolist())}
+            a, ref, aw = rate_anchors(real[o], np.asarray(phase_offsets(pc))[phase[o]], changes,
+                                      lambda t, k: pw[float(rate_of(t))][k], phase[o], code_window_ms=code.window_ms)
+            kw = dict(anchor_ref_ms=ref, ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))))
+        else:
+            a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)),
+                                      code_window_ms=code.window_ms)
+            kw = dict(anchor_ref_ms=ref)
+        cmd = raw = decode_aligned(nn, sh, a - warmup_ms, tick_ms, n_t, lambda t: win_at(t + warmup_ms), code,
+                                   anchor_window_ms=aw, **kw)
         lag = 1.5 * win  # the line through window ends (each the gait at its window's middle), read one window late
     wanted = gait_at_run(gait, on, ticks - lag)
     return NetworkWalk(cmd, raw, wanted, on, analysis.phase_intervals(r, cpg), win, nn, sh)
@@ -591,6 +626,17 @@ class WalkCPG(NamedTuple):
     W: np.ndarray  # (n_pfn, n_motor) float32
     period_curve: dict  # {rate Hz: period ms}
     meta: dict  # the export's cpg_config.json
+
+
+def decoder_of(w: WalkCPG) -> str:
+    """The decoder a walking CPG export names (``decoder`` in its ``cpg_config.json``): the one it was made and
+    judged with; ``sliding`` for an export that names none (made before the cycle-aligned decoder)."""
+    d = w.meta.get("decoder", "sliding")
+    if d not in DECODERS:
+        from ..learn.checkpoint import CheckpointError
+
+        raise CheckpointError(f"cpg_config.json: decoder {d!r}; expected one of {DECODERS}")
+    return d
 
 
 def load_walk_cpg(path: str | None = None) -> WalkCPG:
