@@ -27,6 +27,10 @@ def _turning(d):
     return min(t), max(t)
 
 
+def _fwd_over_replay(d):
+    return [r["forward_cm_20s"] / r["replay_forward_cm_20s"] for r in d["cpg_rate_sweep"]]
+
+
 def _after_cut(d, key):
     return [d[key]["after_cut"][r] for r in ("250.0", "400.0", "500.0")]
 
@@ -118,6 +122,18 @@ CLAIMS = [
      "speed_lever_base.json", [(lambda d: 100 * d["rates"]["300"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: 100 * d["rates"]["500"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: d["n_targets"], "d")]),
+    ("README.md", "every rate from 200 to 600 Hz at {}-{}x the distance of the gait replayed at the same period, and straight\n"
+     "(|drift| < 15 deg) at every rate but 200 Hz ({} deg)", "gait_speed_constructed.json",
+     [(lambda d: min(_fwd_over_replay(d)), ".2f"), (lambda d: max(_fwd_over_replay(d)), ".2f"),
+      (lambda d: not any(r["fell"] for r in d["cpg_rate_sweep"]) and d["speed_floors"]["rates_failing_drift"] == [200.0]
+       and abs(d["cpg_ramp"]["heading_drift_deg"]) < 15 and d["cpg_rate_sweep"][0]["heading_drift_deg"], ".1f")]),
+    ("benchmarks/README.md", "straight (|drift| < 15 deg) at every rate but **200 Hz ({} deg)** and through the ramp",
+     "gait_speed_constructed.json", [(lambda d: d["speed_floors"]["rates_failing_drift"] == [200.0]
+                                      and d["cpg_rate_sweep"][0]["heading_drift_deg"], ".1f")]),
+    ("benchmarks/README.md", "keeps it within {} deg at every rate from 200 to 600 Hz, at {}-{}x the replay's distance",
+     "walk_gap.json", [(lambda d: max(abs(v["cycle"]["heading_drift_deg"]) for v in d["decoders_across_rates"].values()), ".1f"),
+                       (lambda d: min(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f"),
+                       (lambda d: max(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f")]),
     ("benchmarks/README.md", "rate ({}-{} deg in 20 s)", "gait_speed.json",
      [(lambda d: _turning(d)[0], ".0f"), (lambda d: _turning(d)[1], ".0f")]),
     ("benchmarks/README.md", "it falls silent {}-{} ms after the cut", "self_sustaining.json",
