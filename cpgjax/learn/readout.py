@@ -185,6 +185,19 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                "aim_window_ms": aim_window_ms, "tune_latency": tune_latency}
 
 
+def calibration_upstreams(cfg, calibrate_hz, cycles) -> list:
+    """The upstream runs (:func:`cpgjax.learn.upstream.simulate_upstream`) of ``cfg`` at each tonic rate of
+    ``calibrate_hz``, each long enough for the cycles ``cycles``; a rate out of range is a ValueError naming it."""
+    from ..sim.inputs import RateSchedule
+    from .upstream import simulate_upstream
+
+    bad = [r for r in calibrate_hz if not is_rate(r)]
+    if bad:
+        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, {MAX_RATE_HZ:g}] Hz")
+    n = max(int(c) for c in cycles) + 3
+    return [simulate_upstream(cfg, cfg.run_ms(n, float(r)), tonic=RateSchedule.constant(float(r))) for r in calibrate_hz]
+
+
 def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cycles=None, residual_weight: float = 0.75,
                       tune_latency: bool = True, **kw):
     """``(problem, info)``: ``problem`` (:class:`cpgjax.learn.layout.Problem`, one network instance) starting every
@@ -193,23 +206,18 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     first tonic rate, in ``cycles`` (default: the training cycles), with the PFN's timing measured at
     ``calibrate_hz`` (a property of the network: no target is given at those rates); ``residual_weight``,
     ``tune_latency`` and ``kw`` go to :func:`construct_readout`."""
-    from ..sim.inputs import RateSchedule
-    from .upstream import simulate_upstream
-
     if not problem.shared:
         raise ValueError(f"a constructed start needs one network instance; this problem has {problem.seeds.size}")
     tc, cfg = problem.train_config, problem.cpg_config
     if cycles is None:
         cycles = list(range(tc.skip_cycles, tc.skip_cycles + tc.train_cycles))
-    bad = [r for r in calibrate_hz if not is_rate(r)]
-    if bad:
-        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, {MAX_RATE_HZ:g}] Hz")
     rates = [float(r) for r in calibrate_hz]
-    others = [simulate_upstream(cfg, cfg.run_ms(max(cycles) + 3, r), tonic=RateSchedule.constant(r)) for r in rates]
+    others = calibration_upstreams(cfg, rates, cycles)
     W, info = construct_readout(problem.upstreams[0][0], problem.targets, problem.pfn_sign[0], cycles=cycles,
                                 others=others, residual_weight=residual_weight, tune_latency=tune_latency, **kw)
     info = {**info, "calibration_rates_hz": rates, "cycles": [int(c) for c in cycles]}
     return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "constructed_start"]
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout",
+           "calibration_upstreams", "constructed_start"]

@@ -276,8 +276,9 @@ def cycle_windows(neurons, times, onsets_ms, window_ms, end_ms: float, code: Pop
     cycles: from each anchor (``onsets_ms``, sorted run times; by default every one a cycle onset) a spike's time
     in the encoded cycle is the anchor's (``anchor_ref_ms``, 0 by default) plus the time since it over the scale
     ``window_ms / code.window_ms`` (``window_ms`` a number, one per anchor, or a function of the anchor's time,
-    ms: the window at the tonic rate then). An anchor at 0 starts a cycle; one at a phase's onset in the encoded cycle (a phase
-    anchor) restarts the count there, so that phases that scale unlike the whole cycle keep their windows. The
+    ms: the window at the tonic rate then). An anchor at 0 starts a cycle; one at a phase's onset in the encoded
+    cycle (a phase anchor) restarts the count there, so that phases that scale unlike the whole cycle keep their
+    windows. The
     windows are :func:`gait_targets`' (``ref_cycle_ms``: the encoded cycle, default the scaled run's own: whole
     windows and the last, shorter one only where it has room inside its margins, ``2 margin_ms`` + 2 steps);
     spikes past the next anchor's time or the cycle's last window are no window's; a window only partly reached
@@ -686,24 +687,18 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     each run (0: the first). Returns ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg
     from ..learn import readout as readout_mod
-    from ..learn.upstream import simulate_upstream
-    from ..sim.inputs import RateSchedule
-    from ..util.values import MAX_RATE_HZ, is_rate
 
-    bad = [r for r in calibrate_hz if not is_rate(r)]
-    if bad:
-        raise ValueError(f"calibrate_hz {bad}: expected tonic rates in (0, {MAX_RATE_HZ:g}] Hz")
     cycles = [int(c) for c in cycles]
     if not cycles or min(cycles) < 0:
         raise ValueError(f"cycles {cycles}: expected cycle indices >= 0 (0: the first)")
-    run = lambda r: simulate_upstream(cfg, cfg.run_ms(max(cycles) + 3, r), tonic=RateSchedule.constant(float(r)))  # noqa: E731
-    ref = run(SLOW_HZ)
+    others = readout_mod.calibration_upstreams(cfg, calibrate_hz, cycles)
+    ref, = readout_mod.calibration_upstreams(cfg, [SLOW_HZ], cycles)
     if ref.n_cycles < max(cycles) + 1:
         raise RuntimeError(f"the CPG ran {ref.n_cycles} complete cycles at {SLOW_HZ:g} Hz; cycles {cycles} need more")
     cycle_ms = float(np.median(np.diff(ref.onsets)[cycles]) * cfg.resolution)
     gt = gait_targets(gait, cycle_ms, code=PopulationCode.of(cfg), seed=seed, margin_ms=margin_ms, quantizer=quantizer)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
-    W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles,
-                                            others=[run(r) for r in calibrate_hz], residual_weight=residual_weight)
+    W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
+                                            residual_weight=residual_weight)
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms}
     return W[0, :, : cfg.n_motor], gt, info
