@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import replay_stretches, report, walk_args
+from gait import SWEEP_HZ
 
 from cpgjax.cpg.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.sim.inputs import RateSchedule
@@ -126,9 +127,6 @@ def main(argv=None):
     out["start_spread"] = start_spread(w, T, windows=2 if a.tiny else 11)
     out["frame_parity"] = frame_parity(w, T)
     return report(out, a.out, write=not a.tiny)
-
-
-SWEEP_HZ = tuple(range(200, 601, 50))  # gait.py's cpg_rate_sweep rates
 
 
 def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:

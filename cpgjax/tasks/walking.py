@@ -516,7 +516,8 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     code = PopulationCode.of(cfg)
     seg_win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])
     seg_t = np.asarray(schedule.times, np.float64)
-    win_at = lambda t: seg_win[np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)]  # noqa: E731  (run time)
+    seg_of = lambda t: np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)  # noqa: E731  (run time -> segment)
+    win_at = lambda t: seg_win[seg_of(t)]  # noqa: E731
     win = win_at(ticks)
     sh = tt - warmup_ms
     on = analysis.cycle_onsets(r, cpg)
@@ -527,7 +528,7 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
         lag = win / 2  # each command counts the window ending at its tick
     else:
         rates = np.asarray(schedule.rates, np.float64)
-        rate_of = lambda t: rates[np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)]  # noqa: E731
+        rate_of = lambda t: rates[seg_of(t)]  # noqa: E731
         if decoder == "phase":
             pc = pcurve if pcurve is not None else phase_curve(cfg)
             iv = analysis.phase_intervals(r, cpg)
