@@ -93,6 +93,7 @@ def firmware_figures(stream_s: float) -> dict:
         with Driver(board.port, out=None) as d:
             for p in poses:
                 d.stream(Const(p), 0.45)
+                board.settle(d.link)
                 errs.append((board.widths_us() - servo.pulse_us(servo.written_angles(p))) / us_per_deg)
         errs = np.array(errs)
         gait = stream(GaitSource("walk", 1.6), board.port, stream_s)
@@ -113,66 +114,51 @@ class _Keys:
         return list(self.keys) if self.k == self.at + 1 else []
 
 
-def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, sent_s: np.ndarray, sim_wall=(), jitter_s: float = 0.005) -> dict:
+def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, arrive_us: np.ndarray, jitter_us: float = 500.0) -> dict:
     """How closely the board's pulses follow what was sent: ``pulses`` ``(n, 3)`` (servo, rise us, width us; the
-    board's simulated clock, paced to real time) from :meth:`SimAVR.snapshot`; ``sent`` ``(K, 8)`` the frames'
-    angles and ``sent_s`` ``(K,)`` when each left the host (``time.monotonic``). The expected pulse replays the
-    firmware on the frames: each frame sets the target when it arrives, and every 20 ms servo frame moves a
-    servo toward it by at most the slew limit (600 deg/s x 20 ms = 12 deg), in tenths as the firmware does; then
-    flips and offsets (``written_angles``). The one unknown, the offset between the two clocks (plus the link's
-    delay), is fitted (10 ms steps, then 0.5 ms); the two clocks' rates from ``sim_wall`` (the harness's
-    (simulated us, CLOCK_MONOTONIC us) pairs; 0.03% apart here, 6 ms over 20 s); a frame that arrives within ``jitter_s`` of a servo frame may have been
-    applied before it or after it (the error is then the distance to the nearer of the two); 5 ms: the link's
-    latency spread (p99 - median ~3 ms) plus the host's scheduling lag (1-4 ms)."""
+    board's simulated clock) from :meth:`SimAVR.snapshot`; ``sent`` ``(K, 8)`` the frames' angles and
+    ``arrive_us`` ``(K,)`` when each was complete on the board (the same clock: the harness's record of when the
+    host's bytes entered the UART, plus the UART's time per byte). The expected pulse replays the firmware on the
+    frames as they arrived, late ones and bunched ones included: at every servo frame's update (the falling edge
+    of the last servo's pulse) each servo's target is the last frame in, and the servo moves toward it by at
+    most the slew limit (600 deg/s x 20 ms = 12 deg), in tenths as the firmware does; then flips and offsets
+    (``written_angles``). A frame complete within ``jitter_us`` of an update (its parsing) may have been applied
+    at it or at the next: the error is then the distance to the nearer of the two. Judged: the pulses after the
+    third frame's arrival, of servo frames updated before the last frame's."""
     from cpgjax.robot import allbot, protocol, servo
 
     lo, hi = allbot.PULSE_US
     step = servo.slew_step_tenths()
     tgt = protocol.to_tenths(sent)  # (K, 8)
-    meas = [(pulses[pulses[:, 0] == i][:, 1] / 1e6, (pulses[pulses[:, 0] == i][:, 2] - lo) / (hi - lo) * 180.0)
-            for i in range(allbot.N_SERVOS)]
-    t_first = min(t[0] for t, _ in meas if t.size)
-    t_last = max(t[-1] for t, _ in meas if t.size)
-    rate = 1.0
-    if len(sim_wall) >= 2:
-        sw = np.asarray(sim_wall, np.float64)
-        rate = float(np.polyfit(sw[:, 1], sw[:, 0], 1)[0])  # simulated us per wall us
-
-    def fit(off):
-        arr = rate * (sent_s - sent_s[0]) + t_first + off
-        errs = []
-        for i, (t, a) in enumerate(meas):
-            # the last frame in before each pulse, allowing a frame that arrives within jitter_s of the servo
-            # frame's start either side of it: the state is then an interval [s_lo, s_hi]
-            k1 = np.searchsorted(arr, t - jitter_s, side="right") - 1
-            k2 = np.searchsorted(arr, t + jitter_s, side="right") - 1
-            s_lo = s_hi = int(protocol.to_tenths(allbot.NEUTRAL_DEG))
-            lo_t, hi_t = np.empty(t.size), np.empty(t.size)
-            for j in range(t.size):
-                cand = [tgt[k, i] if k >= 0 else s_lo for k in {int(k1[j]), int(k2[j])}]
-                new = [int(servo.slew_tenths(x, T, step)) for x in (s_lo, s_hi) for T in cand]
-                s_lo, s_hi = min(new), max(new)
-                lo_t[j], hi_t[j] = s_lo, s_hi
-            w = [servo.written_angles(np.column_stack([protocol.from_tenths(x)] * allbot.N_SERVOS))[:, i]
-                 for x in (lo_t, hi_t)]
-            wl, wh = np.minimum(*w), np.maximum(*w)  # a flipped servo swaps the bounds
-            ok = (k1 >= 2) & (t < arr[-1])
-            errs.append(np.maximum(0.0, np.maximum(wl - a, a - wh))[ok])
-        e = np.concatenate(errs)
-        if e.size < 10:  # this offset puts the frames past the board's pulses: no fit
-            return (float(off), np.inf, np.inf, int(e.size), 1 << 30)
-        return (float(off), float(np.median(e)), float(e.max()), int(e.size), int(np.sum(e > 1.0)))
-
-    # arrival (board clock) = send time - sent_s[0] + t_first + off: the board runs from before the handshake, so
-    # off is anywhere in the first seconds; coarse 10 ms steps (fewest pulses over 1 deg), then 0.5 ms around it
-    def pick(fits, key):  # among the offsets that compare at least half the most pulses any offset compares
-        most = max(r[3] for r in fits)
-        return min((r for r in fits if r[3] >= most / 2), key=key)
-
-    coarse = pick([fit(o) for o in np.arange(0.0, min(3.0, t_last - t_first), 0.01)], lambda r: (r[4], r[2]))
-    best = pick([fit(o) for o in np.arange(coarse[0] - 0.01, coarse[0] + 0.01, 0.0005)], lambda r: (r[4], r[2]))
-    return {"clock_offset_ms": 1e3 * best[0], "follow_error_deg_median": best[1], "follow_error_deg_max": best[2],
-            "pulses_compared": best[3], "pulses_over_1deg": best[4]}
+    arr = np.asarray(arrive_us, np.float64)
+    last = pulses[pulses[:, 0] == allbot.N_SERVOS - 1]
+    updates = np.sort(last[:, 1] + last[:, 2])  # each servo frame's update: the last servo's falling edge
+    errs = []
+    for i in range(allbot.N_SERVOS):
+        q = pulses[pulses[:, 0] == i]
+        t, a = q[:, 1], (q[:, 2] - lo) / (hi - lo) * 180.0
+        j = np.searchsorted(updates, t) - 1  # the update each pulse shows
+        has = j >= 0
+        t, a, u = t[has], a[has], updates[j[has]]
+        k1 = np.searchsorted(arr, u - jitter_us, side="right") - 1
+        k2 = np.searchsorted(arr, u + jitter_us, side="right") - 1
+        s_lo = s_hi = int(protocol.to_tenths(allbot.NEUTRAL_DEG))
+        lo_t, hi_t = np.empty(t.size), np.empty(t.size)
+        for m in range(t.size):
+            cand = [tgt[k, i] if k >= 0 else s_lo for k in {int(k1[m]), int(k2[m])}]
+            new = [int(servo.slew_tenths(x, T, step)) for x in (s_lo, s_hi) for T in cand]
+            s_lo, s_hi = min(new), max(new)
+            lo_t[m], hi_t[m] = s_lo, s_hi
+        w = [servo.written_angles(np.column_stack([protocol.from_tenths(x)] * allbot.N_SERVOS))[:, i]
+             for x in (lo_t, hi_t)]
+        wl, wh = np.minimum(*w), np.maximum(*w)  # a flipped servo swaps the bounds
+        ok = (k1 >= 2) & (u < arr[-1])
+        errs.append(np.maximum(0.0, np.maximum(wl - a, a - wh))[ok])
+    e = np.concatenate(errs)
+    if not e.size:
+        raise ValueError("no pulse of the board falls within the stream's frames: nothing to compare")
+    return {"follow_error_deg_median": float(np.median(e)), "follow_error_deg_max": float(e.max()),
+            "pulses_compared": int(e.size), "pulses_over_1deg": int(np.sum(e > 1.0))}
 
 
 def learned_cpg_firmware(seconds: float) -> dict:
@@ -187,19 +173,21 @@ def learned_cpg_firmware(seconds: float) -> dict:
     if miss:
         return {"skipped": f"missing {miss}"}
     src = make_source("cpg", out=None)
-    sent, sent_s = [], []
+    sent, ends = [], []
     n = int(round(seconds / DT))
     rate0, win0 = src.tonic_hz, src.window_ms
     with simavr.SimAVR() as board:
         with Driver(board.port, out=None) as d:
             def on_tick(k, t, a):
                 sent.append(a.copy())
-                sent_s.append(time.monotonic())
+                ends.append(d.link.tx_bytes)  # the frame's last byte, counted in the host's bytes
 
             st = d.stream(src, seconds, on_tick=on_tick, keys=_Keys("+" * 7, n // 2))
-        s = st.summary()
+            board.settle(d.link)  # a board behind the wall clock catches up; its late answers count
+            s = st.summary()
+            assert s["reconnects"] == 0, "the link reconnected: the host's byte count restarted"
         pulses = board.snapshot()
-        sim_wall = list(board.sim_wall)
+        arrive_us = simavr.byte_arrivals_us(board.received, ends, simavr.BYTE_US)
     src.close()
     sent = np.asarray(sent)
 
@@ -213,7 +201,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     half = len(sent) // 2
     out = {k: s[k] for k in ("sent", "acked", "nacked", "lost", "late_ticks", "max_lag_ms", "latency_ms_median",
                              "latency_ms_p99", "source_ms_median", "wall_s")}
-    out.update(follow_error_deg(pulses, sent, np.asarray(sent_s), sim_wall))
+    out.update(follow_error_deg(pulses, sent, arrive_us))
     out.update(tonic_before_hz=rate0, tonic_after_hz=src.tonic_hz, window_before_ms=win0, window_after_ms=src.window_ms,
                decoded_period_before_ms=period_ms(sent[25:half, 4]), decoded_period_after_ms=period_ms(sent[half + 25:, 4]),
                rtf=src.rtf)

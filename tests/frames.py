@@ -44,17 +44,11 @@ def slips(values: np.ndarray, cmds: np.ndarray, tol: float = 1.0) -> tuple[int, 
 def frame_arrivals(chunks, frame_len: int, n: int) -> np.ndarray:
     """When each of ``n`` frames of ``frame_len`` bytes was complete on the board ``(n,)``, from the chunks the
     board got ``[(time, n_bytes)]`` (several frames may share a chunk after a stall)."""
-    ends = np.cumsum([b for _, b in chunks])
-    assert ends.size and ends[-1] == frame_len * n, f"{ends[-1] if ends.size else 0} bytes for {n} frames of {frame_len}"
-    return np.array([t for t, _ in chunks])[np.searchsorted(ends, frame_len * np.arange(1, n + 1))]
+    from cpgjax.robot.simavr import byte_arrivals_us
 
-
-def stalls(arrivals_us: np.ndarray, due_s: np.ndarray, stall_ms: float) -> np.ndarray:
-    """The frames (indices) that arrived more than ``stall_ms`` off their designed send times ``due_s`` (host
-    seconds, the same monotonic clock as the arrivals' microseconds), after the stream's median delay: a stall of
-    the sending machine or the simulator, not of the firmware."""
-    delay_ms = (np.asarray(arrivals_us) / 1e3 - np.asarray(due_s) * 1e3)
-    return np.flatnonzero(np.abs(delay_ms - np.median(delay_ms)) > stall_ms)
+    total = sum(b for _, b in chunks)
+    assert total == frame_len * n, f"{total} bytes for {n} frames of {frame_len}"
+    return byte_arrivals_us(chunks, frame_len * np.arange(1, n + 1))
 
 
 def segment_slips(pulse_t_us, values, arrivals_us, cmds, breaks, guard: int = 2, tol: float = 1.0,

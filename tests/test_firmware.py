@@ -13,7 +13,6 @@ import pytest
 
 from cpgjax.robot import allbot, firmware, protocol as P, servo, simavr
 from cpgjax.robot.serial import Driver
-from cpgjax.util.timing import prompt_threads
 
 MISSING = simavr.missing_tools()
 if MISSING and os.environ.get("CPGJAX_REQUIRE_FIRMWARE"):
@@ -94,6 +93,7 @@ def test_pulse_widths_match_the_commanded_angles(board, drv):
     errs = []
     for pose in poses:
         st = drv.stream(Const(pose), 0.45)  # the slew (600 deg/s) covers 180 degrees in 0.3 s
+        board.settle(drv.link)
         assert st.acked == st.sent
         want = servo.pulse_us(servo.written_angles(pose))
         got = board.widths_us()
@@ -110,6 +110,7 @@ def test_clamp_to_joint_limits(board, drv):
     acks = []
     drv.link.on_ack = lambda seq, t, ts, ta, flags, dropped: acks.append(flags)
     drv.stream(Const(cmd), 0.45)
+    board.settle(drv.link)
     lim = np.array(allbot.JOINT_LIMITS_DEG)
     want = servo.pulse_us(servo.written_angles(np.clip(cmd, lim[:, 0], lim[:, 1])))
     assert np.abs(board.widths_us() - want).max() / US_PER_DEG <= 1.0
@@ -119,8 +120,10 @@ def test_clamp_to_joint_limits(board, drv):
 @needs_tools
 def test_slew_limit(board, drv):
     drv.stream(Const(np.full(8, 45.0)), 0.45)
+    board.settle(drv.link)
     t0 = board.now_us() - 100e3  # the harness's pulse reports lag a little: start well inside the hold
     drv.stream(Const([135.0] + [45.0] * 7), 0.5)
+    board.settle(drv.link)
     p = pulses_of(board, t0)
     w0 = p[p[:, 0] == 0]
     a = (w0[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG  # hip FL is not flipped: written = command
@@ -294,116 +297,118 @@ def _cmd(pid) -> str:
         return ""
 
 
-def _phase_streams(board, rng, streams, stall=None):
-    """Stream ``streams`` ``[(period_s, n_frames)]`` of triangle commands to ``board`` (each starting 2 ms later
-    on the host's grid than the one before, with +-2 ms of jitter per frame, 0.2 s apart); ``stall``: ``(frame,
-    seconds)``, the host holds every stream from that frame on back by that long. Returns, per stream, the judge
-    of ``frames.segment_slips`` summed over the 8 servos, with the frames where it arrived off its design
-    (``stalls``)."""
-    from frames import frame_arrivals, segment_slips, send_times, stalls, triangle
+def _phase_streams(rng, streams, stall=None, elf=None):
+    """Stream ``streams`` ``[(period_s, n_frames)]`` of triangle commands to the firmware on simavr (each
+    starting 2 ms later on the host's grid than the one before, with +-2 ms of jitter per frame, 0.2 s apart);
+    ``stall``: ``(frame, seconds)``, the host holds every stream from that frame on back by that long. The
+    frames reach the UART at exactly these designed times (``SimAVR(schedule=...)``), so what is judged is the
+    firmware's answer to the design, whatever the load of the machine that runs the test. Returns, per stream,
+    the judge of ``frames.segment_slips`` summed over the 8 servos (the stall put in, if any, its one break),
+    after checking that the firmware took the handshake and acknowledged every frame once, in order."""
+    from frames import frame_arrivals, segment_slips, send_times, triangle
 
+    hello = P.encode(P.HELLO, 0, bytes((P.PROTOCOL_VERSION,)))
+    sched, plan, seq = [(0.1e6, hello)], [], 1  # seq 0: the HELLO
+    t = 0.3
+    for s, (period, n) in enumerate(streams):
+        cmds = triangle(n)
+        late = np.zeros(len(cmds))
+        if stall:
+            late[stall[0]:] = stall[1]
+        due = send_times(len(cmds), t + 0.002 * s, period, 0.002, rng) + late
+        seqs = []
+        for ts, c in zip(due, cmds):
+            sched.append((ts * 1e6, P.encode(P.SET_ANGLES, seq, P.set_angles_payload(c))))
+            seqs.append(seq)
+            seq = (seq + 1) & 0xFF or 1
+        plan.append((cmds, due, len(sched) - len(cmds), seqs))
+        t = due[-1] + 0.2
+    with simavr.SimAVR(schedule=sched, until_us=(t + 0.1) * 1e6, realtime=False, elf=elf) as board:
+        board.wait()
+    frames = [f for f in P.Parser(accept=P.DEVICE_TYPES).feed(b"".join(b for _, b in board.sent))
+              if isinstance(f, P.Frame)]
+    assert any(f.type == P.HELLO_REPLY for f in frames), "no HELLO_REPLY: the firmware did not take the handshake"
+    answers = [(f.type, f.seq) for f in frames if f.type in (P.ACK, P.NACK)]  # in order, one per SET_ANGLES
+    assert answers == [(P.ACK, q) for *_, seqs in plan for q in seqs], "every frame acknowledged once, in order"
+    p = board.snapshot()
     out = []
-    with Driver(board.port, out=None, reconnect_s=0) as d, prompt_threads():
-        d.connect()
-        t = time.monotonic() + 0.3
-        for s, (period, n) in enumerate(streams):
-            cmds = triangle(n)
-            late = np.zeros(len(cmds))
-            if stall:
-                late[stall[0]:] = stall[1]
-            frame_len = len(P.encode(P.SET_ANGLES, 0, P.set_angles_payload(cmds[0])))
-            tries = []
-            for _ in range(TRIES):
-                rx0 = len(board.received)
-                due = send_times(len(cmds), t + 0.002 * s, period, 0.002, rng) + late
-                for ts, c in zip(due, cmds):
-                    while (dt := ts - time.monotonic()) > 0:
-                        time.sleep(dt - 0.001 if dt > 0.002 else 0)
-                    d.link.send(P.SET_ANGLES, P.set_angles_payload(c))
-                time.sleep(0.15)
-                t = time.monotonic() + 0.05
-                arr = frame_arrivals(board.received[rx0:], frame_len, len(cmds))
-                brk = stalls(arr, due, STALL_MS)
-                tries.append((brk.size, arr, brk))
-                if brk.size <= STALL_SHARE * len(cmds):
-                    break  # sent as designed, or nearly: judged
-            _, arr, brk = min(tries, key=lambda x: x[0])  # else the try the machine kept best
-            if stall:
-                brk = np.union1d(brk, [stall[0]]).astype(int)  # the stall put in: a break by design
-            p = board.snapshot()
-            tot = dict(bad=0, excused=0, judged=0, near=0, latency=[], stalls=[int(b) for b in brk], off_at=set(),
-                       gaps_ms=np.diff(arr) / 1e3, tries=[x[0] for x in tries])
-            for i in range(8):
-                q = p[p[:, 0] == i]
-                w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
-                r = segment_slips(q[:, 1], 180.0 - w if allbot.FLIPPED[i] else w, arr, cmds[:, i], brk)
-                for k in ("bad", "excused", "judged", "near"):
-                    tot[k] += r[k]
-                tot["latency"].append(r["latency"])
-                tot["off_at"].update(r["off_at"])
-            out.append(tot)
+    for cmds, due, first, seqs in plan:
+        arr = frame_arrivals(board.received[first:first + len(cmds)], len(sched[first][1]), len(cmds))
+        # each frame entered the UART when it was designed to (the harness polls every ~32 us)
+        assert np.all(np.abs(arr - due * 1e6) < 200), np.max(np.abs(arr - due * 1e6))
+        brk = [stall[0]] if stall else []  # the stall put in: a break by design
+        tot = dict(bad=0, excused=0, judged=0, near=0, latency=[], stalls=brk, off_at=set(),
+                   gaps_ms=np.diff(arr) / 1e3)
+        for i in range(8):
+            q = p[p[:, 0] == i]
+            w = (q[:, 2] - allbot.PULSE_US[0]) / US_PER_DEG
+            r = segment_slips(q[:, 1], 180.0 - w if allbot.FLIPPED[i] else w, arr, cmds[:, i], brk)
+            for k in ("bad", "excused", "judged", "near"):
+                tot[k] += r[k]
+            tot["latency"].append(r["latency"])
+            tot["off_at"].update(r["off_at"])
+        out.append(tot)
     return out
-
-
-#: a frame that reached the simulated board more than this far from its designed send time (which holds the
-#: designed +-2 ms of host jitter; both clocks are CLOCK_MONOTONIC, their offset the stream's median delay) marks a
-#: stall of the sending host or of the simulator, not the firmware's behaviour (measured: idle, at most 2-5 ms; on a
-#: loaded 2-core machine, whole runs of frames 4-70 ms late): the stream is judged in pieces between stalls, each
-#: at one latency of its own, and the frames within 2 of a stall are excused (with stalls of 30-70 ms put in by
-#: hand the lock shows one latency again from the frame after)
-STALL_MS = 3.0
-#: a stream with more stalls than this share of its frames was not sent as designed (a loaded machine: 10% and
-#: more of the frames, where idle it is 0-7%); it is sent again, at most TRIES times in all, and the try with the
-#: fewest stalls is judged
-STALL_SHARE, TRIES = 0.08, 3
 
 
 def _report(name, res):
     for k, r in enumerate(res):
         if r["stalls"]:
-            print(f"\n{name} {k}: stalls at frames {r['stalls']}: {r['excused']} of {r['judged']} servo frames excused"
-                  + (f" (stalls per try: {r['tries']})" if len(r["tries"]) > 1 else ""))
+            print(f"\n{name} {k}: stall put in at frame {r['stalls']}: {r['excused']} of {r['judged']} servo frames "
+                  "excused")
         for f in sorted(r["off_at"])[:5]:
             print(f"{name} {k}: frame {f} off; arrival gaps (ms) around it: {np.round(r['gaps_ms'][max(0, f - 4):f + 3], 1)}")
     return [r["bad"] for r in res]
 
 
+def test_byte_arrivals_count_the_uart_time_within_a_chunk():
+    chunks = [(1000.0, 22), (5000.0, 44), (9000.0, 10)]  # a bunched pair of frames in the second chunk
+    got = simavr.byte_arrivals_us(chunks, [22, 44, 66, 76], byte_us=simavr.BYTE_US)
+    assert np.allclose(got, [1000 + 22 * 86.8056, 5000 + 22 * 86.8056, 5000 + 44 * 86.8056, 9000 + 10 * 86.8056],
+                       atol=0.01)
+    assert np.array_equal(simavr.byte_arrivals_us(chunks, [1, 23, 67]), [1000.0, 5000.0, 9000.0])
+    with pytest.raises(ValueError, match="76 bytes reached the board, byte 77"):
+        simavr.byte_arrivals_us(chunks, [77])
+
+
+def test_a_schedule_out_of_order_or_oversized_is_refused():
+    with pytest.raises(ValueError, match="at 100 us before the one at 200 us"):
+        simavr.SimAVR(schedule=[(200, b"x"), (100, b"y")], do_build=False)
+    with pytest.raises(ValueError, match="300 bytes"):
+        simavr.SimAVR(schedule=[(0, bytes(300))], do_build=False)
+
+
 @needs_tools
-def test_frames_at_every_phase_of_the_servo_frame_keep_one_latency(board):
+def test_frames_at_every_phase_of_the_servo_frame_keep_one_latency():
     """The firmware on simavr gets streams that land at 10 phases of its servo frame (2 ms apart) and two that
-    sweep through every phase (the host 0.35% slow, then fast), with +-2 ms of host jitter. Every servo pulse
-    shows the commands at one constant latency: none repeats a frame, none skips one (a slew step off, before the
-    frame lock). The harness's arrival times (``SimAVR.received``) mark each stream and its stalls, if any: then
-    each piece between stalls keeps one latency, and at least half of every stream is judged away from one."""
-    res = _phase_streams(board, np.random.default_rng(0), [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)])
+    sweep through every phase (the host 0.35% slow, then fast), with +-2 ms of host jitter, at exactly the
+    designed times. Every servo pulse shows the commands at one constant latency: none repeats a frame, none
+    skips one (a slew step off, before the frame lock), and every frame is acknowledged once."""
+    res = _phase_streams(np.random.default_rng(0), [(0.020, 50)] * 10 + [(0.02007, 300), (0.01993, 300)])
     bad = _report("stream", res)
     print(f"\nframe lock: pulses off the constant-latency ideal per stream: {bad}")
     assert bad == [0] * 12, bad
-    assert all(r["near"] <= r["judged"] / 2 for r in res), [(r["near"], r["judged"]) for r in res]
+    assert [r["judged"] for r in res] == [8 * 50] * 10 + [8 * 300] * 2
 
 
 @needs_tools
-def test_a_host_stall_moves_the_latency_once(board):
-    """The host holds the stream back by 45 ms at frame 60 (a machine's stall, put in by hand, a break of the
-    judge's by design): the servo frames show the commands at one latency from their arrival before it and at one
-    after it (the same, or one servo frame apart: the lock re-centres), no frame repeated or skipped in either."""
+def test_a_host_stall_moves_the_latency_once():
+    """The host holds the stream back by 45 ms at frame 60 (a machine's stall, a break of the judge's by
+    design): the servo frames show the commands at one latency from their arrival before it and at one after it
+    (the same, or one servo frame apart: the lock re-centres), no frame repeated or skipped in either."""
     from frames import LEAD
 
-    (r,) = _phase_streams(board, np.random.default_rng(1), [(0.020, 120)], stall=(LEAD + 60, 0.045))
-    print(f"\nhost stall of 45 ms: stalls at {r['stalls']}, latencies per servo {r['latency']}, "
-          f"{r['excused']} excused, {r['bad']} off")
-    assert LEAD + 60 in r["stalls"]
-    if r["stalls"] == [LEAD + 60]:  # no stall of the machine's own: the move is exactly the one put in
-        assert all(len(lat) == 2 and abs(lat[1] - lat[0]) <= 1 for lat in r["latency"]), r["latency"]
-    assert r["bad"] == 0
+    (r,) = _phase_streams(np.random.default_rng(1), [(0.020, 120)], stall=(LEAD + 60, 0.045))
+    print(f"\nhost stall of 45 ms: latencies per servo {r['latency']}, {r['excused']} excused, {r['bad']} off")
+    assert all(len(lat) == 2 and abs(lat[1] - lat[0]) <= 1 for lat in r["latency"]), r["latency"]
+    assert r["bad"] == 0 and r["excused"] <= 8 * 4
 
 
 @needs_tools
 def test_without_the_frame_lock_the_phase_sweeps_slip(tmp_path_factory):
     """The negative control: the same firmware built without its frame lock (``FRAME_LOCK 0``) slips in both
-    sweeps, where frames cross the servo frame's update, away from any stall."""
+    sweeps, where frames cross the servo frame's update (the sweeps of the lock's test, at their designed times)."""
     elf = simavr.build_variant(tmp_path_factory.mktemp("fw-nolock"), frame_lock=False)
-    with simavr.SimAVR(elf=elf) as b:
-        bad = _report("no-lock sweep", _phase_streams(b, np.random.default_rng(0), [(0.02007, 300), (0.01993, 300)]))
+    bad = _report("no-lock sweep", _phase_streams(np.random.default_rng(0), [(0.02007, 300), (0.01993, 300)], elf=elf))
     print(f"\nno frame lock: pulses off the constant-latency ideal per sweep: {bad}")
     assert all(x > 0 for x in bad), bad

@@ -127,6 +127,7 @@ class Link:
             raise LinkLost(f"cannot open serial port {port}: {e}", "closed") from None
         self.parser = P.Parser(accept=P.DEVICE_TYPES, frame_timeout=allbot.FRAME_TIMEOUT_MS / 1000.0)
         self.seq = 0
+        self.tx_bytes = 0  # bytes written to the port so far
         self.pending: dict[int, _Pending] = {}
         self.lock = threading.Lock()
         self.dead: str | None = None
@@ -152,6 +153,7 @@ class Link:
         except (pyserial.SerialException, OSError) as e:
             self.dead = f"write failed: {e}"
             raise LinkLost(f"serial port {self.port} closed ({self.dead}): board unplugged?", "closed") from None
+        self.tx_bytes += len(data)
         self.log.write("tx", P.TYPE_NAMES[ftype], seq, info, t=p.t)
         return seq, p
 

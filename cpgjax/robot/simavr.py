@@ -82,22 +82,70 @@ def build_variant(out_dir, **config) -> pathlib.Path:
     return out_dir / "build" / "allbot_relay.elf"
 
 
+#: one byte on the UART at the relay's baud rate (8N1: 10 bits), us
+BYTE_US = 10e6 / allbot.BAUD
+
+
+def byte_arrivals_us(chunks, byte_ends, byte_us: float = 0.0) -> np.ndarray:
+    """When the host's byte number ``e - 1`` (for each ``e`` of ``byte_ends``, counted from the first byte of
+    ``chunks``) had entered the board, from the chunks the harness handed to the UART ``[(sim_us, n_bytes)]``:
+    its chunk's time plus ``byte_us`` per byte up to it in that chunk (0: the chunk's time; ``BYTE_US``: when
+    the UART had clocked it in). ``(len(byte_ends),)`` simulated us."""
+    n = np.array([b for _, b in chunks], np.int64)
+    t = np.array([t for t, _ in chunks], np.float64)
+    ends = np.cumsum(n)
+    e = np.asarray(byte_ends, np.int64)
+    if e.size and (not ends.size or e.max() > ends[-1]):
+        raise ValueError(f"{ends[-1] if ends.size else 0} bytes reached the board, byte {e.max()} asked for")
+    k = np.searchsorted(ends, e)  # the chunk holding byte e - 1
+    return t[k] + (e - (ends[k] - n[k])) * byte_us
+
+
 def pin_spec() -> str:
     return ",".join(f"{MEGA_PIN_PORTS[p][0]}{MEGA_PIN_PORTS[p][1]}" for p in allbot.PINS)
 
 
 class SimAVR:
     """A running harness. ``pulses``: list of ``(servo, rise_us, width_us)`` in simulated time; ``received``:
-    ``(sim_us, n_bytes)`` of every chunk of host bytes handed to the UART."""
+    ``(sim_us, n_bytes)`` of every chunk of host bytes handed to the UART (at the simulated time the chunk
+    reached the pty, whatever the simulation's lag); ``sent``: ``(sim_us, bytes)`` the firmware sent;
+    ``sim_wall``: the harness's ``(simulated us, wall us)`` once a second.
 
-    def __init__(self, *, link: str | None = None, do_build: bool = True, elf=None):
+    ``schedule``: ``[(sim_us, bytes)]``, the host's bytes handed to the UART at those simulated times instead
+    of any from the pty (the firmware's behaviour for designed arrival times, independent of the machine's
+    load), with ``until_us`` the simulated time at which the harness ends; ``realtime=False`` lets the
+    simulation run as fast as it can. :meth:`wait` waits for the end."""
+
+    def __init__(self, *, link: str | None = None, do_build: bool = True, elf=None, schedule=None,
+                 until_us: float | None = None, realtime: bool = True):
         if do_build and elf is None:
             build()
         cmd = [str(HARNESS), str(elf or ELF), "--pins", pin_spec()] + (["--link", link] if link else [])
+        self._sched_file = None
+        if schedule is not None:
+            import tempfile
+
+            last = -1
+            for t, data in schedule:
+                if t < last:
+                    raise ValueError(f"schedule: chunk at {t} us before the one at {last} us (times must not "
+                                     "decrease)")
+                if not 0 < len(data) <= 256:
+                    raise ValueError(f"schedule: chunk at {t} us has {len(data)} bytes (1..256)")
+                last = t
+            with tempfile.NamedTemporaryFile("w", suffix=".sched", delete=False) as f:
+                f.writelines(f"{int(round(t))} {bytes(data).hex()}\n" for t, data in schedule)
+            self._sched_file = f.name
+            cmd += ["--schedule", f.name]
+        if until_us is not None:
+            cmd += ["--until", str(int(until_us))]
+        if not realtime:
+            cmd.append("--no-realtime")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
         self.pulses: list = []
         self.sim_wall: list = []
         self.received: list = []
+        self.sent: list = []
         self._lock = threading.Lock()
         line = ""
         t_end = time.monotonic() + 10
@@ -122,6 +170,49 @@ class SimAVR:
                     self.received.append((float(t), int(n)))
             elif line.startswith("T "):
                 self.sim_wall.append(tuple(int(x) for x in line.split()[1:]))
+            elif line.startswith("O "):
+                _, t, h = line.split()
+                with self._lock:
+                    self.sent.append((float(t), bytes.fromhex(h)))
+
+    def received_bytes(self) -> int:
+        """How many of the host's bytes the firmware's UART has been handed so far."""
+        with self._lock:
+            return sum(n for _, n in self.received)
+
+    def wait_received(self, n_bytes: int, timeout_s: float = 30.0) -> None:
+        """Wait until the UART has been handed ``n_bytes`` of the host's bytes in all (a simulation behind the
+        wall clock catches up with the host); a clear error after ``timeout_s`` names the real-time factor."""
+        end = time.monotonic() + timeout_s
+        while self.received_bytes() < n_bytes:
+            if time.monotonic() > end or self.proc.poll() is not None:
+                sw = self.sim_wall[-1] if self.sim_wall else None
+                raise TimeoutError(f"the simulated board took {self.received_bytes()} of the host's {n_bytes} bytes "
+                                   f"in {timeout_s:.0f} s (last simulated/wall us: {sw}; harness "
+                                   f"{'ended' if self.proc.poll() is not None else 'running'})")
+            time.sleep(0.01)
+
+    def settle(self, link, timeout_s: float = 30.0) -> None:
+        """After a stream on ``link`` (a :class:`cpgjax.robot.serial.Link` on this board's port): wait until the
+        UART has every byte the host wrote and the host has every answer due (a board behind the wall clock on a
+        loaded machine answers late, past the stream's own short drain; those answers still count in its stats)."""
+        self.wait_received(link.tx_bytes, timeout_s)
+        end = time.monotonic() + timeout_s
+        while link.oldest_unanswered() is not None and not link.dead:
+            if time.monotonic() > end:
+                raise TimeoutError(f"the simulated board left a frame unanswered for {timeout_s:.0f} s")
+            time.sleep(0.01)
+
+    def wait(self, timeout_s: float = 300.0) -> None:
+        """Wait for the harness to end (``until_us``) and its output to be read."""
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            raise TimeoutError(f"the simulated board did not reach its end in {timeout_s:.0f} s "
+                               f"(last simulated/wall us: {self.sim_wall[-1] if self.sim_wall else None})") from None
+        self._reader.join(timeout=10)
+        if self.proc.returncode:
+            raise RuntimeError(f"simavr harness failed ({self.proc.returncode}): {self.proc.stderr.read()[-2000:]}")
 
     def snapshot(self) -> np.ndarray:
         """All pulses so far, ``(n, 3)``: servo, rise time (us, simulated), width (us)."""
@@ -144,6 +235,9 @@ class SimAVR:
                 self.proc.wait(timeout=3)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
+        if self._sched_file:
+            os.unlink(self._sched_file)
+            self._sched_file = None
 
     def __enter__(self):
         return self
