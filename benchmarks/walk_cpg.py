@@ -57,6 +57,14 @@ def main(argv=None):
                     "the tonic input reaching the PFN (cpgjax.tasks.walking.construct_walk)")
     ap.add_argument("--calibrate", default=",".join(f"{r:g}" for r in walking.CALIBRATE_HZ),
                     help="--readout constructed: the calibration rates (Hz, comma separated)")
+    ap.add_argument("--tune-latency", action="store_true", help="--readout constructed: each synapse's weight "
+                    "sets its motor spike's latency (the PFN neuron chosen by its timing across rates alone)")
+    ap.add_argument("--residual-weight", type=float, default=0.75,
+                    help="--readout constructed: the weight of a PFN neuron's timing residual across rates")
+    ap.add_argument("--pfn-size", type=int, default=500, help="--readout constructed: PFN neurons per phase")
+    ap.add_argument("--normalise", default="cycle", choices=("cycle", "phase"),
+                    help="--readout constructed: compare the rates' timing over the whole cycle (decoded by the "
+                    "cycle decoder) or each phase apart (decoded by the phase decoder)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
@@ -117,15 +125,16 @@ def _constructed(a, argv):
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
         out, cycles, cal, curve_rates = a.out or tempfile.mkdtemp(prefix="walk-cpg-"), range(1, 3), cal[:1], (250.0, 500.0)
     else:
-        cfg = walking.walk_cpg_config(pfn_size=500, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
+        cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
         out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
     t0 = time.perf_counter()
     W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
-                                         quantizer=a.quantizer)
+                                         quantizer=a.quantizer, residual_weight=a.residual_weight,
+                                         tune_latency=a.tune_latency, normalise=a.normalise)
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, curve_rates)
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",
-             "decoder": "cycle",
+             "decoder": a.normalise,
              "construction": info, "encoding_seed": 0, "margin_ms": a.margin_ms, "placement": "random",
              "quantizer": a.quantizer, "cycle_ms": gt.cycle_ms,
              "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}

@@ -227,6 +227,35 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
         construct_readout(ref, p.targets, sign[:3], cycles=[2])
 
 
+def test_phase_normalised_cycle_map_follows_each_phase_apart():
+    """cycle_map with a phase_frame: two phases of 100 and 300 ms at the reference; at another rate phase 0
+    lasts 50 ms and phase 1 250 ms (unlike the cycle: 400 -> 300 ms). A neuron 20 ms into phase 1 is 20 ms
+    into it at both rates when each phase is normalised apart (closed form: 100 + 20 * 300 / 250 = 124 ms at the
+    other rate, against 124 at the reference only with this frame); normalised over the whole cycle it moves. An
+    upstream without phase onsets is refused by name."""
+    from cpgjax.learn.readout import cycle_map, phase_frame
+    from cpgjax.learn.upstream import Upstream
+
+    def up(d0, d1, t_in_phase1):  # 4 cycles of phases (d0, d1) ms at 0.1 ms; neuron 0 at t_in_phase1 into phase 1
+        P = d0 + d1
+        on = np.arange(5) * P * 10
+        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
+        steps = ph[:, 1] - 1 + int(t_in_phase1 * 10) - 1  # stamp s: step s - 1; arrival = step + delay (1 step)
+        return Upstream(rows=np.zeros(4, np.int32), steps=steps.astype(np.int64), onsets=on.astype(np.int64), n_pfn=1,
+                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
+
+    ref, other = up(100.0, 300.0, 24.0), up(50.0, 250.0, 20.0)
+    frame = phase_frame(ref, [0, 1, 2])
+    assert np.allclose(frame[0], [0.0, 100.0]) and np.allclose(frame[1], [100.0, 300.0])
+    m_ref, m_oth = cycle_map(ref, [0, 1, 2], frame), cycle_map(other, [0, 1, 2], frame)
+    assert np.isclose(m_ref.time_ms[0], 124.0) and np.isclose(m_oth.time_ms[0], 100.0 + 20.0 * 300.0 / 250.0)
+    assert m_ref.period_ms == m_oth.period_ms == 400.0
+    c_ref, c_oth = cycle_map(ref, [0, 1, 2]), cycle_map(other, [0, 1, 2])  # the whole cycle: 124 vs 70 * 400 / 300
+    assert abs(c_oth.time_ms[0] * c_ref.period_ms / c_oth.period_ms - c_ref.time_ms[0]) > 30.0
+    with pytest.raises(ValueError, match="no phase onsets"):
+        phase_frame(ref._replace(phase_onsets=np.zeros((0, 0), np.int64)), [0])
+
+
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.0 ms at 1400 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims

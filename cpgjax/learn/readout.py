@@ -40,6 +40,8 @@ TUNE_PA = (1400.0, 2600.0)
 #: a desired spike with another of the same neuron within this much (ms, before or after) keeps the untuned weight:
 #: the neuron is not at rest there (about 3 membrane time constants), and the latency curve does not hold
 TUNE_GAP_MS = 30.0
+#: how the rates' timings are compared (:func:`construct_readout`)
+NORMALISE = ("cycle", "phase")
 
 
 @functools.lru_cache(maxsize=4)
@@ -80,29 +82,65 @@ class CycleMap(NamedTuple):
     period_ms: float
 
 
-def cycle_map(up: Upstream, cycles) -> CycleMap:
-    """Each PFN neuron's arrival in ``cycles`` (indices into ``up``'s complete cycles)."""
+def phase_frame(up: Upstream, cycles) -> tuple:
+    """Each phase's median onset (ms from the cycle's time 0) and median duration (ms; the last to the next
+    cycle's onset) over ``cycles`` of ``up``: ``(onsets (K,), durations (K,))``, a frame for
+    :func:`cycle_map`'s phase normalisation."""
+    cycles = _cycles(up, cycles)
+    if up.phase_onsets.shape[0] < up.n_cycles:
+        raise ValueError("this upstream run has no phase onsets (phase_onsets): simulate it with simulate_upstream")
+    on = up.phase_onsets[cycles].astype(np.float64)
+    if (on < 0).any():
+        raise ValueError(f"a phase did not start in every one of the cycles {cycles.tolist()}")
+    ends = np.column_stack([on[:, 1:], up.onsets[cycles + 1]])
+    h = up.resolution
+    return (np.median(on - on[:, :1], axis=0) * h, np.median(ends - on, axis=0) * h)
+
+
+def _cycles(up: Upstream, cycles) -> np.ndarray:
     cycles = np.atleast_1d(np.asarray(cycles, np.int64))
     if cycles.size == 0 or (cycles < 0).any() or (cycles >= up.n_cycles).any():
         raise ValueError(f"cycles {cycles.tolist()} must index the {up.n_cycles} complete cycles of the upstream run")
+    return cycles
+
+
+def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
+    """Each PFN neuron's arrival in ``cycles`` (indices into ``up``'s complete cycles). ``frame``: a
+    :func:`phase_frame` (of the reference run) to normalise each phase apart: an arrival ``d`` ms after phase
+    ``k``'s onset in its cycle (the last phase started by then) is placed at ``frame`` onset ``k`` plus ``d``
+    scaled by ``frame`` duration ``k`` over that phase's median duration in this run (what the phase-anchored
+    decoder does); ``period_ms`` is then the frame's cycle. None: ms from each cycle's time 0."""
+    cycles = _cycles(up, cycles)
     h, arr = up.resolution, up.steps + up.delay_steps
+    if frame is not None:
+        f_on, f_dur = (np.asarray(x, np.float64) for x in frame)
+        _, dur = phase_frame(up, cycles)
+        if f_on.shape != dur.shape:
+            raise ValueError(f"frame has {f_on.size} phases; this run has {dur.size}")
     t = np.full((cycles.size, up.n_pfn), np.nan)
     n = np.zeros((cycles.size, up.n_pfn), np.int64)
     for j, c in enumerate(cycles):
         s0, s1 = int(up.onsets[c]) - 1, int(up.onsets[c + 1]) - 1
         m = (arr >= s0) & (arr < s1)
         np.add.at(n[j], up.rows[m], 1)
-        t[j, up.rows[m]] = (arr[m] - s0) * h
+        if frame is None:
+            t[j, up.rows[m]] = (arr[m] - s0) * h
+        else:
+            ph_on = up.phase_onsets[c] - 1  # (K,) steps
+            k = np.clip(np.searchsorted(ph_on, arr[m], side="right") - 1, 0, None)
+            t[j, up.rows[m]] = f_on[k] + (arr[m] - ph_on[k]) * h * f_dur[k] / dur[k]
     once = (n == 1).all(axis=0)
     tt = np.where(once, t, 0.0)  # every cycle has the one arrival where once holds
     spread = np.where(once, tt.max(axis=0) - tt.min(axis=0), np.inf)
     med = np.where(once, np.median(tt, axis=0), np.nan)
-    return CycleMap(med, once, spread, float(np.median(np.diff(up.onsets)[cycles]) * h))
+    period = float(np.sum(frame[1])) if frame is not None else float(np.median(np.diff(up.onsets)[cycles]) * h)
+    return CycleMap(med, once, spread, period)
 
 
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
-                      end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False):
+                      end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
+                      normalise: str = "cycle"):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -119,7 +157,11 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     is set within ``TUNE_PA`` so that its one motor spike lands on the desired time (:func:`latency_curve`:
     2.2-4.0 ms after the arrival), so any candidate arriving in that window aims exactly and the choice among them
     is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
-    with another of its neuron within ``TUNE_GAP_MS``)."""
+    with another of its neuron within ``TUNE_GAP_MS``). ``normalise``: ``cycle`` compares the rates in time
+    normalised over the whole cycle; ``phase`` normalises each phase apart (:func:`cycle_map` in ``ref``'s
+    :func:`phase_frame`), as a decoder anchored at every phase's onset reads the pattern."""
+    if normalise not in NORMALISE:
+        raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
     for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
@@ -129,11 +171,12 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     sign = np.asarray(pfn_sign)
     if sign.shape != (ref.n_pfn,):
         raise ValueError(f"pfn_sign has shape {sign.shape}; expected ({ref.n_pfn},)")
-    base = cycle_map(ref, cycles)
+    frame = phase_frame(ref, cycles) if normalise == "phase" else None
+    base = cycle_map(ref, cycles, frame)
     ok = base.reliable & (sign > 0)
     residual = np.where(base.reliable, base.spread_ms, np.inf)
     for up in others:
-        m = cycle_map(up, cycles)
+        m = cycle_map(up, cycles, frame)
         ok &= m.reliable
         residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base.time_ms))
     cand = np.flatnonzero(ok)
@@ -182,7 +225,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
                "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
-               "aim_window_ms": aim_window_ms, "tune_latency": tune_latency}
+               "aim_window_ms": aim_window_ms, "tune_latency": tune_latency, "normalise": normalise}
 
 
 def calibration_upstreams(cfg, calibrate_hz, cycles) -> list:

@@ -39,6 +39,9 @@ class Upstream(NamedTuple):
     tonic_steps: int64 ``(G,)`` emission step of each spike of the regular tonic generator (its stamp - 1, the
       convention of the PFN spikes), sorted; empty for a Poisson drive (the motor layer then cannot carry the
       tonic input: ``CPGConfig.motor_tonic_gain`` needs a regular drive).
+    phase_onsets: int64 ``(C, K)`` stamp of each phase's onset (its H neuron's first spike) in each complete
+      cycle (column 0: ``onsets[:-1]``; -1 where a phase did not start in that cycle); ``(0, 0)`` when not
+      recorded.
     """
 
     rows: np.ndarray
@@ -49,6 +52,7 @@ class Upstream(NamedTuple):
     n_steps: int
     resolution: float
     tonic_steps: np.ndarray = np.zeros(0, np.int64)
+    phase_onsets: np.ndarray = np.zeros((0, 0), np.int64)
 
     @property
     def n_cycles(self) -> int:
@@ -73,9 +77,17 @@ def simulate_upstream(cfg: CPGConfig, t_sim: float, *, tonic: RateSchedule | Non
         raise ValueError(f"CPGConfig.pfn_size = {cfg.pfn_size}: training needs a PFN (>= 1 neuron per phase)")
     cpg = build_cpg(upstream_config(cfg))
     inp = cpg.inputs(t_sim, tonic=tonic)
-    sim = Simulator(cpg.net, inp, record_spikes=["H0", "T0", "pfn"], x64=x64, key=key)
+    sim = Simulator(cpg.net, inp, record_spikes=analysis.phase_markers(cfg.n_phases) + ["pfn"], x64=x64, key=key)
     res = sim.run(t_sim)
-    onsets = stamps_of(analysis.cycle_onsets(res, cpg), cfg.resolution)
+    iv = analysis.phase_intervals(res, cpg)
+    onsets = stamps_of(iv[0][:, 0], cfg.resolution)
+    starts = [stamps_of(x[:, 0], cfg.resolution).astype(np.int64) for x in iv]
+    phase_on = np.full((max(onsets.size - 1, 0), cfg.n_phases), -1, np.int64)
+    for c in range(phase_on.shape[0]):  # each phase's first onset within the cycle
+        for k, st_k in enumerate(starts):
+            j = np.searchsorted(st_k, onsets[c])
+            if j < st_k.size and st_k[j] < onsets[c + 1]:
+                phase_on[c, k] = st_k[j]
     a, b = cpg.net.populations["pfn"]
     s, _ = res.of("pfn")
     st = res.steps()[(res.senders >= a) & (res.senders < b)]
@@ -85,7 +97,7 @@ def simulate_upstream(cfg: CPGConfig, t_sim: float, *, tonic: RateSchedule | Non
                     n_pfn=b - a, delay_steps=d, n_steps=int(round(t_sim / cfg.resolution)),
                     resolution=cfg.resolution,
                     tonic_steps=(np.sort(inp.spike_generators[0].stamps) - 1).astype(np.int64)
-                    if cfg.tonic_kind == "regular" else np.zeros(0, np.int64))
+                    if cfg.tonic_kind == "regular" else np.zeros(0, np.int64), phase_onsets=phase_on)
 
 
 def jittered(up: Upstream, sd_ms: float, seed: int) -> Upstream:

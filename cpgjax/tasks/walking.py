@@ -680,12 +680,17 @@ CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 
 
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
-                   quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75):
+                   quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
+                   tune_latency: bool = False, normalise: str = "cycle"):
     """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
     encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
     by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
     of ``calibrate_hz`` (the network's own timing there: no target is given at those rates), in ``cycles`` of
-    each run (0: the first). Returns ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
+    each run (0: the first). ``tune_latency``: each synapse's weight sets its motor spike's latency
+    (``construct_readout(..., tune_latency=True)``), so the PFN neuron is chosen by its timing across rates alone
+    among those arriving in the latency window. ``normalise``: ``cycle`` (for the cycle decoder) or ``phase``
+    (each phase's time normalised apart, for the phase decoder). Returns ``(W (n_pfn, n_motor) float32,
+    GaitTargets, info)``."""
     from ..cpg.builder import build_cpg
     from ..learn import readout as readout_mod
 
@@ -700,6 +705,7 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     gt = gait_targets(gait, cycle_ms, code=PopulationCode.of(cfg), seed=seed, margin_ms=margin_ms, quantizer=quantizer)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
-                                            residual_weight=residual_weight)
+                                            residual_weight=residual_weight, tune_latency=tune_latency,
+                                            normalise=normalise)
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms}
     return W[0, :, : cfg.n_motor], gt, info
