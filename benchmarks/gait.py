@@ -147,7 +147,7 @@ def layout_study(T: float) -> dict:
 def _cpg_run(w, sched, T):
     """One walk from the full network; ``body_lengths_per_cycle`` at the CPG's measured period (as the replayed
     runs report it at theirs; None for a schedule with a switch, as for the replayed switch)."""
-    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T, decoder=walking.decoder_of(w))
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T, **walking.decoding_of(w))
     r = replay(net.commands, DT)
     tot, per = walking.decoded_error(net)
     period = net.period_ms / 1000.0 if net.period_ms else None

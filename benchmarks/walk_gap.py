@@ -83,7 +83,7 @@ def main(argv=None):
     w = walking.load_walk_cpg()
     code = PopulationCode.of(w.cpg_config)
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T,
-                               decoder=walking.decoder_of(w))
+                               **walking.decoding_of(w))
     on = net.onsets_ms - walking.WARMUP_MS  # from the start of the drive
     n_t = net.commands.shape[0]
     ok = ~np.isnan(net.wanted[:, 0])
@@ -186,7 +186,7 @@ def start_spread(w, T: float, windows: int) -> dict:
     offs = np.linspace(0, n, windows).astype(int)
     for rate in (walking.SLOW_HZ, walking.FAST_HZ):
         net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(rate), 2 * T,
-                                   decoder=walking.decoder_of(w))
+                                   **walking.decoding_of(w))
         P = net.period_ms / 1000.0
         base = gaits.commands(np.arange(2 * n) * DT, P, "walk")
         row = {"cpg_period_s": P, "starts_s": (offs * DT).tolist()}

@@ -51,7 +51,7 @@ def main(argv=None):
     w = walking.load_walk_cpg()
     walks = {f"learned CPG, tonic {r:g} Hz": walking.network_walk(w.cpg_config, w.W, w.period_curve,
                                                                    RateSchedule.constant(r), T,
-                                                                   decoder=walking.decoder_of(w))
+                                                                   **walking.decoding_of(w))
              for r in RATES_HZ}
     fig = os.path.join(out, "fig6.png")
     walk_figure(fig, walks, seconds=min(T, 3.0), dpi=50)

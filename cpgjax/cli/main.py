@@ -199,7 +199,7 @@ def _preview(a) -> int:
             print(f"cpgjax preview: simulating the learned walking CPG ({w.cpg_config.n_phases} phases, "
                   f"{w.cpg_config.pfn_size} PFN neurons per phase) for {a.seconds:g} s ...", file=sys.stderr)
             cmd = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, a.seconds,
-                                       decoder=walking.decoder_of(w)).commands
+                                       **walking.decoding_of(w)).commands
             cmd = plausible_commands(cmd, "the learned CPG's decoded motor spikes", need_motion=True)
         elif a.spikes:
             from ..cpg.coding import PopulationCode

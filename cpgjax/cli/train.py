@@ -241,8 +241,9 @@ def plot_run(out: str, *, n_show: int = 4) -> list:
 
 
 def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cycles: int = 3) -> str:
-    """The paper's Fig. 4 for one trained target: its motor raster at each tonic rate, and one run that
-    switches from the first rate to the last in the middle of a cycle (cycle onsets dashed, the switch red)."""
+    """The paper's Fig. 4 for one trained target: its motor raster at each tonic rate side by side, and one run
+    that switches from the first rate to the last in the middle of a cycle (cycle onsets dashed, the switch
+    red); the desired spikes (the target, trained at the first rate) in every cycle, time-normalised onto it."""
     from ..cpg import analysis, plots
     from ..learn.checkpoint import load_export
     from ..learn.evaluate import run_full
@@ -263,14 +264,19 @@ def speed_figure(out: str, rates=(250.0, 500.0), target: int | None = None, n_cy
     for r in rates:
         s, t, on = raster(RateSchedule.constant(r), cfg.run_ms(n_cycles + 1.5, r, margin=1.0))
         first_onsets = on if first_onsets is None else first_onsets
-        runs.append((f"{n_motor[b]} motor neurons, tonic input {r:g} Hz (dashed: cycle onsets)", s, t, on))
+        runs.append((f"{n_motor[b]} motor neurons, tonic input {r:g} Hz (dashed: cycle onsets; red: desired)", s, t, on))
     lo, hi = float(rates[0]), float(rates[-1])
     if lo != hi and len(first_onsets) >= 3:  # the switch half-way through the second cycle at the first rate
         t_sw = round(float(0.5 * (first_onsets[1] + first_onsets[2])), 1)
         s, t, on = raster(RateSchedule((0.0, t_sw), (lo, hi)), cfg.run_ms(n_cycles + 1.5, lo, margin=1.0))
         runs.append((f"tonic input {lo:g} -> {hi:g} Hz at {t_sw:g} ms, mid-cycle (red)", s, t, on, [t_sw]))
+    from ..learn import targets as T
+
+    tg_path = os.path.join(out, "targets.npz")
+    desired = T.load(tg_path).of(b) if os.path.exists(tg_path) else None
+    ref = float(np.median(np.diff(first_onsets)[1:])) if len(first_onsets) >= 3 else None  # after the start-up cycle
     p = os.path.join(out, "fig4_speed.png")
-    plots.speed_modulation(p, runs)
+    plots.speed_modulation(p, runs, desired=desired, ref_cycle_ms=ref)
     return p
 
 

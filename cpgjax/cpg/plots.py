@@ -90,22 +90,36 @@ def learned_pattern(path: str, desired: list, actual: list, *, title: str = "", 
     plt.close(fig)
 
 
-def speed_modulation(path: str, runs: list) -> None:
+def speed_modulation(path: str, runs: list, *, desired=None, ref_cycle_ms: float | None = None) -> None:
     """The paper's Fig. 4: motor rasters of the same trained CPG at several tonic rates, cycle boundaries
     marked. ``runs``: list of ``(label, neurons, times_ms, cycle_onsets_ms)``, each optionally with a fifth
-    item, the times (ms) at which the tonic rate changed (drawn red)."""
+    item, the times (ms) at which the tonic rate changed (drawn red). The runs without a change stand side by
+    side, each run with a change below them at full width. ``desired``: per motor neuron, its desired spike
+    times (ms in the trained cycle of ``ref_cycle_ms``), drawn in every complete cycle of every run
+    time-normalised onto that cycle's length (open red circles; the spikes obtained: blue ticks), so a pattern
+    that holds at a rate shows its ticks in the circles."""
     plt = _plt()
-    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.2 * len(runs)), sharex=True)
-    axes = np.atleast_1d(axes)
-    for ax, (label, nn, tt, on, *switch) in zip(axes, runs):
+    steady = [r for r in runs if len(r) < 5 or not len(r[4])]
+    switched = [r for r in runs if len(r) >= 5 and len(r[4])]
+    cols = max(1, len(steady))
+    fig = plt.figure(figsize=(5.2 * cols, 2.6 * (1 + len(switched))))
+    gs = fig.add_gridspec(1 + len(switched), cols)
+    axes = [fig.add_subplot(gs[0, j]) for j in range(len(steady))] + \
+        [fig.add_subplot(gs[1 + j, :]) for j in range(len(switched))]
+    for ax, (label, nn, tt, on, *switch) in zip(axes, steady + switched):
+        if desired is not None and ref_cycle_ms:
+            for a, b in zip(on[:-1], on[1:]):
+                for i, ts in enumerate(desired):
+                    x = a + np.asarray(ts, np.float64) * (b - a) / ref_cycle_ms
+                    ax.plot(x, np.full(x.size, i), "o", ms=3.5, mfc="none", mec="tab:red", mew=0.7)
         ax.plot(tt, nn, "|", ms=3, color="tab:blue")
         for t in on:
             ax.axvline(t, color="k", lw=0.8, ls="--")
         for t in (switch[0] if switch else ()):
             ax.axvline(t, color="tab:red", lw=1.5)
         ax.set_ylabel("motor neuron")
+        ax.set_xlabel("time (ms)")
         ax.set_title(label, fontsize=9)
-    axes[-1].set_xlabel("time (ms)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -80,12 +80,28 @@ class GaitTargets(NamedTuple):
 
 def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, seed: int = 0,
                  margin_ms: float = MARGIN_MS, placement: str = "random",
-                 quantizer: str = "nearest") -> GaitTargets:
+                 quantizer: str = "nearest", windows_per_cycle: int | None = None) -> GaitTargets:
     """Encode one period of ``gait`` over a CPG cycle of ``cycle_ms`` into motor targets (the trainer's format).
 
     ``seed`` draws which neurons fire and when in each window (the paper: random neurons; any draw decodes the
-    same)."""
+    same). ``windows_per_cycle``: None cuts the cycle into ``code.window_ms`` windows and a shorter last one
+    (none where it has no room inside its margins: that stretch of the gait is not encoded); ``n`` cuts it into
+    ``n`` equal windows of ``cycle_ms / n`` (encoded on a cycle of ``n`` whole windows, the spike times scaled
+    onto ``cycle_ms`` and rounded to the grid), so that every stretch of the gait is encoded alike and the
+    decoder's windows are ``cycle_ms / n`` at the encoded rate (:func:`window_scale`)."""
     code = code or PopulationCode()
+    if windows_per_cycle is not None:
+        n = int(windows_per_cycle)
+        if n != windows_per_cycle or not 1 <= n or not math.isfinite(cycle_ms) or \
+                abs(cycle_ms / n - code.window_ms) > 0.25 * code.window_ms:
+            raise ValueError(f"windows_per_cycle = {windows_per_cycle!r}: expected a whole number of windows near "
+                             f"cycle_ms / window_ms = {cycle_ms / code.window_ms:.2f} (within 25%)")
+        virt = gait_targets(gait, n * code.window_ms, code=code, seed=seed, margin_ms=margin_ms, placement=placement,
+                            quantizer=quantizer)
+        k = cycle_ms / (n * code.window_ms)
+        h = code.resolution
+        t = virt.targets._replace(time_ms=np.round(virt.targets.time_ms * k / h) * h)
+        return GaitTargets(validate(t, cycle_ms=cycle_ms), virt.angles_deg, virt.window_ends_ms * k, float(cycle_ms))
     if code.n_joints != allbot.N_SERVOS:
         raise ValueError(f"population code has {code.n_joints} joints; the ALLBOT has {allbot.N_SERVOS}")
     W, h = code.window_ms, code.resolution
@@ -492,16 +508,20 @@ def phase_offsets(pcurve: dict, base_hz: float = SLOW_HZ) -> tuple[float, ...]:
 
 def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0, *, gait="walk",
                  tick_ms: float = allbot.SERVO_FRAME_MS, x64: bool = False, warmup_ms: float = WARMUP_MS,
-                 decoder: str = "cycle", pcurve: dict | None = None) -> NetworkWalk:
+                 decoder: str = "cycle", pcurve: dict | None = None, window_scale: float = 1.0) -> NetworkWalk:
     """Simulate the whole CPG (the engine, one continuous run) with PFN->motor weights ``W`` ``(n_pfn, 200)``
     under a tonic ``schedule`` (a :class:`~cpgjax.sim.inputs.RateSchedule`, times from the run's start), and decode
     its motor spikes into servo commands at each control tick after ``warmup_ms`` with ``decoder`` (one of
     :data:`DECODERS`); the window follows the period at the rate in force (:func:`window_for_rate` on
     ``curve``): for ``cycle`` at each cycle onset; ``phase`` anchors every phase's onset in the run to its onset
     in the encoded cycle (at 250 Hz), each phase's window following that phase's own duration at the rate in
-    force at its onset (``pcurve``: :func:`phase_curve`, measured when None)."""
+    force at its onset (``pcurve``: :func:`phase_curve`, measured when None). ``window_scale``: the encoded
+    window over ``code.window_ms`` at the encoded rate (:func:`window_scale`: a pattern encoded in whole windows
+    per cycle, ``gait_targets(windows_per_cycle=n)``; 1: 20 ms windows)."""
     if decoder not in DECODERS:
         raise ValueError(f"decoder {decoder!r}: expected one of {DECODERS}")
+    if not (np.isfinite(window_scale) and 0.5 < window_scale < 2.0):
+        raise ValueError(f"window_scale = {window_scale!r}: expected the encoded window over the code's, near 1")
     from .. import Simulator, build_cpg
     from ..cpg import analysis
 
@@ -514,7 +534,7 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
     n_t = int(round(1000.0 * seconds / tick_ms))
     ticks = warmup_ms + (np.arange(n_t) + 1) * tick_ms
     code = PopulationCode.of(cfg)
-    seg_win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates])
+    seg_win = np.array([window_for_rate(curve, x, window_ms=code.window_ms) for x in schedule.rates]) * window_scale
     seg_t = np.asarray(schedule.times, np.float64)
     seg_of = lambda t: np.maximum(np.searchsorted(seg_t, t, side="right") - 1, 0)  # noqa: E731  (run time -> segment)
     win_at = lambda t: seg_win[seg_of(t)]  # noqa: E731
@@ -535,10 +555,10 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
             real = np.concatenate([iv[k][:, 0] for k in range(cfg.n_phases)])
             phase = np.concatenate([np.full(iv[k].shape[0], k) for k in range(cfg.n_phases)])
             o = np.argsort(real, kind="stable")
-            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) for x in set(rates.tolist())}
-            a, ref, aw = rate_anchors(real[o], np.asarray(phase_offsets(pc))[phase[o]], changes,
+            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) * window_scale for x in set(rates.tolist())}
+            a, ref, aw = rate_anchors(real[o], np.asarray(phase_offsets(pc))[phase[o]] / window_scale, changes,
                                       lambda t, k: pw[float(rate_of(t))][k], phase[o], code_window_ms=code.window_ms)
-            kw = dict(anchor_ref_ms=ref, ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))))
+            kw = dict(anchor_ref_ms=ref, ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))) / window_scale)
         else:
             a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)),
                                       code_window_ms=code.window_ms)
@@ -641,6 +661,24 @@ def decoder_of(w: WalkCPG) -> str:
     return d
 
 
+def window_scale(w: WalkCPG) -> float:
+    """The encoded window over the code's window at the encoded rate: ``cycle_ms / (n * window_ms)`` for an
+    export encoded in ``windows_per_cycle = n`` whole windows (``cpg_config.json``), else 1."""
+    n = w.meta.get("windows_per_cycle")
+    if n is None:
+        return 1.0
+    if not (isinstance(n, int) and n >= 1 and "cycle_ms" in w.meta):
+        from ..learn.checkpoint import CheckpointError
+
+        raise CheckpointError(f"cpg_config.json: windows_per_cycle {n!r} needs a whole number >= 1 and cycle_ms")
+    return float(w.meta["cycle_ms"]) / (n * PopulationCode.of(w.cpg_config).window_ms)
+
+
+def decoding_of(w: WalkCPG) -> dict:
+    """How a walking CPG export is decoded: ``network_walk``'s ``decoder`` and ``window_scale`` for it."""
+    return {"decoder": decoder_of(w), "window_scale": window_scale(w)}
+
+
 def load_walk_cpg(path: str | None = None) -> WalkCPG:
     """The learned walking CPG of an export folder (default: the shipped one), checked (digest, shapes)."""
     from ..learn.checkpoint import CheckpointError, load_export
@@ -681,7 +719,7 @@ CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
                    quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
-                   tune_latency: bool = False, normalise: str = "cycle"):
+                   tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None):
     """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
     encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
     by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
@@ -689,8 +727,9 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     each run (0: the first). ``tune_latency``: each synapse's weight sets its motor spike's latency
     (``construct_readout(..., tune_latency=True)``), so the PFN neuron is chosen by its timing across rates alone
     among those arriving in the latency window. ``normalise``: ``cycle`` (for the cycle decoder) or ``phase``
-    (each phase's time normalised apart, for the phase decoder). Returns ``(W (n_pfn, n_motor) float32,
-    GaitTargets, info)``."""
+    (each phase's time normalised apart, for the phase decoder). ``windows_per_cycle``: see
+    :func:`gait_targets` (``"whole"``: the nearest whole number of windows in the cycle at 250 Hz). Returns
+    ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg
     from ..learn import readout as readout_mod
 
@@ -702,10 +741,15 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     if ref.n_cycles < max(cycles) + 1:
         raise RuntimeError(f"the CPG ran {ref.n_cycles} complete cycles at {SLOW_HZ:g} Hz; cycles {cycles} need more")
     cycle_ms = float(np.median(np.diff(ref.onsets)[cycles]) * cfg.resolution)
-    gt = gait_targets(gait, cycle_ms, code=PopulationCode.of(cfg), seed=seed, margin_ms=margin_ms, quantizer=quantizer)
+    code = PopulationCode.of(cfg)
+    if windows_per_cycle == "whole":
+        windows_per_cycle = max(1, int(round(cycle_ms / code.window_ms)))
+    gt = gait_targets(gait, cycle_ms, code=code, seed=seed, margin_ms=margin_ms, quantizer=quantizer,
+                      windows_per_cycle=windows_per_cycle)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
                                             normalise=normalise)
-    info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms}
+    info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms,
+            "windows_per_cycle": windows_per_cycle}
     return W[0, :, : cfg.n_motor], gt, info
