@@ -134,22 +134,34 @@ def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
     of ``rates``: time-normalised onto cycles of the CPG's period there (``period_curve``; cycle onsets every
     period from the drive's start), decoded by the sliding windows with their moving average (the decoder the
     learned CPG is judged with) and by the cycle-aligned decoder (``walking.decode_aligned``); each walked
-    ``T`` s beside the gait replayed at that period. What the decoder alone does to the walk at other rates."""
+    ``T`` s beside the gait replayed at that period. What the decoder alone does to the walk at other rates.
+    ``cycle_whole_windows``: the same encoding in a whole number of equal windows per cycle
+    (``gait_targets(windows_per_cycle=n)``, n the nearest to 20 ms windows: none of the cycle left out) through
+    the cycle decoder with its windows."""
     code = PopulationCode.of(w.cpg_config)
-    gt = walking.gait_targets("walk", float(w.meta["cycle_ms"]), code=code, seed=int(w.meta["encoding_seed"]),
-                              quantizer="diffuse")
+    cyc = float(w.meta["cycle_ms"])
+    gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse")
+    n_win = max(1, int(round(cyc / code.window_ms)))
+    gw = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
+                              windows_per_cycle=n_win)
     n_t = int(round(T / DT))
     out = {}
     for rate in rates:
         P = walking.period_at(w.period_curve, rate)
-        s = P / gt.cycle_ms
+        s = P / cyc
         on = np.arange(int(1000.0 * T / P) + 2) * P
-        nn = np.tile(gt.targets.neuron, on.size - 1)
-        tt = np.concatenate([o + np.round(gt.targets.time_ms * s / 0.1) * 0.1 for o in on[:-1]])
+
+        def played(g):  # the code time-normalised onto every cycle of the period P
+            return (np.tile(g.targets.neuron, on.size - 1),
+                    np.concatenate([o + np.round(g.targets.time_ms * s / 0.1) * 0.1 for o in on[:-1]]))
+
+        nn, tt = played(gt)
         win = walking.window_for_rate(w.period_curve, rate, window_ms=code.window_ms)
         row = {"period_s": P / 1000.0,
                "sliding_smoothed": _walk(walking.decode_sliding(nn, tt, 20.0, n_t, win, code)),
                "cycle": _walk(walking.decode_aligned(nn, tt, on, 20.0, n_t, win, code)),
+               "cycle_whole_windows": _walk(walking.decode_aligned(*played(gw), on, 20.0, n_t,
+                                                                   win * cyc / (n_win * code.window_ms), code)),
                "replay": _walk(gaits.commands(np.arange(n_t) * DT, P / 1000.0, "walk"))}
         out[f"{rate:g}_hz"] = row
     return out

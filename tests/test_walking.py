@@ -192,7 +192,7 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
         assert 0 <= row["replay"]["share_drift_below_15deg"] <= 1
     dr = out["decoders_across_rates"]
     assert set(dr) == {"250_hz", "500_hz"} and dr["500_hz"]["period_s"] < dr["250_hz"]["period_s"]
-    assert {"sliding_smoothed", "cycle", "replay"} <= set(dr["500_hz"]) and not dr["250_hz"]["cycle"]["fell"]
+    assert {"sliding_smoothed", "cycle", "cycle_whole_windows", "replay"} <= set(dr["500_hz"]) and not dr["250_hz"]["cycle"]["fell"]
     fp = out["frame_parity"]
     assert fp["odd_49_frames"]["frames_per_period"] == pytest.approx(49.0)
     assert set(fp["odd_49_frames"]) >= {"frame_20_ms", "frame_10_ms"} and "frame_10_ms" not in fp["even_50_frames"]
@@ -307,6 +307,47 @@ def test_aligned_windows_read_the_encoded_angles_at_any_period(scale):
     exact = walking.decode_cycle(gt.targets.neuron, gt.targets.time_ms, gt.window_ends_ms)
     assert np.allclose(whole[0], exact, atol=1e-9) and np.allclose(whole[1], exact, atol=1e-9)
     assert np.allclose(ends[:k], on[0] + np.arange(1, k + 1) * w) and ends[k] == pytest.approx(on[1] + w)
+
+
+@pytest.mark.parametrize("scale", [1.0, 914.0 / 1448.0, 1690.4 / 1448.0])
+def test_whole_windows_encode_every_stretch_of_the_cycle_and_decode_exactly(scale):
+    """gait_targets(windows_per_cycle=72) on the 1448 ms cycle: 72 equal windows of 1448/72 ms, the last ending
+    at the cycle's end (no stretch of the gait left out, where 20 ms windows leave the last 8 ms), the spikes on
+    the grid and inside their windows; played time-normalised at another period, the cycle decoder with the
+    window scaled by 1448/1440 (what network_walk's window_scale does) reads every window's encoded angle, in
+    every cycle. A count far from the cycle's windows is refused by name."""
+    gt = walking.gait_targets("walk", 1448.0, seed=2, quantizer="diffuse", windows_per_cycle=72)
+    assert np.allclose(np.diff(np.append(0.0, gt.window_ends_ms)), 1448.0 / 72) and gt.window_ends_ms[-1] == 1448.0
+    t = gt.targets.time_ms
+    assert np.allclose(t, np.round(t / 0.1) * 0.1) and t.max() < 1448.0
+    k_of = np.searchsorted(gt.window_ends_ms, t)  # every spike inside its window's margins, scaled (5 ms -> 5.03)
+    lo = np.append(0.0, gt.window_ends_ms)[k_of]
+    assert np.all(t - lo >= 4.9) and np.all(gt.window_ends_ms[k_of] - t >= 4.9)
+    P, w = 1448.0 * scale, 20.0 * 1448.0 / 1440.0 * scale
+    on = 7.3 + np.arange(3) * P
+    nn = np.tile(gt.targets.neuron, 3)
+    tt = np.concatenate([o + np.round(t * scale / 0.1) * 0.1 for o in on])
+    ends, ang = walking.cycle_windows(nn, tt, on, w, on[-1])
+    assert ends.size == 2 * 72
+    k = 1448.0 / 1440.0  # the windows' counts, each read as a 20 ms window's (decode_cycle on the encoded cycle)
+    exact = walking.decode_cycle(gt.targets.neuron, t / k, gt.window_ends_ms / k)
+    assert np.allclose(ang.reshape(2, 72, 8), exact[None], atol=1e-9)
+    assert np.allclose(ends[:72], on[0] + np.arange(1, 73) * w)
+    with pytest.raises(ValueError, match="windows_per_cycle = 50"):
+        walking.gait_targets("walk", 1448.0, windows_per_cycle=50)
+
+
+def test_an_export_names_its_windows_and_decoding():
+    """window_scale / decoding_of read an export's windows_per_cycle: 1448 ms in 72 windows -> windows of 1448/1440
+    of the code's; none -> 1; a bad entry is a CheckpointError naming it."""
+    from cpgjax.learn.checkpoint import CheckpointError
+
+    w = walking.load_walk_cpg()
+    assert walking.decoding_of(w) == {"decoder": "sliding", "window_scale": 1.0}
+    w2 = w._replace(meta={**w.meta, "decoder": "cycle", "windows_per_cycle": 72, "cycle_ms": 1448.0})
+    assert walking.decoding_of(w2) == {"decoder": "cycle", "window_scale": pytest.approx(1448.0 / 1440.0)}
+    with pytest.raises(CheckpointError, match="windows_per_cycle"):
+        walking.window_scale(w._replace(meta={**w.meta, "windows_per_cycle": "many"}))
 
 
 def test_aligned_decoder_is_causal_and_straight_between_windows():
