@@ -236,6 +236,36 @@ def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
     assert src.window_ms == pytest.approx(20.0)
 
 
+def test_live_cycle_decoder_equals_the_batch_decoder_of_the_same_run():
+    """CPGSource(decoder='cycle') at 500 Hz: its cycle onsets seen live (the first H0 spike after a T0 spike) and
+    its windows give, tick by tick over 3 s, exactly the commands decode_aligned gives for a batch run of the same
+    network (neutral before the first window); smoothing is refused with it, and an unknown decoder by name."""
+    from cpgjax import Simulator, build_cpg
+    from cpgjax.cpg import analysis
+    from cpgjax.sim.inputs import RateSchedule
+    from cpgjax.live.sources import CPGSource
+
+    w = walking.load_walk_cpg()
+    cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
+    src = CPGSource(cpg, tonic_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve,
+                    decoder="cycle")
+    n = 150
+    live = np.array([src.next(0.02) for _ in range(n)])
+    T = n * 20.0 + 1500.0  # longer: every onset before the last tick completes its interval in the batch run
+    r = Simulator(cpg.net, cpg.inputs(T, tonic=RateSchedule.constant(500.0)),
+                  record_spikes=analysis.phase_markers(4) + ["motor"]).run(T)
+    nn, tt = r.of("motor")
+    on = analysis.cycle_onsets(r, cpg)
+    win = walking.window_for_rate(w.period_curve, 500.0)
+    batch = walking.decode_aligned(nn - cpg.indices("motor")[0], tt, on, 20.0, n, win)
+    assert on.size >= 3 and np.allclose(live, batch, atol=1e-9)
+    assert np.all(live[: int(on[0] // 20)] == 45.0) and np.ptp(live[-50:], axis=0).max() > 20
+    with pytest.raises(ValueError, match="no smoothing"):
+        CPGSource(cpg, decoder="cycle", smoothing=1.0, background=False)
+    with pytest.raises(ValueError, match="decoder 'phase'"):
+        CPGSource(cpg, decoder="phase", background=False)
+
+
 def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
     """``cpgjax deploy cpg`` runs the shipped learned CPG (its own PFN size; --pfn-size is refused with it), and
     the constructed readout is there under --readout constructed, named as not learned."""
@@ -418,6 +448,21 @@ def test_walk_cpg_benchmark_tiny_constructs_a_loadable_walking_cpg():
     assert res["construction"]["calibration_rates_hz"] == [200.0]
     with pytest.raises(SystemExit, match="--calibrate"):
         walk_cpg.main(["--tiny", "--readout", "constructed", "--calibrate", "fast"])
+    # deployed, it is decoded live as it was judged: the cycle decoder, no smoothing; a phase-decoded one is refused
+    import json
+
+    from cpgjax.live.deploy import make_source
+
+    src = make_source("cpg", weights=res["export"], out=None, warmup_ms=200.0)
+    try:
+        assert src.decoder == "cycle" and src._smoothing is None
+    finally:
+        src.close()
+    meta = os.path.join(res["export"], "cpg_config.json")
+    d = json.load(open(meta))
+    json.dump({**d, "decoder": "phase"}, open(meta, "w"))
+    with pytest.raises(ValueError, match="phase decoder"):
+        make_source("cpg", weights=res["export"], out=None)
 
 
 def test_a_rate_switch_within_a_cycle_changes_the_windows_at_the_switch():

@@ -97,7 +97,8 @@ def speed_modulation(path: str, runs: list, *, desired=None, ref_cycle_ms: float
     side, each run with a change below them at full width. ``desired``: per motor neuron, its desired spike
     times (ms in the trained cycle of ``ref_cycle_ms``), drawn in every complete cycle of every run
     time-normalised onto that cycle's length (open red circles; the spikes obtained: blue ticks), so a pattern
-    that holds at a rate shows its ticks in the circles."""
+    that holds at a rate shows its ticks in the circles; in a cycle with a rate change, at the pace of the cycle
+    before up to the change and at the pace that fills the rest of the cycle after it."""
     plt = _plt()
     steady = [r for r in runs if len(r) < 5 or not len(r[4])]
     switched = [r for r in runs if len(r) >= 5 and len(r[4])]
@@ -108,9 +109,19 @@ def speed_modulation(path: str, runs: list, *, desired=None, ref_cycle_ms: float
         [fig.add_subplot(gs[1 + j, :]) for j in range(len(switched))]
     for ax, (label, nn, tt, on, *switch) in zip(axes, steady + switched):
         if desired is not None and ref_cycle_ms:
-            for a, b in zip(on[:-1], on[1:]):
+            sw = np.asarray(switch[0] if switch else (), np.float64)
+            for c, (a, b) in enumerate(zip(on[:-1], on[1:])):
+                inside = sw[(sw > a) & (sw < b)]
+                s1 = (on[c] - on[c - 1]) / ref_cycle_ms if c > 0 else (b - a) / ref_cycle_ms
                 for i, ts in enumerate(desired):
-                    x = a + np.asarray(ts, np.float64) * (b - a) / ref_cycle_ms
+                    u = np.asarray(ts, np.float64)
+                    if inside.size:  # a cycle with a rate change: the old pace up to it, the new one after
+                        t_sw = float(inside[0])
+                        u_sw = (t_sw - a) / s1
+                        s2 = (b - t_sw) / (ref_cycle_ms - u_sw) if ref_cycle_ms > u_sw else s1
+                        x = np.where(u < u_sw, a + u * s1, t_sw + (u - u_sw) * s2)
+                    else:
+                        x = a + u * (b - a) / ref_cycle_ms
                     ax.plot(x, np.full(x.size, i), "o", ms=3.5, mfc="none", mec="tab:red", mew=0.7)
         ax.plot(tt, nn, "|", ms=3, color="tab:blue")
         for t in on:

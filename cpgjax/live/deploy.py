@@ -52,7 +52,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         if readout == "constructed" and weights:
             raise ValueError(f"readout 'constructed' builds its own PFN->motor weights; weights {weights!r} would "
                              "be ignored: pass one or the other")
-        curve = None
+        curve, decoding = None, {"decoder": "sliding", "window_scale": 1.0}
         if weights and os.path.isdir(weights) or (not weights and readout == "learned"):
             from ..learn.checkpoint import CheckpointError
             from ..tasks.walking import load_walk_cpg, shipped_dir
@@ -64,10 +64,22 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
                 w = load_walk_cpg(weights or None)
             except CheckpointError as e:
                 raise ValueError(f"cannot load the learned walking CPG {weights or shipped_dir()!r}: {e}") from None
+            from ..tasks.walking import decoding_of
+
             cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
+            try:
+                decoding = decoding_of(w)
+            except CheckpointError as e:
+                raise ValueError(f"cannot load the walking CPG {weights or shipped_dir()!r}: {e}") from None
+            if decoding["decoder"] == "phase":
+                raise ValueError(f"the walking CPG {weights!r} is decoded by the phase decoder (its cpg_config.json), "
+                                 "which the live source does not have: deploy one decoded by 'sliding' or 'cycle'")
+            if decoding["decoder"] == "cycle":
+                smoothing = None  # the line through the windows' angles is the command, as the CPG was judged
             if out:
-                print(f"cpgjax deploy: learned walking CPG from {weights or shipped_dir()} "
-                      f"({cfg.n_phases} phases, {cfg.pfn_size} PFN neurons per phase)", file=out, flush=True)
+                print(f"cpgjax deploy: {w.meta.get('readout', 'learned')} walking CPG from {weights or shipped_dir()} "
+                      f"({cfg.n_phases} phases, {cfg.pfn_size} PFN neurons per phase; {decoding['decoder']} decoder)",
+                      file=out, flush=True)
         else:
             cfg = CPGConfig(pfn_size=LIVE_PFN_SIZE if pfn_size is None else int(pfn_size))
             if weights:
@@ -83,7 +95,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
                           "once per CPG cycle (not learned: --readout constructed) ...", file=out, flush=True)
                 W, _ = gait_readout_weights(build_cpg(cfg), readout_gait)
         src = CPGSource(build_cpg(cfg, motor_weights=W), tonic_hz=tonic_hz, x64=x64, smoothing=smoothing,
-                        period_curve=curve)
+                        period_curve=curve, **decoding)
         if out:
             print(f"cpgjax deploy: compiling and warming the live CPG up ({warmup_ms:.0f} ms simulated) ...",
                   file=out, flush=True)

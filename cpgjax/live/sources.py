@@ -162,12 +162,18 @@ class CPGSource:
         :func:`cpgjax.tasks.walking.load_walk_cpg`): the decoding window then follows the period at the tonic
         rate (:func:`cpgjax.tasks.walking.window_for_rate`, base 250 Hz), as the pattern is time-normalised.
         None: a fixed ``code.window_ms``.
+      decoder: ``sliding`` (the window ending at each tick, as above) or ``cycle``: the windows of the
+        pattern's encoding counted from each cycle onset (the first H0 spike after a T0 spike, seen live),
+        the line through their angles read one window late (:func:`cpgjax.tasks.walking.decode_aligned`,
+        causal: the same commands as :func:`cpgjax.tasks.walking.network_walk` decodes from a batch run of the
+        same network; a tonic change starts windows of the new length where it acts); no smoothing then.
+      window_scale: the encoded window over ``code.window_ms`` (:func:`cpgjax.tasks.walking.window_scale`).
     ``rtf``: simulated time / compute time so far (the real-time factor); ``compute_s``, ``sim_ms``.
     """
 
     def __init__(self, cpg=None, *, tonic_hz: float | None = None, code=None, x64: bool = False,
                  smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True,
-                 period_curve: dict | None = None):
+                 period_curve: dict | None = None, decoder: str = "sliding", window_scale: float = 1.0):
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
         cfg = self.cpg.config
         self.code = code or PopulationCode.of(cfg)
@@ -188,10 +194,22 @@ class CPGSource:
         else:
             self.drive = None
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))
+        if decoder not in ("sliding", "cycle"):
+            raise ValueError(f"decoder {decoder!r}: the live source decodes with 'sliding' or 'cycle'")
+        if decoder == "cycle" and smoothing is not None:
+            raise ValueError("the cycle decoder draws the line through its windows' angles: no smoothing "
+                             f"(smoothing = {smoothing!r}); pass smoothing=None")
+        if not (is_finite(window_scale) and 0.5 < window_scale < 2.0):
+            raise ValueError(f"window_scale = {window_scale!r}: expected the encoded window over the code's, near 1")
+        self.decoder, self.window_scale = decoder, float(window_scale)
         self.period_curve = period_curve
         self.window_ms = self._window(rate0)
         self.tonic_hz = rate0
-        self.sim = Simulator(self.cpg.net, inputs, record_spikes="motor", x64=x64,
+        self._rates = [(0.0, self.window_ms)]  # (time the rate acts from, its window), for the cycle decoder
+        self._onsets: list = []
+        self._t0_last, self._armed = -np.inf, True  # the cycle onsets: the first H0 spike after a T0 spike
+        record = "motor" if decoder == "sliding" else ["motor", "H0", "T0"]
+        self.sim = Simulator(self.cpg.net, inputs, record_spikes=record, x64=x64,
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
         self.motor0 = int(self.cpg.indices("motor")[0])
@@ -215,10 +233,10 @@ class CPGSource:
 
     def _window(self, tonic_hz: float) -> float:
         if self.period_curve is None:
-            return self.code.window_ms
+            return self.code.window_ms * self.window_scale
         from ..tasks.walking import window_for_rate
 
-        return window_for_rate(self.period_curve, tonic_hz, window_ms=self.code.window_ms)
+        return window_for_rate(self.period_curve, tonic_hz, window_ms=self.code.window_ms) * self.window_scale
 
     def set_tonic(self, tonic_hz: float):
         """Tonic drive rate (Hz) from the next simulated chunk on (see ``lookahead_ms``); a regular drive's
@@ -238,6 +256,8 @@ class CPGSource:
             self.sim.inputs.poisson[0] = dataclasses.replace(p, schedule=sched)
         self.window_ms = self._window(tonic_hz)
         self.tonic_hz = tonic_hz
+        # the new rate acts from the next chunk, one engine window into it (the engine holds its next window)
+        self._rates.append((self.sim.t_ms + self.m * self.h, self.window_ms))
 
     def speed_up(self, factor: float):
         self.set_tonic(self.tonic_hz * factor)
@@ -267,18 +287,55 @@ class CPGSource:
                 self.sim.set_generator_spikes(0, new, replace=False)
         t0_chunk = self.sim.t_ms
         r = self.sim.run(dt_ms * ticks)
-        self.motor_spikes += int(r.senders.size)
-        ids = np.concatenate([self._recent[0], r.senders - self.motor0])
-        ts = np.concatenate([self._recent[1], r.times])
+        ms, mt = r.of("motor") if self.decoder == "cycle" else (r.senders, r.times)
+        self.motor_spikes += int(ms.size)
+        ids = np.concatenate([self._recent[0], ms - self.motor0])
+        ts = np.concatenate([self._recent[1], mt])
         ends = t0_chunk + (np.arange(ticks) + 1) * dt_ms
-        raw = np.array([self.code.angles_in(ids, ts, t - self.window_ms, t) for t in ends])
-        theta, self._last = self.code.smooth(raw, self._smoothing, self._last)  # carried from chunk to chunk
-        out = list(np.degrees(theta))
-        keep = ts > self.sim.t_ms - max(self.window_ms, self.code.window_ms)
+        if self.decoder == "cycle":
+            out = self._decode_cycle(r, ids, ts, dt_ms, ticks)
+            keep = ts >= (self._onsets[-3] if len(self._onsets) >= 3 else self.sim.t_ms - 5000.0)
+        else:
+            raw = np.array([self.code.angles_in(ids, ts, t - self.window_ms, t) for t in ends])
+            theta, self._last = self.code.smooth(raw, self._smoothing, self._last)  # carried from chunk to chunk
+            out = list(np.degrees(theta))
+            keep = ts > self.sim.t_ms - max(self.window_ms, self.code.window_ms)
         self._recent = (ids[keep], ts[keep])
         self.compute_s += time.perf_counter() - t_start
         self.sim_ms += dt_ms * ticks
         return out
+
+    def _decode_cycle(self, r, ids, ts, dt_ms: float, ticks: int) -> list:
+        """The cycle decoder's commands at this chunk's ``ticks`` ticks: new cycle onsets from the chunk's H0
+        and T0 spikes, then :func:`~cpgjax.tasks.walking.decode_aligned` over the last cycles' spikes (on the
+        tick grid from an origin before them; only the chunk's ticks kept)."""
+        from ..tasks.walking import decode_aligned, rate_anchors
+
+        h0 = r.of("H0")[1]
+        t0 = r.of("T0")[1]
+        ev = sorted([(float(t), 0) for t in t0] + [(float(t), 1) for t in h0])  # a T0 before an H0 at one time
+        for t, is_h in ev:
+            if not is_h:
+                self._t0_last, self._armed = t, True
+            elif self._armed and t > self._t0_last:
+                self._onsets.append(t)
+                self._armed = False
+        self._onsets = self._onsets[-4:]
+        t_end = self.sim.t_ms
+        if not self._onsets:
+            return [np.full(self.code.n_joints, allbot.NEUTRAL_DEG)] * ticks
+        times = np.array([t for t, _ in self._rates])
+        wins = np.array([w for _, w in self._rates])
+        win_at = lambda t: wins[np.maximum(np.searchsorted(times, t, side="right") - 1, 0)]  # noqa: E731
+        origin = np.floor((min(self._onsets[0], ts.min(initial=t_end)) - 1.0) / dt_ms) * dt_ms
+        on = np.asarray(self._onsets)
+        changes = times[(times > origin) & (times < t_end)]
+        a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)),
+                                  code_window_ms=self.code.window_ms)
+        n_t = int(round((t_end - origin) / dt_ms))
+        cmd = decode_aligned(ids, ts - origin, a - origin, dt_ms, n_t, lambda t: win_at(t + origin), self.code,
+                             anchor_window_ms=aw, anchor_ref_ms=ref)
+        return list(cmd[-ticks:])
 
     def _worker(self, dt_ms: float):
         try:
