@@ -67,6 +67,8 @@ def main(argv=None):
                     "cycle decoder) or each phase apart (decoded by the phase decoder)")
     ap.add_argument("--whole-windows", action="store_true", help="--readout constructed: encode the cycle in a whole "
                     "number of equal windows (the nearest to 20 ms each at 250 Hz), none of the gait left out")
+    ap.add_argument("--mirror", action="store_true", help="--readout constructed, with --whole-windows: the right "
+                    "legs' counts are the left partners' half a cycle on (the gait's own symmetry)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
@@ -133,11 +135,12 @@ def _constructed(a, argv):
     W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
                                          quantizer=a.quantizer, residual_weight=a.residual_weight,
                                          tune_latency=a.tune_latency, normalise=a.normalise,
-                                         windows_per_cycle="whole" if a.whole_windows else None)
+                                         windows_per_cycle="whole" if a.whole_windows else None, mirror=a.mirror)
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, curve_rates)
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",
              "decoder": a.normalise, **({"windows_per_cycle": info["windows_per_cycle"]} if a.whole_windows else {}),
+             "mirror": a.mirror,
              "construction": info, "encoding_seed": 0, "margin_ms": a.margin_ms, "placement": "random",
              "quantizer": a.quantizer, "cycle_ms": gt.cycle_ms,
              "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}

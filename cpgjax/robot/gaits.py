@@ -25,6 +25,10 @@ GAIT_PHASES: dict[str, np.ndarray] = {
 }
 DUTY: dict[str, float] = {"creep": 0.75, "trot": 0.5}
 GAITS = ("walk", "creep", "trot")
+#: Servo pairs (library order: hip FL -> FR, hip RR -> RL, knee FL -> FR, knee RR -> RL) whose commands are the same
+#: half a cycle apart in every gait here (each left leg's partner on the right): a code that keeps this symmetry
+#: (``cpgjax.tasks.walking.gait_targets(mirror=True)``) decodes both sides alike
+MIRROR_PAIRS = ((0, 1), (3, 2), (4, 5), (7, 6))
 FRONT = np.array([True, True, False, False])  # in LEG_ORDER
 
 # VR408 walkforward keyframes: (servo name, angle) moves of each animate() call, in order.

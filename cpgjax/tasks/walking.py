@@ -80,7 +80,8 @@ class GaitTargets(NamedTuple):
 
 def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, seed: int = 0,
                  margin_ms: float = MARGIN_MS, placement: str = "random",
-                 quantizer: str = "nearest", windows_per_cycle: int | None = None) -> GaitTargets:
+                 quantizer: str = "nearest", windows_per_cycle: int | None = None,
+                 mirror: bool = False) -> GaitTargets:
     """Encode one period of ``gait`` over a CPG cycle of ``cycle_ms`` into motor targets (the trainer's format).
 
     ``seed`` draws which neurons fire and when in each window (the paper: random neurons; any draw decodes the
@@ -88,20 +89,39 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     (none where it has no room inside its margins: that stretch of the gait is not encoded); ``n`` cuts it into
     ``n`` equal windows of ``cycle_ms / n`` (encoded on a cycle of ``n`` whole windows, the spike times scaled
     onto ``cycle_ms`` and rounded to the grid), so that every stretch of the gait is encoded alike and the
-    decoder's windows are ``cycle_ms / n`` at the encoded rate (:func:`window_scale`)."""
+    decoder's windows are ``cycle_ms / n`` at the encoded rate (:func:`window_scale`). ``mirror`` (with an even
+    ``n``): each right leg's counts are its left partner's half a cycle on (``gaits.MIRROR_PAIRS``), as the gait's
+    commands are, so that the quantiser's error is the same on both sides (without it the diffused counts differ
+    by a spike here and there between the sides, and the decoded walk turns)."""
     code = code or PopulationCode()
+    if mirror and windows_per_cycle is None:
+        raise ValueError("mirror=True needs windows_per_cycle (an even number: half a cycle in whole windows)")
     if windows_per_cycle is not None:
         n = int(windows_per_cycle)
         if n != windows_per_cycle or not 1 <= n or not math.isfinite(cycle_ms) or \
                 abs(cycle_ms / n - code.window_ms) > 0.25 * code.window_ms:
             raise ValueError(f"windows_per_cycle = {windows_per_cycle!r}: expected a whole number of windows near "
                              f"cycle_ms / window_ms = {cycle_ms / code.window_ms:.2f} (within 25%)")
-        virt = gait_targets(gait, n * code.window_ms, code=code, seed=seed, margin_ms=margin_ms, placement=placement,
-                            quantizer=quantizer)
-        k = cycle_ms / (n * code.window_ms)
-        h = code.resolution
-        t = virt.targets._replace(time_ms=np.round(virt.targets.time_ms * k / h) * h)
-        return GaitTargets(validate(t, cycle_ms=cycle_ms), virt.angles_deg, virt.window_ends_ms * k, float(cycle_ms))
+        if mirror and n % 2:
+            raise ValueError(f"mirror=True: windows_per_cycle = {n} is odd; half a cycle must be whole windows")
+        W, h = code.window_ms, code.resolution
+        ends = (np.arange(n) + 1) * W
+        ang = gait_angles(gait, (ends - W / 2) / (n * W))
+        counts = code.counts_of(np.radians(ang), quantizer)
+        if mirror:
+            from ..robot.gaits import MIRROR_PAIRS
+
+            for a, b in MIRROR_PAIRS:
+                if not np.allclose(ang[:, b], np.roll(ang[:, a], n // 2), atol=1e-6):
+                    raise ValueError(f"mirror=True: gait {gait!r} does not repeat servo {a} on servo {b} half a "
+                                     "cycle later")
+                counts[:, b] = np.roll(counts[:, a], n // 2)
+        neurons, times = code.encode(counts * np.pi / code.neurons_per_joint, seed=seed, margin_ms=margin_ms,
+                                     placement=placement, quantizer="nearest")  # exactly these counts
+        k = cycle_ms / (n * W)
+        t = Targets(np.array([code.n_neurons]), np.zeros(neurons.size, np.int64), neurons.astype(np.int64),
+                    np.round(times * k / h) * h)
+        return GaitTargets(validate(t, cycle_ms=cycle_ms), ang, ends * k, float(cycle_ms))
     if code.n_joints != allbot.N_SERVOS:
         raise ValueError(f"population code has {code.n_joints} joints; the ALLBOT has {allbot.N_SERVOS}")
     W, h = code.window_ms, code.resolution
@@ -719,7 +739,8 @@ CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
                    quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
-                   tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None):
+                   tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None,
+                   mirror: bool = False):
     """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
     encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
     by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
@@ -728,7 +749,8 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     (``construct_readout(..., tune_latency=True)``), so the PFN neuron is chosen by its timing across rates alone
     among those arriving in the latency window. ``normalise``: ``cycle`` (for the cycle decoder) or ``phase``
     (each phase's time normalised apart, for the phase decoder). ``windows_per_cycle``: see
-    :func:`gait_targets` (``"whole"``: the nearest whole number of windows in the cycle at 250 Hz). Returns
+    :func:`gait_targets` (``"whole"``: the nearest whole number of windows in the cycle at 250 Hz, made even
+    with ``mirror``); ``mirror``: the right legs' counts are the left partners' half a cycle on. Returns
     ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg
     from ..learn import readout as readout_mod
@@ -743,13 +765,13 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     cycle_ms = float(np.median(np.diff(ref.onsets)[cycles]) * cfg.resolution)
     code = PopulationCode.of(cfg)
     if windows_per_cycle == "whole":
-        windows_per_cycle = max(1, int(round(cycle_ms / code.window_ms)))
+        windows_per_cycle = max(1, int(round(cycle_ms / code.window_ms / (2 if mirror else 1)))) * (2 if mirror else 1)
     gt = gait_targets(gait, cycle_ms, code=code, seed=seed, margin_ms=margin_ms, quantizer=quantizer,
-                      windows_per_cycle=windows_per_cycle)
+                      windows_per_cycle=windows_per_cycle, mirror=mirror)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
                                             normalise=normalise)
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms,
-            "windows_per_cycle": windows_per_cycle}
+            "windows_per_cycle": windows_per_cycle, "mirror": mirror}
     return W[0, :, : cfg.n_motor], gt, info
