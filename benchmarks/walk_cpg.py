@@ -67,8 +67,8 @@ def main(argv=None):
                     "cycle decoder) or each phase apart (decoded by the phase decoder)")
     ap.add_argument("--whole-windows", action="store_true", help="--readout constructed: encode the cycle in a whole "
                     "number of equal windows (the nearest to 20 ms each at 250 Hz), none of the gait left out")
-    ap.add_argument("--mirror", action="store_true", help="--readout constructed, with --whole-windows: the right "
-                    "legs' counts are the left partners' half a cycle on (the gait's own symmetry)")
+    ap.add_argument("--mirror", action="store_true", help="--readout constructed: the right legs' counts are the left "
+                    "partners' half a cycle on (the gait's own symmetry)")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)

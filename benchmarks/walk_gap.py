@@ -137,13 +137,16 @@ def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
     ``T`` s beside the gait replayed at that period. What the decoder alone does to the walk at other rates.
     ``cycle_whole_windows``: the same encoding in a whole number of equal windows per cycle
     (``gait_targets(windows_per_cycle=n)``, n the nearest to 20 ms windows: none of the cycle left out) through
-    the cycle decoder with its windows."""
+    the cycle decoder with its windows; ``cycle_whole_windows_mirrored``: that code with each right leg's counts
+    its left partner's half a cycle on (``mirror=True``: the quantiser's error alike on both sides)."""
     code = PopulationCode.of(w.cpg_config)
     cyc = float(w.meta["cycle_ms"])
-    gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse")
+    gt, g_m = (walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
+                                    mirror=m) for m in (False, True))
     n_win = max(1, int(round(cyc / code.window_ms)))
-    gw = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
-                              windows_per_cycle=n_win)
+    n_win += n_win % 2  # even: half a cycle in whole windows, for the mirrored code
+    gw, gm = (walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
+                                   windows_per_cycle=n_win, mirror=m) for m in (False, True))
     n_t = int(round(T / DT))
     out = {}
     for rate in rates:
@@ -160,8 +163,11 @@ def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
         row = {"period_s": P / 1000.0,
                "sliding_smoothed": _walk(walking.decode_sliding(nn, tt, 20.0, n_t, win, code)),
                "cycle": _walk(walking.decode_aligned(nn, tt, on, 20.0, n_t, win, code)),
+               "cycle_mirrored": _walk(walking.decode_aligned(*played(g_m), on, 20.0, n_t, win, code)),
                "cycle_whole_windows": _walk(walking.decode_aligned(*played(gw), on, 20.0, n_t,
                                                                    win * cyc / (n_win * code.window_ms), code)),
+               "cycle_whole_windows_mirrored": _walk(walking.decode_aligned(*played(gm), on, 20.0, n_t,
+                                                                            win * cyc / (n_win * code.window_ms), code)),
                "replay": _walk(gaits.commands(np.arange(n_t) * DT, P / 1000.0, "walk"))}
         out[f"{rate:g}_hz"] = row
     return out

@@ -192,7 +192,7 @@ def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_alig
         assert 0 <= row["replay"]["share_drift_below_15deg"] <= 1
     dr = out["decoders_across_rates"]
     assert set(dr) == {"250_hz", "500_hz"} and dr["500_hz"]["period_s"] < dr["250_hz"]["period_s"]
-    assert {"sliding_smoothed", "cycle", "cycle_whole_windows", "replay"} <= set(dr["500_hz"]) and not dr["250_hz"]["cycle"]["fell"]
+    assert {"sliding_smoothed", "cycle", "cycle_mirrored", "cycle_whole_windows", "cycle_whole_windows_mirrored", "replay"} <= set(dr["500_hz"]) and not dr["250_hz"]["cycle"]["fell"]
     fp = out["frame_parity"]
     assert fp["odd_49_frames"]["frames_per_period"] == pytest.approx(49.0)
     assert set(fp["odd_49_frames"]) >= {"frame_20_ms", "frame_10_ms"} and "frame_10_ms" not in fp["even_50_frames"]
@@ -365,6 +365,36 @@ def test_whole_windows_encode_every_stretch_of_the_cycle_and_decode_exactly(scal
     assert np.allclose(ends[:72], on[0] + np.arange(1, 73) * w)
     with pytest.raises(ValueError, match="windows_per_cycle = 50"):
         walking.gait_targets("walk", 1448.0, windows_per_cycle=50)
+
+
+@pytest.mark.parametrize("gait", ["walk", "trot", "creep"])
+def test_a_mirrored_code_repeats_each_left_leg_on_its_right_partner_half_a_cycle_on(gait):
+    """gait_targets(mirror=True): every gait here repeats hip and knee FL on FR and RR on RL half a cycle later
+    (checked on the gait itself), and the mirrored code's counts do the same exactly (decoded per window), where
+    the diffused code without mirror differs between the sides somewhere; each side's spikes are its own neurons.
+    The same with the 20 ms windows of the 1448 ms cycle (72, the last 8 ms no window); an odd number of windows
+    is refused by name."""
+    from cpgjax.robot.gaits import MIRROR_PAIRS
+
+    n, cyc = 72, 1448.0
+    k = cyc / (n * 20.0)
+    dec = {}
+    for m in (False, True):
+        gt = walking.gait_targets(gait, cyc, seed=3, quantizer="diffuse", windows_per_cycle=n, mirror=m)
+        dec[m] = walking.decode_cycle(gt.targets.neuron, gt.targets.time_ms / k, gt.window_ends_ms / k)
+    for a, b in MIRROR_PAIRS:
+        assert np.allclose(dec[True][:, b], np.roll(dec[True][:, a], n // 2), atol=1e-6)
+        assert np.allclose(dec[True][:, a], dec[False][:, a], atol=1e-6)  # the left legs keep their code
+    if gait == "walk":
+        assert any(not np.allclose(dec[False][:, b], np.roll(dec[False][:, a], n // 2), atol=1e-6)
+                   for a, b in MIRROR_PAIRS)
+    with pytest.raises(ValueError, match="odd"):
+        walking.gait_targets(gait, 1428.0, windows_per_cycle=71, mirror=True)
+    with pytest.raises(ValueError, match="71 windows of 20 ms"):
+        walking.gait_targets(gait, 1428.0, mirror=True)
+    g20 = walking.gait_targets(gait, cyc, seed=3, quantizer="diffuse", mirror=True)  # 72 windows of 20 ms + 8 ms
+    d20 = walking.decode_cycle(g20.targets.neuron, g20.targets.time_ms, g20.window_ends_ms)
+    assert all(np.allclose(d20[:, b], np.roll(d20[:, a], 36)) for a, b in MIRROR_PAIRS)
 
 
 def test_an_export_names_its_windows_and_decoding():

@@ -89,13 +89,12 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     (none where it has no room inside its margins: that stretch of the gait is not encoded); ``n`` cuts it into
     ``n`` equal windows of ``cycle_ms / n`` (encoded on a cycle of ``n`` whole windows, the spike times scaled
     onto ``cycle_ms`` and rounded to the grid), so that every stretch of the gait is encoded alike and the
-    decoder's windows are ``cycle_ms / n`` at the encoded rate (:func:`window_scale`). ``mirror`` (with an even
-    ``n``): each right leg's counts are its left partner's half a cycle on (``gaits.MIRROR_PAIRS``), as the gait's
-    commands are, so that the quantiser's error is the same on both sides (without it the diffused counts differ
-    by a spike here and there between the sides, and the decoded walk turns)."""
+    decoder's windows are ``cycle_ms / n`` at the encoded rate (:func:`window_scale`). ``mirror`` (an even number
+    of windows in the cycle, none shorter): each right leg's counts are its left partner's half a cycle on
+    (``gaits.MIRROR_PAIRS``), as the gait's commands are, so that the quantiser's error is the same on both sides
+    (without it the diffused counts differ by a spike here and there between the sides, and the decoded walk
+    turns)."""
     code = code or PopulationCode()
-    if mirror and windows_per_cycle is None:
-        raise ValueError("mirror=True needs windows_per_cycle (an even number: half a cycle in whole windows)")
     if windows_per_cycle is not None:
         n = int(windows_per_cycle)
         if n != windows_per_cycle or not 1 <= n or not math.isfinite(cycle_ms) or \
@@ -109,13 +108,7 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
         ang = gait_angles(gait, (ends - W / 2) / (n * W))
         counts = code.counts_of(np.radians(ang), quantizer)
         if mirror:
-            from ..robot.gaits import MIRROR_PAIRS
-
-            for a, b in MIRROR_PAIRS:
-                if not np.allclose(ang[:, b], np.roll(ang[:, a], n // 2), atol=1e-6):
-                    raise ValueError(f"mirror=True: gait {gait!r} does not repeat servo {a} on servo {b} half a "
-                                     "cycle later")
-                counts[:, b] = np.roll(counts[:, a], n // 2)
+            counts = _mirrored(gait, counts, ang)
         neurons, times = code.encode(counts * np.pi / code.neurons_per_joint, seed=seed, margin_ms=margin_ms,
                                      placement=placement, quantizer="nearest")  # exactly these counts
         k = cycle_ms / (n * W)
@@ -136,6 +129,13 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     enc = np.radians(ang)
     if part:  # fewer spikes in the shorter window, in proportion; placed in it below
         enc[-1] *= rest / W
+    if mirror:
+        if part or n_full % 2:
+            raise ValueError(f"mirror=True: the {cycle_ms:g} ms cycle holds {n_full} windows of {W:g} ms"
+                             f"{' and a shorter one' if part else ''}; mirroring needs an even number and no shorter "
+                             "one (or windows_per_cycle, an even number)")
+        enc = _mirrored(gait, code.counts_of(enc, quantizer), ang) * np.pi / code.neurons_per_joint
+        quantizer = "nearest"  # exactly the mirrored counts
     neurons, times = code.encode(enc, seed=seed, margin_ms=margin_ms, placement=placement, quantizer=quantizer)
     if part:
         last = times > n_full * W
@@ -152,6 +152,22 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
         raise ValueError(f"gait_targets (placement {placement!r}, margin_ms {margin_ms:g}): {e}; a neuron's spikes "
                          f"in consecutive windows need margin_ms > {REFRACTORY_MS / 2:g} ms (or placement='even')") from None
     return GaitTargets(t, ang, ends, float(cycle_ms))
+
+
+def _mirrored(gait, counts: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """``counts`` ``(n, 8)`` with each right leg's column its left partner's half a cycle (``n / 2`` windows) on
+    (``gaits.MIRROR_PAIRS``), after checking that the gait's own angles ``ang`` ``(n, 8)`` do the same to within
+    a quarter window (the half cycle may fall between window grids by less than that)."""
+    from ..robot.gaits import MIRROR_PAIRS
+
+    n = counts.shape[0]
+    out = counts.copy()
+    for a, b in MIRROR_PAIRS:
+        step = np.max(np.abs(np.diff(ang[:, a]))) if n > 1 else 0.0  # the gait's largest move per window
+        if np.max(np.abs(ang[:, b] - np.roll(ang[:, a], n // 2))) > 0.25 * step + 1e-6:
+            raise ValueError(f"mirror=True: gait {gait!r} does not repeat servo {a} on servo {b} half a cycle later")
+        out[:, b] = np.roll(counts[:, a], n // 2)
+    return out
 
 
 def decode_cycle(neurons, times, window_ends_ms, code: PopulationCode | None = None) -> np.ndarray:
