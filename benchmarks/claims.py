@@ -21,6 +21,13 @@ def _sweep_drift_max(d):
     return max(abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"])
 
 
+def _pc(d, name):
+    """The perfect code through one decoding in walk_gap.json: (largest |drift|, least and most forward / replay)."""
+    v = d["decoders_across_rates"].values()
+    f = [r[name]["forward_cm"] / r["replay"]["forward_cm"] for r in v]
+    return max(abs(r[name]["heading_drift_deg"]) for r in v), min(f), max(f)
+
+
 def _turning(d):
     """The |heading drift| of the sweep's rates that turn (>= 15 deg): (least, most)."""
     t = [abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"] if abs(r["heading_drift_deg"]) >= 15]
@@ -134,6 +141,18 @@ CLAIMS = [
      "walk_gap.json", [(lambda d: max(abs(v["cycle"]["heading_drift_deg"]) for v in d["decoders_across_rates"].values()), ".1f"),
                        (lambda d: min(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f"),
                        (lambda d: max(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f")]),
+    ("benchmarks/README.md", "| as encoded (20 ms windows) | {} deg | {}-{}x |", "walk_gap.json",
+     [(lambda d: _pc(d, "cycle")[0], ".1f"), (lambda d: _pc(d, "cycle")[1], ".2f"), (lambda d: _pc(d, "cycle")[2], ".2f")]),
+    ("benchmarks/README.md", "left partner's half a cycle on) | {} deg | {}-{}x |", "walk_gap.json",
+     [(lambda d: _pc(d, "cycle_mirrored")[0], ".1f"), (lambda d: _pc(d, "cycle_mirrored")[1], ".2f"),
+      (lambda d: _pc(d, "cycle_mirrored")[2], ".2f")]),
+    ("benchmarks/README.md", "1448/1440 the code's) | {} deg | {}-{}x |", "walk_gap.json",
+     [(lambda d: _pc(d, "cycle_whole_windows")[0], ".1f"), (lambda d: _pc(d, "cycle_whole_windows")[1], ".2f"),
+      (lambda d: _pc(d, "cycle_whole_windows")[2], ".2f")]),
+    ("benchmarks/README.md", "| whole windows, mirrored | {} deg | {}-{}x |", "walk_gap.json",
+     [(lambda d: _pc(d, "cycle_whole_windows_mirrored")[0], ".1f"), (lambda d: _pc(d, "cycle_whole_windows_mirrored")[1], ".2f"),
+      (lambda d: _pc(d, "cycle_whole_windows_mirrored")[2], ".2f")]),
+    ("benchmarks/README.md", "| the gait replayed | {} deg | 1 |", "walk_gap.json", [(lambda d: _pc(d, "replay")[0], ".1f")]),
     ("benchmarks/README.md", "rate ({}-{} deg in 20 s)", "gait_speed.json",
      [(lambda d: _turning(d)[0], ".0f"), (lambda d: _turning(d)[1], ".0f")]),
     ("benchmarks/README.md", "it falls silent {}-{} ms after the cut", "self_sustaining.json",
