@@ -95,45 +95,35 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     (without it the diffused counts differ by a spike here and there between the sides, and the decoded walk
     turns)."""
     code = code or PopulationCode()
-    if windows_per_cycle is not None:
-        n = int(windows_per_cycle)
-        if n != windows_per_cycle or not 1 <= n or not math.isfinite(cycle_ms) or \
-                abs(cycle_ms / n - code.window_ms) > 0.25 * code.window_ms:
-            raise ValueError(f"windows_per_cycle = {windows_per_cycle!r}: expected a whole number of windows near "
-                             f"cycle_ms / window_ms = {cycle_ms / code.window_ms:.2f} (within 25%)")
-        if mirror and n % 2:
-            raise ValueError(f"mirror=True: windows_per_cycle = {n} is odd; half a cycle must be whole windows")
-        W, h = code.window_ms, code.resolution
-        ends = (np.arange(n) + 1) * W
-        ang = gait_angles(gait, (ends - W / 2) / (n * W))
-        counts = code.counts_of(np.radians(ang), quantizer)
-        if mirror:
-            counts = _mirrored(gait, counts, ang)
-        neurons, times = code.encode(counts * np.pi / code.neurons_per_joint, seed=seed, margin_ms=margin_ms,
-                                     placement=placement, quantizer="nearest")  # exactly these counts
-        k = cycle_ms / (n * W)
-        t = Targets(np.array([code.n_neurons]), np.zeros(neurons.size, np.int64), neurons.astype(np.int64),
-                    np.round(times * k / h) * h)
-        return GaitTargets(validate(t, cycle_ms=cycle_ms), ang, ends * k, float(cycle_ms))
     if code.n_joints != allbot.N_SERVOS:
         raise ValueError(f"population code has {code.n_joints} joints; the ALLBOT has {allbot.N_SERVOS}")
     W, h = code.window_ms, code.resolution
-    if not (math.isfinite(cycle_ms) and cycle_ms >= W):
+    if windows_per_cycle is not None:
+        n = int(windows_per_cycle)
+        if n != windows_per_cycle or not 1 <= n or not math.isfinite(cycle_ms) or \
+                abs(cycle_ms / n - W) > 0.25 * W:
+            raise ValueError(f"windows_per_cycle = {windows_per_cycle!r}: expected a whole number of windows near "
+                             f"cycle_ms / window_ms = {cycle_ms / W:.2f} (within 25%)")
+        enc_ms = n * W  # encoded on a cycle of n whole windows, then scaled onto cycle_ms
+    elif not (math.isfinite(cycle_ms) and cycle_ms >= W):
         raise ValueError(f"cycle_ms = {cycle_ms!r}: expected a cycle of at least one coding window ({W:g} ms)")
-    n_full = int(cycle_ms // W)
-    rest = round((cycle_ms - n_full * W) / h) * h
+    else:
+        enc_ms = cycle_ms
+    n_full = int(enc_ms // W)
+    rest = round((enc_ms - n_full * W) / h) * h
     part = rest >= 2 * margin_ms + 2 * h  # a last, shorter window with room inside its margins
     ends = np.append((np.arange(n_full) + 1) * W, [n_full * W + rest] if part else [])
     mids = ends - np.append(np.full(n_full, W / 2), [rest / 2] if part else [])
-    ang = gait_angles(gait, mids / cycle_ms)
+    ang = gait_angles(gait, mids / enc_ms)
     enc = np.radians(ang)
     if part:  # fewer spikes in the shorter window, in proportion; placed in it below
         enc[-1] *= rest / W
+    k = cycle_ms / enc_ms
     if mirror:
         if part or n_full % 2:
-            raise ValueError(f"mirror=True: the {cycle_ms:g} ms cycle holds {n_full} windows of {W:g} ms"
-                             f"{' and a shorter one' if part else ''}; mirroring needs an even number and no shorter "
-                             "one (or windows_per_cycle, an even number)")
+            raise ValueError(f"mirror=True: the {cycle_ms:g} ms cycle holds {n_full} windows of {W * k:g} ms"
+                             f"{' (odd)' if n_full % 2 else ''}{' and a shorter one' if part else ''}; mirroring needs "
+                             "an even number and no shorter one (or windows_per_cycle, an even number)")
         enc = _mirrored(gait, code.counts_of(enc, quantizer), ang) * np.pi / code.neurons_per_joint
         quantizer = "nearest"  # exactly the mirrored counts
     neurons, times = code.encode(enc, seed=seed, margin_ms=margin_ms, placement=placement, quantizer=quantizer)
@@ -145,13 +135,15 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
         times[last] = np.maximum(np.round(t / h), np.round((n_full * W + margin_ms) / h) + 1) * h
         o = np.lexsort((neurons, times))
         neurons, times = neurons[o], times[o]
+    if k != 1.0:
+        times = np.round(times * k / h) * h
     t = Targets(np.array([code.n_neurons]), np.zeros(neurons.size, np.int64), neurons.astype(np.int64), times)
     try:
         t = validate(t, cycle_ms=cycle_ms)
     except ValueError as e:
         raise ValueError(f"gait_targets (placement {placement!r}, margin_ms {margin_ms:g}): {e}; a neuron's spikes "
                          f"in consecutive windows need margin_ms > {REFRACTORY_MS / 2:g} ms (or placement='even')") from None
-    return GaitTargets(t, ang, ends, float(cycle_ms))
+    return GaitTargets(t, ang, ends * k, float(cycle_ms))
 
 
 def _mirrored(gait, counts: np.ndarray, ang: np.ndarray) -> np.ndarray:
