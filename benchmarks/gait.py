@@ -35,9 +35,12 @@ def main(argv=None):
             a.out = a.out.replace("gait.json", "gait_speed.json")
         w = walking.load_walk_cpg(a.walk_cpg)
         rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
+        if not (np.isfinite(a.warmup_ms) and a.warmup_ms >= 0):
+            raise SystemExit(f"--warmup-ms {a.warmup_ms}: expected a time >= 0 ms")
         out = {"walk_cpg": w.meta.get("made_by", "?") if a.walk_cpg else "shipped (assets/walk_cpg)",
-               "cpg_rate_sweep": cpg_rate_sweep(w, T, rates),
-               "cpg_ramp": cpg_ramp(w, T)}
+               "warmup_ms": a.warmup_ms,
+               "cpg_rate_sweep": cpg_rate_sweep(w, T, rates, a.warmup_ms),
+               "cpg_ramp": cpg_ramp(w, T, a.warmup_ms)}
         out["speed_floors"] = speed_floors(out)
         return report(out, a.out, write=not a.tiny)
     switch_t = 5.5 * NOMINAL_S  # the middle of the sixth cycle
@@ -76,14 +79,18 @@ def main(argv=None):
 def _extra_args(ap):
     ap.add_argument("--sweep-only", action="store_true", help="only cpg_rate_sweep and cpg_ramp")
     ap.add_argument("--walk-cpg", default=None, help="a learned walking CPG's export folder (default: the shipped one)")
+    ap.add_argument("--warmup-ms", type=float, default=walking.WARMUP_MS,
+                    help="--sweep-only: the network runs this long before it drives the robot (0: a standing start, "
+                    "the walk counted from the network's first cycle)")
 
 
-def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ) -> list:
-    """The learned walking CPG at each constant tonic rate (the full network, one continuous run each), and the
-    walk gait replayed at the period the CPG measured there: the speed knob over its whole range."""
+def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ, warmup_ms: float = walking.WARMUP_MS) -> list:
+    """The learned walking CPG at each constant tonic rate (the full network, one continuous run each, driven
+    from ``warmup_ms`` into it; 0: from a standing start), and the walk gait replayed at the period the CPG
+    measured there: the speed knob over its whole range."""
     rows = []
     for rate in rates:
-        _, m = _cpg_run(w, RateSchedule.constant(float(rate)), T)
+        _, m = _cpg_run(w, RateSchedule.constant(float(rate)), T, warmup_ms)
         P = m["cpg_period_s"]
         rep = metrics(gait_rollout("walk", P, T)) if P else None
         rows.append({"rate_hz": float(rate), "cpg_period_s": P, "forward_cm_20s": m["forward_cm_20s"],
@@ -94,13 +101,13 @@ def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ) -> list:
     return rows
 
 
-def cpg_ramp(w, T: float) -> dict:
+def cpg_ramp(w, T: float, warmup_ms: float = walking.WARMUP_MS) -> dict:
     """The tonic rate ramped from RAMP_HZ[0] to RAMP_HZ[1] over the walk in 0.5 s steps (after the network's
-    warm-up at the first rate)."""
+    ``warmup_ms`` at the first rate)."""
     n = max(2, int(round(T / 0.5)))
-    times = (0.0,) + tuple(round(walking.WARMUP_MS + 500.0 * k, 1) for k in range(1, n))
+    times = (0.0,) + tuple(round(warmup_ms + 500.0 * k, 1) for k in range(1, n))
     rates = tuple(float(x) for x in np.linspace(RAMP_HZ[0], RAMP_HZ[1], n))
-    _, m = _cpg_run(w, RateSchedule(times, rates), T)
+    _, m = _cpg_run(w, RateSchedule(times, rates), T, warmup_ms)
     keep = ("forward_cm_20s", "heading_drift_deg", "fell", "decoded_rmse_deg", "max_roll_deg", "max_pitch_deg")
     return {"ramp_hz": list(RAMP_HZ), "steps": n, **{k: m[k] for k in keep}}
 
@@ -144,14 +151,16 @@ def layout_study(T: float) -> dict:
     return out
 
 
-def _cpg_run(w, sched, T):
-    """One walk from the full network; ``body_lengths_per_cycle`` at the CPG's measured period (as the replayed
-    runs report it at theirs; None for a schedule with a switch, as for the replayed switch)."""
-    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T, **walking.decoding_of(w))
+def _cpg_run(w, sched, T, warmup_ms: float = walking.WARMUP_MS):
+    """One walk from the full network, driven from ``warmup_ms`` into the run; ``body_lengths_per_cycle`` at the
+    CPG's measured period (as the replayed runs report it at theirs; None for a schedule with a switch, as for
+    the replayed switch)."""
+    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, T, warmup_ms=warmup_ms,
+                               **walking.decoding_of(w))
     r = replay(net.commands, DT)
     tot, per = walking.decoded_error(net)
     period = net.period_ms / 1000.0 if net.period_ms else None
-    return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - walking.WARMUP_MS / 1000.0, float(x)]
+    return net, {"tonic_schedule_hz": [[float(t) / 1000.0 - warmup_ms / 1000.0, float(x)]
                                        for t, x in zip(sched.times, sched.rates)],
                  "cpg_period_s": period, **metrics(r, period_s=period if len(sched.rates) == 1 else None),
                  "decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
