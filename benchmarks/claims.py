@@ -141,6 +141,16 @@ CLAIMS = [
      "walk_gap.json", [(lambda d: max(abs(v["cycle"]["heading_drift_deg"]) for v in d["decoders_across_rates"].values()), ".1f"),
                        (lambda d: min(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f"),
                        (lambda d: max(v["cycle"]["forward_cm"] / v["replay"]["forward_cm"] for v in d["decoders_across_rates"].values()), ".2f")]),
+    ("benchmarks/README.md", "| 600 Hz | 0.914 s | {} cm | {} deg | no | {} deg | 54.6 cm |",
+     "gait_speed_constructed_standing.json",
+     [(lambda d: d["cpg_rate_sweep"][-1]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_rate_sweep"][-1]["heading_drift_deg"], "+.1f"),
+      (lambda d: d["cpg_rate_sweep"][-1]["decoded_rmse_deg"], ".1f")]),
+    ("benchmarks/README.md", "No fall, forward at {}-{}x the replay and rising with the rate at every step; straight at every rate but\n200 Hz and 600 Hz",
+     "gait_speed_constructed_standing.json",
+     [(lambda d: d["speed_floors"]["no_fall"] and d["speed_floors"]["forward_rises_with_rate"]
+       and d["speed_floors"]["rates_failing_drift"] == [200.0, 600.0]
+       and min(r["forward_cm_20s"] / r["replay_forward_cm_20s"] for r in d["cpg_rate_sweep"]), ".2f"),
+      (lambda d: max(r["forward_cm_20s"] / r["replay_forward_cm_20s"] for r in d["cpg_rate_sweep"]), ".2f")]),
     ("benchmarks/README.md", "| as encoded (20 ms windows) | {} deg | {}-{}x |", "walk_gap.json",
      [(lambda d: _pc(d, "cycle")[0], ".1f"), (lambda d: _pc(d, "cycle")[1], ".2f"), (lambda d: _pc(d, "cycle")[2], ".2f")]),
     ("benchmarks/README.md", "left partner's half a cycle on) | {} deg | {}-{}x |", "walk_gap.json",

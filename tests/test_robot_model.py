@@ -88,3 +88,20 @@ def test_forward_distance_is_measured_not_extrapolated():
     k = int(round(19.98 / 0.02))
     assert abs(long["forward_cm_20s"] - 100 * (r.pos[k, 0] - r.pos[0, 0])) < 1e-9
     assert long["forward_cm"] > long["forward_cm_20s"]
+
+
+def test_gait_sweep_from_a_standing_start_tiny():
+    """gait.py --sweep-only --warmup-ms 0: the sweep and the ramp driven from the network's own start (the walk
+    counted from its first cycle), recorded in the results; a negative warm-up is refused by name."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import gait
+
+    out = gait.main(["--tiny", "--sweep-only", "--warmup-ms", "0"])
+    assert out["warmup_ms"] == 0.0 and [r["rate_hz"] for r in out["cpg_rate_sweep"]] == [200.0, 400.0, 600.0]
+    # the tiny run (2 s) holds the start-up cycles only: a decoded error where a cycle completed, no period yet
+    assert all(np.isfinite(r["decoded_rmse_deg"]) for r in out["cpg_rate_sweep"][1:])
+    assert not out["cpg_ramp"]["fell"] and not any(r["fell"] for r in out["cpg_rate_sweep"])
+    with pytest.raises(SystemExit, match="--warmup-ms -5"):
+        gait.main(["--tiny", "--sweep-only", "--warmup-ms", "-5"])
