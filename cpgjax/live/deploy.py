@@ -55,22 +55,17 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         curve, decoding = None, {"decoder": "sliding", "window_scale": 1.0}
         if weights and os.path.isdir(weights) or (not weights and readout == "learned"):
             from ..learn.checkpoint import CheckpointError
-            from ..tasks.walking import load_walk_cpg, shipped_dir
+            from ..tasks.walking import decoding_of, load_walk_cpg, shipped_dir
 
             if pfn_size is not None:
                 raise ValueError(f"--pfn-size {pfn_size}: learned weights belong to their own CPG (its PFN size "
                                  "is fixed); drop --pfn-size, or use --readout constructed")
             try:
                 w = load_walk_cpg(weights or None)
-            except CheckpointError as e:
-                raise ValueError(f"cannot load the learned walking CPG {weights or shipped_dir()!r}: {e}") from None
-            from ..tasks.walking import decoding_of
-
-            cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
-            try:
-                decoding = decoding_of(w)
+                decoding = decoding_of(w)  # the decoder it was judged with
             except CheckpointError as e:
                 raise ValueError(f"cannot load the walking CPG {weights or shipped_dir()!r}: {e}") from None
+            cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
             if decoding["decoder"] == "phase":
                 raise ValueError(f"the walking CPG {weights!r} is decoded by the phase decoder (its cpg_config.json), "
                                  "which the live source does not have: deploy one decoded by 'sliding' or 'cycle'")
