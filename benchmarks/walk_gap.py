@@ -143,8 +143,8 @@ def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
     cyc = float(w.meta["cycle_ms"])
     gt, g_m = (walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
                                     mirror=m) for m in (False, True))
-    n_win = max(1, int(round(cyc / code.window_ms)))
-    n_win += n_win % 2  # even: half a cycle in whole windows, for the mirrored code
+    n_win = walking.whole_windows(cyc, code.window_ms, even=True)  # even: the mirrored code needs half a cycle
+    scale = cyc / (n_win * code.window_ms)  # the whole windows over the code's
     gw, gm = (walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), quantizer="diffuse",
                                    windows_per_cycle=n_win, mirror=m) for m in (False, True))
     n_t = int(round(T / DT))
@@ -164,10 +164,9 @@ def decoders_across_rates(w, T: float, rates=SWEEP_HZ) -> dict:
                "sliding_smoothed": _walk(walking.decode_sliding(nn, tt, 20.0, n_t, win, code)),
                "cycle": _walk(walking.decode_aligned(nn, tt, on, 20.0, n_t, win, code)),
                "cycle_mirrored": _walk(walking.decode_aligned(*played(g_m), on, 20.0, n_t, win, code)),
-               "cycle_whole_windows": _walk(walking.decode_aligned(*played(gw), on, 20.0, n_t,
-                                                                   win * cyc / (n_win * code.window_ms), code)),
-               "cycle_whole_windows_mirrored": _walk(walking.decode_aligned(*played(gm), on, 20.0, n_t,
-                                                                            win * cyc / (n_win * code.window_ms), code)),
+               "cycle_whole_windows": _walk(walking.decode_aligned(*played(gw), on, 20.0, n_t, win * scale, code)),
+               "cycle_whole_windows_mirrored": _walk(walking.decode_aligned(*played(gm), on, 20.0, n_t, win * scale,
+                                                                            code)),
                "replay": _walk(gaits.commands(np.arange(n_t) * DT, P / 1000.0, "walk"))}
         out[f"{rate:g}_hz"] = row
     return out

@@ -146,6 +146,13 @@ def gait_targets(gait, cycle_ms: float, *, code: PopulationCode | None = None, s
     return GaitTargets(t, ang, ends * k, float(cycle_ms))
 
 
+def whole_windows(cycle_ms: float, window_ms: float, *, even: bool = False) -> int:
+    """The whole number of windows nearest ``window_ms`` each in a cycle of ``cycle_ms`` (the nearest even one
+    with ``even``: half a cycle in whole windows, for a mirrored code): ``gait_targets``' ``windows_per_cycle``."""
+    k = 2 if even else 1
+    return max(1, int(round(cycle_ms / window_ms / k))) * k
+
+
 def _mirrored(gait, counts: np.ndarray, ang: np.ndarray) -> np.ndarray:
     """``counts`` ``(n, 8)`` with each right leg's column its left partner's half a cycle (``n / 2`` windows) on
     (``gaits.MIRROR_PAIRS``), after checking that the gait's own angles ``ang`` ``(n, 8)`` do the same to within
@@ -773,7 +780,7 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     cycle_ms = float(np.median(np.diff(ref.onsets)[cycles]) * cfg.resolution)
     code = PopulationCode.of(cfg)
     if windows_per_cycle == "whole":
-        windows_per_cycle = max(1, int(round(cycle_ms / code.window_ms / (2 if mirror else 1)))) * (2 if mirror else 1)
+        windows_per_cycle = whole_windows(cycle_ms, code.window_ms, even=mirror)
     gt = gait_targets(gait, cycle_ms, code=code, seed=seed, margin_ms=margin_ms, quantizer=quantizer,
                       windows_per_cycle=windows_per_cycle, mirror=mirror)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
