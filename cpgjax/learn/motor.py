@@ -4,14 +4,13 @@ driven by the PFN arrivals of one cycle span (:class:`cpgjax.learn.upstream.Cycl
 Single target: ``M`` motor neurons, weights ``W`` ``(n_pfn, M)`` (pA; row r is PFN row r of
 ``CPG.motor_pre``). Batch with ``jax.vmap`` at the outermost call (:mod:`cpgjax.learn.train` does).
 
-Per chunk of ``chunk`` steps, the input of step j is the sum of the weight rows of the PFN spikes arriving
-in step j, split into the excitatory (w > 0) and inhibitory (w <= 0) channel per synapse exactly as the
-engine does: a scatter of the chunk's ``Ec`` arriving rows into ``(chunk, M)``. No ``(time x PFN x motor)``
-array exists. A neuron spikes at most once in a sub-window of ``sub`` = refractory steps + 1, so each
-chunk's spike raster is reduced per sub-window to exact spike steps (the first ``max_spikes`` of a span are
-kept; the count is always exact). After ``n_steps`` the state is frozen,
-so that cycles of different lengths share one compiled program and the state at the span's end can be
-carried into the next cycle exactly.
+The input of a step is the sum of the weight rows of the PFN spikes arriving in it, split into the
+excitatory (w > 0) and inhibitory (w <= 0) channel per synapse exactly as the engine does, taken row by row
+from the span's time-ordered arrival list: no ``(time x PFN x motor)`` array and no per-step input array
+exists. A neuron spikes at most once in a window of its refractory steps, and the refractory counter at the
+window's end tells in which step (:func:`run_span`); the first ``max_spikes`` spike steps of a span are kept,
+the count is always exact. After ``n_steps`` the state is frozen, so that cycles of different lengths share
+one compiled program and the state at the span's end can be carried into the next cycle exactly.
 
 Time-major inside the scans; spike steps are span steps (a spike in span step j is at ``j h`` ms from the
 cycle's time 0, see :mod:`cpgjax.learn.upstream`).
@@ -64,6 +63,23 @@ def merged_step(prop, st: LIFState, w, zeros):
     return LIFState(y3, zeros, dI, I, zeros, zeros, r), spiked
 
 
+#: the arrival step given to padding entries (after every span)
+_NEVER = 2**30
+
+
+def span_events(chunk_rows, chunk_offs, chunk: int, pad_row: int):
+    """A span's arrivals as one list in time order: ``(steps, rows)``, each ``(n_chunks * Ec,)`` int32, the
+    padding entries (row ``pad_row``) last with the step ``2**30``. Arrivals of one step keep their chunk order
+    (the order their weight rows are summed in)."""
+    chunk_rows, chunk_offs = jnp.asarray(chunk_rows, jnp.int32), jnp.asarray(chunk_offs, jnp.int32)
+    nch = chunk_rows.shape[0]
+    steps = (jnp.arange(nch, dtype=jnp.int32)[:, None] * chunk + chunk_offs).reshape(-1)
+    rows = chunk_rows.reshape(-1)
+    steps = jnp.where(rows == pad_row, _NEVER, steps)
+    order = jnp.argsort(steps, stable=True)
+    return steps[order], rows[order]
+
+
 def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk: int, sub: int,
              max_spikes: int, merged: bool = False, tonic_w=None) -> tuple[LIFState, MotorRecord]:
     """Simulate one cycle span for one target.
@@ -74,7 +90,8 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
       state: motor state at the span's start (``(M,)`` fields).
       chunk_rows, chunk_offs: ``(n_chunks, Ec)`` arrivals (:class:`~cpgjax.learn.upstream.CycleInputs`, one cycle).
       n_steps: () span length; the state is frozen after it.
-      chunk, sub, max_spikes: static sizes (``chunk`` a multiple of ``sub``).
+      chunk, sub, max_spikes: static sizes: ``chunk`` steps per input chunk, ``sub`` = refractory steps + 1
+        (:func:`sub_steps`), the first ``max_spikes`` spike steps of each neuron are kept.
       merged: one synaptic channel (:func:`merged_step`; float32 speed mode, needs the motor pool's equal
         time constants; the state must come from the same mode).
       tonic_w: ``(M,)`` weights of the tonic input onto the motor neurons (``CPGConfig.motor_tonic_gain``), the
@@ -83,54 +100,79 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
     Returns:
       the state after ``n_steps`` steps, and the spikes.
 
-    Each chunk is one flat ``lax.scan`` (its spikes ``(chunk, M)`` come out as the scan's output); only the
-    chunk holding the span's end pays for the per-step freeze (``lax.cond``; with a batched ``n_steps``,
-    i.e. one network instance per target, vmap turns it into a select and every chunk pays). Measured on
-    2 CPU cores: this layout is 4x faster than a nested scan over sub-windows that records spikes per step.
+    The steps run in windows of ``R = sub - 1`` steps (the refractory steps). A neuron spikes at most once in a
+    window, and its spike step is read from the refractory counter at the window's end: a spike in the window's
+    step ``k`` leaves ``r = k + 1`` there, and ``r = 0`` means no spike (a spike in an earlier window has counted
+    down by then). So no step records anything: each step is the neuron update and the weight rows of the
+    step's arrivals, taken in time order from one list (:func:`span_events`) and summed as NEST sums them,
+    and the loop compiles as one kernel on XLA:CPU (:mod:`cpgjax.sim.xla_cpu`; it holds no scatter). Only the
+    window holding the span's end steps with the freeze (and records spikes step by step); with a batched
+    ``n_steps`` (one network instance per target) vmap turns that choice into a select.
     """
     if chunk % sub:
         raise ValueError(f"chunk = {chunk} steps must be a multiple of sub = {sub}")
+    R = sub - 1
+    if R < 1:
+        raise ValueError(f"sub = {sub}: the motor neurons need at least one refractory step (t_ref >= resolution)")
     K, M = W.shape
     dtype = W.dtype
-    Wp = jnp.concatenate([W, jnp.zeros((1, M), dtype)] + ([] if tonic_w is None else [tonic_w.astype(dtype)[None]]))
-    zeros = jnp.zeros((M,), dtype)
     L = max_spikes
-    nsub = chunk // sub
+    zeros = jnp.zeros((M,), dtype)
+    ev_step, ev_row = span_events(chunk_rows, chunk_offs, chunk, K)
+    A = ev_step.shape[0]
+    n_win = -(-(chunk_rows.shape[0] * chunk) // R)
+    none = jnp.full((M,), -1, jnp.int32)
 
     def upd(st, z):  # z: the step's merged input, or (excitatory, inhibitory)
         return merged_step(prop, st, z, zeros) if merged else lif_step(prop, st, z[0], z[1], zeros)
 
-    def step_frozen(c, z):
-        st, t = c
+    def arrivals(t, ptr):
+        """The summed weight rows of the arrivals in step ``t`` (list position ``ptr`` on)."""
+        def more(c):
+            return (c[0] < A) & (ev_step[jnp.minimum(c[0], A - 1)] == t)
+
+        def add(c):
+            p, acc = c
+            r = ev_row[p]
+            g = lax.dynamic_index_in_dim(W, jnp.minimum(r, K - 1), 0, keepdims=False)
+            if tonic_w is not None:
+                g = jnp.where(r == K + 1, tonic_w.astype(dtype), g)
+            if merged:
+                return p + 1, acc + g
+            return p + 1, (acc[0] + jnp.where(g > 0, g, 0.0), acc[1] + jnp.where(g > 0, 0.0, g))
+
+        return lax.while_loop(more, add, (ptr, zeros if merged else (zeros, zeros)))
+
+    def step(t, c):
+        st, ptr = c
+        ptr, z = arrivals(t, ptr)
+        return upd(st, z)[0], ptr
+
+    def step_frozen(t, c):
+        st, ptr, first = c
+        ptr, z = arrivals(t, ptr)
         new, spk = upd(st, z)
         live = t < n_steps
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), new, st)
-        return (new, t + 1), spk & live
+        return new, ptr, jnp.where(spk & live & (first < 0), t, first)
 
-    def chunk_fn(c, x):
-        st, slots, count, t0 = c
-        rows, offs = x
-        g = Wp[rows]  # (Ec, M)
-        if merged:
-            xs = jnp.zeros((chunk, M), dtype).at[offs].add(g)
-        else:
-            xs = (jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, g, 0.0)),
-                  jnp.zeros((chunk, M), dtype).at[offs].add(jnp.where(g > 0, 0.0, g)))
-        plain = lambda s: lax.scan(upd, s, xs)  # noqa: E731
-        frozen = lambda s: (lambda r: (r[0][0], r[1]))(lax.scan(step_frozen, (s, t0), xs))  # noqa: E731
-        dead = lambda s: (s, jnp.zeros((chunk, M), bool))  # noqa: E731
-        st, spk = lax.cond(t0 + chunk <= n_steps, plain,
-                           lambda s: lax.cond(t0 >= n_steps, dead, frozen, s), st)
-        s3 = spk.reshape(nsub, sub, M)  # at most one spike per neuron and sub-window
-        hit = jnp.any(s3, axis=1)
-        first = t0 + jnp.arange(nsub, dtype=jnp.int32)[:, None] * sub + jnp.argmax(s3, axis=1).astype(jnp.int32)
-        rank = count[None, :] + jnp.cumsum(hit, axis=0, dtype=jnp.int32) - 1
-        for j in range(L):
-            mj = hit & (rank == j)
-            slots = slots.at[:, j].set(jnp.where(jnp.any(mj, 0), jnp.sum(jnp.where(mj, first, 0), 0, dtype=jnp.int32),
-                                                 slots[:, j]))
-        return (st, slots, count + jnp.sum(hit, 0, dtype=jnp.int32), t0 + chunk), None
+    def window(c, w):
+        st, ptr, slots, count = c
+        t0 = w * R
 
-    c0 = (state, jnp.full((M, L), -1, jnp.int32), jnp.zeros((M,), jnp.int32), jnp.int32(0))
-    (st, slots, count, _), _ = lax.scan(chunk_fn, c0, (chunk_rows, chunk_offs))
+        def plain(x):
+            s, p = lax.fori_loop(t0, t0 + R, step, x)
+            return s, p, jnp.where(s.r > 0, t0 + s.r - 1, -1)  # the refractory counter dates the window's spike
+
+        def frozen(x):
+            return lax.fori_loop(t0, t0 + R, step_frozen, x + (none,))
+
+        st, ptr, spike = lax.cond(t0 + R <= n_steps, plain,
+                                  lambda x: lax.cond(t0 >= n_steps, lambda y: y + (none,), frozen, x), (st, ptr))
+        hit = spike >= 0
+        slots = jnp.where(hit[:, None] & (jnp.arange(L)[None, :] == count[:, None]), spike[:, None], slots)
+        return (st, ptr, slots, count + hit.astype(jnp.int32)), None
+
+    c0 = (state, jnp.int32(0), jnp.full((M, L), -1, jnp.int32), jnp.zeros((M,), jnp.int32))
+    (st, _, slots, count), _ = lax.scan(window, c0, jnp.arange(n_win, dtype=jnp.int32))
     return st, MotorRecord(slots, count)
