@@ -176,3 +176,34 @@ def test_motor_layer_equals_engine_float64_with_the_tonic_reaching_the_motor_poo
             total += len(eng)
             differ += sorted((i, int(x)) for i in range(W.shape[1]) for x in np.asarray(rec0.steps)[i] if x >= 0) != eng
     assert total > 100 and differ >= 1
+
+
+def test_spike_steps_dated_at_every_phase_of_the_window():
+    """A neuron under an input far above threshold fires as soon as its refractory period ends: every ``sub`` =
+    refractory + 1 steps. Those spikes fall on every step of the simulation's windows of ``sub - 1`` steps in turn,
+    where the spike step is read from the refractory counter; each one is where the closed form puts it, the count
+    is exact past the kept slots, and the span's end (mid-window, frozen) keeps its spikes too."""
+    sub = motor.sub_steps(0.1)
+    n_steps = 995  # the last window (steps 980-999) holds the span's end and a spike (991)
+    with jax.enable_x64(True):
+        for dtype, merged in ((jnp.float64, False), (jnp.float32, True)):
+            prop = motor.motor_propagators(0.1, dtype)
+            W = jnp.asarray([[1e7, 0.0], [0.0, 1e7], [0.0, 0.0]], dtype)  # neuron 0 from row 0, neuron 1 from row 1
+            chunk = sub * 4
+            nch = -(-1100 // chunk)
+            rows = np.full((nch, chunk), 2, np.int32)
+            offs = np.zeros((nch, chunk), np.int32)
+            for t in range(nch * chunk):  # row 0 arrives in every step from 3 on, row 1 once at step 10
+                c, o = divmod(t, chunk)
+                if t >= 3:
+                    rows[c, o], offs[c, o] = 0, o
+            rows[0, 0], offs[0, 0] = 1, 10
+            st, rec = motor.run_span(prop, W, motor.motor_init(2, dtype), jnp.asarray(rows), jnp.asarray(offs),
+                                     jnp.int32(n_steps), chunk=chunk, sub=sub, max_spikes=60, merged=merged)
+            steps, count = np.asarray(rec.steps), np.asarray(rec.count)
+            want = np.arange(4, n_steps, sub)  # the first spike one step after the first arrival, then every sub
+            assert count[0] == want.size and steps[0][: want.size].tolist() == want.tolist(), dtype
+            assert set(np.asarray(want) % (sub - 1)) == set(range(sub - 1))  # every step of the windows
+            s1 = steps[1][: count[1]]
+            assert s1[0] == 11 and np.all(np.diff(s1) >= sub)  # one arrival: the first spike the step after it
+            assert int(np.asarray(st.r)[0]) == sub - 1 - (n_steps - 1 - want[-1])  # frozen at the span's end
