@@ -163,3 +163,65 @@ def test_discretised_variant_bins_times():
         got = np.asarray(delta(rule, jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign), jnp.asarray(des),
                                jnp.asarray(dok), jnp.asarray(act), jnp.asarray(aok), jnp.asarray(nact)))
     np.testing.assert_allclose(got, ref, atol=1e-9)
+
+
+def direct_pair_sums(ev_time, ev_rows, K, post_time, post_w, tau):
+    """The pair sums one arrival and one post spike at a time (NumPy float64)."""
+    out = np.zeros((K, post_time.shape[0]))
+    for e in range(len(ev_time)):
+        if ev_rows[e] >= K:
+            continue
+        d = post_time - ev_time[e]
+        out[ev_rows[e]] += np.where((d > 0) & (post_w != 0), post_w * np.exp(-np.maximum(d, 0) / tau), 0).sum(1)
+    return out
+
+
+@pytest.mark.parametrize("block", [1, 4, 7, 32, 1000])
+def test_pair_sums_blocks_and_plan(block, monkeypatch):
+    """The blocked pair sums (a product over the blocks' anchors and the pairs inside a block one by one) equal
+    the direct sum for any block length: arrivals in bursts of nearby rows (the PFN's way, so a group of rows meets
+    few blocks), ties of arrival times, post spikes on arrivals, before the first and after the last arrival, and
+    padding; with and without the plan that skips the blocks a group of rows has no arrival in."""
+    from cpgjax.learn import resume as R
+
+    monkeypatch.setattr(R, "BLOCK", block)
+    rng = np.random.default_rng(block)
+    K, M, E, P = 2000, 9, 400, 6
+    ev_time = np.sort(np.round(rng.uniform(-20, 900, E), 1))
+    ev_time[50:54] = ev_time[50]  # a tie of four arrivals
+    ev_rows = np.clip((np.arange(E) * K / E + rng.normal(0, 30, E)).astype(np.int64), 0, K - 1)
+    ev_time = np.concatenate([ev_time, [1e9] * 7])
+    ev_rows = np.concatenate([ev_rows, [K] * 7])
+    post = np.round(rng.uniform(-30, 950, (M, P)), 1)
+    post[0, :3] = ev_time[[0, 52, E - 1]]  # on an arrival: no pairing with it
+    post[1, 0] = ev_time[52] + 0.1
+    w = rng.choice([6.0, -6.0, 0.0], (M, P))
+    ref = direct_pair_sums(ev_time, ev_rows, K, post, w, 3.0)
+    plan = R.block_plan(ev_rows, K)
+    nb = -(-ev_time.size // block)
+    assert plan.shape[0] == -(-K // R.group_size(K)) and plan.max() <= nb
+    if block == 7:
+        assert plan.shape[1] < nb / 3  # nearby rows: each group meets a few blocks
+    with jax.enable_x64(True):
+        args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(post), jnp.asarray(w), 3.0)
+        dense = np.asarray(R.pair_sums(*args))
+        sparse = np.asarray(R.pair_sums(*args, jnp.asarray(plan)))
+    assert np.abs(ref).max() > 1.0
+    np.testing.assert_allclose(dense, ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(sparse, ref, rtol=0, atol=1e-11)
+
+
+def test_block_plan_groups():
+    """``group_size`` divides the rows where it can (the product is then the weights' array itself); a plan lists
+    each group's blocks once, padded with the block count."""
+    from cpgjax.learn.resume import BLOCK, block_plan, group_size
+
+    assert group_size(4000) == 125 and group_size(2000) == 125 and group_size(1024) == 128
+    assert group_size(131) == 131 and group_size(2 * 1009) == 128  # a prime-ish count: groups of 128, padded
+    rows = np.array([0, 0, 130, 5, 260] + [400] * BLOCK)  # 400: padding of a 400-row layer
+    plan = block_plan(rows[None], 400)[0]
+    nb = -(-rows.size // BLOCK)
+    g = group_size(400)
+    want = [sorted({i // BLOCK for i, r in enumerate(rows) if r < 400 and r // g == k}) for k in range(-(-400 // g))]
+    for k, blocks in enumerate(want):
+        assert [b for b in plan[k] if b < nb] == blocks

@@ -66,7 +66,7 @@ class PSD:
 
     @staticmethod
     def change(static: PSDStatic, hyper: PSDHyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual,
-               actual_ok, n_actual, *, delay_ms=1.0):
+               actual_ok, n_actual, *, delay_ms=1.0, plan=None):
         """The weight change of one cycle for one target ``(n_pfn, M)`` (arguments as
         :meth:`cpgjax.learn.rule.Rule.change`)."""
         dtype = desired.dtype
@@ -77,7 +77,7 @@ class PSD:
         post = jnp.concatenate([desired, actual], 1)
         w = jnp.concatenate([jnp.where(desired_ok, 1.0, 0.0), jnp.where(actual_ok, -1.0, 0.0)], 1).astype(dtype)
         w = w * (hyper.A * v0).astype(dtype)
-        return pair_sums(t_pre, ev_rows, n_pfn, post, w, ts) - pair_sums(t_pre, ev_rows, n_pfn, post, w, tf)
+        return pair_sums(t_pre, ev_rows, n_pfn, post, w, ts, plan) - pair_sums(t_pre, ev_rows, n_pfn, post, w, tf, plan)
 
     @staticmethod
     def project(static: PSDStatic, W, pfn_sign):

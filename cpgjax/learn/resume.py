@@ -19,10 +19,8 @@ increment as for an excitatory synapse. That is ``inhibitory="paper"`` (default)
 negated constants to the signed pA weight literally (inhibition grows where a spike is wanted); it is kept
 for comparison only. ``sign_preserving=True`` is the authors' rule that no synapse changes sign.
 
-The sums are computed in time order: for arrivals sorted by time ``ta_0 <= ta_1 <= ...`` the backward trace
-``Y_e = sum_{post t > ta_e} w_t e^{-(t - ta_e)/tau}`` obeys ``Y_e = C_e + e^{-(ta_{e+1} - ta_e)/tau} Y_{e+1}``
-(``C_e``: the post spikes in ``(ta_e, ta_{e+1}]``), a linear recurrence solved by ``lax.associative_scan``
-on the reversed sequence: work ``O(E M)`` per target, no ``(time x PFN x motor)`` array.
+The sums over spike pairs are computed from blocks of arrivals in time order (:func:`pair_sums`): one matrix
+product over the blocks' anchors and the pairs inside a block one by one; no ``(time x PFN x motor)`` array.
 
 The rule composes with optax: :func:`as_gradient` turns the weight change into a "gradient" (its negation),
 so ``optax.sgd(1.0)`` applies the plain rule and any optax chain (schedules, clipping, momentum, adam) can
@@ -34,6 +32,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
+import numpy as np
 import jax.numpy as jnp
 from jax import lax
 
@@ -107,10 +106,18 @@ class ReSuMe:
 
     @staticmethod
     def change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
-               *, delay_ms=1.0):
+               *, delay_ms=1.0, plan=None):
         """Equation (1) integrated over one cycle (:func:`delta`), from the split settings."""
         return _change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
-                       n_actual, delay_ms=delay_ms)
+                       n_actual, delay_ms=delay_ms, plan=plan)
+
+    @staticmethod
+    def change_mean(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                    n_actual, *, delay_ms=1.0, plan=None):
+        """The mean of :meth:`change` over runs stacked on a leading axis of the spike arguments (the threshold
+        margin's two runs), in one pass (:meth:`cpgjax.learn.rule.Rule.change_mean`)."""
+        return _change_mean(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                            n_actual, delay_ms=delay_ms, plan=plan)
 
     @staticmethod
     def project(static, W, pfn_sign):
@@ -136,7 +143,46 @@ def _bin(t, width):
     return t if width is None else jnp.floor(t / width + 1e-9) * width
 
 
-def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float):
+#: arrivals per block of :func:`pair_sums` (the blocks' count sets its product's size, their length its direct part)
+BLOCK = 32
+#: about the weight rows per group of :func:`block_plan` (:func:`group_size`)
+GROUP = 128
+
+
+def group_size(n_pfn: int) -> int:
+    """Rows per group of :func:`block_plan`: the divisor of ``n_pfn`` nearest :data:`GROUP` within a factor 2 (the
+    product's result is then the weights' array itself), else :data:`GROUP`."""
+    near = [d for d in range(GROUP // 2, 2 * GROUP + 1) if n_pfn % d == 0]
+    return min(near, key=lambda d: abs(d - GROUP)) if near else GROUP
+
+
+def block_plan(ev_rows, n_pfn: int) -> np.ndarray:
+    """Which blocks of :func:`pair_sums` hold arrivals of each group of :func:`group_size` weight rows (host, NumPy).
+
+    ``ev_rows``: ``(..., E)`` arrival rows (padding ``n_pfn``), any leading axes (instances, spans). Returns int32
+    ``(..., n_groups, n_active)``: per group the indices of its blocks, padded with ``n_blocks`` (no block), where
+    ``n_active`` is the most any group needs. The PFN's rows fire in bursts of nearby rows, so a group meets a
+    few of the cycle's blocks and :func:`pair_sums` multiplies only those."""
+    ev_rows = np.asarray(ev_rows)
+    lead, E = ev_rows.shape[:-1], ev_rows.shape[-1]
+    flat = ev_rows.reshape(-1, E)
+    block, group = BLOCK, group_size(n_pfn)
+    nb, ng = -(-E // block), -(-n_pfn // group)
+    pats = np.zeros((flat.shape[0], ng, nb), bool)
+    blk = np.arange(E) // block
+    for n, rows in enumerate(flat):
+        real = rows < n_pfn
+        pats[n, rows[real] // group, blk[real]] = True
+    width = max(1, int(pats.sum(axis=2).max(initial=0)))
+    out = np.full((flat.shape[0], ng, width), nb, np.int32)
+    for n in range(flat.shape[0]):
+        for g in range(ng):
+            a = np.flatnonzero(pats[n, g])
+            out[n, g, : a.size] = a
+    return out.reshape(lead + (ng, width))
+
+
+def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float, plan=None):
     """``S[k, i] = sum over arrivals s of row k and post spikes t of neuron i with t > s of
     post_w[i, p] * exp(-(t - s) / tau)``.
 
@@ -144,31 +190,69 @@ def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float):
       ev_time: ``(E,)`` arrival times sorted ascending (padding: a large finite time), ev_rows ``(E,)``
         their weight rows (padding: ``n_pfn``).
       post_time, post_w: ``(M, P)`` post spike times and weights (weight 0 for unused slots).
+      plan: None, or :func:`block_plan` of ``ev_rows`` ``(n_groups, n_active)``: the product then skips the
+        blocks a group of rows has no arrival in (the same sums).
     Returns: ``(n_pfn, M)``.
+
+    The arrivals are cut into blocks of :data:`BLOCK` in time order, each with an anchor ``c_b``, its latest
+    arrival. A pair whose post spike lies after the anchor factorises, ``e^{-(t-s)/tau} = e^{-(c_b-s)/tau}
+    e^{-(t-c_b)/tau}`` (both factors <= 1: nothing overflows), so those pairs are one matrix product
+    ``A @ H``: ``A[k, b]`` sums the first factor over block b's arrivals of row k (shared by every target), ``H[b,
+    i]`` the second over neuron i's post spikes after ``c_b`` (a backward recurrence over the blocks). The pairs of
+    a post spike with the earlier arrivals of its own block (``c_{b-1} < t <= c_b``) are added one by one. Work
+    ``O(n_pfn E M / BLOCK + M P BLOCK)`` (the first term divided by about the groups' sparsity with a plan);
+    no ``(E, M)`` array.
     """
     E = ev_time.shape[0]
-    M = post_time.shape[0]
+    M, P = post_time.shape
     dtype = post_w.dtype
-    j = jnp.searchsorted(ev_time, post_time, side="left")  # first arrival at or after t: pairs are e < j
-    e = j - 1
-    ok = (e >= 0) & (post_w != 0)
-    e_safe = jnp.where(ok, e, 0)
-    val = jnp.where(ok, post_w * jnp.exp(-(post_time - ev_time[e_safe]) / tau), 0.0).astype(dtype)
-    cols = jnp.broadcast_to(jnp.arange(M)[:, None], post_time.shape)
-    C = jnp.zeros((E, M), dtype).at[e_safe, cols].add(val)
-    g = jnp.exp(-(ev_time[1:] - ev_time[:-1]) / tau).astype(dtype)  # (E-1,) decay from e+1 back to e
-    g = jnp.concatenate([g, jnp.zeros((1,), dtype)])
-    # y_e = C_e + g_e y_{e+1}: a forward linear recurrence on the reversed sequence.
-    a, cr = g[::-1], C[::-1]  # reversed: y'_n = C'_n + a_n y'_{n-1}, with a_0 = g_{E-1} = 0
+    Q = BLOCK
+    nb = -(-E // Q)
+    pad = nb * Q - E
+    et = jnp.concatenate([ev_time.astype(dtype), jnp.full((pad,), 1e9, dtype)])
+    er = jnp.concatenate([ev_rows, jnp.full((pad,), n_pfn, ev_rows.dtype)])
+    real = er < n_pfn
+    tb, rb = et.reshape(nb, Q), er.reshape(nb, Q)
+    c = lax.cummax(jnp.max(jnp.where(real.reshape(nb, Q), tb, -jnp.inf), axis=1))  # padding blocks: the last anchor
+    c = jnp.where(jnp.isfinite(c), c, 0.0)
+    a = jnp.where(real, jnp.exp(-(jnp.repeat(c, Q) - et) / tau), 0.0)
+    used = post_w != 0
+    b = jnp.searchsorted(c, post_time, side="left")  # (M, P): the block whose range holds the post spike
+    # H[b] = sum of w e^{-(t - c_b)/tau} over post spikes after c_b: the spikes in (c_b, c_{b+1}] plus H[b + 1] decayed
+    prev = jnp.clip(b - 1, 0, nb - 1)
+    near = jnp.where(used & (b > 0), post_w * jnp.exp(-jnp.maximum(post_time - c[prev], 0.0) / tau), 0.0)
+    C = jnp.zeros((nb + 1, M), dtype).at[jnp.where(used & (b > 0), b - 1, nb), jnp.arange(M)[:, None]].add(near)[:nb]
+    g = jnp.exp(-(jnp.concatenate([c[1:], c[-1:]]) - c) / tau).astype(dtype)  # decay from c_{b+1} back to c_b
 
-    def combine(x, y):  # x earlier, y later: y -> a2 (a1 y + b1) + b2
-        a1, b1 = x
-        a2, b2 = y
-        return a1 * a2, a2[..., None] * b1 + b2
+    def back(h, x):
+        cb, gb = x
+        h = cb + gb * h
+        return h, h
 
-    _, Y = lax.associative_scan(combine, (a, cr))
-    Y = Y[::-1]
-    return jnp.zeros((n_pfn + 1, M), dtype).at[ev_rows].add(Y)[:n_pfn]
+    _, H = lax.scan(back, jnp.zeros((M,), dtype), (C[::-1], g[::-1]))
+    H = H[::-1]  # (nb, M)
+    if plan is None:
+        A = jnp.zeros((n_pfn + 1, nb), dtype).at[er, jnp.repeat(jnp.arange(nb), Q)].add(a)[:n_pfn]
+        out = A @ H
+    else:
+        ng, width = plan.shape
+        G = group_size(n_pfn)
+        if ng != -(-n_pfn // G):
+            raise ValueError(f"plan has {ng} groups; {n_pfn} rows make {-(-n_pfn // G)} (block_plan of these arrivals)")
+        Ag = jnp.zeros((ng * G + 1, nb + 1), dtype).at[jnp.minimum(er, ng * G), jnp.repeat(jnp.arange(nb), Q)].add(a)
+        As = jnp.take_along_axis(Ag[: ng * G].reshape(ng, G, nb + 1), plan[:, None, :], axis=2)  # (ng, G, width)
+        Hs = jnp.concatenate([H, jnp.zeros((1, M), dtype)])[plan]  # (ng, width, M)
+        # As tied to the target's numbers: under vmap the product is then batched over (target, group) and comes out
+        # in the weights' layout (a shared As makes XLA multiply all targets at once and transpose the result)
+        As = As + jnp.zeros((), dtype) * post_w[0, 0]
+        out = jnp.einsum("gkb,gbm->gkm", As, Hs).reshape(ng * G, M)
+        out = out if ng * G == n_pfn else out[:n_pfn]
+    bs = jnp.minimum(b, nb - 1)
+    te, re = tb[bs], rb[bs]  # (M, P, Q)
+    ok = (used & (b < nb))[..., None] & (te < post_time[..., None]) & (re < n_pfn)
+    v = jnp.where(ok, post_w[..., None] * jnp.exp(-jnp.maximum(post_time[..., None] - te, 0.0) / tau), 0.0)
+    flat = jnp.where(ok, re * M + jnp.arange(M)[:, None, None], n_pfn * M)
+    return out.reshape(-1).at[flat.reshape(-1)].add(v.reshape(-1).astype(dtype), mode="drop").reshape(n_pfn, M)
 
 
 class ReSuMeStatic(NamedTuple):
@@ -203,27 +287,37 @@ def _split(rule: ReSuMe):
 
 
 def _change(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok,
-            actual, actual_ok, n_actual, *, delay_ms: float = 1.0):
+            actual, actual_ok, n_actual, *, delay_ms: float = 1.0, plan=None):
+    return _change_mean(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired[None], desired_ok[None], actual[None],
+                        actual_ok[None], n_actual[None], delay_ms=delay_ms, plan=plan)
+
+
+def _change_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok,
+                 actual, actual_ok, n_actual, *, delay_ms: float = 1.0, plan=None):
+    """The mean change over ``V`` runs of one cycle (a leading axis ``V`` on the spike arguments): the rule is
+    linear in the post spikes, so their pair sums are one pass over every run's spikes at weight ``1 / V``."""
     dtype = desired.dtype
+    V, M = desired.shape[:2]
+    flat = lambda x: jnp.moveaxis(x, 0, 1).reshape(M, -1)  # noqa: E731  (V, M, n) -> (M, V n)
     t_pre = ev_time - (delay_ms if static.pre_time == "emission" else 0.0) + hyper.pre_shift_ms
     t_pre = _bin(t_pre, static.discretise_ms)
-    td = _bin(desired, static.discretise_ms)
-    tl = _bin(actual, static.discretise_ms)
-    wd = jnp.where(desired_ok, hyper.A_d, 0.0).astype(dtype)
-    wl = jnp.where(actual_ok, -hyper.A_l, 0.0).astype(dtype)
+    td = flat(_bin(desired, static.discretise_ms))
+    tl = flat(_bin(actual, static.discretise_ms))
+    wd = flat(jnp.where(desired_ok, hyper.A_d / V, 0.0).astype(dtype))
+    wl = flat(jnp.where(actual_ok, -hyper.A_l / V, 0.0).astype(dtype))
     if static.symmetric:  # the symmetric form: one pass over both trains
         hebb = pair_sums(t_pre, ev_rows, n_pfn, jnp.concatenate([td, tl], 1), jnp.concatenate([wd, wl], 1),
-                         hyper.tau_d)
+                         hyper.tau_d, plan)
     else:
-        hebb = pair_sums(t_pre, ev_rows, n_pfn, td, wd, hyper.tau_d) + pair_sums(t_pre, ev_rows, n_pfn, tl, wl,
-                                                                                 hyper.tau_l)
-    n_d = jnp.sum(desired_ok, axis=1).astype(dtype)
+        hebb = pair_sums(t_pre, ev_rows, n_pfn, td, wd, hyper.tau_d, plan) + pair_sums(t_pre, ev_rows, n_pfn, tl, wl,
+                                                                                       hyper.tau_l, plan)
+    n_d = jnp.sum(desired_ok, axis=2).astype(dtype)  # (V, M)
     n_l = n_actual.astype(dtype)
     scale = 1.0 / n_pfn if static.a_norm == "inputs" else 1.0
     non_hebb = (hyper.a_d * n_d - hyper.a_l * n_l) * scale
     if static.a_when == "count_wrong":
         non_hebb = jnp.where(n_d != n_l, non_hebb, 0.0)
-    dw = hebb + non_hebb[None, :]
+    dw = hebb + jnp.mean(non_hebb, axis=0)[None, :]
     if static.inhibitory == "signed":
         dw = dw * pfn_sign[:, None].astype(dtype)
     return dw

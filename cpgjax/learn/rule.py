@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Any, Hashable, Protocol, runtime_checkable
 
+import jax
 import jax.numpy as jnp
 
 
@@ -23,22 +24,41 @@ class Rule(Protocol):
     of floats (traced).
 
     ``change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
-    *, delay_ms)`` -> ``(n_pfn, M)``: the weight change of one cycle for one target. ``ev_time`` ``(E,)`` arrival
+    *, delay_ms, plan=None)`` -> ``(n_pfn, M)``: the weight change of one cycle for one target. ``ev_time`` ``(E,)`` arrival
     times at the motor pool (ms from the cycle's time 0, sorted; padding a large time) and ``ev_rows`` ``(E,)``
     their weight rows (``n_pfn``: padding); ``pfn_sign`` ``(n_pfn,)`` +1 / -1; ``desired``/``desired_ok``
     ``(M, D)``; ``actual``/``actual_ok`` ``(M, L)``; ``n_actual`` ``(M,)`` every actual spike (may exceed ``L``).
 
+    ``plan``: None or :func:`cpgjax.learn.resume.block_plan` of ``ev_rows`` (a rule built on
+    :func:`~cpgjax.learn.resume.pair_sums` passes it on; it changes no number).
+
     ``project(static, W, pfn_sign)`` -> ``W``: applied after every update (identity, or a clip).
+
+    Optional: ``change_mean(...)``, the same arguments with a leading axis ``V`` on ``desired`` ... ``n_actual``,
+    returns the mean of ``change`` over the ``V`` runs (the threshold margin's raised and lowered runs) in one
+    pass; without it :func:`mean_change` vmaps ``change``.
     """
 
     def split(self) -> tuple[Hashable, Any]: ...
 
     @staticmethod
     def change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok, n_actual,
-               *, delay_ms): ...
+               *, delay_ms, plan=None): ...
 
     @staticmethod
     def project(static, W, pfn_sign): ...
+
+
+def mean_change(rule, static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                n_actual, *, delay_ms, plan=None):
+    """The mean weight change ``(n_pfn, M)`` of ``V`` runs of one cycle (spike arguments stacked on a leading axis
+    ``V``): the rule class's ``change_mean`` where it has one, else ``change`` vmapped and averaged."""
+    if hasattr(rule, "change_mean"):
+        return rule.change_mean(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual,
+                                actual_ok, n_actual, delay_ms=delay_ms, plan=plan)
+    one = lambda d, dk, a, ak, n: rule.change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, d, dk, a, ak, n,  # noqa: E731
+                                              delay_ms=delay_ms, plan=plan)
+    return jnp.mean(jax.vmap(one)(desired, desired_ok, actual, actual_ok, n_actual), axis=0)
 
 
 def keep_sign(W, pfn_sign):

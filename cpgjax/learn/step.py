@@ -30,7 +30,7 @@ import optax
 
 from . import motor as motor_mod
 from ..cpg.builder import motor_tonic_weights
-from .rule import Rule, as_gradient
+from .rule import Rule, as_gradient, mean_change
 
 
 class Static(NamedTuple):
@@ -104,6 +104,7 @@ class Span(NamedTuple):
     ev_rows: jnp.ndarray  # (E,) their weight rows (n_pfn: padding or the tonic's row)
     pfn_sign: jnp.ndarray  # (n_pfn,) +1 / -1
     time_scale: jnp.ndarray  # () desired times and windows are multiplied by this (the span's period over the first rate's)
+    ev_plan: Any = None  # (n_groups, n_active) the rule's block plan of ev_rows (cpgjax.learn.resume.block_plan), or None
 
 
 class Target(NamedTuple):
@@ -237,7 +238,7 @@ def simulate_and_change(static: Static, hyper: Hyper, W, motor, span: Span, targ
 
     n_d = jnp.sum(dok, axis=1)
 
-    def change(rec):
+    def posts(rec):  # the actual spike times and the aims of one run
         act = (rec.steps * h).astype(dtype)  # span step j: j h ms from time 0 (cpgjax.learn.upstream)
         aok = rec.steps >= 0
         g = goal
@@ -246,15 +247,17 @@ def simulate_and_change(static: Static, hyper: Hyper, W, motor, span: Span, targ
             win = lambda t: jnp.floor((t - 0.5 * h) / window)  # noqa: E731
             same = (rec.count == n_d)[:, None] & dok & aok[:, : desired.shape[1]] & (win(desired) == win(a))
             g = jnp.where(same, a, goal)
-        dw = static.rule.change(static.rule_static, hyper.rule, ev_time, span.ev_rows, static.n_pfn, span.pfn_sign,
-                               g, dok, act, aok, rec.count, delay_ms=static.delay_ms)
-        return dw, act, aok, g
+        return act, aok, g
+
+    def rule_change(g, dk, act, aok, count):  # the mean change over the runs stacked on the leading axis
+        return mean_change(static.rule, static.rule_static, hyper.rule, ev_time, span.ev_rows, static.n_pfn,
+                           span.pfn_sign, g, dk, act, aok, count, delay_ms=static.delay_ms, plan=span.ev_plan)
 
     if static.variants == 2:
         thetas = prop.theta + jnp.stack([hyper.margin_mv, -hyper.margin_mv]).astype(dtype)
         st_end, rec = jax.vmap(run)(thetas, motor)
-        dw, act, aok, g = jax.vmap(change)(rec)
-        dw = jnp.mean(dw, axis=0)
+        act, aok, g = jax.vmap(posts)(rec)
+        dw = rule_change(g, jnp.broadcast_to(dok, g.shape), act, aok, rec.count)
         right = jnp.all((n_d[None] == rec.count) & mask[None], axis=0)
         diff_v = jnp.where(mask[None], rec.count - n_d[None], 0)
         diff = jnp.where(diff_v[0] < 0, diff_v[0], jnp.maximum(diff_v[1], 0))  # raised misses, lowered adds
@@ -262,7 +265,8 @@ def simulate_and_change(static: Static, hyper: Hyper, W, motor, span: Span, targ
         act, aok = act[0], aok[0]  # the shift is reported from the raised-threshold run
     else:
         st_end, rec = run(prop.theta, motor)
-        dw, act, aok, g = change(rec)
+        act, aok, g = posts(rec)
+        dw = rule_change(g[None], dok[None], act[None], aok[None], rec.count[None])
         right = (n_d == rec.count) & mask
         diff = jnp.where(mask, rec.count - n_d, 0)
         max_dev = _max_dev(g, dok, act, aok)

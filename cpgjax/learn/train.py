@@ -31,11 +31,11 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-from ..sim import xla_cpu
 from .config import RULES, TrainConfig, train_config_from_dict  # noqa: F401 (the trainer's public names)
 from .layout import (Problem, _bucket_arrays, _constrain, _pads, _place, _sharding,  # noqa: F401
                      prepare)
 from .step import Hyper, Span, Static, Target, TargetState, init_target, make_hyper, make_static, step
+from .resume import block_plan
 from .upstream import CycleInputs
 
 __all__ = ["TrainConfig", "train_config_from_dict", "RULES", "Problem", "prepare", "TrainState", "BucketState",
@@ -73,11 +73,12 @@ def init_state(p: Problem, hyper: Hyper | None = None) -> TrainState:
     return TrainState(0, tuple(out), {})
 
 
-def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInputs, c, pfn_sign, desired, dok, mask,
-                 pad, inst, e, seed, i, time_scale):
+def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInputs, ev_plan, c, pfn_sign, desired, dok,
+                 mask, pad, inst, e, seed, i, time_scale):
     """One epoch of one bucket: :func:`cpgjax.learn.step.step` vmapped over its ``b`` targets.
 
-    ``s``: the bucket's batched state; ``inputs``: every instance's spans (fields ``(K, spans, ...)``), ``c`` the
+    ``s``: the bucket's batched state; ``inputs``: every instance's spans (fields ``(K, spans, ...)``), ``ev_plan``
+    their rule's block plans ``(K, spans, n_groups, n_active)`` (:func:`cpgjax.learn.resume.block_plan`), ``c`` the
     span index; ``pfn_sign`` ``(K, n_pfn)``; ``desired``/``dok`` ``(b, M, D)``, ``mask`` ``(b, M)``, ``pad`` ``(b,)``,
     ``inst`` ``(b,)`` each target's instance; ``e`` the epoch, ``seed`` the training seed and ``i`` the bucket (the
     weight noise's keys); ``time_scale`` ``(spans,)``. Returns ``(state, stats)``, batched."""
@@ -86,9 +87,9 @@ def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInpu
     shared = pfn_sign.shape[0] == 1  # one instance: its inputs broadcast; else each target gathers its instance's
     k = 0 if shared else inst
     span = Span(*[x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
-                                    inputs.ev_rows)], pfn_sign[k], time_scale[c])
+                                    inputs.ev_rows)], pfn_sign[k], time_scale[c], ev_plan[k, c])
     ax = None if shared else 0
-    span_axes = Span(ax, ax, ax, ax, ax, ax, None)
+    span_axes = Span(ax, ax, ax, ax, ax, ax, None, ax)
     one = lambda st, sp, tg, key: step(static, hyper, st, sp, tg, key, e)  # noqa: E731
     new, stats = jax.vmap(one, in_axes=(0, span_axes, 0, 0))(s, span, Target(desired, dok, mask, pad), keys)
     return _constrain(new, b), _constrain(stats, b)
@@ -98,10 +99,9 @@ def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInpu
 def epoch_fn():
     """The jitted :func:`bucket_epoch`, one per process: ``static`` is its static argument and the state is donated,
     so problems of the same structure and shapes (a sweep over :class:`~cpgjax.learn.step.Hyper`) share one
-    compilation. Its loops stay on XLA's thread pool: batched, each step's ops are large enough to gain from both
-    cores (hoisted into one kernel, cpgjax.sim.xla_cpu, 64 targets trained 1.3x slower on 2 cores)."""
-    return jax.jit(bucket_epoch, static_argnums=(0,), donate_argnums=(2,),
-                   compiler_options=xla_cpu.THREADED if jax.default_backend() == "cpu" else None)
+    compilation. On XLA:CPU the motor pool's step loop compiles as one kernel per device (cpgjax.sim.xla_cpu; the
+    batch is split over the devices, one per core)."""
+    return jax.jit(bucket_epoch, static_argnums=(0,), donate_argnums=(2,))
 
 
 class Trainer:
@@ -125,6 +125,7 @@ class Trainer:
                 p.inputs.chunk_rows, p.inputs.chunk_offs, p.inputs.n_steps, p.inputs.ev_rows,
                 p.inputs.ev_time.astype(fdt))])
             self.pfn_sign = jax.device_put(jnp.asarray(p.pfn_sign), rsh)
+            self.ev_plan = jax.device_put(jnp.asarray(block_plan(p.inputs.ev_rows, p.pfn_sign.shape[1])), rsh)
             self.time_scale = jax.device_put(jnp.asarray(p.time_scale, fdt), rsh)
             for i in range(len(p.buckets)):
                 times, ok, mask, _, inst = _bucket_arrays(p, i)
@@ -148,8 +149,8 @@ class Trainer:
         with jax.enable_x64(tc.x64):
             fn = epoch_fn()
             for i, bd in enumerate(self._bucket_dev):
-                s, stats = fn(self.static, self.hyper, self.state.buckets[i], self.inputs, jnp.int32(c), self.pfn_sign,
-                              *bd, jnp.int32(e), jnp.int32(tc.seed), jnp.int32(i), self.time_scale)
+                s, stats = fn(self.static, self.hyper, self.state.buckets[i], self.inputs, self.ev_plan, jnp.int32(c),
+                              self.pfn_sign, *bd, jnp.int32(e), jnp.int32(tc.seed), jnp.int32(i), self.time_scale)
                 new.append(s)
                 real = ~_pads(self.p.buckets[i])
                 for k in agg:

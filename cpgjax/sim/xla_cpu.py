@@ -10,8 +10,9 @@ one-kernel mode delivers spikes by loops of scalar updates instead (:func:`cpgja
 
 XLA reads this option once per process, from ``XLA_FLAGS``, when the CPU backend starts, and it cannot be
 set per compilation; its pass can be switched *off* per compilation. So importing cpgjax adds the option to
-``XLA_FLAGS`` (unless it is there already, or ``$CPGJAX_KEEP_XLA_FLAGS`` is set), and the programs that run
-better on both cores (the batched trainer's epoch) compile with :data:`THREADED` instead. If a jax
+``XLA_FLAGS`` (unless it is there already, or ``$CPGJAX_KEEP_XLA_FLAGS`` is set), and a program whose loops run
+better on XLA's thread pool can compile with :data:`THREADED` instead. The batched trainer's epoch keeps the
+one-kernel loops: its batch is split over the devices, one kernel per device and core. If a jax
 computation ran before cpgjax was imported, the option comes too late for this process: the simulator then
 keeps its scatter kernels (:func:`one_kernel_loops` is False) and this module warns once.
 """
