@@ -219,3 +219,19 @@ def test_gpu_benchmark_tiny_runs_on_the_cpu():
     assert len(out["engine"]) == 1
     for e in out["engine"]:
         assert e["f64_spikes"] > 0 and e["f64_spikes_differing_from_cpu"] == 0
+
+
+def test_epoch_profile_benchmark_tiny():
+    """epoch_profile.py --tiny: the epoch against the bare scan, round by round; the profile's kinds add up to the
+    device time it traced, and the motor loop is there as one kernel (the trainer's loop is hoisted)."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import epoch_profile
+
+    out = epoch_profile.main(["--tiny", "--settings", "plain"])
+    (case,) = out["cases"]
+    assert len(case["rounds"]) == 2 and all(r["ratio"] > 0 for r in case["rounds"])
+    prof = case["profile"]
+    kinds = prof["device_s_per_target_epoch"]
+    assert sum(kinds.values()) == pytest.approx(prof["total_device_s_per_target_epoch"])
+    assert kinds["motor loop (one kernel)"] > 0.2 * prof["total_device_s_per_target_epoch"]
+    assert case["memory"]["argument_bytes_per_target"] >= case["memory"]["weights_bytes_per_target"]
