@@ -123,8 +123,18 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
     n_win = -(-(chunk_rows.shape[0] * chunk) // R)
     none = jnp.full((M,), -1, jnp.int32)
 
-    def upd(st, z):  # z: the step's merged input, or (excitatory, inhibitory)
-        return merged_step(prop, st, z, zeros) if merged else lif_step(prop, st, z[0], z[1], zeros)
+    # the loop carries only the fields that change: merged, y0 and the inhibitory channel stay 0 (and are not
+    # carried); the engine's two-channel update carries all
+    if merged:
+        pack = lambda st: (st.y3, st.dI_ex, st.I_ex, st.r)  # noqa: E731
+        unpack = lambda x: LIFState(x[0], zeros, x[1], x[2], zeros, zeros, x[3])  # noqa: E731
+    else:
+        pack = unpack = lambda st: st  # noqa: E731
+
+    def upd(x, z):  # z: the step's merged input, or (excitatory, inhibitory)
+        st = unpack(x)
+        new, spk = merged_step(prop, st, z, zeros) if merged else lif_step(prop, st, z[0], z[1], zeros)
+        return pack(new), spk
 
     def arrivals(t, ptr):
         """The summed weight rows of the arrivals in step ``t`` (list position ``ptr`` on)."""
@@ -162,7 +172,8 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
 
         def plain(x):
             s, p = lax.fori_loop(t0, t0 + R, step, x)
-            return s, p, jnp.where(s.r > 0, t0 + s.r - 1, -1)  # the refractory counter dates the window's spike
+            r = unpack(s).r
+            return s, p, jnp.where(r > 0, t0 + r - 1, -1)  # the refractory counter dates the window's spike
 
         def frozen(x):
             return lax.fori_loop(t0, t0 + R, step_frozen, x + (none,))
@@ -173,6 +184,7 @@ def run_span(prop, W, state: LIFState, chunk_rows, chunk_offs, n_steps, *, chunk
         slots = jnp.where(hit[:, None] & (jnp.arange(L)[None, :] == count[:, None]), spike[:, None], slots)
         return (st, ptr, slots, count + hit.astype(jnp.int32)), None
 
-    c0 = (state, jnp.int32(0), jnp.full((M, L), -1, jnp.int32), jnp.zeros((M,), jnp.int32))
-    (st, _, slots, count), _ = lax.scan(window, c0, jnp.arange(n_win, dtype=jnp.int32))
+    c0 = (pack(state), jnp.int32(0), jnp.full((M, L), -1, jnp.int32), jnp.zeros((M,), jnp.int32))
+    (x, _, slots, count), _ = lax.scan(window, c0, jnp.arange(n_win, dtype=jnp.int32))
+    st = state._replace(y3=x[0], dI_ex=x[1], I_ex=x[2], r=x[3]) if merged else x
     return st, MotorRecord(slots, count)
