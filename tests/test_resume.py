@@ -225,3 +225,25 @@ def test_block_plan_groups():
     want = [sorted({i // BLOCK for i, r in enumerate(rows) if r < 400 and r // g == k}) for k in range(-(-400 // g))]
     for k, blocks in enumerate(want):
         assert [b for b in plan[k] if b < nb] == blocks
+
+
+@pytest.mark.parametrize("ri", range(len(RULES)))
+def test_mean_over_runs_in_one_pass(ri):
+    """The threshold margin's two runs enter the rule in one pass (``change_mean``): the mean of the two runs'
+    changes, also where the non-Hebbian term acts only on wrong counts (it is taken per run); PSD, which has no
+    one-pass form, goes through the vmapped mean (``rule.mean_change``)."""
+    from cpgjax.learn.psd import PSD
+    from cpgjax.learn.rule import mean_change
+
+    a, b = random_case(7), random_case(8)
+    ev_time, ev_rows, K, sign = a[:4]
+    stack = lambda i: jnp.asarray(np.stack([a[i], b[i]]))  # noqa: E731
+    for rule in (RULES[ri], PSD()):
+        st, hy = rule.split()
+        with jax.enable_x64(True):
+            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign))
+            runs = [np.asarray(type(rule).change(st, hy, *args, *[jnp.asarray(c[i]) for i in range(4, 9)], delay_ms=1.0))
+                    for c in (a, b)]
+            got = np.asarray(mean_change(type(rule), st, hy, *args, *[stack(i) for i in range(4, 9)], delay_ms=1.0))
+        assert np.abs(runs[0] - runs[1]).max() > 1.0  # the runs differ
+        np.testing.assert_allclose(got, (runs[0] + runs[1]) / 2, rtol=0, atol=1e-10)
