@@ -82,7 +82,7 @@ def test_resume_equals_uninterrupted_run(tmp_path, upstream64, targets3):
 
 def test_small_target_is_learned_in_the_full_network():
     """10 motor neurons, 2 phases, 1-2 desired spikes per neuron: learned in the full network (every neuron right
-    in each of four consecutive cycles of a continuous float64 run) to a mean shift <= 1 ms, as the issue asks.
+    in each of four consecutive cycles of a continuous float64 run) to a mean shift <= 1 ms, the floor.
 
     The network: 2000 PFN neurons per phase (the paper tried 300-3000) and phases of 450 ms, whose cycle locks
     to the 4 ms drive period from cycle 3 on (912.0 ms every cycle; the 300 ms phases of TEST_CPG alternate

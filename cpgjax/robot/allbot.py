@@ -61,7 +61,7 @@ JOINT_LIMITS_DEG: tuple[tuple[float, float], ...] = ((0.0, 180.0),) * 8
 #: Firmware slew limit (deg/s): the servo's own speed, so the firmware never asks for more than it can do
 #: and a jump (a bad frame, the watchdog's move to neutral) is spread over 20 ms servo frames.
 SLEW_DEG_S: int = 600
-#: No valid frame for this long while streaming -> move to neutral (the issue's 250 ms).
+#: No valid frame for this long while streaming -> move to neutral (250 ms).
 WATCHDOG_MS: int = 250
 #: A partial frame older than this is dropped as truncated.
 FRAME_TIMEOUT_MS: int = 50
