@@ -17,6 +17,11 @@ ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 
 
+def _profile(d, settings, B):
+    """The case of an epoch_profile.json for one settings and batch size."""
+    return next(c for c in d["cases"] if c["settings"] == settings and c["B"] == B)
+
+
 def _sweep_drift_max(d):
     return max(abs(r["heading_drift_deg"]) for r in d["cpg_rate_sweep"])
 
@@ -109,6 +114,25 @@ CLAIMS = [
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
     ("benchmarks/README.md", "Floors: end to end >= 100x at B = 256 for both: met (plain {}-{}x", "vs_nest.json",
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
+    ("benchmarks/README.md", "**the plain rule meets it** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024", "epoch_profile.json",
+     [(lambda d: _profile(d, "plain", 256)["over_bare"], ".2f"), (lambda d: _profile(d, "plain", 256)["over_bare_range"][0], ".2f"),
+      (lambda d: _profile(d, "plain", 256)["over_bare_range"][1], ".2f"), (lambda d: _profile(d, "plain", 1024)["over_bare"], ".2f"),
+      (lambda d: _profile(d, "plain", 1024)["over_bare_range"][0], ".2f"),
+      (lambda d: _profile(d, "plain", 1024)["over_bare_range"][1], ".2f")]),
+    ("benchmarks/README.md", "**the recommended settings do not** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024",
+     "epoch_profile.json",
+     [(lambda d: _profile(d, "recommended", 256)["over_bare"], ".2f"),
+      (lambda d: _profile(d, "recommended", 256)["over_bare_range"][0], ".2f"),
+      (lambda d: _profile(d, "recommended", 256)["over_bare_range"][1], ".2f"),
+      (lambda d: _profile(d, "recommended", 1024)["over_bare"], ".2f"),
+      (lambda d: _profile(d, "recommended", 1024)["over_bare_range"][0], ".2f"),
+      (lambda d: _profile(d, "recommended", 1024)["over_bare_range"][1], ".2f")]),
+    ("README.md", "A training epoch costs {}-{}x a bare\n  simulation of the same motor neurons with the plain rule, {}x with", "epoch_profile.json",
+     [(lambda d: min(_profile(d, "plain", B)["over_bare"] for B in (256, 1024)), ".1f"),
+      (lambda d: max(_profile(d, "plain", B)["over_bare"] for B in (256, 1024)), ".1f"),
+      (lambda d: _profile(d, "recommended", 256)["over_bare"], ".1f")]),
+    ("benchmarks/README.md", "; {}x before)", "epoch_profile_before.json",
+     [(lambda d: _profile(d, "plain", 256)["over_bare"], ".2f")]),
     ("README.md", "walks {} cm at 250 Hz and\n  {} cm at 500 Hz", "gait.json",
      [(lambda d: d["cpg_250"]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_500"]["forward_cm_20s"], ".1f")]),
     ("README.md", "runs at {}-{}x real time with 150 PFN neurons per phase\n  and at {}-{}x with 500, per run", "deploy.json",
@@ -328,7 +352,7 @@ MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "ga
            "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "deploy": "deploy.py",
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
-           "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py",
+           "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py", "epoch_profile": "epoch_profile.py",
            "speed_construct": "speed_construct.py --judge", "pfn_timing_calibration": "pfn_timing.py --calibrate"}
 INDEX_START, INDEX_END = "<!-- results index: python benchmarks/claims.py --index -->", "<!-- end of the results index -->"
 
