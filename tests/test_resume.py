@@ -247,3 +247,27 @@ def test_mean_over_runs_in_one_pass(ri):
             got = np.asarray(mean_change(type(rule), st, hy, *args, *[stack(i) for i in range(4, 9)], delay_ms=1.0))
         assert np.abs(runs[0] - runs[1]).max() > 1.0  # the runs differ
         np.testing.assert_allclose(got, (runs[0] + runs[1]) / 2, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("block", [4, 32])
+def test_pair_sums_cancel_met_spikes_exactly(block, monkeypatch):
+    """A desired spike met exactly by an actual one contributes exactly nothing (the coding window's rule relies on
+    it), however the blocks order the sums, with other post spikes of the same neuron around them."""
+    from cpgjax.learn import resume as R
+
+    monkeypatch.setattr(R, "BLOCK", block)
+    rng = np.random.default_rng(3)
+    K, M, E = 50, 4, 120
+    ev_time = np.sort(rng.uniform(0, 300, E))
+    ev_rows = rng.integers(0, K, E)
+    t = np.round(rng.uniform(5, 295, (M, 3)), 1)
+    post = np.concatenate([t, t, np.round(rng.uniform(5, 295, (M, 2)), 1)], 1)  # desired, the same actual, others
+    w = np.concatenate([np.full((M, 3), 6.0), np.full((M, 3), -6.0), np.full((M, 2), 6.0)], 1)
+    with jax.enable_x64(True):
+        for dtype in (jnp.float64, jnp.float32):
+            args = (jnp.asarray(ev_time, dtype), jnp.asarray(ev_rows), K)
+            met = np.asarray(R.pair_sums(*args, jnp.asarray(post[:, :6], dtype), jnp.asarray(w[:, :6], dtype), 4.0))
+            assert np.all(met == 0.0), dtype
+            full = np.asarray(R.pair_sums(*args, jnp.asarray(post, dtype), jnp.asarray(w, dtype), 4.0))
+            rest = np.asarray(R.pair_sums(*args, jnp.asarray(post[:, 6:], dtype), jnp.asarray(w[:, 6:], dtype), 4.0))
+            assert np.array_equal(full, rest), dtype

@@ -207,6 +207,12 @@ def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float, plan=
     M, P = post_time.shape
     dtype = post_w.dtype
     Q = BLOCK
+    # post spikes of one neuron at one time enter once, with their weights summed: a desired spike met exactly by
+    # an actual one cancels to exactly 0, however the blocks then order the sums
+    same = (post_time[:, :, None] == post_time[:, None, :]) & (post_w[:, None, :] != 0)  # (M, P, P)
+    first = ~jnp.any(jnp.tril(same, -1) & (post_w[:, :, None] != 0), axis=2)
+    post_w = jnp.where(first & (post_w != 0), jnp.sum(jnp.where(same, post_w[:, None, :], 0.0), axis=2), 0.0)
+    post_w = post_w.astype(dtype)
     nb = -(-E // Q)
     pad = nb * Q - E
     et = jnp.concatenate([ev_time.astype(dtype), jnp.full((pad,), 1e9, dtype)])
