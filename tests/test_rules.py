@@ -85,3 +85,27 @@ def test_psd_trains_the_motor_pool_toward_its_targets():
     print("\nPSD count errors per epoch:", err)
     assert err[0] >= 40
     assert np.mean(err[-5:]) < 0.35 * err[0]
+
+
+def test_a_rule_without_the_plan_parameter_still_runs():
+    """``rule.mean_change`` passes the block plan only to a rule whose ``change`` takes it: a rule written to the
+    protocol without it (here ReSuMe's change wrapped) gives the same change."""
+    import jax
+
+    from cpgjax.learn.resume import block_plan
+    from cpgjax.learn.rule import mean_change
+
+    class Plain:
+        @staticmethod
+        def change(static, hyper, *args, delay_ms=1.0):
+            return ReSuMe.change(static, hyper, *args, delay_ms=delay_ms)
+
+    ev_time, ev_rows, K, sign, des, dok, act, aok, nact = random_case(2)
+    st, hy = ReSuMe().split()
+    with jax.enable_x64(True):
+        args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign))
+        runs = [jnp.asarray(x)[None] for x in (des, dok, act, aok, nact)]
+        plan = jnp.asarray(block_plan(ev_rows, K))
+        a = mean_change(Plain, st, hy, *args, *runs, delay_ms=1.0, plan=plan)
+        b = mean_change(ReSuMe, st, hy, *args, *runs, delay_ms=1.0, plan=plan)
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-11)

@@ -10,6 +10,7 @@ module with one such class (``tests/test_rules.py`` trains with each).
 """
 from __future__ import annotations
 
+import inspect
 from typing import Any, Hashable, Protocol, runtime_checkable
 
 import jax
@@ -29,8 +30,9 @@ class Rule(Protocol):
     their weight rows (``n_pfn``: padding); ``pfn_sign`` ``(n_pfn,)`` +1 / -1; ``desired``/``desired_ok``
     ``(M, D)``; ``actual``/``actual_ok`` ``(M, L)``; ``n_actual`` ``(M,)`` every actual spike (may exceed ``L``).
 
-    ``plan``: None or :func:`cpgjax.learn.resume.block_plan` of ``ev_rows`` (a rule built on
-    :func:`~cpgjax.learn.resume.pair_sums` passes it on; it changes no number).
+    ``plan`` (optional: a rule whose ``change`` has no such parameter is called without it): None or
+    :func:`cpgjax.learn.resume.block_plan` of ``ev_rows`` (a rule built on :func:`~cpgjax.learn.resume.pair_sums`
+    passes it on; it changes no number).
 
     ``project(static, W, pfn_sign)`` -> ``W``: applied after every update (identity, or a clip).
 
@@ -53,11 +55,12 @@ def mean_change(rule, static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired,
                 n_actual, *, delay_ms, plan=None):
     """The mean weight change ``(n_pfn, M)`` of ``V`` runs of one cycle (spike arguments stacked on a leading axis
     ``V``): the rule class's ``change_mean`` where it has one, else ``change`` vmapped and averaged."""
+    kw = {"plan": plan} if "plan" in inspect.signature(rule.change).parameters else {}  # a rule may not take one
     if hasattr(rule, "change_mean"):
         return rule.change_mean(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual,
-                                actual_ok, n_actual, delay_ms=delay_ms, plan=plan)
+                                actual_ok, n_actual, delay_ms=delay_ms, **kw)
     one = lambda d, dk, a, ak, n: rule.change(static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, d, dk, a, ak, n,  # noqa: E731
-                                              delay_ms=delay_ms, plan=plan)
+                                              delay_ms=delay_ms, **kw)
     return jnp.mean(jax.vmap(one)(desired, desired_ok, actual, actual_ok, n_actual), axis=0)
 
 
