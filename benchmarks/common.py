@@ -26,21 +26,22 @@ def lever_args(ap, out_help: str) -> None:
     ap.add_argument("--out", default=None, help=out_help)
     ap.add_argument("--n-targets", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0, help="seed of the random targets (cpgjax train --random's)")
-    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the lever study's network "
+                    "(cpgjax.learn.presets.drawn; a dict literal)")
     ap.add_argument("--tiny", action="store_true")
 
 
 def lever_problem(ap, a, train_changes: dict | None = None):
-    """The recommended network and settings with ``--cpg`` (and ``train_changes``), and the random targets of
+    """The lever study's network and settings (ReSuMe from drawn weights, :func:`cpgjax.learn.presets.drawn`) with ``--cpg`` (and ``train_changes``), and the random targets of
     :func:`lever_args`' options laid out (``cpgjax.learn.train.prepare``); with ``--tiny``, a small CPG and 2 small
     targets. Returns ``(cfg, tc, problem)``; a bad change is ``ap.error`` naming it."""
     from cpgjax import CPGConfig
-    from cpgjax.learn.presets import recommended
+    from cpgjax.learn.presets import drawn
     from cpgjax.learn.train import prepare
 
     if a.n_targets < 1:
         ap.error("--n-targets must be >= 1")
-    cfg, tc = recommended()
+    cfg, tc = drawn()
     try:
         cfg = cfg.replace(**dict_arg(ap, "--cpg", a.cpg))
         tc = tc.replace(**(train_changes or {}))

@@ -1,6 +1,6 @@
 """Where a training epoch spends its time, and how far it is from the bare simulation of the same neurons.
 
-For each settings (the paper's plain rule on the default network; the recommended settings on theirs) and batch
+For each settings (the paper's plain rule on the default network; the recommended ReSuMe settings, ``presets.drawn``, on theirs) and batch
 size B, targets on pools of 100 as in ``vs_nest.py``: rounds interleave two epochs of the batch trainer with one
 bare scan (a ``lax.scan`` stepping the same B x 100 LIF neurons through one cycle with no input, NEST's two-channel
 update; ``vs_nest.bare_scan``), and report seconds per target-epoch, the ratio per round (median and range) and the
@@ -64,9 +64,9 @@ def problem(settings: str, B: int, pool: int, tiny: bool):
         cfg = CPGConfig(n_joints=1, neurons_per_joint=pool)
         tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if tiny else 8)
     else:
-        from cpgjax.learn.presets import recommended
+        from cpgjax.learn.presets import drawn
 
-        cfg, tc = recommended()
+        cfg, tc = drawn()
         cfg = cfg.replace(n_joints=1, neurons_per_joint=pool)
         tc = tc.replace(epochs=10**6)  # no target stops in the timed epochs
     if tiny:

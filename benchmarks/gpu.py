@@ -28,7 +28,7 @@ import jax  # noqa: E402
 
 from common import report  # noqa: E402
 from cpgjax import CPGConfig, Simulator, build_cpg  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.presets import drawn  # noqa: E402
 from cpgjax.learn.resume import ReSuMe  # noqa: E402
 from cpgjax.learn.train import TrainConfig, Trainer, prepare  # noqa: E402
 
@@ -50,7 +50,7 @@ def _peak_bytes():
 
 
 def trainer_case(settings: str, B: int, epochs: int, tiny: bool) -> dict:
-    cfg, tc = recommended()
+    cfg, tc = drawn()
     if settings == "plain":
         cfg, tc = CPGConfig(), TrainConfig(rule=ReSuMe(), train_cycles=8)
     if tiny:

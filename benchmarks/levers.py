@@ -1,5 +1,5 @@
 """One row of the lever table (benchmarks/README.md, "levers on the current trainer"): train N random targets
-(default 32, seed 1, pools 5-250, 1-3 spikes) with cpgjax.learn.presets.recommended() plus the given overrides, judge
+(default 32, seed 1, pools 5-250, 1-3 spikes) with cpgjax.learn.presets.drawn() plus the given overrides, judge
 them on the steady cycles 6-9 with a fast proxy (the motor layer, float32, two synaptic channels, carried over
 the continuous upstream run from cycle 0) and, with --full, in the full network (cpgjax.learn.evaluate.evaluate, the
 judge), and append a JSON record to results/levers.jsonl.
@@ -13,14 +13,14 @@ the first version of this runner (16 targets, judged on cycles 1-8, before the s
 import os, sys, time, json, ast, pickle, hashlib
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 import numpy as np, jax, jax.numpy as jnp
-from cpgjax.learn.presets import JUDGED, recommended
+from cpgjax.learn.presets import JUDGED, drawn
 from cpgjax.learn.train import prepare, Trainer
 from cpgjax.learn import motor as mm, metrics as M
 from cpgjax.learn.upstream import cycle_inputs
 name = sys.argv[1]; kw = ast.literal_eval(sys.argv[2]) if len(sys.argv) > 2 else {}
 full = "--full" in sys.argv
 tiny = "--tiny" in sys.argv  # a tiny run that only keeps the script working (tests); writes no record
-cfg, tc = recommended()
+cfg, tc = drawn()
 pools = (5, 250)
 if tiny:
     from cpgjax import CPGConfig

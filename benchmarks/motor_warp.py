@@ -40,7 +40,7 @@ from cpgjax.cpg.analysis import npg_period  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
 from cpgjax.learn.checkpoint import load_weights  # noqa: E402
 from cpgjax.cli.train import train_run  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.presets import drawn  # noqa: E402
 from cpgjax.sim.engine import Simulator  # noqa: E402
 from cpgjax.sim.inputs import Inputs  # noqa: E402
 from cpgjax.sim.network import Network  # noqa: E402
@@ -114,7 +114,7 @@ def main(argv=None):
     rates = [float(x) for x in a.rates.split(",")]
     jitters = [float(x) for x in a.jitter.split(",") if x]
     if a.dir is None:
-        cfg, tc = recommended()
+        cfg, tc = drawn()
         n, pools = a.n_targets, (5, 250)
         if a.tiny:
             cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0))

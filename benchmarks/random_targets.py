@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from common import dict_arg, report  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.presets import PRESETS  # noqa: E402
 from cpgjax.learn.evaluate import evaluate  # noqa: E402
 from cpgjax.learn.train import fit, prepare  # noqa: E402
 from cpgjax.learn.upstream import coverage  # noqa: E402
@@ -134,12 +134,15 @@ def main():
     ap.add_argument("--aim-stats-only", action="store_true",
                     help="only recompute the aim figures (share of desired times aimed elsewhere) into the results file")
     ap.add_argument("--tiny", action="store_true", help="a tiny run that only keeps the script working (tests)")
-    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
-    ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the recommended settings, e.g. "
+    ap.add_argument("--preset", default="recommended", choices=sorted(PRESETS),
+                    help="the network and training settings (cpgjax.learn.presets): recommended (a constructed start "
+                         "the rule tunes) or drawn (ReSuMe from drawn weights)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the preset's network (a dict literal)")
+    ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the preset's settings, e.g. "
                     "\"{'skip_cycles': 1, 'train_cycles': 8}\" (training over the start-up cycles)")
     ap.add_argument("--out", default="random_targets.json", help="results file name under results/")
     a = ap.parse_args()
-    cfg, tc = recommended()
+    cfg, tc = PRESETS[a.preset]()
     cpg_kw, train_kw = dict_arg(ap, "--cpg", a.cpg), dict_arg(ap, "--train", a.train)
     try:
         cfg, tc = cfg.replace(**cpg_kw), tc.replace(**train_kw)
@@ -154,7 +157,7 @@ def main():
 
         cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0),
                         **cpg_kw)
-        tc = tc.replace(epochs=3, train_cycles=2)
+        tc = tc.replace(epochs=3, train_cycles=2, construct_hz=(500.0,))
         a.n_targets, pools, cycles = 3, (3, 8), [1, 6]
     from cpgjax.learn.checkpoint import config_to_dict
 

@@ -35,7 +35,7 @@ from cpgjax.learn import metrics as M  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
 from cpgjax.learn.checkpoint import load_weights  # noqa: E402
 from cpgjax.cli.train import train_run  # noqa: E402
-from cpgjax.learn.presets import recommended  # noqa: E402
+from cpgjax.learn.presets import PRESETS, recommended  # noqa: E402
 from cpgjax.sim.engine import stamps_of  # noqa: E402
 from cpgjax.learn.evaluate import run_full  # noqa: E402
 from cpgjax.sim.inputs import RateSchedule  # noqa: E402
@@ -118,14 +118,17 @@ def main():
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--train-rates", default="250", help="tonic rates trained on (comma list; the paper trained on "
                     "several in rare cases: TrainConfig.tonic_hz, the pattern scaled to each rate's period)")
-    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the recommended network (a dict literal)")
+    ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the preset's network (a dict literal)")
+    ap.add_argument("--preset", default="recommended", choices=sorted(PRESETS),
+                    help="the network and training settings (cpgjax.learn.presets): recommended (a constructed start "
+                         "the rule tunes) or drawn (ReSuMe from drawn weights)")
     ap.add_argument("--out", default="speed_modulation.json", help="results file name under results/")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args()
     rates = [float(x) for x in a.rates.split(",")]
     cpg_kw = dict_arg(ap, "--cpg", a.cpg)
     if a.dir is None:
-        cfg, tc = recommended()
+        cfg, tc = PRESETS[a.preset]()
         try:
             cfg = cfg.replace(**cpg_kw)
         except (TypeError, ValueError) as e:
@@ -137,13 +140,13 @@ def main():
 
             cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0),
                             **cpg_kw)
-            tc = tc.replace(epochs=3, train_cycles=2)
+            tc = tc.replace(epochs=3, train_cycles=2, construct_hz=(500.0,))
             n, pools, rates, a.cycles = 2, (3, 6), [250.0, 500.0], 1
         a.dir = tempfile.mkdtemp(prefix="speedmod-")
-        p = prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=7)
+        p = prepare(cfg, tc.replace(start="drawn"), None, n_random=n, pool_sizes=pools, target_seed=7)  # the targets
         train_run(cfg, tc, p.targets, a.dir, progress=not a.tiny)
-    elif cpg_kw:
-        ap.error("--cpg applies to the network trained here; with --dir the network is the checkpoint's")
+    elif cpg_kw or a.preset != "recommended":
+        ap.error("--cpg and --preset apply to the network trained here; with --dir the network is the checkpoint's")
     cfg, W, n_motor = load_weights(a.dir)
     tg = T.load(os.path.join(a.dir, "targets.npz"))
     runs, periods, bounds = {}, {}, {}
@@ -190,8 +193,8 @@ def main():
         training = training_summary(info)
         train_rates = ",".join(f"{r:g}" for r in tcd.get("tonic_hz", tcd.get("tonic_rates", ())))  # either name
         changes.update({f"train.{k}": v for k, v in tcd.items()
-                        if k in ("margin_mv", "weight_noise", "epochs") and v != ref_t[k]})
-    construction = None
+                        if k in ("margin_mv", "weight_noise", "epochs", "start") and v != ref_t.get(k, "drawn")})
+    construction = info.get("construction") if isinstance(info, dict) else None  # a constructed start, tuned
     made = os.path.join(a.dir, "construct.json")
     if os.path.exists(made):  # weights constructed, not trained (speed_construct.py)
         import json

@@ -12,7 +12,7 @@ on both sides (a 300-epoch NEST job for 256 targets would take most of a day her
 
 ``--settings plain``: the paper's rule (a = 3, A = 6, tau 3 ms... as ``ReSuMe()``) on the default network,
 one simulation per epoch. ``--settings recommended``: the settings users train with
-(``cpgjax.learn.presets.recommended``: twice the PFN, tau 8 ms, the threshold margin), on their network; NEST then
+(ReSuMe's, ``cpgjax.learn.presets.drawn``: twice the PFN, tau 8 ms, the threshold margin), on their network; NEST then
 simulates each epoch twice as well (the threshold raised and lowered by the margin), as cpgjax does.
 
 Writes benchmarks/results/vs_nest.json (or ``--out`` in that folder).
@@ -151,9 +151,9 @@ def main(argv=None):
         cfg = CPGConfig(n_joints=1, neurons_per_joint=a.pool)
         tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if a.quick else 8)
     else:
-        from cpgjax.learn.presets import recommended
+        from cpgjax.learn.presets import drawn
 
-        cfg, tc = recommended()
+        cfg, tc = drawn()
         cfg = cfg.replace(n_joints=1, neurons_per_joint=a.pool)
         tc = tc.replace(epochs=10**6)  # no target stops in the timed epochs
     if a.quick:

@@ -23,15 +23,16 @@ pfn_indegree = 100
 [train]
 epochs = {epochs}
 train_cycles = 3
+start = "{start}"
 [rule]
 tau_d = 8.0
 tau_l = 8.0
 """
 
 
-def write(tmp_path, epochs=4):
+def write(tmp_path, epochs=4, start="drawn"):
     cfg = tmp_path / "tiny.toml"
-    cfg.write_text(TINY.format(epochs=epochs))
+    cfg.write_text(TINY.format(epochs=epochs, start=start))
     tg = T.random_targets(2, 590.0, seed=0, pool_sizes=[3, 5])
     tp = str(tmp_path / "targets.csv")
     T.save(tp, tg)
@@ -145,7 +146,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
     assert steps and max(steps) > 0  # the interrupt saved an epoch that is not a multiple of 1000
     done = max(steps)
     cfg2 = tmp_path / "more.toml"
-    cfg2.write_text(TINY.format(epochs=100000))
+    cfg2.write_text(TINY.format(epochs=100000, start="drawn"))
     r = subprocess.run(cmd + ["--resume"], cwd=ROOT, capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, CPGJAX_TEST_STOP_AFTER="2"))
     assert r.returncode == 0, r.stderr[-2000:]
@@ -154,7 +155,9 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
 
 
 @pytest.mark.parametrize("script, args", [
+    ("random_targets.py", ["--tiny", "--preset", "drawn"]),
     ("random_targets.py", ["--tiny"]),
+    ("speed_modulation.py", ["--tiny", "--preset", "drawn"]),
     ("speed_modulation.py", ["--tiny"]),
     ("levers.py", ["tiny", "{'hold_ms': 0.5}", "--tiny", "--full"]),
     ("vs_nest.py", ["--quick", "--rounds", "1", "--batches", "1,4", "--pool", "5", "--epochs-per-round", "1"]),
@@ -169,7 +172,12 @@ def test_benchmarks_run_at_tiny_size(script, args):
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout[r.stdout.index("{"):])
-    if script == "random_targets.py":
+    if script == "random_targets.py" and "drawn" not in args:
+        # the recommended start: a constructed readout, every neuron's count right from the first judged cycle
+        assert out["n_targets"] == 3 and out["judged_cycles"] == [6] and out["train_config"]["start"] == "constructed"
+        assert out["share_neurons_right"] == 1.0 and out["share_learned"] == 1.0 and out["missed_rate"] == 0.0
+        assert out["epochs_run"] <= 3 and out["extra_rate"] == 0.0
+    elif script == "random_targets.py":
         assert out["n_targets"] == 3 and out["epochs_run"] == 3 and out["judged_cycles"] == [6]
         # 3 epochs on a tiny PFN: no motor spike yet; the accounting must say so consistently
         assert out["missed_rate"] == 1.0 and out["share_neurons_right"] == 0.0 and out["share_learned"] == 0.0
@@ -182,6 +190,11 @@ def test_benchmarks_run_at_tiny_size(script, args):
         assert out["rates"][min(rates, key=lambda r: abs(float(r) - 250))]["share_survives"] == 1.0  # itself
         tr = out["training"]  # the training folder's history, summarised (3 epochs: one block each)
         assert tr["epochs_run"] == 3 and len(tr["stopped_epoch"]) == 2 and len(tr["share_neurons_right_by_tenth"]) == 3
+        if "drawn" in args:
+            assert out["construction"] is None and out["cpg_changes"]["train.start"] == "drawn"
+        else:  # constructed at the tiny run's one calibration rate; every neuron keeps its count at 500 Hz there
+            assert out["construction"]["calibration_rates_hz"] == [500.0] and "train.start" not in out["cpg_changes"]
+            assert out["rates"]["500"]["neurons_same_count_worst_cycle"] == 1.0
     elif script == "levers.py":
         assert 0.0 <= out["full_learned"] <= 1.0
     else:
@@ -224,7 +237,15 @@ def test_construct_builds_a_readout_that_eval_judges(tmp_path, capsys):
     assert main(["train", "--targets", tp, "--out", str(tmp_path / "x"), "--config", cfg, "--construct", "fast"]) == 2
     assert "--construct 'fast'" in capsys.readouterr().err
     assert main(["train", "--targets", tp, "--out", str(tmp_path / "y"), "--config", cfg, "--construct", "-3"]) == 2
-    assert "calibrate_hz" in capsys.readouterr().err
+    assert "construct_hz" in capsys.readouterr().err
     assert main(["train", "--targets", tp, "--out", str(tmp_path / "z"), "--config", cfg, "--construct", "400",
                  "--instances", "per-target"]) == 2
     assert "--instances per-target" in capsys.readouterr().err
+    assert main(["train", "--targets", tp, "--out", str(tmp_path / "w"), "--config", cfg, "--construct", "400",
+                 "--start", "drawn"]) == 2
+    assert "--start drawn" in capsys.readouterr().err
+    # the recommended settings start constructed: on per-target instances that is a usage error naming the way out
+    cfg_c, _ = write(tmp_path, start="constructed")
+    assert main(["train", "--targets", tp, "--out", str(tmp_path / "v"), "--config", cfg_c,
+                 "--instances", "per-target"]) == 2
+    assert "--start drawn" in capsys.readouterr().err

@@ -120,6 +120,28 @@ def test_motor_tonic_gain_for_the_trainers_network():
         motor_tonic_gain_for(cfg, (500.0, 250.0))
 
 
+def test_the_recommended_starter_enters_the_orbit_in_cycle_1():
+    """orbit_start on the recommended network at 250 Hz finds its starter time: from there every cycle from 1 on is
+    within 1 ms of the periodic orbit (cycle 1: 0.6 ms, then exact), where the authors' 5.0 ms spends cycles 1-4
+    off it (cycle 4 by 5.2 ms: the step into the orbit). Times between them lock later or into a cycle of two
+    lengths (5.5 ms: never within 1 ms)."""
+    from cpgjax.learn.presets import RECOMMENDED_T_START, recommended
+
+    cfg, _ = recommended()
+    ts, table = analysis.orbit_start(cfg.replace(t_start=5.0), 250.0)
+    assert ts == RECOMMENDED_T_START == cfg.t_start
+    assert len(table) == 40 and [t for t, _, _ in table[:2]] == [5.0, 5.1]
+    entry = {round(t, 1): e for t, e, _ in table}
+    assert entry[5.0] == 5 and entry[5.5] is None and entry[7.9] == 1
+    assert sorted(t for t, e in entry.items() if e == 1) == [5.1, 5.2, 7.8, 7.9, 8.0, 8.4]  # 7.8-8.0: the longest run
+    dev = analysis.orbit_deviation(cfg)
+    assert dev[1] == pytest.approx(0.6, abs=1e-6) and dev[2:].max() < 1e-6
+    old = analysis.orbit_deviation(cfg.replace(t_start=5.0))
+    assert old[4] == pytest.approx(5.2, abs=1e-6) and old[5:].max() < 1e-6
+    with pytest.raises(ValueError, match="regular"):
+        analysis.orbit_start(cfg.replace(tonic_kind="poisson"))
+
+
 def test_per_phase_time_normalisation_maps_each_phase_onto_the_reference():
     """speed_modulation.py's per-phase map: a spike in phase k goes linearly from that cycle's phase k onto the
     reference's phase k; with a phase missing it falls back to the whole-cycle scale."""

@@ -13,7 +13,7 @@ from cpgjax.learn.resume import ReSuMe
 
 def test_every_field_is_in_exactly_one_group():
     names = [f.name for cls in GROUPS.values() for f in dataclasses.fields(cls)]
-    assert len(names) == len(set(names)) == len(FIELD_GROUP) == 26  # and the rule (25 fields when split; support_only since)
+    assert len(names) == len(set(names)) == len(FIELD_GROUP) == 29  # and the rule (25 fields when split; support_only, then the Init group's 3, since)
     assert {f.name for f in dataclasses.fields(TrainConfig)} == {"rule", *GROUPS}
 
 
@@ -47,7 +47,9 @@ def test_replace_by_name_or_by_group():
     ({"tonic_hz": 250.0}, "tonic_hz"), ({"motor_state": "keep"}, "motor_state"), ({"tol_ms": float("nan")}, "tol_ms"),
     ({"neuron_freeze": 0}, "neuron_freeze"), ({"margin_mv": 5.0}, "margin_mv"), ({"hold_ms": -1.0}, "hold_ms"),
     ({"window_ms": 0.0}, "window_ms"), ({"aim_lag_ms": "1"}, "aim_lag_ms"), ({"bucket_size": 0}, "bucket_size"),
-    ({"x64": "yes"}, "x64"), ({"seed": -1}, "seed"),
+    ({"x64": "yes"}, "x64"), ({"seed": -1}, "seed"), ({"start": "random"}, "start"),
+    ({"construct_hz": (250.0, 0.0)}, "construct_hz"), ({"construct_hz": 250.0}, "construct_hz"),
+    ({"construct_residual": -0.5}, "construct_residual"),
 ])
 def test_a_bad_field_is_refused_by_its_group_naming_it(kw, field):
     with pytest.raises(ValueError, match=rf"TrainConfig\.{field} = "):

@@ -116,21 +116,19 @@ def train_run(cfg, tc, targets, out: str, *, resume: bool = False, checkpoint_ev
     """Train, export the weights and write ``train.json``; returns (FitResult, problem). ``instance_seeds``:
     one network seed per target (:func:`cpgjax.learn.train.prepare`), None for one shared instance.
     ``construct``: calibration rates (Hz): every target starts at a tuned constructed readout
-    (:func:`cpgjax.learn.readout.constructed_start`) and the rule then tunes only its synapses for the config's
-    epochs; ``tune=False`` keeps the construction as it is (no epoch runs)."""
+    (``TrainConfig(start="constructed", construct_hz=construct)``, :func:`cpgjax.learn.readout.constructed_start`)
+    and the rule then tunes only its synapses for the config's epochs; ``tune=False`` keeps the starting weights
+    as they are (no epoch runs)."""
     from ..learn import targets as T
     from ..learn.checkpoint import export_weights
     from ..learn.train import fit, prepare
 
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
-    problem = prepare(cfg, tc, targets, upstreams=upstreams, instance_seeds=instance_seeds)
-    built = None
     if construct is not None:
-        from ..learn.readout import constructed_start
-
-        problem, built = constructed_start(problem, calibrate_hz=construct, tune_latency=True)
-        tc = problem.train_config
+        tc = tc.replace(start="constructed", construct_hz=tuple(float(r) for r in construct))
+    problem = prepare(cfg, tc, targets, upstreams=upstreams, instance_seeds=instance_seeds)
+    built, tc = problem.construction, problem.train_config
     t1 = time.perf_counter()
     T.save(os.path.join(out, "targets.npz"), problem.targets)
     stop_after = int(os.environ["CPGJAX_TEST_STOP_AFTER"]) if os.environ.get("CPGJAX_TEST_STOP_AFTER") else None
@@ -344,6 +342,10 @@ def main_train(a) -> int:
         if a.pfn_size < 1:
             raise UsageError(f"--pfn-size {a.pfn_size}: must be >= 1 neuron per phase")
         cfg = cfg.replace(pfn_size=a.pfn_size)
+    if a.start == "drawn" and a.construct is not None:
+        raise UsageError(f"--construct {a.construct} builds a constructed start: it cannot go with --start drawn")
+    if a.start is not None:
+        tc = tc.replace(start=a.start)
     if (a.targets is None) == (a.random is None):
         raise UsageError("give exactly one of --targets FILE or --random N")
     if a.random is not None:
@@ -358,7 +360,8 @@ def main_train(a) -> int:
     if targets is None:
         from ..learn.train import prepare  # draw over the trained network's cycle
 
-        p = prepare(cfg, tc, None, n_random=a.random, target_seed=a.seed, instance_seeds=seeds)
+        p = prepare(cfg, tc.replace(start="drawn"), None, n_random=a.random, target_seed=a.seed,
+                    instance_seeds=seeds)  # the targets only: train_run builds any constructed start
         targets, ups = p.targets, p.upstreams
     construct = None
     if a.construct is not None:
@@ -368,6 +371,9 @@ def main_train(a) -> int:
             raise UsageError(f"--construct {a.construct!r}: expected a comma list of tonic rates in Hz") from None
         if seeds is not None:
             raise UsageError("--construct builds on one network: it cannot go with --instances per-target")
+    elif seeds is not None and tc.start == "constructed":
+        raise UsageError("--instances per-target: the constructed start (the recommended settings' start) builds on "
+                         "one network; add --start drawn to learn from drawn weights on each target's own network")
     try:
         res, problem = train_run(cfg, tc, targets, a.out, resume=a.resume, checkpoint_every=a.checkpoint_every,
                                  upstreams=ups, instance_seeds=seeds, construct=construct,
@@ -469,6 +475,10 @@ def add_parsers(sub) -> None:
                    help="instead of learning from drawn weights: a readout constructed for patterns that hold across "
                         "tonic rates (one synapse per desired spike, weight tuned to aim it), calibrated at these rates "
                         "(Hz, comma list, e.g. 300,400,500,600); --epochs N then tunes those synapses with the rule")
+    t.add_argument("--start", default=None, choices=["drawn", "constructed"],
+                   help="where the weights start (None: the config's, constructed): drawn, as the network builder "
+                        "draws them (the paper's way), or a constructed readout calibrated at TrainConfig.construct_hz "
+                        "(200-600 Hz) that the rule then tunes where it is not yet right")
     t.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     t.add_argument("--force", action="store_true", help="start afresh over an earlier training in --out")
     t.add_argument("--checkpoint-every", type=int, default=10, help="epochs between checkpoints")

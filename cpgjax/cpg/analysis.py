@@ -135,6 +135,73 @@ def npg_period(cfg, tonic_hz: float) -> float:
     return float(np.median(p[2:]))
 
 
+def orbit_deviation(cfg, tonic_hz: float = 250.0, n_cycles: int = 12) -> np.ndarray:
+    """``(n,)``: how far each cycle of ``cfg``'s NPG (alone, started from rest, constant tonic ``tonic_hz`` Hz) is
+    from the network's periodic orbit, in ms: the largest difference, over every phase's onset (from the
+    cycle's onset) and the period, from the last complete cycle of a run of ``n_cycles`` nominal cycles. Cycle 0
+    is the one the starter spike opens. A regular tonic drive locks the NPG into its orbit after a transient
+    whose length depends on where the starter spike (``CPGConfig.t_start``) falls between two tonic spikes
+    (:func:`orbit_start`); at a rate whose period is no whole number of tonic intervals the orbit is not
+    exactly periodic, and the deviation stays near a millisecond."""
+    from .builder import build_cpg
+    from ..sim.engine import Simulator
+    from ..sim.inputs import RateSchedule
+
+    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
+    t = cfg.run_ms(n_cycles, tonic_hz, margin=1.0)
+    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(tonic_hz)),
+                    record_spikes=phase_markers(cfg.n_phases)).run(t)
+    iv = phase_intervals(res, npg)
+    on = iv[0][:, 0]
+    if on.size < 4:
+        raise ValueError(f"the NPG of this config does not cycle at {tonic_hz:g} Hz ({on.size} cycle onsets)")
+    rel = np.full((on.size - 1, cfg.n_phases + 1), np.nan)
+    for c in range(on.size - 1):
+        for k in range(cfg.n_phases):
+            s = iv[k][:, 0]
+            s = s[(s >= on[c]) & (s < on[c + 1])]
+            if s.size:
+                rel[c, k] = s[0] - on[c]
+        rel[c, -1] = on[c + 1] - on[c]
+    dev = np.abs(rel - rel[-1]).max(axis=1)
+    return np.where(np.isnan(dev), np.inf, dev)
+
+
+def orbit_start(cfg, tonic_hz: float = 250.0, *, tol_ms: float = 1.0, n_cycles: int = 12) -> tuple[float, list]:
+    """``(t_start, table)``: the starter spike's time (ms, on the grid, within one tonic interval from
+    ``cfg.t_start``) from which ``cfg``'s NPG at ``tonic_hz`` enters its periodic orbit soonest (every cycle
+    from then on within ``tol_ms`` of it, :func:`orbit_deviation`); among the times that enter in the same
+    cycle, the middle of the longest run of them. ``table``: per time tried, ``(t_start, entry cycle or None,
+    largest deviation in cycles 1..n-2)``. A regular drive only (a Poisson drive has no tonic phase)."""
+    if cfg.tonic_kind != "regular":
+        raise ValueError(f"orbit_start: CPGConfig.tonic_kind = {cfg.tonic_kind!r}; only a regular drive has an orbit")
+    if not (np.isfinite(tonic_hz) and tonic_hz > 0):
+        raise ValueError(f"orbit_start: tonic_hz = {tonic_hz!r}; expected a rate > 0 Hz")
+    h = cfg.resolution
+    n = max(int(round(1000.0 / tonic_hz / h)), 1)
+    times = np.round(cfg.t_start + h * np.arange(n), 10)
+    table = []
+    for ts in times:
+        dev = orbit_deviation(cfg.replace(t_start=float(ts)), tonic_hz, n_cycles)
+        late = np.flatnonzero(dev[1:] >= tol_ms)
+        entry = int(late[-1] + 2) if late.size else 1
+        table.append((float(ts), entry if entry < dev.size - 1 else None, float(dev[1:-1].max())))
+    best = min(e for _, e, _ in table if e is not None) if any(e is not None for _, e, _ in table) else None
+    if best is None:
+        raise ValueError(f"orbit_start: the NPG never settles within {tol_ms} ms at {tonic_hz:g} Hz")
+    runs, cur = [], []
+    for i, (_, e, _) in enumerate(table):
+        if e == best:
+            cur.append(i)
+        elif cur:
+            runs.append(cur)
+            cur = []
+    if cur:
+        runs.append(cur)
+    run = max(runs, key=len)
+    return table[run[len(run) // 2]][0], table
+
+
 def motor_tonic_gain_for(cfg, tonic_hz=(250.0, 500.0)) -> float:
     """The ``CPGConfig.motor_tonic_gain`` that cancels the rate-dependent part of the motor neurons' mean PFN
     input between the tonic rates ``tonic_hz``: 1000 times the slope of 1/period (1/ms per Hz) of ``cfg``'s NPG

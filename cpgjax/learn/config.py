@@ -1,14 +1,15 @@
 """The training configuration: :class:`TrainConfig` (everything about training except the network and the
-targets), split by concern into five groups, the learning rules a configuration may name, and reading a
+targets), split by concern into six groups, the learning rules a configuration may name, and reading a
 configuration back from its dict.
 
 The groups: :class:`Optimiser` (``optimizer``, ``learning_rate``, ``adam_eps``, ``lr_decay_epochs``,
 ``lr_floor``); :class:`Schedule` (``epochs``, ``tonic_hz``, ``train_cycles``, ``skip_cycles``, ``motor_state``);
 :class:`Stopping` (``tol_ms``, ``learned_epochs``, ``neuron_freeze``); :class:`Transforms`, what acts on the rule's
 change (``hold_ms``, ``weight_noise``, ``margin_mv``, ``aim_gap_ms``, ``aim_lag_ms``, ``end_guard_ms``,
-``window_ms``); :class:`Layout`, the batch layout and precision (``max_spikes``, ``chunk_subs``, ``bucket_size``,
-``x64``, ``seed``). Each group checks its own fields. ``TrainConfig(rule, optimiser, schedule, stopping,
-transforms, layout)`` holds one of each; a field is also read, given and replaced by its own name
+``window_ms``, ``support_only``); :class:`Init`, where the weights start (``start``, ``construct_hz``,
+``construct_residual``); :class:`Layout`, the batch layout and precision (``max_spikes``, ``chunk_subs``,
+``bucket_size``, ``x64``, ``seed``). Each group checks its own fields. ``TrainConfig(rule, optimiser, schedule,
+stopping, transforms, init, layout)`` holds one of each; a field is also read, given and replaced by its own name
 (``tc.margin_mv``, ``TrainConfig(margin_mv=0.2)``, ``tc.replace(epochs=600)``), and a configuration is stored as
 one flat dict of those names (config files' ``[train]`` tables, checkpoints and results files alike). The numbers
 a sweep varies are traced by the jitted epoch (:class:`cpgjax.learn.step.Hyper`); the rest shapes the program
@@ -162,6 +163,33 @@ class Transforms:
             _bad("window_ms", self.window_ms, "a window in (0, 1000] ms, or None")
 
 
+#: where each target's weights start (:class:`Init`): drawn as the network builder draws them, or a constructed
+#: readout (:func:`cpgjax.learn.readout.constructed_start`)
+STARTS = ("drawn", "constructed")
+
+
+@dataclass(frozen=True)
+class Init:
+    """Where each target's PFN->motor weights start. ``drawn``: the network builder's random weights, which the
+    rule then learns from (the paper's way). ``constructed``: one strong synapse per desired spike
+    (:func:`cpgjax.learn.readout.constructed_start`), its PFN neuron chosen for timing that holds at the
+    calibration rates ``construct_hz`` (weighed by ``construct_residual``) and its weight set so its motor spike
+    lands on the desired time; the rule then tunes only those synapses (``support_only``), in the targets whose
+    training cycles are not yet right. Needs one network instance for every target."""
+
+    start: str = "drawn"
+    construct_hz: tuple = (200.0, 300.0, 400.0, 500.0, 600.0)  # Hz: where the chosen PFN neurons' timing is measured
+    construct_residual: float = 0.75  # ms of aim traded per ms of the timing's move across the calibration rates
+
+    def __post_init__(self):
+        if self.start not in STARTS:
+            _bad("start", self.start, f"one of {STARTS}")
+        if not isinstance(self.construct_hz, (tuple, list)) or any(not is_rate(r) for r in self.construct_hz):
+            _bad("construct_hz", self.construct_hz, f"a tuple of tonic rates each in (0, {MAX_RATE_HZ:g}] Hz")
+        if not _real(self.construct_residual, 0, 100):
+            _bad("construct_residual", self.construct_residual, "a weight in [0, 100)")
+
+
 @dataclass(frozen=True)
 class Layout:
     """The batch layout and the precision (no effect on what is learned, but for float64 against float32)."""
@@ -184,7 +212,7 @@ class Layout:
 
 #: the groups of :class:`TrainConfig`, by their field name in it
 GROUPS = {"optimiser": Optimiser, "schedule": Schedule, "stopping": Stopping, "transforms": Transforms,
-          "layout": Layout}
+          "init": Init, "layout": Layout}
 #: every field's name -> the group that holds it
 FIELD_GROUP = {f.name: g for g, cls in GROUPS.items() for f in dataclasses.fields(cls)}
 
@@ -200,17 +228,18 @@ class TrainConfig:
     schedule: Schedule
     stopping: Stopping
     transforms: Transforms
+    init: Init
     layout: Layout
 
     def __init__(self, rule: Rule | None = None, optimiser: Optimiser | None = None, schedule: Schedule | None = None,
-                 stopping: Stopping | None = None, transforms: Transforms | None = None, layout: Layout | None = None,
-                 **fields):
+                 stopping: Stopping | None = None, transforms: Transforms | None = None, init: Init | None = None,
+                 layout: Layout | None = None, **fields):
         rule = resume_mod.ReSuMe() if rule is None else rule
         if not isinstance(rule, Rule):
             raise ValueError(f"TrainConfig.rule = {rule!r}: expected a learning rule (split, change, project; "
                              f"cpgjax.learn.rule.Rule), e.g. ReSuMe() or PSD()")
         given = {"optimiser": optimiser, "schedule": schedule, "stopping": stopping, "transforms": transforms,
-                 "layout": layout}
+                 "init": init, "layout": layout}
         unknown = sorted(set(fields) - set(FIELD_GROUP))
         if unknown:
             raise TypeError(f"TrainConfig: unknown field(s) {unknown}; known: rule, {', '.join(GROUPS)} and "

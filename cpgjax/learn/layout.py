@@ -48,6 +48,7 @@ class Problem(NamedTuple):
     # learned time-normalised, compressed with the period as the paper's Fig. 4 shows
     start_weights: np.ndarray | None = None  # (B, n_pfn, max n_motor): where each target starts instead of the
     # drawn initial weights (a constructed readout, :func:`cpgjax.learn.readout.constructed_start`); None: drawn
+    construction: dict | None = None  # how the constructed readout could aim (``TrainConfig(start="constructed")``)
 
     @property
     def instance_seeds(self) -> np.ndarray:
@@ -69,7 +70,9 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     ``instance_seeds``: None (every target trains on the one instance of ``cpg_config``) or ``(B,)`` integers:
     target b trains on ``cpg_config.replace(seed=instance_seeds[b])`` (each distinct seed's upstream is
     simulated once). ``upstreams``: :attr:`Problem.upstreams` of an earlier call with the same instances (a
-    flat per-rate tuple is taken for one instance)."""
+    flat per-rate tuple is taken for one instance). With ``train_config.start == "constructed"`` every target
+    starts at its constructed readout (:func:`cpgjax.learn.readout.constructed_start`, which then also simulates
+    the upstream at each of ``construct_hz``), recorded in :attr:`Problem.construction`."""
     tc = train_config
     h = cpg_config.resolution
     seeds_b = check_instance_seeds(instance_seeds, targets.n_targets if targets is not None else n_random,
@@ -132,8 +135,15 @@ def prepare(cpg_config: CPGConfig, train_config: TrainConfig, targets: targets_m
     np.add.at(counts, (targets.target, targets.neuron), 1)
     d_pad = max(1, int(counts.max(initial=0)))
     sign = np.stack([np.where(c.pfn_inhibitory, -1, 1).astype(np.int32) for c in cpgs])
-    return Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
-                   buckets, m_pad, d_pad, cycle_ms, seeds, instance_of.astype(np.int64), time_scale)
+    problem = Problem(cpg_config, tc, targets, upstreams, inputs, sign, tuple(c.initial_motor_weights for c in cpgs),
+                      buckets, m_pad, d_pad, cycle_ms, seeds, instance_of.astype(np.int64), time_scale)
+    if tc.start == "constructed":  # every target starts at its constructed readout; the rule tunes only those synapses
+        from .readout import constructed_start
+
+        problem, info = constructed_start(problem, calibrate_hz=tc.construct_hz, residual_weight=tc.construct_residual,
+                                          tune_latency=True)
+        problem = problem._replace(construction=info)
+    return problem
 
 
 def _pad_batch(x, n):

@@ -3,8 +3,17 @@ cycles it judges: one place for the presets the command line, the walking task a
 from __future__ import annotations
 
 
-def recommended():
-    """The network and training settings the benchmarks found best (benchmarks/README.md, lever table)."""
+#: the recommended network's starter spike time (ms): ``analysis.orbit_start`` of it at 250 Hz
+RECOMMENDED_T_START = 7.9
+#: the recommended network's tonic input onto every PFN neuron (pA, scaled by its rheobase: ``CPGConfig.w_tonic_pfn``)
+RECOMMENDED_W_TONIC_PFN = 100.0
+
+
+def drawn():
+    """ReSuMe from the network builder's drawn weights, the paper's way, with the settings the lever study found
+    best for it (benchmarks/README.md, lever table), on the authors' starter time: what :func:`recommended` was
+    before the constructed start, kept by this name. Its learned patterns hold only at the rate they were
+    trained at, and from the NPG's fifth cycle on."""
     from ..cpg.builder import CPGConfig
     from .resume import ReSuMe
     from .config import TrainConfig
@@ -16,7 +25,25 @@ def recommended():
                             aim_gap_ms=3.0, end_guard_ms=1.0)
 
 
-#: judged cycles: after the NPG's start-up transient (cycles 0-4 differ in phase timing by up to 7 ms; from
-#: cycle 5 on the regular drive locks the network into a periodic orbit; training uses cycles 5-7, and cycle 5
-#: of a continuous run still starts from the start-up cycle 4). Cycles 1-5 are reported apart.
+def recommended():
+    """The network and training settings cpgjax recommends: :func:`drawn`'s, with three changes that make a
+    pattern hold at every tonic rate from 200 to 500 Hz and from the first cycle on (the speed study in
+    benchmarks/README.md). The starter spike at ``RECOMMENDED_T_START``, where the NPG enters its periodic
+    orbit in cycle 1 at 250 Hz (cycle 1 within 0.6 ms of it, then exact) instead of cycle 5 from the authors'
+    5.0 ms (:func:`cpgjax.cpg.analysis.orbit_start`); the tonic input reaching the PFN (``w_tonic_pfn``), so
+    that PFN latencies shrink with the period; and each target starting at a constructed readout
+    (``TrainConfig(start="constructed")``: one strong synapse per desired spike, on a PFN neuron whose timing
+    holds across 200-600 Hz), which the rule then tunes where it is not yet right."""
+    cfg, tc = drawn()
+    return (cfg.replace(t_start=RECOMMENDED_T_START, w_tonic_pfn=RECOMMENDED_W_TONIC_PFN),
+            tc.replace(start="constructed"))
+
+
+#: the presets by name (``--preset`` of the command line and the benchmarks)
+PRESETS = {"recommended": recommended, "drawn": drawn}
+
+
+#: judged cycles: after the NPG's start-up (from the authors' starter time, cycles 0-4 differ in phase timing by up
+#: to 7 ms and the regular drive locks the network into its periodic orbit from cycle 5 on; from the recommended
+#: starter time, from cycle 1 on); training uses cycles 5-7. Cycles 1-5 are reported apart.
 JUDGED = range(6, 10)

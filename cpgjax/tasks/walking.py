@@ -612,11 +612,11 @@ def decoded_error(walk: NetworkWalk) -> tuple[float, np.ndarray]:
 
 
 def train_config(**kw):
-    """The trainer's settings for a gait: the recommended ones (:func:`cpgjax.learn.presets.recommended`) with the
-    coding window as the rule's window (``TrainConfig.window_ms``); ``kw`` overrides."""
-    from ..learn.presets import recommended
+    """The trainer's settings for a gait: ReSuMe from drawn weights with the settings found best for it
+    (:func:`cpgjax.learn.presets.drawn`) with the coding window as the rule's window (``TrainConfig.window_ms``); ``kw`` overrides."""
+    from ..learn.presets import drawn
 
-    _, tc = recommended()
+    _, tc = drawn()
     base = dict(window_ms=PopulationCode().window_ms, epochs=600)
     base.update(kw)
     if "tonic_hz" in base:
