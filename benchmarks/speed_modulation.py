@@ -8,8 +8,8 @@ A pattern *survives* at a rate when, in every judged cycle, at least 95% of its 
 250 Hz and the mean normalised shift against the 250 Hz output is within 3 ms (against the 250 Hz output, so
 that learning errors do not count twice; the same figure against the desired pattern is reported too).
 
-    python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--train-rates 250,500]
-                                          [--cpg "{'w_tonic_pfn': 100.0}"] [--out speed_modulation.json] [--tiny]
+    python benchmarks/speed_modulation.py [--dir TRAINING_DIR] [--n-targets 16] [--train-rates 250,500] [--preset drawn]
+                                          [--cpg "{...}"] [--train "{...}"] [--out speed_modulation.json] [--tiny]
 
 ``--cpg``: CPGConfig fields (a Python dict literal) changed from the recommended network, e.g. the tonic input
 reaching the PFN (``w_tonic_pfn``).
@@ -122,6 +122,8 @@ def main():
     ap.add_argument("--preset", default="recommended", choices=sorted(PRESETS),
                     help="the network and training settings (cpgjax.learn.presets): recommended (a constructed start "
                          "the rule tunes) or drawn (ReSuMe from drawn weights)")
+    ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the preset's settings (a dict "
+                    "literal), e.g. \"{'construct_residual': 0.5}\"")
     ap.add_argument("--out", default="speed_modulation.json", help="results file name under results/")
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args()
@@ -133,6 +135,10 @@ def main():
             cfg = cfg.replace(**cpg_kw)
         except (TypeError, ValueError) as e:
             ap.error(f"--cpg: {e}")
+        try:
+            tc = tc.replace(**dict_arg(ap, "--train", a.train))
+        except (TypeError, ValueError) as e:
+            ap.error(f"--train: {e}")
         tc = tc.replace(tonic_hz=tuple(float(x) for x in a.train_rates.split(",")))
         n, pools = a.n_targets, (5, 250)
         if a.tiny:
@@ -145,8 +151,9 @@ def main():
         a.dir = tempfile.mkdtemp(prefix="speedmod-")
         p = prepare(cfg, tc.replace(start="drawn"), None, n_random=n, pool_sizes=pools, target_seed=7)  # the targets
         train_run(cfg, tc, p.targets, a.dir, progress=not a.tiny)
-    elif cpg_kw or a.preset != "recommended":
-        ap.error("--cpg and --preset apply to the network trained here; with --dir the network is the checkpoint's")
+    elif cpg_kw or a.preset != "recommended" or a.train != "{}":
+        ap.error("--cpg, --train and --preset apply to the network trained here; with --dir the network is the "
+                 "checkpoint's")
     cfg, W, n_motor = load_weights(a.dir)
     tg = T.load(os.path.join(a.dir, "targets.npz"))
     runs, periods, bounds = {}, {}, {}
@@ -193,7 +200,8 @@ def main():
         training = training_summary(info)
         train_rates = ",".join(f"{r:g}" for r in tcd.get("tonic_hz", tcd.get("tonic_rates", ())))  # either name
         changes.update({f"train.{k}": v for k, v in tcd.items()
-                        if k in ("margin_mv", "weight_noise", "epochs", "start") and v != ref_t.get(k, "drawn")})
+                        if k in ("margin_mv", "weight_noise", "epochs", "start", "construct_residual", "construct_hz")
+                        and v != ref_t.get(k)})
     construction = info.get("construction") if isinstance(info, dict) else None  # a constructed start, tuned
     made = os.path.join(a.dir, "construct.json")
     if os.path.exists(made):  # weights constructed, not trained (speed_construct.py)
