@@ -17,6 +17,12 @@ ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 
 
+def json_get(root, name):
+    """Another results file, loaded (for a claim that compares two)."""
+    with open(os.path.join(root, name)) as f:
+        return json.load(f)
+
+
 def _profile(d, settings, B):
     """The case of an epoch_profile.json for one settings and batch size."""
     return next(c for c in d["cases"] if c["settings"] == settings and c["B"] == B)
@@ -61,9 +67,9 @@ def _generator_only(d):
 
 #: (document, text with {} fields, results file, [(value of the results, format), ...])
 CLAIMS = [
-    ("benchmarks/README.md", "| patterns surviving, per-phase normalisation | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation.json",
+    ("benchmarks/README.md", "| patterns surviving, per-phase normalisation | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation_drawn.json",
      [(lambda d, r=r: 100 * d[f"share_pattern_survives_{r}hz_per_phase"], ".0f%") for r in (200, 300, 400, 500, 600)]),
-    ("benchmarks/README.md", "| neurons with the 250 Hz count (worst cycle) | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation.json",
+    ("benchmarks/README.md", "| neurons with the 250 Hz count (worst cycle) | - | {} | 100% | {} | {} | {} | {} |", "speed_modulation_drawn.json",
      [(lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".0f%") for r in (200, 300, 400, 500, 600)]),
     ("benchmarks/README.md", "or on the CPG: {} of {} spikes.", "scaling.json",
      [(lambda d: sum(c["spikes_differing_f64"] for c in _generator_driven(d)), "d"),
@@ -106,11 +112,16 @@ CLAIMS = [
      [(lambda d: d["firmware_simavr"]["pulse_error_deg_max_abs"], ".2f")]),
     ("README.md", "{} random targets trained at once and judged in the full network: {} learned", "random_targets.json",
      [(lambda d: d["n_targets"], "d"), (lambda d: 100 * d["share_learned"], ".1f%")]),
-    ("README.md", "mean spike shift {} ms (the paper: about 2.1 ms)", "random_targets.json",
-     [(lambda d: d["mean_shift_ms"], ".2f")]),
+    ("README.md", "mean spike shift {} ms (the paper: about 2.1 ms), every target right from the first\n  cycle after the start",
+     "random_targets.json",
+     [(lambda d: d["share_learned_cycles_1_9"] == 1.0 and d["train_config"]["start"] == "constructed"
+       and d["mean_shift_ms"], ".2f")]),
+    ("README.md", "the paper's way (`--preset drawn`): {} learned, {} ms (`random_targets_drawn.json`)",
+     "random_targets_drawn.json",
+     [(lambda d: 100 * d["share_learned"], ".1f%"), (lambda d: d["mean_shift_ms"], ".2f")]),
     ("README.md", "for 256 targets, every fixed cost included, is {}-{}x faster per round", "vs_nest_recommended.json",
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
-    ("README.md", "with the recommended settings, and {}-{}x with the\n  paper's plain rule", "vs_nest.json",
+    ("README.md", "with ReSuMe's best settings, and {}-{}x with\n  the paper's plain rule", "vs_nest.json",
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
     ("benchmarks/README.md", "Floors: end to end >= 100x at B = 256 for both: met (plain {}-{}x", "vs_nest.json",
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
@@ -147,12 +158,71 @@ CLAIMS = [
     ("README.md", "none of\n  {} servo pulses is off the commanded angle by more than 1 deg (largest {} deg)", "deploy.json",
      [(lambda d: d["learned_cpg_firmware_simavr"]["pulses_over_1deg"] == 0 and d["learned_cpg_firmware_simavr"]["pulses_compared"], "d"),
       (lambda d: d["learned_cpg_firmware_simavr"]["follow_error_deg_max"], ".2f")]),
-    ("README.md", "no random target keeps its pattern at 500 Hz", "speed_modulation.json",
-     [(lambda d: d["share_pattern_survives_500hz"] == 0.0 or None, "")]),
+    ("README.md", "every one of {} random patterns holds at\n  200, 300, 400 and 500 Hz", "speed_modulation.json",
+     [(lambda d: all(d[f"share_pattern_survives_{r}hz"] == 1.0 for r in (200, 300, 400, 500))
+       and all(d["rates"][str(r)]["neurons_same_count_worst_cycle"] >= 0.95 for r in (200, 300, 400, 500))
+       and d["accuracy_at_base_rate"]["share_learned"] == 1.0 and d["n_targets"], "d")]),
+    ("README.md", "none holds at 600 Hz yet. Learned from drawn weights, none holds at any other rate",
+     "speed_modulation_drawn.json",
+     [(lambda d: (all(d[f"share_pattern_survives_{r}hz"] == 0.0 for r in (200, 300, 400, 500, 600))
+                  and json_get(RESULTS, "speed_modulation.json")["share_pattern_survives_600hz"] == 0.0) or None, "")]),
+    ("README.md", "makes {}% of {} targets right in cycles 1-3 (`random_targets_16_drawn_t79.json`; {}% before)",
+     "random_targets_16_drawn_t79.json",
+     [(lambda d: 100 * d["share_learned_cycles_1_3"], ".1f"), (lambda d: d["n_targets"], "d"),
+      (lambda d: 100 * json_get(RESULTS, "random_targets_16.json")["share_learned_cycles_1_3"], ".2f")]),
+    ("README.md", "and {}% of the spikes within 1 ms (the\nchoice trades aim", "random_targets.json",
+     [(lambda d: 100 * d["share_spikes_within_1ms"], ".0f")]),
     ("README.md", "turns by up\nto {} deg in 20 s at rates it was not trained at", "gait_speed.json",
      [(_sweep_drift_max, ".0f")]),
-    ("README.md", "learned: {}% of the {} targets are right in cycles 1-3", "random_targets.json",
-     [(lambda d: 100 * d["share_learned_cycles_1_3"], ".1f"), (lambda d: d["n_targets"], "d")]),
+    ("benchmarks/README.md", "| targets learned, cycles 6-9 | **{}** | {} | >= 95% |", "random_targets.json",
+     [(lambda d: 100 * d["share_learned"], ".1f%"),
+      (lambda d: 100 * json_get(RESULTS, "random_targets_drawn.json")["share_learned"], ".1f%")]),
+    ("benchmarks/README.md", "| mean spike shift (median) | **{} ms** ({}) | {} ms ({}) | <= 2.1 ms |", "random_targets.json",
+     [(lambda d: d["mean_shift_ms"], ".2f"), (lambda d: d["median_shift_ms"], ".2f"),
+      (lambda d: json_get(RESULTS, "random_targets_drawn.json")["mean_shift_ms"], ".2f"),
+      (lambda d: json_get(RESULTS, "random_targets_drawn.json")["median_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", "| desired spikes within 1 ms | {} | {} | |", "random_targets.json",
+     [(lambda d: 100 * d["share_spikes_within_1ms"], ".1f%"),
+      (lambda d: 100 * json_get(RESULTS, "random_targets_drawn.json")["share_spikes_within_1ms"], ".1f%")]),
+    ("benchmarks/README.md", "| learned in cycles 1-3 / over cycles 1-9 | **{} / {}** | {} / {} | >= 90% / >= 90% |",
+     "random_targets.json",
+     [(lambda d: 100 * d["share_learned_cycles_1_3"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_9"], ".1f%"),
+      (lambda d: 100 * json_get(RESULTS, "random_targets_drawn.json")["share_learned_cycles_1_3"], ".1f%"),
+      (lambda d: 100 * json_get(RESULTS, "random_targets_drawn.json")["share_learned_cycles_1_9"], ".1f%")]),
+    ("benchmarks/README.md", "| wall time: upstream and construction / training / judging | {} / {} / {} s ({} s) |",
+     "random_targets.json",
+     [(lambda d: d["upstream_s"], ".0f"), (lambda d: d["train_s"], ".0f"), (lambda d: d["eval_s"], ".0f"),
+      (lambda d: d["wall_s"], ".0f")]),
+    ("benchmarks/README.md", "| recommended: patterns surviving (whole cycle / each phase apart) | {} / {} | {} / {} | {} / {} | {} / {} | {} / {} |",
+     "speed_modulation.json",
+     [(lambda d, r=r, k=k: 100 * d[f"share_pattern_survives_{r}hz{k}"], ".0f%")
+      for r in (200, 300, 400, 500, 600) for k in ("", "_per_phase")]),
+    ("benchmarks/README.md", "| recommended: neurons with the 250 Hz count, worst cycle | {} | {} | {} | {} | {} |",
+     "speed_modulation.json",
+     [(lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".1f%" if r < 500 else ".2f%")
+      for r in (200, 300, 400, 500, 600)]),
+    ("benchmarks/README.md", "| recommended: patterns within 3 ms of the desired one (time-normalised) | {} | {} | {} | {} | {} |",
+     "speed_modulation.json",
+     [(lambda d, r=r: 100 * d["rates"][str(r)]["share_survives_vs_desired"], ".0f%") for r in (200, 300, 400, 500, 600)]),
+    ("benchmarks/README.md", "| ReSuMe from drawn weights: patterns surviving | {} | {} | {} | {} | {} |",
+     "speed_modulation_drawn.json",
+     [(lambda d, r=r: 100 * d[f"share_pattern_survives_{r}hz"], ".0f%") for r in (200, 300, 400, 500, 600)]),
+    ("benchmarks/README.md", "| ReSuMe from drawn weights: neurons with the 250 Hz count | {} | {} | {} | {} | {} |",
+     "speed_modulation_drawn.json",
+     [(lambda d, r=r: 100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"], ".0f%") for r in (200, 300, 400, 500, 600)]),
+    ("benchmarks/README.md", "At 250 Hz all {} are learned (mean shift {} ms)", "speed_modulation.json",
+     [(lambda d: d["accuracy_at_base_rate"]["share_learned"] == 1.0 and d["n_targets"], "d"),
+      (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
+    ("benchmarks/README.md", "| the same, starter at 7.9 ms (`random_targets_16_drawn_t79.json`) | {} | {} | {} |",
+     "random_targets_16_drawn_t79.json",
+     [(lambda d: d["cpg_config"]["t_start"] == 7.9 and 100 * d["share_learned"], ".1f%"),
+      (lambda d: 100 * d["share_learned_cycles_1_3"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_9"], ".1f%")]),
+    ("benchmarks/README.md", "| ReSuMe from drawn weights, starter at 5.0 ms (`random_targets_16.json`) | {} | {} | {} |",
+     "random_targets_16.json",
+     [(lambda d: 100 * d["share_learned"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_3"], ".2f%"),
+      (lambda d: 100 * d["share_learned_cycles_1_9"], ".0f%")]),
+    ("benchmarks/README.md", "(0.{}% missed in cycles\n1-5 against 0.{}% in cycles 6-9)", "random_targets_16_drawn_t79.json",
+     [(lambda d: round(1e4 * d["startup_cycles_1_5"]["missed_rate"]), "02d"), (lambda d: round(1e4 * d["missed_rate"]), "02d")]),
     ("docs/guide.md", "it falls silent about {} ms after the cut", "self_sustaining.json",
      [(lambda d: d["default"]["after_cut"]["250.0"]["runs_on_ms"], ".0f")]),
     ("docs/guide.md", "keeps its spike counts in {}% of its motor neurons at 300 Hz and {}%\nat 500 Hz ({} random targets",
@@ -242,9 +312,6 @@ CLAIMS = [
        and d["accuracy_at_base_rate"]["share_learned"] == 1.0 and d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
     ("benchmarks/README.md", "hold: {} of the neurons).", "speed_lever_construct16_tuned_200_600.json",
      [(lambda d: d["rates"]["600"]["share_survives"] == 0.0 and 100 * d["rates"]["600"]["neurons_same_count_worst_cycle"], ".1f%")]),
-    ("README.md", "(`speed_lever_construct16_tuned.json`), and calibrated at 200 Hz too, at {}-{} Hz", "speed_lever_construct16_tuned_200_600.json",
-     [(lambda d: min(int(r) for r in d["rates"] if d["rates"][r]["share_survives"] == 1.0), "d"),
-      (lambda d: max(int(r) for r in d["rates"] if d["rates"][r]["share_survives"] == 1.0), "d")]),
     ("benchmarks/README.md", "{} of 16 each), and at 250 Hz every target is learned with a", "speed_lever_construct16_tuned.json",
      [(lambda d: d["construction"]["tune_latency"] and d["n_targets"] == 16
        and d["accuracy_at_base_rate"]["share_learned"] == 1.0
@@ -253,9 +320,6 @@ CLAIMS = [
      [(lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
     ("benchmarks/README.md", " ms ({} ms untuned)", "speed_lever_construct16_rw075.json",
      [(lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
-    ("README.md", "300-600 Hz, and with PFN neurons chosen for timing that holds, all {} random patterns of one run at 200-400 Hz",
-     "speed_lever_construct16_rw05.json",
-     [(lambda d: all(d["rates"][r]["share_survives"] == 1.0 for r in ("200", "300", "400")) and d["n_targets"], "d")]),
     ("benchmarks/README.md", "| constructed readout on cycles 1-9, no training (`speed_construct.py`) | {} | {} | {} | {} | {} | - |",
      "speed_construct_startup16.json",
      [(lambda d: 100 * d["share_learned"], ".1f%"), (lambda d: d["mean_shift_ms"], ".2f"),
@@ -266,10 +330,6 @@ CLAIMS = [
      + [(lambda d: max(x["mean_shift_ms"] for x in d["per_cycle"][4:]), ".2f")]),
     ("benchmarks/README.md", "in cycle 4 every one of them is off by {} ms on average", "speed_construct_startup16.json",
      [(lambda d: d["per_cycle"][3]["share_learned"] == 0.0 and d["per_cycle"][3]["mean_shift_ms"], ".2f")]),
-    ("README.md", "all {} are learned at 250 Hz ({} ms) and all 16 hold at 300, 400 and 500 Hz", "speed_lever_construct16_tuned.json",
-     [(lambda d: d["accuracy_at_base_rate"]["share_learned"] == 1.0 and all(
-         d["rates"][r]["share_survives"] == 1.0 for r in ("300", "400", "500")) and d["n_targets"], "d"),
-      (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]),
     ("benchmarks/README.md", "| the same with each weight tuned to aim (`--tune-latency`) | {} | {} | {} | {} | {} | - |",
      "speed_construct_startup16_tuned.json",
      [(lambda d: d["construction"]["tune_latency"] and 100 * d["share_learned"], ".1f%"), (lambda d: d["mean_shift_ms"], ".2f"),
