@@ -1,4 +1,5 @@
-"""Train random target patterns with ReSuMe from Python and judge them in the full network.
+"""Train random target patterns from Python and judge them in the full network: the recommended settings start each
+target at a constructed readout that ReSuMe tunes; ``presets.drawn()`` learns with ReSuMe from drawn weights.
 
     python examples/train_random_targets.py          # 16 random targets on the recommended network (minutes)
     python examples/train_random_targets.py --tiny   # 2 targets, a few epochs, a small network
@@ -14,7 +15,7 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser()
     ap.add_argument("--tiny", action="store_true")
     a = ap.parse_args(argv)
-    cfg, tc = recommended()  # the settings the lever study found best
+    cfg, tc = recommended()  # the settings the speed study found best
     n = 16
     if a.tiny:
         cfg, tc, n = cfg.replace(pfn_size=150, pfn_indegree=50), tc.replace(epochs=40), 2
