@@ -464,7 +464,7 @@ def add_parsers(sub) -> None:
     t.add_argument("--lr", type=float, default=None, help="learning rate (None: the config's, 1.0)")
     t.add_argument("--motor-state", choices=["reset", "carry"], default=None,
                    help="reset the motor pool each epoch or carry it (None: the config's, carry)")
-    t.add_argument("--pfn-size", type=int, default=None, help="PFN neurons per phase (None: the config's, 2000)")
+    t.add_argument("--pfn-size", type=int, default=None, help="PFN neurons per phase (None: the config's, 1000)")
     t.add_argument("--x64", action="store_true", help="float64 training")
     t.add_argument("--seed", type=int, default=None, help="seed of --random targets (default 0; refused with "
                    "--targets, where it would have no effect)")

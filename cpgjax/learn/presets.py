@@ -5,9 +5,6 @@ from __future__ import annotations
 
 #: the recommended network's starter spike time (ms): ``analysis.orbit_start`` of it at 250 Hz
 RECOMMENDED_T_START = 7.9
-#: PFN neurons per phase in the recommended network: twice ReSuMe's, so the construction finds, for more desired
-#: spikes, a PFN neuron that both aims it and keeps its timing across rates
-RECOMMENDED_PFN_SIZE = 2000
 #: the recommended network's tonic input onto every PFN neuron (pA, scaled by its rheobase: ``CPGConfig.w_tonic_pfn``)
 RECOMMENDED_W_TONIC_PFN = 100.0
 
@@ -29,17 +26,17 @@ def drawn():
 
 
 def recommended():
-    """The network and training settings cpgjax recommends: :func:`drawn`'s, with four changes that make a
+    """The network and training settings cpgjax recommends: :func:`drawn`'s, with three changes that make a
     pattern hold at every tonic rate from 200 to 500 Hz and from the first cycle on (the speed study in
     benchmarks/README.md). The starter spike at ``RECOMMENDED_T_START``, where the NPG enters its periodic
     orbit in cycle 1 at 250 Hz (cycle 1 within 0.6 ms of it, then exact) instead of cycle 5 from the authors'
     5.0 ms (:func:`cpgjax.cpg.analysis.orbit_start`); the tonic input reaching the PFN (``w_tonic_pfn``), so
     that PFN latencies shrink with the period; and each target starting at a constructed readout
     (``TrainConfig(start="constructed")``: one strong synapse per desired spike, on a PFN neuron whose timing
-    holds across 200-600 Hz), which the rule then tunes where it is not yet right; with 2000 PFN neurons per phase
-    (``RECOMMENDED_PFN_SIZE``) for the construction to choose from."""
+    holds across 200-600 Hz), which the rule then tunes where it is not yet right. (2000 PFN neurons per phase
+    aim more spikes within 1 ms but hold fewer patterns at 500 Hz: the speed study's lever table.)"""
     cfg, tc = drawn()
-    return (cfg.replace(t_start=RECOMMENDED_T_START, w_tonic_pfn=RECOMMENDED_W_TONIC_PFN, pfn_size=RECOMMENDED_PFN_SIZE),
+    return (cfg.replace(t_start=RECOMMENDED_T_START, w_tonic_pfn=RECOMMENDED_W_TONIC_PFN),
             tc.replace(start="constructed"))
 
 
