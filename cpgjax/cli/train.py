@@ -437,7 +437,8 @@ def main_demo(a) -> int:
 
     print(f"cpgjax demo: {a.n_targets} random targets (pools {a.min_pool}-{a.max_pool} motor neurons, 1-3 spikes "
           f"per neuron and cycle) on the {cfg.n_phases}-phase CPG with {cfg.pfn_size} PFN neurons per phase")
-    p = prepare(cfg, tc, None, n_random=a.n_targets, pool_sizes=(a.min_pool, a.max_pool), target_seed=a.seed)
+    p = prepare(cfg, tc.replace(start="drawn"), None, n_random=a.n_targets, pool_sizes=(a.min_pool, a.max_pool),
+                target_seed=a.seed)  # the targets only: train_run builds the constructed start
     res, problem = train_run(cfg, tc, p.targets, a.out, upstreams=p.upstreams)
     print("judging in the full network (a continuous run; cycles 6-9, after the start-up transient) ...")
     s = eval_run(a.out, progress=False)
