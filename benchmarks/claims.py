@@ -23,6 +23,16 @@ def json_get(root, name):
         return json.load(f)
 
 
+def _lever_cells():
+    """The speed lever table's cells of one speed_modulation file: per rate 200-600 Hz the patterns surviving and
+    (in brackets) the neurons keeping their count; then the share learned and the mean shift at 250 Hz."""
+    cells = [(lambda d, r=r: "%.0f%% (%.1f%%)" % (100 * d[f"share_pattern_survives_{r}hz"],
+                                                   100 * d["rates"][str(r)]["neurons_same_count_worst_cycle"]), "s")
+             for r in (200, 300, 400, 500, 600)]
+    return cells + [(lambda d: 100 * d["accuracy_at_base_rate"]["share_learned"], ".0f%"),
+                    (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]
+
+
 def _profile(d, settings, B):
     """The case of an epoch_profile.json for one settings and batch size."""
     return next(c for c in d["cases"] if c["settings"] == settings and c["B"] == B)
@@ -223,6 +233,31 @@ CLAIMS = [
       (lambda d: 100 * d["share_learned_cycles_1_9"], ".0f%")]),
     ("benchmarks/README.md", "(0.{}% missed in cycles\n1-5 against 0.{}% in cycles 6-9)", "random_targets_16_drawn_t79.json",
      [(lambda d: round(1e4 * d["startup_cycles_1_5"]["missed_rate"]), "02d"), (lambda d: round(1e4 * d["missed_rate"]), "02d")]),
+    ("benchmarks/README.md", "| recommended (`speed_modulation.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation.json", _lever_cells()),
+    ("benchmarks/README.md", "| 2000 PFN neurons per phase (`speed_modulation_pfn2000.json`, made at 5f6a6e8 with the preset so) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_pfn2000.json", _lever_cells()),
+    ("benchmarks/README.md", "| residual weight 0.5 (`speed_modulation_rw05.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_rw05.json", _lever_cells()),
+    ("benchmarks/README.md", "| calibrated at 200-500 Hz only (`speed_modulation_hz200_500.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_hz200_500.json", _lever_cells()),
+    ("benchmarks/README.md", "| ReSuMe from drawn weights (`speed_modulation_drawn.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_drawn.json", _lever_cells()),
+    ("benchmarks/README.md", "(median {} ms against {} ms over\n200-600 Hz)", "speed_modulation_hz200_500.json",
+     [(lambda d: d["construction"]["residual_of_chosen"]["median_ms"], ".2f"),
+      (lambda d: json_get(RESULTS, "speed_modulation.json")["construction"]["residual_of_chosen"]["median_ms"], ".2f")]),
+    ("benchmarks/README.md", "yet {} of 16 patterns fail at 500 Hz", "speed_modulation_hz200_500.json",
+     [(lambda d: round(16 * (1 - d["share_pattern_survives_500hz"])), "d")]),
+    ("benchmarks/README.md", "| 1-3 | {} | {} ms | {} | {} / {} | 100% |", "random_targets_density16.json",
+     [(lambda d: 100 * d["density"]["1-3"]["share_learned"], ".0f%"), (lambda d: d["density"]["1-3"]["mean_shift_ms"], ".2f"),
+      (lambda d: 100 * d["density"]["1-3"]["share_spikes_within_1ms"], ".1f%"),
+      (lambda d: 100 * d["density"]["1-3"]["share_learned_cycles_1_3"], ".0f%"),
+      (lambda d: d["density"]["1-3"]["share_neurons_right"] == 1.0 and 100 * d["density"]["1-3"]["share_learned_cycles_1_9"], ".0f%")]),
+    ("benchmarks/README.md", "| 5 | {} | {} ms | {} | {} / {} | 94% |", "random_targets_density16.json",
+     [(lambda d: 100 * d["density"]["5-5"]["share_learned"], ".0f%"), (lambda d: d["density"]["5-5"]["mean_shift_ms"], ".2f"),
+      (lambda d: 100 * d["density"]["5-5"]["share_spikes_within_1ms"], ".1f%"),
+      (lambda d: 100 * d["density"]["5-5"]["share_learned_cycles_1_3"], ".0f%"),
+      (lambda d: d["density"]["5-5"]["share_neurons_right"] == 1.0 and 100 * d["density"]["5-5"]["share_learned_cycles_1_9"], ".0f%")]),
+    ("benchmarks/README.md", "| 10 | {} | {} ms | {} | {} / {} | 63% |", "random_targets_density16.json",
+     [(lambda d: 100 * d["density"]["10-10"]["share_learned"], ".0f%"), (lambda d: d["density"]["10-10"]["mean_shift_ms"], ".2f"),
+      (lambda d: 100 * d["density"]["10-10"]["share_spikes_within_1ms"], ".1f%"),
+      (lambda d: 100 * d["density"]["10-10"]["share_learned_cycles_1_3"], ".0f%"),
+      (lambda d: d["density"]["10-10"]["share_neurons_right"] == 1.0 and 100 * d["density"]["10-10"]["share_learned_cycles_1_9"], ".0f%")]),
     ("docs/guide.md", "it falls silent about {} ms after the cut", "self_sustaining.json",
      [(lambda d: d["default"]["after_cut"]["250.0"]["runs_on_ms"], ".0f")]),
     ("docs/guide.md", "keeps its spike counts in {}% of its motor neurons at 300 Hz and {}%\nat 500 Hz ({} random targets",
