@@ -118,17 +118,23 @@ def summary(res: SimResult, cpg: CPG) -> dict:
     return d
 
 
-def npg_period(cfg, tonic_hz: float) -> float:
-    """Median period (ms) of ``cfg``'s NPG alone at a constant tonic ``tonic_hz`` (Hz): a run of 12 nominal cycles,
-    from its third cycle on. The PFN and the motor pool feed nothing back to the NPG, so this is the whole
-    network's period, at a fraction of the cost."""
+def _npg_alone(cfg, tonic_hz: float, n_cycles: int, record: list):
+    """``(result, npg)``: ``cfg``'s NPG alone (no PFN, motor pool or tonic beyond it: they feed nothing back) run
+    from rest for ``n_cycles`` nominal cycles at a constant tonic ``tonic_hz`` Hz, recording ``record``."""
     from .builder import build_cpg
     from ..sim.engine import Simulator
     from ..sim.inputs import RateSchedule
 
     npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
-    t = cfg.run_ms(12, tonic_hz, margin=1.0)
-    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(tonic_hz)), record_spikes=["H0", "T0"]).run(t)
+    t = cfg.run_ms(n_cycles, tonic_hz, margin=1.0)
+    return Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(tonic_hz)), record_spikes=record).run(t), npg
+
+
+def npg_period(cfg, tonic_hz: float) -> float:
+    """Median period (ms) of ``cfg``'s NPG alone at a constant tonic ``tonic_hz`` (Hz): a run of 12 nominal cycles,
+    from its third cycle on. The PFN and the motor pool feed nothing back to the NPG, so this is the whole
+    network's period, at a fraction of the cost."""
+    res, npg = _npg_alone(cfg, tonic_hz, 12, ["H0", "T0"])
     p = periods(res, npg)
     if p.size < 4:
         raise ValueError(f"the NPG of this config does not cycle at {tonic_hz:g} Hz ({p.size + 1} cycle onsets)")
@@ -143,14 +149,7 @@ def orbit_deviation(cfg, tonic_hz: float = 250.0, n_cycles: int = 12) -> np.ndar
     whose length depends on where the starter spike (``CPGConfig.t_start``) falls between two tonic spikes
     (:func:`orbit_start`); at a rate whose period is no whole number of tonic intervals the orbit is not
     exactly periodic, and the deviation stays near a millisecond."""
-    from .builder import build_cpg
-    from ..sim.engine import Simulator
-    from ..sim.inputs import RateSchedule
-
-    npg = build_cpg(cfg.replace(pfn_size=0, n_joints=0, w_tonic_pfn=0.0, motor_tonic_gain=0.0))
-    t = cfg.run_ms(n_cycles, tonic_hz, margin=1.0)
-    res = Simulator(npg.net, npg.inputs(t, tonic=RateSchedule.constant(tonic_hz)),
-                    record_spikes=phase_markers(cfg.n_phases)).run(t)
+    res, npg = _npg_alone(cfg, tonic_hz, n_cycles, phase_markers(cfg.n_phases))
     iv = phase_intervals(res, npg)
     on = iv[0][:, 0]
     if on.size < 4:
