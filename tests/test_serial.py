@@ -66,6 +66,47 @@ def test_30s_stream_at_50hz_nothing_lost_or_reordered(emu, tmp_path):
           f"{s['latency_ms_max']:.2f} ms; late ticks {st.late_ticks}, max lag {st.max_lag_ms:.1f} ms")
 
 
+def test_stream_keeps_the_garbage_collector_off_the_heap_it_found(emu):
+    """A full collection over a big heap stops every thread for ~0.1 s per million objects: during a stream the
+    collector walks only what the stream allocates (the heap is frozen), and after it the heap is handed back."""
+    import gc
+
+    frozen = []
+    with Driver(emu.port, out=None) as d:
+        d.connect()
+        before = gc.get_freeze_count()
+        d.stream(RandomSource(3), 0.2, on_tick=lambda k, t, a: frozen.append(gc.get_freeze_count()))
+        after = gc.get_freeze_count()
+    assert before == 0 and after == 0
+    assert len(frozen) == 10 and min(frozen) > 1000  # every object alive at the start (the test process: many)
+
+
+def test_frozen_heap_makes_collections_cheap_and_leaves_a_frozen_heap_frozen():
+    import gc
+    import time
+
+    from cpgjax.util.timing import frozen_heap
+
+    junk = [[i, [i]] for i in range(300_000)]  # ~0.6 M tracked objects
+    t = time.perf_counter()
+    gc.collect()
+    full = time.perf_counter() - t
+    with frozen_heap():
+        t = time.perf_counter()
+        gc.collect()
+        cheap = time.perf_counter() - t
+    assert gc.get_freeze_count() == 0 and cheap < full / 10, (full, cheap)
+    gc.freeze()
+    try:
+        n = gc.get_freeze_count()
+        with frozen_heap():
+            pass
+        assert gc.get_freeze_count() == n  # someone else's freeze is not undone
+    finally:
+        gc.unfreeze()
+    del junk
+
+
 def test_garbage_bad_crc_and_truncated_frames_mid_stream(emu):
     src = RandomSource(2)
     with Driver(emu.port, out=None) as d:

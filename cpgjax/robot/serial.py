@@ -23,7 +23,7 @@ import numpy as np
 import serial as pyserial
 from serial.tools import list_ports
 
-from ..util.timing import prompt_threads
+from ..util.timing import frozen_heap, prompt_threads
 from . import allbot, protocol as P
 
 
@@ -410,8 +410,9 @@ class Driver:
         ends, :meth:`request_stop`, ``q`` or Ctrl-C). ``on_tick(k, t, angles)`` runs after each frame.
         ``keys``: a :class:`KeyReader` whose keys change the source's speed live (``+``/``-``), stop (``q``).
         While it streams, the process's threads take turns every 0.5 ms (``util.timing.prompt_threads``), so that
-        the link's reader thread does not hold a frame back."""
-        with prompt_threads():
+        the link's reader thread does not hold a frame back, and the garbage collector leaves the heap that was
+        there at the start alone (``util.timing.frozen_heap``), so that no full collection stalls the stream."""
+        with prompt_threads(), frozen_heap():
             return self._stream(source, seconds, on_tick=on_tick, keys=keys)
 
     def _stream(self, source, seconds, *, on_tick, keys) -> StreamStats:
