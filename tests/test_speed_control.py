@@ -279,9 +279,9 @@ def test_phase_normalised_cycle_map_follows_each_phase_apart():
 
 
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
-    """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.0 ms at 1400 pA,
+    """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.8 ms at 1250 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims
-    each desired spike alone in its neuron (30 ms each side) that has a candidate 2.2-4.0 ms before it within the grid, with weights in that range (on
+    each desired spike alone in its neuron (30 ms each side) that has a candidate 2.2-4.8 ms before it within the grid, with weights in that range (on
     this sparse 400-neuron PFN the median aim error falls by a third at least), and in the full network the counts hold and
     the spikes land closer than the untuned readout's."""
     from cpgjax.learn.evaluate import evaluate
@@ -289,7 +289,7 @@ def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     from cpgjax.learn.train import TrainConfig, prepare
 
     w, lat = latency_curve()
-    assert np.all(np.diff(lat) <= 0) and lat[0] == pytest.approx(4.0) and lat[-1] == pytest.approx(2.2)
+    assert np.all(np.diff(lat) <= 0) and lat[0] == pytest.approx(4.8) and lat[-1] == pytest.approx(2.2)
     assert lat[np.argmin(np.abs(w - WEIGHT_PA))] == pytest.approx(LATENCY_MS)
     cfg = CPGConfig(**SMALL, n_joints=1, neurons_per_joint=6)
     p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2), None, n_random=2, pool_sizes=(4, 6), target_seed=1)

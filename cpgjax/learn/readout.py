@@ -33,10 +33,14 @@ LATENCY_MS = 2.7
 
 
 #: the weights a one-spike synapse may take when its latency is tuned (``tune_latency``): a resting motor neuron
-#: fires once from about 1200 pA (latency 5.3 ms) to about 2850 pA (2.0 ms), 3000 pA fires it twice; the range
-#: keeps a margin from both edges (a neuron not quite at rest: measured, 2725 pA fired twice 20 ms after a 1305 pA
-#: spike, whose late spike leaves charge behind)
-TUNE_PA = (1400.0, 2600.0)
+#: fires once from about 1175 pA (latency 5.7 ms) to about 2850 pA (2.0 ms), 3000 pA fires it twice. The range
+#: keeps a margin from both edges: 1250 pA (4.8 ms) is 6% above the least weight that fires, and 2600 pA (2.2 ms)
+#: 10% below the two-spike edge. A neuron not quite at rest is the risk there (measured: 2725 pA fired twice 20 ms
+#: after a 1305 pA spike, whose late spike leaves charge behind), which ``TUNE_GAP_MS`` keeps out. 1250 rather than
+#: 1400 pA (4.0 ms) widens the latency window from 1.8 to 2.6 ms: on the paper's 256 random targets the
+#: construction then aims 78% of desired spikes within 1 ms instead of 74%, and its chosen PFN neurons move less
+#: across rates (median 3.38 against 3.43 ms)
+TUNE_PA = (1250.0, 2600.0)
 #: a desired spike with another of the same neuron within this much (ms, before or after) keeps the untuned weight:
 #: the neuron is not at rest there (about 3 membrane time constants), and the latency curve does not hold
 TUNE_GAP_MS = 30.0
@@ -140,7 +144,7 @@ def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
                       end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
-                      normalise: str = "cycle"):
+                      normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -155,7 +159,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
     does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight
     is set within ``TUNE_PA`` so that its one motor spike lands on the desired time (:func:`latency_curve`:
-    2.2-4.0 ms after the arrival), so any candidate arriving in that window aims exactly and the choice among them
+    2.2-4.8 ms after the arrival), so any candidate arriving in that window aims exactly and the choice among them
     is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
     with another of its neuron within ``TUNE_GAP_MS``). ``normalise``: ``cycle`` compares the rates in time
     normalised over the whole cycle; ``phase`` normalises each phase apart (:func:`cycle_map` in ``ref``'s
@@ -187,7 +191,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     t_c, r_c = base.time_ms[cand], residual[cand]
     last = base.period_ms - end_guard_ms
     if tune_latency:
-        curve_w, curve_lat = latency_curve(ref.resolution)
+        curve_w, curve_lat = latency_curve(ref.resolution, *map(float, tune_pa))
         lat_lo, lat_hi = float(curve_lat.min()), float(curve_lat.max())
     else:
         lat_lo = lat_hi = latency_ms
@@ -219,7 +223,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     aim, used = np.abs(np.asarray(aim)), np.asarray(used)
 
     def stats(x):
-        return {"median_ms": float(np.median(x)), "p90_ms": float(np.percentile(x, 90)), "max_ms": float(x.max())} \
+        return {"median_ms": float(np.median(x)), "p90_ms": float(np.percentile(x, 90)), "max_ms": float(x.max()),
+                "share_within_1ms": float(np.mean(x <= 1.0))} \
             if x.size else None
 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
