@@ -454,7 +454,8 @@ MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "ga
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
            "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py", "epoch_profile": "epoch_profile.py",
-           "speed_construct": "speed_construct.py --judge", "pfn_timing_calibration": "pfn_timing.py --calibrate"}
+           "speed_construct": "speed_construct.py --judge", "pfn_timing_calibration": "pfn_timing.py --calibrate",
+           "end_to_end": "end_to_end.py"}
 INDEX_START, INDEX_END = "<!-- results index: python benchmarks/claims.py --index -->", "<!-- end of the results index -->"
 
 

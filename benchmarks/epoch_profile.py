@@ -1,6 +1,8 @@
 """Where a training epoch spends its time, and how far it is from the bare simulation of the same neurons.
 
-For each settings (the paper's plain rule on the default network; the recommended ReSuMe settings, ``presets.drawn``, on theirs) and batch
+For each settings (``plain``: the paper's plain rule on the default network; ``drawn``: ReSuMe's best settings from
+drawn weights, ``presets.drawn``, on their network; ``recommended``: ``presets.recommended``, every target starting
+at its constructed readout, on its network) and batch
 size B, targets on pools of 100 as in ``vs_nest.py``: rounds interleave two epochs of the batch trainer with one
 bare scan (a ``lax.scan`` stepping the same B x 100 LIF neurons through one cycle with no input, NEST's two-channel
 update; ``vs_nest.bare_scan``), and report seconds per target-epoch, the ratio per round (median and range) and the
@@ -63,16 +65,20 @@ def problem(settings: str, B: int, pool: int, tiny: bool):
     if settings == "plain":
         cfg = CPGConfig(n_joints=1, neurons_per_joint=pool)
         tc = TrainConfig(rule=ReSuMe(), epochs=10**6, train_cycles=3 if tiny else 8)
-    else:
-        from cpgjax.learn.presets import drawn
+    elif settings in ("drawn", "recommended"):
+        from cpgjax.learn.presets import PRESETS
 
-        cfg, tc = drawn()
+        cfg, tc = PRESETS[settings]()
         cfg = cfg.replace(n_joints=1, neurons_per_joint=pool)
         tc = tc.replace(epochs=10**6)  # no target stops in the timed epochs
+    else:
+        raise SystemExit(f"--settings {settings!r}: expected plain, drawn or recommended")
     if tiny:
         cfg = cfg.replace(phase_durations=(300.0, 300.0), pfn_size=100, pfn_indegree=50)
         tc = tc.replace(skip_cycles=0, train_cycles=3)
-    p0 = prepare(cfg, tc, None, n_random=1, pool_sizes=[pool], target_seed=0)
+    # the cycle and the upstream run (a constructed start is built once, for the batch's own targets)
+    p0 = prepare(cfg, tc.replace(start="drawn") if getattr(tc, "start", "drawn") != "drawn" else tc, None,
+                 n_random=1, pool_sizes=[pool], target_seed=0)
     tg = T.random_targets(B, p0.cycle_ms, seed=0, pool_sizes=[pool] * B)
     return prepare(cfg, tc, tg, upstreams=p0.upstreams)
 
@@ -158,7 +164,7 @@ def one_case(settings: str, B: int, rounds: int, pool: int, tiny: bool) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("--settings", default="plain,recommended")
+    ap.add_argument("--settings", default="plain,recommended", help="comma separated: plain, drawn, recommended")
     ap.add_argument("--batches", default="256,1024")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--pool", type=int, default=100)

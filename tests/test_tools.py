@@ -235,3 +235,21 @@ def test_epoch_profile_benchmark_tiny():
     assert sum(kinds.values()) == pytest.approx(prof["total_device_s_per_target_epoch"])
     assert kinds["motor loop (one kernel)"] > 0.2 * prof["total_device_s_per_target_epoch"]
     assert case["memory"]["argument_bytes_per_target"] >= case["memory"]["weights_bytes_per_target"]
+
+
+def test_end_to_end_runs_a_commit_from_a_clean_worktree_and_takes_the_ratio_per_round():
+    """end_to_end.py: a commit's own random_targets.py from a fresh worktree (removed after); the speed-up is the
+    old process's wall time over the new one's, per round, median and range."""
+    import subprocess
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import end_to_end
+
+    before = subprocess.run(["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True).stdout
+    r = end_to_end.run_at("HEAD", ["--help"], None)
+    assert r["process_wall_s"] > 0 and r["results"] == {}
+    assert subprocess.run(["git", "worktree", "list"], cwd=ROOT, capture_output=True, text=True).stdout == before
+    rows = [{"old": {"process_wall_s": o}, "new": {"process_wall_s": n}} for o, n in ((300, 100), (200, 100), (500, 100))]
+    assert end_to_end.speedup(rows) == {"speedup_median": 3.0, "speedup_range": [2.0, 5.0]}
+    with pytest.raises(SystemExit, match="rounds 0"):
+        end_to_end.main(["--rounds", "0"])

@@ -34,10 +34,12 @@ def recommended():
     that PFN latencies shrink with the period; and each target starting at a constructed readout
     (``TrainConfig(start="constructed")``: one strong synapse per desired spike, on a PFN neuron whose timing
     holds across 200-600 Hz), which the rule then tunes where it is not yet right. (2000 PFN neurons per phase
-    aim more spikes within 1 ms but hold fewer patterns at 500 Hz: the speed study's lever table.)"""
+    aim more spikes within 1 ms but hold fewer patterns at 500 Hz: the speed study's lever table.) Without
+    ReSuMe's threshold margin (``margin_mv`` 0): from the constructed start the margin's second simulation per
+    epoch changed no figure of the speed study and doubled the epoch's cost."""
     cfg, tc = drawn()
     return (cfg.replace(t_start=RECOMMENDED_T_START, w_tonic_pfn=RECOMMENDED_W_TONIC_PFN),
-            tc.replace(start="constructed"))
+            tc.replace(start="constructed", margin_mv=0.0))
 
 
 #: the presets by name (``--preset`` of the command line and the benchmarks)
