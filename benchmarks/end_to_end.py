@@ -6,9 +6,9 @@
 
 Each commit's own ``benchmarks/random_targets.py`` runs with its own defaults (256 targets, that commit's
 recommended settings: the job a user of that commit runs) from a clean worktree of the commit (``git worktree``,
-removed after), in a fresh process, one after the other: old, new, old, new, ... (``--new-first``: new, old, ...) The figures are the whole
-process's wall time (start-up, compilation, the upstream runs, training and judging) and the split each run
-wrote into its results file. ``--new-out`` keeps the last new run's results file (e.g. as
+removed after), in a fresh process, one after the other: old, new, old, new, ... (``--new-first``: new, old, ...).
+The figures are the whole process's wall time (start-up, compilation, the upstream runs, training and judging)
+and the split each run wrote into its results file. ``--new-out`` keeps the last new run's results file (e.g. as
 ``random_targets.json``: it records this commit).
 """
 from __future__ import annotations

@@ -247,6 +247,9 @@ def test_constructed_readout_plays_each_desired_spike_with_one_strong_synapse():
         construct_readout(ref, p.targets, sign, cycles=[2], weight_pa=-1.0)
     with pytest.raises(ValueError, match="pfn_sign"):
         construct_readout(ref, p.targets, sign[:3], cycles=[2])
+    for bad in ((2600.0, 1250.0), (0.0, 2000.0), (1250.0,), "wide", (float("nan"), 2600.0)):
+        with pytest.raises(ValueError, match="tune_pa"):
+            construct_readout(ref, p.targets, sign, cycles=[2], tune_latency=True, tune_pa=bad)
 
 
 def test_phase_normalised_cycle_map_follows_each_phase_apart():

@@ -158,8 +158,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     that slips past the end counts in the next cycle (a wrong count in both). ``aim_window_ms``: instead of the
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
     does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight
-    is set within ``TUNE_PA`` so that its one motor spike lands on the desired time (:func:`latency_curve`:
-    2.2-4.8 ms after the arrival), so any candidate arriving in that window aims exactly and the choice among them
+    is set within ``tune_pa`` (pA, default ``TUNE_PA``) so that its one motor spike lands on the desired time
+    (:func:`latency_curve`: 2.2-4.8 ms after the arrival over ``TUNE_PA``), so any candidate arriving in that window aims exactly and the choice among them
     is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
     with another of its neuron within ``TUNE_GAP_MS``). ``normalise``: ``cycle`` compares the rates in time
     normalised over the whole cycle; ``phase`` normalises each phase apart (:func:`cycle_map` in ``ref``'s
@@ -172,6 +172,12 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                     ("aim_window_ms", 0.0 if aim_window_ms is None else aim_window_ms)):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} = {v!r}: expected a finite number >= 0")
+    try:
+        lo_pa, hi_pa = (float(x) for x in tune_pa)
+    except (TypeError, ValueError):
+        lo_pa = hi_pa = float("nan")
+    if not (np.isfinite(lo_pa) and np.isfinite(hi_pa) and 0 < lo_pa < hi_pa):
+        raise ValueError(f"tune_pa = {tune_pa!r}: expected two weights 0 < low < high (pA)")
     sign = np.asarray(pfn_sign)
     if sign.shape != (ref.n_pfn,):
         raise ValueError(f"pfn_sign has shape {sign.shape}; expected ({ref.n_pfn},)")
@@ -191,7 +197,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     t_c, r_c = base.time_ms[cand], residual[cand]
     last = base.period_ms - end_guard_ms
     if tune_latency:
-        curve_w, curve_lat = latency_curve(ref.resolution, *map(float, tune_pa))
+        curve_w, curve_lat = latency_curve(ref.resolution, lo_pa, hi_pa)
         lat_lo, lat_hi = float(curve_lat.min()), float(curve_lat.max())
     else:
         lat_lo = lat_hi = latency_ms
