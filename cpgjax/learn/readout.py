@@ -159,8 +159,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     weighted sum, the candidate of least residual among those that aim within this much (the nearest where none
     does). Each desired spike of a neuron gets a PFN neuron of its own. ``tune_latency``: each synapse's weight
     is set within ``tune_pa`` (pA, default ``TUNE_PA``) so that its one motor spike lands on the desired time
-    (:func:`latency_curve`: 2.2-4.8 ms after the arrival over ``TUNE_PA``), so any candidate arriving in that window aims exactly and the choice among them
-    is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
+    (:func:`latency_curve`: 2.2-4.8 ms after the arrival over ``TUNE_PA``), so any candidate arriving in that
+    window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
     with another of its neuron within ``TUNE_GAP_MS``). ``normalise``: ``cycle`` compares the rates in time
     normalised over the whole cycle; ``phase`` normalises each phase apart (:func:`cycle_map` in ``ref``'s
     :func:`phase_frame`), as a decoder anchored at every phase's onset reads the pattern."""
