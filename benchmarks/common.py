@@ -55,6 +55,45 @@ def lever_problem(ap, a, train_changes: dict | None = None):
     return cfg, tc, prepare(cfg, tc, None, n_random=n, pool_sizes=pools, target_seed=a.seed)
 
 
+def epoch_memory(tr) -> dict:
+    """The epoch programs' argument and temporary bytes of a ``cpgjax.learn.train.Trainer`` (XLA's memory analysis,
+    summed over the devices), per target: one more epoch records each bucket's arguments (``tr`` trains on by one
+    epoch), each bucket's program is compiled again from them, and the bytes are summed over the buckets and
+    divided by their targets (padding entries included). ``weights_bytes_per_target``: the trained weights alone,
+    over the same targets."""
+    import jax
+
+    from cpgjax.learn import train as train_mod
+
+    seen = []
+    orig_fn = train_mod.epoch_fn
+    orig = orig_fn()
+
+    def spy(*args):
+        named = lambda x: x.sharding if isinstance(getattr(x, "sharding", None), jax.sharding.NamedSharding) else None  # noqa: E731
+        seen.append(jax.tree_util.tree_map(
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=named(x)) if hasattr(x, "shape") else x, args))
+        return orig(*args)
+
+    train_mod.epoch_fn = lambda: spy  # noqa: E731  (the next epoch records its arguments' shapes)
+    try:
+        tr.step()
+    finally:
+        train_mod.epoch_fn = orig_fn
+    arg = temp = 0
+    with jax.enable_x64(tr.p.train_config.x64):
+        for args in seen:
+            m = orig.lower(*args).compile().memory_analysis()
+            if m is None:
+                return {}
+            arg, temp = arg + m.argument_size_in_bytes, temp + m.temp_size_in_bytes
+    n = sum(s.W.shape[0] for s in tr.state.buckets)
+    n_dev = jax.device_count()
+    return {"targets": n, "buckets": len(seen), "argument_bytes_per_target": arg * n_dev / n,
+            "temp_bytes_per_target": temp * n_dev / n,
+            "weights_bytes_per_target": sum(int(np.prod(s.W.shape)) * s.W.dtype.itemsize for s in tr.state.buckets) / n}
+
+
 def replay_stretches(period_s: float, T: float, dt: float | None = None) -> list:
     """The walk gait replayed at ``period_s`` on ``dt`` s frames: the metrics (``cpgjax.robot.sim.metrics``) of
     three ``T`` s stretches of a ``2 T`` s replay, starting at 0, 1/3 and 2/3 of ``T``, each from a standing start."""

@@ -38,10 +38,9 @@ import numpy as np  # noqa: E402
 
 import jax  # noqa: E402
 
-from common import report  # noqa: E402
+from common import epoch_memory, report  # noqa: E402
 from cpgjax import CPGConfig  # noqa: E402
 from cpgjax.learn import targets as T  # noqa: E402
-from cpgjax.learn import train as train_mod  # noqa: E402
 from cpgjax.learn.resume import ReSuMe  # noqa: E402
 from cpgjax.learn.train import TrainConfig, Trainer, prepare  # noqa: E402
 from vs_nest import bare_scan  # noqa: E402
@@ -81,36 +80,6 @@ def problem(settings: str, B: int, pool: int, tiny: bool):
                  n_random=1, pool_sizes=[pool], target_seed=0)
     tg = T.random_targets(B, p0.cycle_ms, seed=0, pool_sizes=[pool] * B)
     return prepare(cfg, tc, tg, upstreams=p0.upstreams)
-
-
-def memory_per_target(tr: Trainer, B: int) -> dict:
-    """The epoch program's argument and temporary bytes (XLA's memory analysis, summed over the devices), per target:
-    the arguments of one bucket over its targets, the temporaries over the same."""
-    seen = {}
-    orig_fn = train_mod.epoch_fn
-    orig = orig_fn()
-
-    def spy(*args):
-        named = lambda x: x.sharding if isinstance(getattr(x, "sharding", None), jax.sharding.NamedSharding) else None  # noqa: E731
-        seen["args"] = jax.tree_util.tree_map(
-            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=named(x)) if hasattr(x, "shape") else x, args)
-        return orig(*args)
-
-    train_mod.epoch_fn = lambda: spy  # noqa: E731  (the next epoch records its arguments' shapes)
-    try:
-        tr.step()
-    finally:
-        train_mod.epoch_fn = orig_fn
-    args = seen["args"]
-    with jax.enable_x64(tr.p.train_config.x64):
-        m = orig.lower(*args).compile().memory_analysis()
-    b = tr.state.buckets[0].W.shape[0]
-    n_dev = jax.device_count()
-    if m is None:
-        return {}
-    return {"bucket": b, "argument_bytes_per_target": m.argument_size_in_bytes * n_dev / b,
-            "temp_bytes_per_target": m.temp_size_in_bytes * n_dev / b,
-            "weights_bytes_per_target": int(np.prod(tr.state.buckets[0].W.shape[1:])) * tr.state.buckets[0].W.dtype.itemsize}
 
 
 def profile(tr: Trainer, B: int, epochs: int = 2) -> dict:
@@ -156,7 +125,7 @@ def one_case(settings: str, B: int, rounds: int, pool: int, tiny: bool) -> dict:
            "epoch_s_per_target": float(np.median([x["epoch_s_per_target"] for x in rows])),
            "bare_s_per_target": float(np.median([x["bare_s_per_target"] for x in rows])),
            "over_bare": float(np.median(r)), "over_bare_range": [float(min(r)), float(max(r))]}
-    out["memory"] = memory_per_target(tr, B)
+    out["memory"] = epoch_memory(tr)
     out["profile"] = profile(tr, B)
     print(f"{settings} B={B}: {out['over_bare']:.2f}x the bare scan [{min(r):.2f}, {max(r):.2f}]", flush=True)
     return out

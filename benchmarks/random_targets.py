@@ -19,7 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from common import dict_arg, report  # noqa: E402
+from common import dict_arg, epoch_memory, report  # noqa: E402
 from cpgjax.learn.presets import PRESETS  # noqa: E402
 from cpgjax.learn.evaluate import evaluate  # noqa: E402
 from cpgjax.learn.train import fit, prepare  # noqa: E402
@@ -119,6 +119,7 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
         "pfn_coverage_5ms": 1 - cov["no_arrival_5ms"], "judged_cycles": [int(cycles[j]) for j in steady], "evaluated_cycles": list(map(int, cycles)),
         "pool_sizes": [int(x) for x in pools], "spikes_per_neuron": [int(x) for x in spikes],
     }
+    out["memory"] = epoch_memory(tr)  # after the judging (it trains one more epoch)
     return out
 
 
@@ -139,12 +140,15 @@ def main():
                          "the rule tunes) or drawn (ReSuMe from drawn weights)")
     ap.add_argument("--cpg", default="{}", help="CPGConfig fields changed from the preset's network (a dict literal)")
     ap.add_argument("--train", default="{}", help="TrainConfig fields changed from the preset's settings, e.g. "
-                    "\"{'skip_cycles': 1, 'train_cycles': 8}\" (training over the start-up cycles)")
+                    "\"{'skip_cycles': 1, 'train_cycles': 8}\" (training over the start-up cycles); 'rule' takes a "
+                    "dict of the rule's own fields, e.g. \"{'rule': {'tau_d': 4.0, 'tau_l': 4.0}}\"")
     ap.add_argument("--out", default="random_targets.json", help="results file name under results/")
     a = ap.parse_args()
     cfg, tc = PRESETS[a.preset]()
     cpg_kw, train_kw = dict_arg(ap, "--cpg", a.cpg), dict_arg(ap, "--train", a.train)
     try:
+        if isinstance(train_kw.get("rule"), dict):  # the rule's own fields, e.g. {'rule': {'tau_d': 4.0, 'tau_l': 4.0}}
+            train_kw["rule"] = tc.rule.replace(**train_kw["rule"])
         cfg, tc = cfg.replace(**cpg_kw), tc.replace(**train_kw)
     except (TypeError, ValueError) as e:
         ap.error(f"--cpg {a.cpg!r} / --train {a.train!r}: {e}")

@@ -156,7 +156,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_continues(tmp_path):
 
 @pytest.mark.parametrize("script, args", [
     ("random_targets.py", ["--tiny", "--preset", "drawn"]),
-    ("random_targets.py", ["--tiny"]),
+    ("random_targets.py", ["--tiny", "--train", "{'rule': {'tau_d': 4.0, 'tau_l': 4.0}}"]),
     ("speed_modulation.py", ["--tiny", "--preset", "drawn"]),
     ("speed_modulation.py", ["--tiny"]),
     ("levers.py", ["tiny", "{'hold_ms': 0.5}", "--tiny", "--full"]),
@@ -177,6 +177,9 @@ def test_benchmarks_run_at_tiny_size(script, args):
         assert out["n_targets"] == 3 and out["judged_cycles"] == [6] and out["train_config"]["start"] == "constructed"
         assert out["share_neurons_right"] == 1.0 and out["share_learned"] == 1.0 and out["missed_rate"] == 0.0
         assert out["epochs_run"] <= 3 and out["extra_rate"] == 0.0
+        assert out["train_config"]["rule"]["tau_d"] == 4.0 == out["train_config"]["rule"]["tau_l"]  # --train's rule
+        mem = out["memory"]  # the epoch programs' bytes per target, over every bucket
+        assert mem["targets"] >= 3 and mem["argument_bytes_per_target"] >= mem["weights_bytes_per_target"] > 0
     elif script == "random_targets.py":
         assert out["n_targets"] == 3 and out["epochs_run"] == 3 and out["judged_cycles"] == [6]
         # 3 epochs on a tiny PFN: no motor spike yet; the accounting must say so consistently

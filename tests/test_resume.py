@@ -249,6 +249,71 @@ def test_mean_over_runs_in_one_pass(ri):
         np.testing.assert_allclose(got, (runs[0] + runs[1]) / 2, rtol=0, atol=1e-10)
 
 
+def test_row_events_lists_each_rows_arrivals_in_time_order():
+    from cpgjax.learn.resume import row_events
+
+    rows = np.array([[3, 0, 3, 5, 1, 3, 5, 5], [0, 0, 0, 0, 5, 5, 5, 5]])  # 5: padding of a 5-row layer
+    got = row_events(rows[:, None, :], 5)[:, 0]  # a leading axis kept
+    assert got.shape == (2, 6, 4)  # the most arrivals of one row: row 0 of the second
+    E = rows.shape[1]
+    for n in range(2):
+        for r in range(6):
+            want = [e for e in range(E) if rows[n, e] == r and r < 5]
+            assert list(got[n, r, : len(want)]) == want and np.all(got[n, r, len(want):] == E)
+
+
+@pytest.mark.parametrize("ri", range(len(RULES)))
+def test_change_on_a_support_equals_the_dense_change_there(ri):
+    """``rule.support_change``: the mean change of two runs at a support's synapses (each neuron's rows, padding
+    rows reading 0) equals the dense change gathered there, in float64, for every ReSuMe setting (its own
+    ``change_support_mean``: only the support's arrivals) and for PSD (the dense change gathered)."""
+    from cpgjax.learn.psd import PSD
+    from cpgjax.learn.resume import row_events
+    from cpgjax.learn.rule import gather_support, mean_change, support_change
+
+    a, b = random_case(11), random_case(12)
+    ev_time, ev_rows, K, sign = a[:4]
+    M = a[4].shape[0]
+    rng = np.random.default_rng(ri)
+    support = np.stack([rng.permutation(K)[:5] for _ in range(M)], 1).astype(np.int32)  # (5, M) distinct rows
+    support[3:, 0] = K  # neuron 0 has three synapses
+    stack = lambda i: jnp.asarray(np.stack([a[i], b[i]]))  # noqa: E731
+    for rule in (RULES[ri], PSD()):
+        st, hy = rule.split()
+        with jax.enable_x64(True):
+            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows))
+            spikes = [stack(i) for i in range(4, 9)]
+            dense = mean_change(type(rule), st, hy, *args, K, jnp.asarray(sign), *spikes, delay_ms=1.0)
+            want = np.asarray(gather_support(dense, jnp.asarray(support)))
+            got = np.asarray(support_change(type(rule), st, hy, *args, jnp.asarray(row_events(ev_rows, K)),
+                                            jnp.asarray(support), K, jnp.asarray(sign), *spikes, delay_ms=1.0))
+        assert got.shape == support.shape and np.all(got[3:, 0] == 0)
+        assert np.abs(want).max() > 1.0
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
+
+
+def test_support_sums_cancel_met_spikes_exactly():
+    """On a support, as in the dense sums, a desired spike met exactly by an actual one contributes exactly 0."""
+    from cpgjax.learn.resume import row_events, support_sums
+
+    rng = np.random.default_rng(4)
+    K, M, E = 50, 4, 120
+    ev_time = np.sort(rng.uniform(0, 300, E))
+    ev_rows = rng.integers(0, K, E)
+    t = np.round(rng.uniform(5, 295, (M, 3)), 1)
+    post = np.concatenate([t, t], 1)
+    w = np.concatenate([np.full((M, 3), 6.0), np.full((M, 3), -6.0)], 1)
+    support = np.tile(np.arange(0, K, 5, dtype=np.int32)[:, None], (1, M))
+    for dtype in (jnp.float32,):
+        got = np.asarray(support_sums(jnp.asarray(ev_time, dtype), jnp.asarray(row_events(ev_rows, K)),
+                                      jnp.asarray(support), jnp.asarray(post, dtype), jnp.asarray(w, dtype), 4.0))
+        assert np.all(got == 0.0)
+        half = np.asarray(support_sums(jnp.asarray(ev_time, dtype), jnp.asarray(row_events(ev_rows, K)),
+                                       jnp.asarray(support), jnp.asarray(post[:, :3], dtype), jnp.asarray(w[:, :3], dtype),
+                                       4.0))
+        assert np.abs(half).max() > 1.0  # the desired spikes alone pair with the support's arrivals
+
+
 @pytest.mark.parametrize("block", [4, 32])
 def test_pair_sums_cancel_met_spikes_exactly(block, monkeypatch):
     """A desired spike met exactly by an actual one contributes exactly nothing (the coding window's rule relies on

@@ -320,3 +320,62 @@ def test_several_tonic_rates_train_the_time_normalised_pattern(targets3):
     # unscaled, the targets would not even fit in the 500 Hz cycle
     with pytest.raises(ValueError, match="outside"):
         prepare(TEST_CPG, tc.replace(tonic_hz=(500.0,)), targets3, upstreams=tuple((u[1],) for u in p.upstreams))
+
+
+def test_support_of_lists_each_columns_nonzero_rows():
+    from cpgjax.learn.train import SUPPORT_MAX, support_of
+
+    W = np.zeros((2, 6, 3))
+    W[0, [1, 4], 0] = [5.0, -2.0]
+    W[0, 5, 2] = 1.0
+    W[1, [0, 2, 3], 1] = 1.0
+    sup = support_of(W)
+    assert sup.shape == (2, 3, 3) and sup.dtype == np.int32
+    assert list(sup[0, :, 0]) == [1, 4, 6] and list(sup[0, :, 1]) == [6, 6, 6] and list(sup[0, :, 2]) == [5, 6, 6]
+    assert list(sup[1, :, 1]) == [0, 2, 3]
+    assert support_of(np.ones((1, SUPPORT_MAX + 1, 2))) is None  # too many: the dense path
+    assert support_of(np.zeros((1, 4, 2))).shape == (1, 1, 2)
+
+
+@pytest.mark.parametrize("optimizer", ["sgd", "adam"])
+def test_training_on_the_support_alone_equals_the_dense_path(monkeypatch, optimizer):
+    """With ``support_only`` and few nonzero weights per neuron the trainer gathers those synapses and runs the
+    rule, the optimiser and the sign clip on them alone: in float64 the weights and every epoch's figures equal
+    the dense path's (``SUPPORT_MAX`` 0 forces it), with a threshold margin, hold, freeze, inhibitory synapses
+    that the clip stops at 0, and adam's per-weight state gathered and put back."""
+    from cpgjax.learn import train as train_mod
+    from cpgjax.learn.readout import constructed_start
+
+    cfg = CPGConfig(phase_durations=(300.0, 300.0), pfn_size=200, pfn_indegree=100, w_drive=(200.0, 1100.0),
+                    n_joints=1, neurons_per_joint=6)
+    rule = ReSuMe.preset("authors", a_when="count_wrong", tau_d=8.0, tau_l=8.0)
+    tc = TrainConfig(rule=rule, optimizer=optimizer, learning_rate=40.0 if optimizer == "sgd" else 30.0,
+                     skip_cycles=2, train_cycles=2, epochs=8, margin_mv=0.2, hold_ms=0.3, neuron_freeze=4, x64=True)
+    p = prepare(cfg, tc, None, n_random=3, pool_sizes=(4, 6), target_seed=1)
+    q, _ = constructed_start(p, calibrate_hz=(400.0,), tune_latency=False, residual_weight=0.0)
+    W0 = q.start_weights.copy()
+    inh = np.flatnonzero(p.pfn_sign[0] < 0)
+    rng = np.random.default_rng(0)
+    for b in range(W0.shape[0]):  # one inhibitory synapse per neuron beside the constructed ones
+        for m in range(int(p.targets.n_motor[b])):
+            W0[b, rng.choice(inh), m] = -rng.uniform(20.0, 300.0)
+    q = q._replace(start_weights=W0)
+
+    def run(dense):
+        monkeypatch.setattr(train_mod, "SUPPORT_MAX", 0 if dense else 32)
+        tr = Trainer(q)
+        assert (tr.support[0] is None) == dense
+        for _ in range(tc.epochs):
+            tr.step()
+        return tr.weights(np.float64), tr.state.history
+
+    (Wd, hd), (Ws, hs) = run(True), run(False)
+    assert np.all(Ws[W0 == 0] == 0)
+    moved = np.abs(Ws - W0)[W0 != 0]
+    assert np.sum(moved > 1e-3) > 10  # the rule changed the support's weights
+    print(f"\n{optimizer}: {np.sum(moved > 1e-3)} of {moved.size} support weights moved, "
+          f"{np.sum((W0 < 0) & (Ws == 0))} inhibitory ones clipped at 0")
+    assert np.all(Ws[W0 < 0] <= 0) and np.sum((W0 < 0) & (Ws == 0)) >= 1  # the clip acted; none turned excitatory
+    np.testing.assert_allclose(Ws, Wd, rtol=0, atol=1e-9)
+    for k in hd:
+        np.testing.assert_allclose(hs[k], hd[k], rtol=0, atol=1e-9, err_msg=k)

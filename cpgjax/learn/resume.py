@@ -39,7 +39,8 @@ from jax import lax
 from ..util.values import is_finite
 from .rule import as_gradient, keep_sign
 
-__all__ = ["ReSuMe", "PRESETS", "ReSuMeStatic", "ReSuMeHyper", "pair_sums", "delta", "project", "as_gradient"]
+__all__ = ["ReSuMe", "PRESETS", "ReSuMeStatic", "ReSuMeHyper", "pair_sums", "support_sums", "row_events", "delta",
+           "project", "as_gradient"]
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,15 @@ class ReSuMe:
                             n_actual, delay_ms=delay_ms, plan=plan)
 
     @staticmethod
+    def change_support_mean(static, hyper, ev_time, row_ev, support, n_pfn, pfn_sign, desired, desired_ok, actual,
+                            actual_ok, n_actual, *, delay_ms=1.0):
+        """:meth:`change_mean` at the synapses of ``support`` ``(K, M)`` only (weight rows per neuron, padding
+        ``n_pfn``), from ``row_ev`` (:func:`row_events` of the arrivals' rows): ``(K, M)``
+        (:func:`cpgjax.learn.rule.support_change`)."""
+        return _change_support_mean(static, hyper, ev_time, row_ev, support, n_pfn, pfn_sign, desired, desired_ok,
+                                    actual, actual_ok, n_actual, delay_ms=delay_ms)
+
+    @staticmethod
     def project(static, W, pfn_sign):
         """With ``sign_preserving``, clip every weight to its synapse's initial sign."""
         return _project(static, W, pfn_sign)
@@ -182,6 +192,57 @@ def block_plan(ev_rows, n_pfn: int) -> np.ndarray:
     return out.reshape(lead + (ng, width))
 
 
+def _merge_same(post_time, post_w):
+    """``post_w`` ``(M, P)`` with the post spikes of one neuron at one time entering once, their weights summed on the
+    first (the others 0): a desired spike met exactly by an actual one then cancels to exactly 0, however a sum
+    over pairs is ordered."""
+    same = (post_time[:, :, None] == post_time[:, None, :]) & (post_w[:, None, :] != 0)  # (M, P, P)
+    first = ~jnp.any(jnp.tril(same, -1) & (post_w[:, :, None] != 0), axis=2)
+    w = jnp.where(first & (post_w != 0), jnp.sum(jnp.where(same, post_w[:, None, :], 0.0), axis=2), 0.0)
+    return w.astype(post_w.dtype)
+
+
+def row_events(ev_rows, n_pfn: int) -> np.ndarray:
+    """Each weight row's arrivals (host, NumPy): ``ev_rows`` ``(..., E)`` (padding ``n_pfn``), any leading axes.
+    Returns int32 ``(..., n_pfn + 1, S)``: per row the indices into ``E`` of its arrivals in time order, padded with
+    ``E`` (no arrival); row ``n_pfn`` (padding, or the tonic's row) has none. ``S`` is the most any row has (a PFN
+    neuron fires about once a cycle, so ``S`` is small): :func:`support_sums` reads a support's arrivals from it."""
+    ev_rows = np.asarray(ev_rows)
+    lead, E = ev_rows.shape[:-1], ev_rows.shape[-1]
+    flat = ev_rows.reshape(-1, E)
+    real = flat < n_pfn
+    width = max(1, max((int(np.bincount(r[k], minlength=n_pfn).max(initial=0)) for r, k in zip(flat, real)), default=1))
+    out = np.full((flat.shape[0], n_pfn + 1, width), E, np.int32)
+    for n, (rows, ok) in enumerate(zip(flat, real)):
+        idx = np.flatnonzero(ok)
+        order = np.argsort(rows[idx], kind="stable")  # by row, each row's arrivals kept in time order
+        r, i = rows[idx][order], idx[order]
+        start = np.searchsorted(r, r, side="left")
+        out[n, r, np.arange(r.size) - start] = i
+    return out.reshape(lead + (n_pfn + 1, width))
+
+
+def support_sums(ev_time, row_ev, support, post_time, post_w, tau: float):
+    """:func:`pair_sums` on a support only: ``S[j, i] = sum over arrivals s of row support[j, i] and post spikes t of
+    neuron i with t > s of post_w[i, p] exp(-(t - s) / tau)``.
+
+    Args:
+      ev_time: ``(E,)`` arrival times; row_ev: ``(n_pfn + 1, S)`` :func:`row_events` of their rows.
+      support: ``(K, M)`` int32 weight rows per neuron (padding ``n_pfn``: its sums are 0).
+      post_time, post_w: ``(M, P)`` as :func:`pair_sums`.
+    Returns: ``(K, M)``. Work ``O(K M S P)``: no pass over the other rows.
+    """
+    E = ev_time.shape[0]
+    post_w = _merge_same(post_time, post_w)
+    idx = row_ev[support]  # (K, M, S)
+    real = idx < E
+    s = jnp.where(real, ev_time[jnp.minimum(idx, E - 1)], 0.0).astype(post_w.dtype)
+    d = post_time[None, :, None, :] - s[..., None]  # (K, M, S, P)
+    ok = real[..., None] & (post_w != 0)[None, :, None, :] & (d > 0)
+    v = jnp.where(ok, post_w[None, :, None, :] * jnp.exp(-jnp.maximum(d, 0.0) / tau), 0.0)
+    return jnp.sum(v, axis=(2, 3))
+
+
 def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float, plan=None):
     """``S[k, i] = sum over arrivals s of row k and post spikes t of neuron i with t > s of
     post_w[i, p] * exp(-(t - s) / tau)``.
@@ -207,12 +268,7 @@ def pair_sums(ev_time, ev_rows, n_pfn: int, post_time, post_w, tau: float, plan=
     M, P = post_time.shape
     dtype = post_w.dtype
     Q = BLOCK
-    # post spikes of one neuron at one time enter once, with their weights summed: a desired spike met exactly by
-    # an actual one cancels to exactly 0, however the blocks then order the sums
-    same = (post_time[:, :, None] == post_time[:, None, :]) & (post_w[:, None, :] != 0)  # (M, P, P)
-    first = ~jnp.any(jnp.tril(same, -1) & (post_w[:, :, None] != 0), axis=2)
-    post_w = jnp.where(first & (post_w != 0), jnp.sum(jnp.where(same, post_w[:, None, :], 0.0), axis=2), 0.0)
-    post_w = post_w.astype(dtype)
+    post_w = _merge_same(post_time, post_w)
     nb = -(-E // Q)
     pad = nb * Q - E
     et = jnp.concatenate([ev_time.astype(dtype), jnp.full((pad,), 1e9, dtype)])
@@ -298,10 +354,9 @@ def _change(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: i
                         actual_ok[None], n_actual[None], delay_ms=delay_ms, plan=plan)
 
 
-def _change_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok,
-                 actual, actual_ok, n_actual, *, delay_ms: float = 1.0, plan=None):
-    """The mean change over ``V`` runs of one cycle (a leading axis ``V`` on the spike arguments): the rule is
-    linear in the post spikes, so their pair sums are one pass over every run's spikes at weight ``1 / V``."""
+def _trains(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, desired, desired_ok, actual, actual_ok, delay_ms):
+    """The presynaptic times ``(E,)`` and the post trains of ``V`` runs as one: desired and actual times ``(M, V D)``,
+    ``(M, V L)`` with their weights ``A_d / V`` and ``-A_l / V`` (0: unused slot)."""
     dtype = desired.dtype
     V, M = desired.shape[:2]
     flat = lambda x: jnp.moveaxis(x, 0, 1).reshape(M, -1)  # noqa: E731  (V, M, n) -> (M, V n)
@@ -311,22 +366,51 @@ def _change_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_p
     tl = flat(_bin(actual, static.discretise_ms))
     wd = flat(jnp.where(desired_ok, hyper.A_d / V, 0.0).astype(dtype))
     wl = flat(jnp.where(actual_ok, -hyper.A_l / V, 0.0).astype(dtype))
+    return t_pre, td, wd, tl, wl
+
+
+def _hebb(static: ReSuMeStatic, hyper: ReSuMeHyper, sums, td, wd, tl, wl):
+    """The learning windows' part from a pair-sum function ``sums(post_time, post_w, tau)``."""
     if static.symmetric:  # the symmetric form: one pass over both trains
-        hebb = pair_sums(t_pre, ev_rows, n_pfn, jnp.concatenate([td, tl], 1), jnp.concatenate([wd, wl], 1),
-                         hyper.tau_d, plan)
-    else:
-        hebb = pair_sums(t_pre, ev_rows, n_pfn, td, wd, hyper.tau_d, plan) + pair_sums(t_pre, ev_rows, n_pfn, tl, wl,
-                                                                                       hyper.tau_l, plan)
+        return sums(jnp.concatenate([td, tl], 1), jnp.concatenate([wd, wl], 1), hyper.tau_d)
+    return sums(td, wd, hyper.tau_d) + sums(tl, wl, hyper.tau_l)
+
+
+def _non_hebb(static: ReSuMeStatic, hyper: ReSuMeHyper, n_pfn: int, desired_ok, n_actual, dtype):
+    """The non-Hebbian part ``(M,)``, the mean over the ``V`` runs."""
     n_d = jnp.sum(desired_ok, axis=2).astype(dtype)  # (V, M)
     n_l = n_actual.astype(dtype)
     scale = 1.0 / n_pfn if static.a_norm == "inputs" else 1.0
     non_hebb = (hyper.a_d * n_d - hyper.a_l * n_l) * scale
     if static.a_when == "count_wrong":
         non_hebb = jnp.where(n_d != n_l, non_hebb, 0.0)
-    dw = hebb + jnp.mean(non_hebb, axis=0)[None, :]
+    return jnp.mean(non_hebb, axis=0)
+
+
+def _change_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok,
+                 actual, actual_ok, n_actual, *, delay_ms: float = 1.0, plan=None):
+    """The mean change over ``V`` runs of one cycle (a leading axis ``V`` on the spike arguments): the rule is
+    linear in the post spikes, so their pair sums are one pass over every run's spikes at weight ``1 / V``."""
+    t_pre, td, wd, tl, wl = _trains(static, hyper, ev_time, desired, desired_ok, actual, actual_ok, delay_ms)
+    hebb = _hebb(static, hyper, lambda t, w, tau: pair_sums(t_pre, ev_rows, n_pfn, t, w, tau, plan), td, wd, tl, wl)
+    dw = hebb + _non_hebb(static, hyper, n_pfn, desired_ok, n_actual, desired.dtype)[None, :]
     if static.inhibitory == "signed":
-        dw = dw * pfn_sign[:, None].astype(dtype)
+        dw = dw * pfn_sign[:, None].astype(desired.dtype)
     return dw
+
+
+def _change_support_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, row_ev, support, n_pfn: int, pfn_sign,
+                         desired, desired_ok, actual, actual_ok, n_actual, *, delay_ms: float = 1.0):
+    """:func:`_change_mean` at the synapses of ``support`` ``(K, M)`` only (rows, padding ``n_pfn``: 0 there), from
+    each row's arrivals ``row_ev`` (:func:`row_events`): ``(K, M)``, the same numbers as the dense change gathered
+    at the support (``tests/test_resume.py``)."""
+    t_pre, td, wd, tl, wl = _trains(static, hyper, ev_time, desired, desired_ok, actual, actual_ok, delay_ms)
+    hebb = _hebb(static, hyper, lambda t, w, tau: support_sums(t_pre, row_ev, support, t, w, tau), td, wd, tl, wl)
+    dw = hebb + _non_hebb(static, hyper, n_pfn, desired_ok, n_actual, desired.dtype)[None, :]
+    if static.inhibitory == "signed":
+        sign = jnp.concatenate([pfn_sign, jnp.ones((1,), pfn_sign.dtype)])[support]
+        dw = dw * sign.astype(desired.dtype)
+    return jnp.where(support < n_pfn, dw, 0.0)
 
 
 def _project(static: ReSuMeStatic, W, pfn_sign):

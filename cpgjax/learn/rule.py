@@ -34,11 +34,15 @@ class Rule(Protocol):
     :func:`cpgjax.learn.resume.block_plan` of ``ev_rows`` (a rule built on :func:`~cpgjax.learn.resume.pair_sums`
     passes it on; it changes no number).
 
-    ``project(static, W, pfn_sign)`` -> ``W``: applied after every update (identity, or a clip).
+    ``project(static, W, pfn_sign)`` -> ``W``: applied after every update, elementwise (identity, or a clip);
+    ``pfn_sign`` is ``(n_pfn,)`` per row of ``W``, or of ``W``'s own shape (a support's synapses: the trainer
+    projects only those), and a weight 0 stays 0.
 
     Optional: ``change_mean(...)``, the same arguments with a leading axis ``V`` on ``desired`` ... ``n_actual``,
     returns the mean of ``change`` over the ``V`` runs (the threshold margin's raised and lowered runs) in one
-    pass; without it :func:`mean_change` vmaps ``change``.
+    pass; without it :func:`mean_change` vmaps ``change``. ``change_support_mean(static, hyper, ev_time, row_ev,
+    support, n_pfn, pfn_sign, desired, ..., n_actual, *, delay_ms)`` -> ``(K, M)``: that mean at the synapses of a
+    support only (:func:`support_change`); without it the dense change is gathered there.
     """
 
     def split(self) -> tuple[Hashable, Any]: ...
@@ -64,10 +68,29 @@ def mean_change(rule, static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired,
     return jnp.mean(jax.vmap(one)(desired, desired_ok, actual, actual_ok, n_actual), axis=0)
 
 
+def support_change(rule, static, hyper, ev_time, ev_rows, row_ev, support, n_pfn, pfn_sign, desired, desired_ok,
+                   actual, actual_ok, n_actual, *, delay_ms, plan=None):
+    """:func:`mean_change` at the synapses of ``support`` ``(K, M)`` only (each neuron's weight rows, padding
+    ``n_pfn``: 0 there): ``(K, M)``. ``row_ev`` is :func:`cpgjax.learn.resume.row_events` of ``ev_rows``. The rule
+    class's ``change_support_mean`` where it has one (work on the support's rows alone), else the dense change
+    gathered at the support (the same numbers, the dense cost)."""
+    if hasattr(rule, "change_support_mean"):
+        return rule.change_support_mean(static, hyper, ev_time, row_ev, support, n_pfn, pfn_sign, desired, desired_ok,
+                                        actual, actual_ok, n_actual, delay_ms=delay_ms)
+    dw = mean_change(rule, static, hyper, ev_time, ev_rows, n_pfn, pfn_sign, desired, desired_ok, actual, actual_ok,
+                     n_actual, delay_ms=delay_ms, plan=plan)
+    return gather_support(dw, support)
+
+
+def gather_support(W, support):
+    """``W`` ``(n_pfn, M)`` at ``support`` ``(K, M)`` (rows per column; padding ``n_pfn`` reads 0): ``(K, M)``."""
+    return W.at[support, jnp.arange(W.shape[1])[None, :]].get(mode="fill", fill_value=0)
+
+
 def keep_sign(W, pfn_sign):
-    """Every weight ``(n_pfn, M)`` clipped to its synapse's initial sign (``pfn_sign`` ``(n_pfn,)`` +1 / -1): the
-    authors' rule that no synapse changes sign, for a rule's ``project``."""
-    s = pfn_sign[:, None]
+    """Every weight clipped to its synapse's initial sign (``pfn_sign`` +1 / -1, ``(n_pfn,)`` per row of ``W``
+    ``(n_pfn, M)``, or of ``W``'s shape): the authors' rule that no synapse changes sign, for a rule's ``project``."""
+    s = pfn_sign if pfn_sign.ndim == W.ndim else pfn_sign[:, None]
     return jnp.where(s > 0, jnp.maximum(W, 0.0), jnp.minimum(W, 0.0))
 
 

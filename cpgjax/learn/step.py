@@ -30,7 +30,7 @@ import optax
 
 from . import motor as motor_mod
 from ..cpg.builder import motor_tonic_weights
-from .rule import Rule, as_gradient, mean_change
+from .rule import Rule, as_gradient, gather_support, mean_change, support_change
 
 
 class Static(NamedTuple):
@@ -105,6 +105,7 @@ class Span(NamedTuple):
     pfn_sign: jnp.ndarray  # (n_pfn,) +1 / -1
     time_scale: jnp.ndarray  # () desired times and windows are multiplied by this (the span's period over the first rate's)
     ev_plan: Any = None  # (n_groups, n_active) the rule's block plan of ev_rows (cpgjax.learn.resume.block_plan), or None
+    row_ev: Any = None  # (n_pfn + 1, S) each row's arrivals (cpgjax.learn.resume.row_events): needed with a support
 
 
 class Target(NamedTuple):
@@ -112,6 +113,10 @@ class Target(NamedTuple):
     ok: jnp.ndarray  # (M, D) used slots
     mask: jnp.ndarray  # (M,) real neurons (padding columns: False)
     pad: jnp.ndarray  # () a padding entry of the bucket (never trained, never counted)
+    support: Any = None  # (K, M) int32 the weight rows that may change per neuron (padding n_pfn), or None: every
+    # row. With ``support_only`` the trainer passes the rows nonzero at the start when they are few
+    # (cpgjax.learn.train.support_of): the rule's change, the optimiser and the projection then run on those K
+    # synapses per neuron alone, the same numbers as the dense path
 
 
 class EpochStats(NamedTuple):
@@ -205,7 +210,7 @@ def _max_dev(desired, dok, act, aok):
 
 
 class _Change(NamedTuple):
-    dw: jnp.ndarray  # (n_pfn, M) the rule's change (the mean over the margin's runs)
+    dw: jnp.ndarray  # (n_pfn, M) the rule's change (the mean over the margin's runs); (K, M) on a target's support
     motor: Any  # the motor state at the span's end
     right: jnp.ndarray  # (M,) right count (in both runs with a margin)
     diff: jnp.ndarray  # (M,) actual - desired count (raised run's misses, lowered run's extras)
@@ -250,8 +255,14 @@ def simulate_and_change(static: Static, hyper: Hyper, W, motor, span: Span, targ
         return act, aok, g
 
     def rule_change(g, dk, act, aok, count):  # the mean change over the runs stacked on the leading axis
-        return mean_change(static.rule, static.rule_static, hyper.rule, ev_time, span.ev_rows, static.n_pfn,
-                           span.pfn_sign, g, dk, act, aok, count, delay_ms=static.delay_ms, plan=span.ev_plan)
+        args = (static.rule_static, hyper.rule, ev_time, span.ev_rows)
+        if target.support is None:
+            return mean_change(static.rule, *args, static.n_pfn, span.pfn_sign, g, dk, act, aok, count,
+                               delay_ms=static.delay_ms, plan=span.ev_plan)
+        if span.row_ev is None:
+            raise ValueError("a target with a support needs its span's row_ev (cpgjax.learn.resume.row_events)")
+        return support_change(static.rule, *args, span.row_ev, target.support, static.n_pfn, span.pfn_sign, g, dk, act,
+                              aok, count, delay_ms=static.delay_ms, plan=span.ev_plan)
 
     if static.variants == 2:
         thetas = prop.theta + jnp.stack([hyper.margin_mv, -hyper.margin_mv]).astype(dtype)
@@ -322,19 +333,38 @@ def step(static: Static, hyper: Hyper, state: TargetState, span: Span, target: T
     ch = simulate_and_change(static, hyper, state.W, motor, span, target, key)
     stats = epoch_stats(hyper, target, ch, span.time_scale)
     g = gates(static, hyper, state, target, ch, stats)
-    dw = jnp.where(g.held[None, :], 0.0, ch.dw)
-    dw = jnp.where(g.frozen[None, :], 0.0, dw)
-    if static.support_only:
-        dw = jnp.where(state.W != 0, dw, 0.0)
-    updates, opt_state = make_optimizer(static, hyper).update(as_gradient(dw), state.opt_state, state.W)
-    W = jnp.where(g.frozen[None, :], state.W, optax.apply_updates(state.W, updates))
-    if static.support_only:
-        W = jnp.where(state.W != 0, W, 0.0)
-    W = static.rule.project(static.rule_static, W, span.pfn_sign)
-    W = jnp.where(g.keep[None, :], state.W, W)  # a target or neuron that stops now keeps the weights it was right with
+    if target.support is None:
+        W, opt_state = _update(static, hyper, state.W, state.opt_state, ch.dw, g, span.pfn_sign, static.support_only)
+    else:  # the same update on the support's K synapses per neuron: gathered, updated, put back
+        sup = target.support
+        cols = jnp.arange(state.W.shape[1])[None, :]
+        put = lambda full, part: full.at[sup, cols].set(part, mode="drop")  # noqa: E731  (padding rows dropped)
+        dense = lambda x: hasattr(x, "shape") and x.shape == state.W.shape  # noqa: E731  (the optimiser's per-weight state)
+        opt_k = jax.tree_util.tree_map(lambda x: gather_support(x, sup) if dense(x) else x, state.opt_state)
+        sign_k = jnp.concatenate([span.pfn_sign, jnp.ones((1,), span.pfn_sign.dtype)])[sup]
+        W_k, opt_k = _update(static, hyper, gather_support(state.W, sup), opt_k, ch.dw, g, sign_k, True)
+        W = put(state.W, W_k)
+        opt_state = jax.tree_util.tree_map(lambda x, y: put(x, y) if dense(x) else y, state.opt_state, opt_k)
     new = TargetState(W, opt_state, ch.motor, g.streak, state.done | g.newly, jnp.where(g.newly, epoch, state.done_epoch),
                       g.n_streak, g.n_frozen)
     return new, stats
+
+
+def _update(static: Static, hyper: Hyper, W, opt_state, dw, g: Gates, pfn_sign, support_only: bool):
+    """The rule's change ``dw`` through the gates, the optimiser and the rule's projection: ``(W, opt_state)``.
+    ``W`` and ``dw`` are ``(n_pfn, M)`` (``pfn_sign`` ``(n_pfn,)``) or a support's ``(K, M)`` (``pfn_sign`` the same
+    shape); with ``support_only`` a weight that is 0 neither changes nor leaves 0."""
+    dw = jnp.where(g.held[None, :], 0.0, dw)
+    dw = jnp.where(g.frozen[None, :], 0.0, dw)
+    if support_only:
+        dw = jnp.where(W != 0, dw, 0.0)
+    updates, opt_state = make_optimizer(static, hyper).update(as_gradient(dw), opt_state, W)
+    new = jnp.where(g.frozen[None, :], W, optax.apply_updates(W, updates))
+    if support_only:
+        new = jnp.where(W != 0, new, 0.0)
+    new = static.rule.project(static.rule_static, new, pfn_sign)
+    new = jnp.where(g.keep[None, :], W, new)  # a target or neuron that stops now keeps the weights it was right with
+    return new, opt_state
 
 
 __all__ = ["Static", "Hyper", "TargetState", "Span", "Target", "EpochStats", "Gates", "Rule", "make_static",

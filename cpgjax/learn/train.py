@@ -35,11 +35,11 @@ from .config import RULES, TrainConfig, train_config_from_dict  # noqa: F401 (th
 from .layout import (Problem, _bucket_arrays, _constrain, _pads, _place, _sharding,  # noqa: F401
                      prepare)
 from .step import Hyper, Span, Static, Target, TargetState, init_target, make_hyper, make_static, step
-from .resume import block_plan
+from .resume import block_plan, row_events
 from .upstream import CycleInputs
 
 __all__ = ["TrainConfig", "train_config_from_dict", "RULES", "Problem", "prepare", "TrainState", "BucketState",
-           "static_of", "init_state", "bucket_epoch", "epoch_fn", "Trainer", "FitResult", "fit"]
+           "static_of", "init_state", "bucket_epoch", "epoch_fn", "Trainer", "FitResult", "fit", "support_of", "SUPPORT_MAX"]
 
 
 #: training state of one bucket: :class:`~cpgjax.learn.step.TargetState` with a leading batch axis ``b`` on every
@@ -74,24 +74,27 @@ def init_state(p: Problem, hyper: Hyper | None = None) -> TrainState:
 
 
 def bucket_epoch(static: Static, hyper: Hyper, s: TargetState, inputs: CycleInputs, ev_plan, c, pfn_sign, desired, dok,
-                 mask, pad, inst, e, seed, i, time_scale):
+                 mask, pad, inst, e, seed, i, time_scale, row_ev=None, support=None):
     """One epoch of one bucket: :func:`cpgjax.learn.step.step` vmapped over its ``b`` targets.
 
     ``s``: the bucket's batched state; ``inputs``: every instance's spans (fields ``(K, spans, ...)``), ``ev_plan``
     their rule's block plans ``(K, spans, n_groups, n_active)`` (:func:`cpgjax.learn.resume.block_plan`), ``c`` the
     span index; ``pfn_sign`` ``(K, n_pfn)``; ``desired``/``dok`` ``(b, M, D)``, ``mask`` ``(b, M)``, ``pad`` ``(b,)``,
     ``inst`` ``(b,)`` each target's instance; ``e`` the epoch, ``seed`` the training seed and ``i`` the bucket (the
-    weight noise's keys); ``time_scale`` ``(spans,)``. Returns ``(state, stats)``, batched."""
+    weight noise's keys); ``time_scale`` ``(spans,)``; ``row_ev`` None or each row's arrivals ``(K, spans, n_pfn + 1,
+    S)`` (:func:`cpgjax.learn.resume.row_events`) and ``support`` None or the rows that may change ``(b, K_s, M)``
+    (:func:`support_of`). Returns ``(state, stats)``, batched."""
     b = s.W.shape[0]
     keys = jax.random.split(jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), i), e), b)
     shared = pfn_sign.shape[0] == 1  # one instance: its inputs broadcast; else each target gathers its instance's
     k = 0 if shared else inst
     span = Span(*[x[k, c] for x in (inputs.chunk_rows, inputs.chunk_offs, inputs.n_steps, inputs.ev_time,
-                                    inputs.ev_rows)], pfn_sign[k], time_scale[c], ev_plan[k, c])
+                                    inputs.ev_rows)], pfn_sign[k], time_scale[c], ev_plan[k, c],
+                None if row_ev is None else row_ev[k, c])
     ax = None if shared else 0
-    span_axes = Span(ax, ax, ax, ax, ax, ax, None, ax)
+    span_axes = Span(ax, ax, ax, ax, ax, ax, None, ax, ax)
     one = lambda st, sp, tg, key: step(static, hyper, st, sp, tg, key, e)  # noqa: E731
-    new, stats = jax.vmap(one, in_axes=(0, span_axes, 0, 0))(s, span, Target(desired, dok, mask, pad), keys)
+    new, stats = jax.vmap(one, in_axes=(0, span_axes, 0, 0))(s, span, Target(desired, dok, mask, pad, support), keys)
     return _constrain(new, b), _constrain(stats, b)
 
 
@@ -132,6 +135,13 @@ class Trainer:
                 self._bucket_dev.append(tuple(jax.device_put(jnp.asarray(x), bsh) for x in (
                     times.astype(fdt), ok, mask, _pads(p.buckets[i]), inst)))
         self.state = state or init_state(p, self.hyper)
+        #: with ``support_only``, the rows each target's weights may change at (:func:`support_of`) per bucket, and
+        #: each row's arrivals: the rule then works on those synapses alone (None: the dense path)
+        self.support = tuple(support_of(np.asarray(b.W)) if tc.support_only else None for b in self.state.buckets)
+        self.row_ev = None
+        if any(x is not None for x in self.support):
+            self.row_ev = jax.device_put(jnp.asarray(row_events(p.inputs.ev_rows, p.pfn_sign.shape[1])), rsh)
+            self.support = tuple(None if x is None else jax.device_put(jnp.asarray(x), bsh) for x in self.support)
 
     def cycle_of(self, epoch: int) -> int:
         """Index into the training spans for an epoch: rates alternate, cycles advance in order."""
@@ -150,7 +160,8 @@ class Trainer:
             fn = epoch_fn()
             for i, bd in enumerate(self._bucket_dev):
                 s, stats = fn(self.static, self.hyper, self.state.buckets[i], self.inputs, self.ev_plan, jnp.int32(c),
-                              self.pfn_sign, *bd, jnp.int32(e), jnp.int32(tc.seed), jnp.int32(i), self.time_scale)
+                              self.pfn_sign, *bd, jnp.int32(e), jnp.int32(tc.seed), jnp.int32(i), self.time_scale,
+                              self.row_ev if self.support[i] is not None else None, self.support[i])
                 new.append(s)
                 real = ~_pads(self.p.buckets[i])
                 for k in agg:
@@ -193,6 +204,31 @@ class Trainer:
             real = ~_pads(idx)
             out[idx[real]] = np.asarray(s.done_epoch)[real]
         return out
+
+
+#: the most weight rows per neuron that :func:`support_of` gathers (more: the dense path, which is then cheaper)
+SUPPORT_MAX = 32
+
+
+def support_of(W) -> np.ndarray | None:
+    """The nonzero weight rows of each target's neurons (host): ``W`` ``(b, n_pfn, M)`` -> int32 ``(b, K, M)``, per
+    column its nonzero rows in order, padded with ``n_pfn``; ``K`` the most any column has (at least 1). None when
+    ``K`` exceeds :data:`SUPPORT_MAX`."""
+    W = np.asarray(W)
+    b, n_pfn, M = W.shape
+    t, r, m = np.nonzero(W)
+    counts = np.zeros((b, M), np.int64)
+    np.add.at(counts, (t, m), 1)
+    K = max(1, int(counts.max(initial=0)))
+    if K > SUPPORT_MAX:
+        return None
+    order = np.lexsort((r, m, t))  # by target, column, then row
+    t, r, m = t[order], r[order], m[order]
+    key = t * M + m
+    rank = np.arange(key.size) - np.searchsorted(key, key, side="left")
+    out = np.full((b, K, M), n_pfn, np.int32)
+    out[t, rank, m] = r
+    return out
 
 
 class FitResult(NamedTuple):
