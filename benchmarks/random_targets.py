@@ -119,6 +119,7 @@ def run(cfg, tc, *, n_targets, pools, spikes, seed, cycles, progress=True):
         "pfn_coverage_5ms": 1 - cov["no_arrival_5ms"], "judged_cycles": [int(cycles[j]) for j in steady], "evaluated_cycles": list(map(int, cycles)),
         "pool_sizes": [int(x) for x in pools], "spikes_per_neuron": [int(x) for x in spikes],
     }
+    out["construction"] = p.construction  # a constructed start: how near its chosen synapses could aim (None: drawn)
     out["memory"] = epoch_memory(tr)  # after the judging (it trains one more epoch)
     return out
 

@@ -178,6 +178,7 @@ def test_benchmarks_run_at_tiny_size(script, args):
         assert out["share_neurons_right"] == 1.0 and out["share_learned"] == 1.0 and out["missed_rate"] == 0.0
         assert out["epochs_run"] <= 3 and out["extra_rate"] == 0.0
         assert out["train_config"]["rule"]["tau_d"] == 4.0 == out["train_config"]["rule"]["tau_l"]  # --train's rule
+        assert 0.0 <= out["construction"]["aim_error"]["share_within_1ms"] <= 1.0  # the construction's own record
         mem = out["memory"]  # the epoch programs' bytes per target, over every bucket
         assert mem["targets"] >= 3 and mem["argument_bytes_per_target"] >= mem["weights_bytes_per_target"] > 0
     elif script == "random_targets.py":
@@ -185,6 +186,7 @@ def test_benchmarks_run_at_tiny_size(script, args):
         # 3 epochs on a tiny PFN: no motor spike yet; the accounting must say so consistently
         assert out["missed_rate"] == 1.0 and out["share_neurons_right"] == 0.0 and out["share_learned"] == 0.0
         assert out["mean_shift_ms"] is None and 0.0 < out["pfn_coverage_1ms"] < out["pfn_coverage_5ms"] <= 1.0
+        assert out["construction"] is None  # drawn weights: nothing constructed
         assert 0.0 <= out["share_learned_cycles_1_3"] <= 1.0
     elif script == "speed_modulation.py":
         rates = sorted(out["rates"], key=float)

@@ -203,9 +203,10 @@ def test_pair_sums_blocks_and_plan(block, monkeypatch):
     if block == 7:
         assert plan.shape[1] < nb / 3  # nearby rows: each group meets a few blocks
     with jax.enable_x64(True):
-        args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(post), jnp.asarray(w), 3.0)
-        dense = np.asarray(R.pair_sums(*args))
-        sparse = np.asarray(R.pair_sums(*args, jnp.asarray(plan)))
+        args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), jnp.asarray(post), jnp.asarray(w))
+        sums = jax.jit(lambda et, er, pt, pw, pl=None: R.pair_sums(et, er, K, pt, pw, 3.0, pl))  # with this BLOCK
+        dense = np.asarray(sums(*args))
+        sparse = np.asarray(sums(*args, jnp.asarray(plan)))
     assert np.abs(ref).max() > 1.0
     np.testing.assert_allclose(dense, ref, rtol=0, atol=1e-11)
     np.testing.assert_allclose(sparse, ref, rtol=0, atol=1e-11)
@@ -241,10 +242,11 @@ def test_mean_over_runs_in_one_pass(ri):
     for rule in (RULES[ri], PSD()):
         st, hy = rule.split()
         with jax.enable_x64(True):
-            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), K, jnp.asarray(sign))
-            runs = [np.asarray(type(rule).change(st, hy, *args, *[jnp.asarray(c[i]) for i in range(4, 9)], delay_ms=1.0))
-                    for c in (a, b)]
-            got = np.asarray(mean_change(type(rule), st, hy, *args, *[stack(i) for i in range(4, 9)], delay_ms=1.0))
+            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), jnp.asarray(sign))
+            one = jax.jit(lambda et, er, sg, *sp: type(rule).change(st, hy, et, er, K, sg, *sp, delay_ms=1.0))  # noqa: B023
+            mean = jax.jit(lambda et, er, sg, *sp: mean_change(type(rule), st, hy, et, er, K, sg, *sp, delay_ms=1.0))  # noqa: B023
+            runs = [np.asarray(one(*args, *[jnp.asarray(c[i]) for i in range(4, 9)])) for c in (a, b)]
+            got = np.asarray(mean(*args, *[stack(i) for i in range(4, 9)]))
         assert np.abs(runs[0] - runs[1]).max() > 1.0  # the runs differ
         np.testing.assert_allclose(got, (runs[0] + runs[1]) / 2, rtol=0, atol=1e-10)
 
@@ -280,13 +282,16 @@ def test_change_on_a_support_equals_the_dense_change_there(ri):
     stack = lambda i: jnp.asarray(np.stack([a[i], b[i]]))  # noqa: E731
     for rule in (RULES[ri], PSD()):
         st, hy = rule.split()
+        R = type(rule)
+        dense = jax.jit(lambda et, er, sg, su, *sp: gather_support(  # noqa: B023
+            mean_change(R, st, hy, et, er, K, sg, *sp, delay_ms=1.0), su))  # noqa: B023
+        on_support = jax.jit(lambda et, er, sg, su, re, *sp: support_change(  # noqa: B023
+            R, st, hy, et, er, re, su, K, sg, *sp, delay_ms=1.0))  # noqa: B023
         with jax.enable_x64(True):
-            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows))
+            args = (jnp.asarray(ev_time), jnp.asarray(ev_rows), jnp.asarray(sign), jnp.asarray(support))
             spikes = [stack(i) for i in range(4, 9)]
-            dense = mean_change(type(rule), st, hy, *args, K, jnp.asarray(sign), *spikes, delay_ms=1.0)
-            want = np.asarray(gather_support(dense, jnp.asarray(support)))
-            got = np.asarray(support_change(type(rule), st, hy, *args, jnp.asarray(row_events(ev_rows, K)),
-                                            jnp.asarray(support), K, jnp.asarray(sign), *spikes, delay_ms=1.0))
+            want = np.asarray(dense(*args, *spikes))
+            got = np.asarray(on_support(*args, jnp.asarray(row_events(ev_rows, K)), *spikes))
         assert got.shape == support.shape and np.all(got[3:, 0] == 0)
         assert np.abs(want).max() > 1.0
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
@@ -304,14 +309,12 @@ def test_support_sums_cancel_met_spikes_exactly():
     post = np.concatenate([t, t], 1)
     w = np.concatenate([np.full((M, 3), 6.0), np.full((M, 3), -6.0)], 1)
     support = np.tile(np.arange(0, K, 5, dtype=np.int32)[:, None], (1, M))
-    for dtype in (jnp.float32,):
-        got = np.asarray(support_sums(jnp.asarray(ev_time, dtype), jnp.asarray(row_events(ev_rows, K)),
-                                      jnp.asarray(support), jnp.asarray(post, dtype), jnp.asarray(w, dtype), 4.0))
-        assert np.all(got == 0.0)
-        half = np.asarray(support_sums(jnp.asarray(ev_time, dtype), jnp.asarray(row_events(ev_rows, K)),
-                                       jnp.asarray(support), jnp.asarray(post[:, :3], dtype), jnp.asarray(w[:, :3], dtype),
-                                       4.0))
-        assert np.abs(half).max() > 1.0  # the desired spikes alone pair with the support's arrivals
+    sums = jax.jit(lambda et, re, su, pt, pw: support_sums(et, re, su, pt, pw, 4.0))
+    args = (jnp.asarray(ev_time, jnp.float32), jnp.asarray(row_events(ev_rows, K)), jnp.asarray(support))
+    got = np.asarray(sums(*args, jnp.asarray(post, jnp.float32), jnp.asarray(w, jnp.float32)))
+    assert np.all(got == 0.0)
+    half = np.asarray(sums(*args, jnp.asarray(post[:, :3], jnp.float32), jnp.asarray(w[:, :3], jnp.float32)))
+    assert np.abs(half).max() > 1.0  # the desired spikes alone pair with the support's arrivals
 
 
 @pytest.mark.parametrize("block", [4, 32])
@@ -328,11 +331,12 @@ def test_pair_sums_cancel_met_spikes_exactly(block, monkeypatch):
     t = np.round(rng.uniform(5, 295, (M, 3)), 1)
     post = np.concatenate([t, t, np.round(rng.uniform(5, 295, (M, 2)), 1)], 1)  # desired, the same actual, others
     w = np.concatenate([np.full((M, 3), 6.0), np.full((M, 3), -6.0), np.full((M, 2), 6.0)], 1)
+    sums = jax.jit(lambda et, er, pt, pw: R.pair_sums(et, er, K, pt, pw, 4.0))  # traced with this test's BLOCK
     with jax.enable_x64(True):
         for dtype in (jnp.float64, jnp.float32):
-            args = (jnp.asarray(ev_time, dtype), jnp.asarray(ev_rows), K)
-            met = np.asarray(R.pair_sums(*args, jnp.asarray(post[:, :6], dtype), jnp.asarray(w[:, :6], dtype), 4.0))
+            args = (jnp.asarray(ev_time, dtype), jnp.asarray(ev_rows))
+            met = np.asarray(sums(*args, jnp.asarray(post[:, :6], dtype), jnp.asarray(w[:, :6], dtype)))
             assert np.all(met == 0.0), dtype
-            full = np.asarray(R.pair_sums(*args, jnp.asarray(post, dtype), jnp.asarray(w, dtype), 4.0))
-            rest = np.asarray(R.pair_sums(*args, jnp.asarray(post[:, 6:], dtype), jnp.asarray(w[:, 6:], dtype), 4.0))
+            full = np.asarray(sums(*args, jnp.asarray(post, dtype), jnp.asarray(w, dtype)))
+            rest = np.asarray(sums(*args, jnp.asarray(post[:, 6:], dtype), jnp.asarray(w[:, 6:], dtype)))
             assert np.array_equal(full, rest), dtype

@@ -29,10 +29,12 @@ scale it (``tests/test_resume.py``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
+import jax
 import jax.numpy as jnp
 from jax import lax
 
@@ -417,9 +419,11 @@ def _project(static: ReSuMeStatic, W, pfn_sign):
     return keep_sign(W, pfn_sign) if static.sign_preserving else W
 
 
+@functools.partial(jax.jit, static_argnames=("rule", "n_pfn", "delay_ms"))
 def delta(rule: ReSuMe, ev_time, ev_rows, n_pfn: int, pfn_sign, desired, desired_ok, actual, actual_ok,
           n_actual, *, delay_ms: float = 1.0):
-    """The weight change of one cycle for one target: ``(n_pfn, M)``.
+    """The weight change of one cycle for one target: ``(n_pfn, M)`` (jitted: one compilation per rule, sizes and
+    delay).
 
     Args:
       ev_time, ev_rows: the cycle's arrivals (:class:`~cpgjax.learn.upstream.CycleInputs`, one cycle).

@@ -15,6 +15,11 @@ The gates that keep a weight from changing (hold: a right neuron near its aims; 
 ``neuron_freeze`` epochs; stop: a target right for ``stop_epochs`` epochs, or a padding entry) are one function,
 :func:`gates`.
 
+With a support (``Target.support``, ``(K, M)`` rows per neuron; ``Span.row_ev``, each row's arrivals) the rule's
+change, the optimiser and the projection run on those ``K`` synapses per neuron alone (gathered from ``W`` and the
+optimiser's per-weight state, put back after): the numbers of the dense path with ``support_only``, at the cost of
+``K`` synapses instead of ``n_pfn``.
+
 Time: a span's step ``j`` covers ``(j h, (j+1) h]`` ms from the cycle's time 0; desired and actual times are ms
 from time 0. Shapes (one target): ``W`` ``(n_pfn, M)``, motor state fields ``(M,)`` (``(2, M)`` with a margin),
 desired times ``(M, D)``, arrivals ``(E,)``.
