@@ -33,6 +33,32 @@ def _lever_cells():
                     (lambda d: d["accuracy_at_base_rate"]["mean_shift_ms"], ".2f")]
 
 
+def _lever64_cells():
+    """The cells of one row of the paper's experiment's lever table (a random_targets.py file): learned, neurons
+    right, mean shift (median), within 1 ms, learned in cycles 1-3 / 1-9, epochs, time, memory."""
+    m = lambda d, k: d["memory"][k] / 1e6  # noqa: E731
+    return [(lambda d: 100 * d["share_learned"], ".1f%"), (lambda d: 100 * d["share_neurons_right"], ".2f%"),
+            (lambda d: d["mean_shift_ms"], ".2f"), (lambda d: d["median_shift_ms"], ".2f"),
+            (lambda d: 100 * d["share_spikes_within_1ms"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_3"], ".0f%"),
+            (lambda d: 100 * d["share_learned_cycles_1_9"], ".0f%"), (lambda d: d["epochs_run"], "d"),
+            (lambda d: d["upstream_s"], ".0f"), (lambda d: d["train_s"], ".0f"), (lambda d: d["eval_s"], ".0f"),
+            (lambda d: m(d, "argument_bytes_per_target"), ".2f"), (lambda d: m(d, "temp_bytes_per_target"), ".2f")]
+
+
+#: the rows of that table: results file suffix, the row's label
+LEVERS_64 = [("base", "the recommended settings (`random_targets_lever_base.json`)"),
+             ("rw06", "construction residual weight 0.6 (`..._rw06.json`)"),
+             ("rw05", "construction residual weight 0.5 (`..._rw05.json`)"),
+             ("pfn2000", "2000 PFN neurons per phase (`..._pfn2000.json`)"),
+             ("tau4", "the rule's tau 4 ms instead of 8 (`..._tau4.json`)"),
+             ("hold_off", "no hold (`..._hold_off.json`)"),
+             ("aim_off", "no aim (`..._aim_off.json`)"),
+             ("margin02", "threshold margin 0.2 mV (`..._margin02.json`)"),
+             ("tol05", "tolerance and hold 0.5 ms: the rule tunes on (`..._tol05.json`)"),
+             ("tol05_lr10", "the same at learning rate 10 (`..._tol05_lr10.json`)"),
+             ("adam10", "the same with adam, lr 10: per-weight adaptive steps (`..._adam10.json`)")]
+
+
 def _profile(d, settings, B):
     """The case of an epoch_profile.json for one settings and batch size."""
     return next(c for c in d["cases"] if c["settings"] == settings and c["B"] == B)
@@ -135,28 +161,25 @@ CLAIMS = [
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
     ("benchmarks/README.md", "Floors: end to end >= 100x at B = 256 for both: met (plain {}-{}x", "vs_nest.json",
      [(lambda d: d["end_to_end_b256"]["ratio_range"][0], ".0f"), (lambda d: d["end_to_end_b256"]["ratio_range"][1], ".0f")]),
-    ("benchmarks/README.md", "**the plain rule meets it** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024", "epoch_profile.json",
-     [(lambda d: _profile(d, "plain", 256)["over_bare"], ".2f"), (lambda d: _profile(d, "plain", 256)["over_bare_range"][0], ".2f"),
-      (lambda d: _profile(d, "plain", 256)["over_bare_range"][1], ".2f"), (lambda d: _profile(d, "plain", 1024)["over_bare"], ".2f"),
-      (lambda d: _profile(d, "plain", 1024)["over_bare_range"][0], ".2f"),
-      (lambda d: _profile(d, "plain", 1024)["over_bare_range"][1], ".2f")]),
-    ("benchmarks/README.md", "**the recommended settings meet it on the median** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024;\n"
-     "{} of the 5 rounds at each size above 2x)",
+    ("benchmarks/README.md", "**The plain rule\nmeets it** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024", "epoch_profile.json",
+     [(lambda d, B=B, i=i: (_profile(d, "plain", B)["over_bare"], *_profile(d, "plain", B)["over_bare_range"])[i], ".2f")
+      for B in (256, 1024) for i in range(3)]),
+    ("benchmarks/README.md", "**the recommended settings\nmeet it** ({}x [{}, {}] at B = 256, {}x [{}, {}] at B = 1024; {}x and {}x at ea53bb1,\n"
+     "when {} of 5 rounds at each size were above 2x)",
      "epoch_profile.json",
-     [(lambda d: _profile(d, "recommended", 256)["over_bare"], ".2f"),
-      (lambda d: _profile(d, "recommended", 256)["over_bare_range"][0], ".2f"),
-      (lambda d: _profile(d, "recommended", 256)["over_bare_range"][1], ".2f"),
-      (lambda d: _profile(d, "recommended", 1024)["over_bare"], ".2f"),
-      (lambda d: _profile(d, "recommended", 1024)["over_bare_range"][0], ".2f"),
-      (lambda d: _profile(d, "recommended", 1024)["over_bare_range"][1], ".2f"),
-      (lambda d: len({sum(r["ratio"] > 2 for r in _profile(d, "recommended", B)["rounds"]) for B in (256, 1024)}) == 1
-       and sum(r["ratio"] > 2 for r in _profile(d, "recommended", 256)["rounds"]), "d")]),
-    ("benchmarks/README.md", "ReSuMe from drawn weights with the threshold margin does not ({}x\n[{}, {}] and {}x [{}, {}];",
+     [(lambda d, B=B, i=i: (_profile(d, "recommended", B)["over_bare"], *_profile(d, "recommended", B)["over_bare_range"])[i],
+       ".2f") for B in (256, 1024) for i in range(3)]
+     + [(lambda d, B=B: max(r["ratio"] for r in _profile(d, "recommended", B)["rounds"]) < 2
+         and _profile(json_get(RESULTS, "epoch_profile_ea53bb1.json"), "recommended", B)["over_bare"], ".2f") for B in (256, 1024)]
+     + [(lambda d: len({sum(r["ratio"] > 2 for r in _profile(json_get(RESULTS, "epoch_profile_ea53bb1.json"), "recommended", B)["rounds"])
+                        for B in (256, 1024)}) == 1
+         and sum(r["ratio"] > 2 for r in _profile(json_get(RESULTS, "epoch_profile_ea53bb1.json"), "recommended", 256)["rounds"]), "d")]),
+    ("benchmarks/README.md", "ReSuMe from drawn weights\nwith the threshold margin does not ({}x [{}, {}] and {}x [{}, {}];",
      "epoch_profile.json",
      [(lambda d, B=B, i=i: (_profile(d, "drawn", B)["over_bare"], *_profile(d, "drawn", B)["over_bare_range"])[i], ".2f")
       for B in (256, 1024) for i in range(3)]),
     ("README.md", "A training epoch costs {}x a bare\n  simulation of the same motor neurons with the plain rule, {}x with the recommended settings (median\n"
-     "  over rounds; the worst round {}x), {}-{}x with",
+     "  over rounds; the worst round {}x: the rule works on each neuron's few constructed synapses alone), {}-{}x\n  with",
      "epoch_profile.json",
      [(lambda d: max(_profile(d, "plain", B)["over_bare"] for B in (256, 1024)), ".1f"),
       (lambda d: max(_profile(d, "recommended", B)["over_bare"] for B in (256, 1024)), ".1f"),
@@ -279,6 +302,14 @@ CLAIMS = [
     ("benchmarks/README.md", "| tuned weights from 1400 pA, margin 0.2 mV: the recommended settings before (`speed_modulation_tune1400.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_tune1400.json", _lever_cells()),
     ("benchmarks/README.md", "| 2000 PFN neurons per phase (`speed_modulation_pfn2000.json`, made at 5f6a6e8 with the preset so) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_pfn2000.json", _lever_cells()),
     ("benchmarks/README.md", "| residual weight 0.5 (`speed_modulation_rw05.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_rw05.json", _lever_cells()),
+    ("benchmarks/README.md", "| residual weight 0.6 (`speed_modulation_rw06.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_rw06.json", _lever_cells()),
+    ("benchmarks/README.md", "aim {} of the desired spikes within 1 ms (the construction's record in `random_targets.json`: median aim\n"
+     "  error {} ms, p90 {} ms), and {} land there", "random_targets.json",
+     [(lambda d: 100 * d["construction"]["aim_error"]["share_within_1ms"], ".1f%"),
+      (lambda d: d["construction"]["aim_error"]["median_ms"], ".2f"), (lambda d: d["construction"]["aim_error"]["p90_ms"], ".2f"),
+      (lambda d: 100 * d["share_spikes_within_1ms"], ".1f%")]),
+    *[("benchmarks/README.md", f"| {label} | {{}} | {{}} | {{}} ms ({{}}) | {{}} | {{}} / {{}} | {{}} | {{}} / {{}} / {{}} s | {{}} + {{}} |",
+       f"random_targets_lever_{name}.json", _lever64_cells()) for name, label in LEVERS_64],
     ("benchmarks/README.md", "| calibrated at 200-500 Hz only (`speed_modulation_hz200_500.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_hz200_500.json", _lever_cells()),
     ("benchmarks/README.md", "| ReSuMe from drawn weights (`speed_modulation_drawn.json`) | {} | {} | {} | {} | {} | {}, {} ms |", "speed_modulation_drawn.json", _lever_cells()),
     ("benchmarks/README.md", "(median {} ms against {} ms over\n200-600 Hz)", "speed_modulation_hz200_500.json",
