@@ -39,7 +39,8 @@ def _lever64_cells():
     m = lambda d, k: d["memory"][k] / 1e6  # noqa: E731
     return [(lambda d: 100 * d["share_learned"], ".1f%"), (lambda d: 100 * d["share_neurons_right"], ".2f%"),
             (lambda d: d["mean_shift_ms"], ".2f"), (lambda d: d["median_shift_ms"], ".2f"),
-            (lambda d: 100 * d["share_spikes_within_1ms"], ".1f%"), (lambda d: 100 * d["share_learned_cycles_1_3"], ".0f%"),
+            (lambda d: 100 * d["share_spikes_within_1ms"], ".1f%"),
+            (lambda d: 100 * d["share_learned_cycles_1_3"], ".0f%"),
             (lambda d: 100 * d["share_learned_cycles_1_9"], ".0f%"), (lambda d: d["epochs_run"], "d"),
             (lambda d: d["upstream_s"], ".0f"), (lambda d: d["train_s"], ".0f"), (lambda d: d["eval_s"], ".0f"),
             (lambda d: m(d, "argument_bytes_per_target"), ".2f"), (lambda d: m(d, "temp_bytes_per_target"), ".2f")]

@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ..util.values import is_finite
-from .rule import as_gradient, keep_sign
+from .rule import as_gradient, keep_sign, support_sign
 
 __all__ = ["ReSuMe", "PRESETS", "ReSuMeStatic", "ReSuMeHyper", "pair_sums", "support_sums", "row_events", "delta",
            "project", "as_gradient"]
@@ -410,8 +410,7 @@ def _change_support_mean(static: ReSuMeStatic, hyper: ReSuMeHyper, ev_time, row_
     hebb = _hebb(static, hyper, lambda t, w, tau: support_sums(t_pre, row_ev, support, t, w, tau), td, wd, tl, wl)
     dw = hebb + _non_hebb(static, hyper, n_pfn, desired_ok, n_actual, desired.dtype)[None, :]
     if static.inhibitory == "signed":
-        sign = jnp.concatenate([pfn_sign, jnp.ones((1,), pfn_sign.dtype)])[support]
-        dw = dw * sign.astype(desired.dtype)
+        dw = dw * support_sign(pfn_sign, support).astype(desired.dtype)
     return jnp.where(support < n_pfn, dw, 0.0)
 
 

@@ -87,6 +87,11 @@ def gather_support(W, support):
     return W.at[support, jnp.arange(W.shape[1])[None, :]].get(mode="fill", fill_value=0)
 
 
+def support_sign(pfn_sign, support):
+    """``pfn_sign`` ``(n_pfn,)`` at ``support`` ``(K, M)`` (padding ``n_pfn`` reads +1): ``(K, M)``."""
+    return jnp.concatenate([pfn_sign, jnp.ones((1,), pfn_sign.dtype)])[support]
+
+
 def keep_sign(W, pfn_sign):
     """Every weight clipped to its synapse's initial sign (``pfn_sign`` +1 / -1, ``(n_pfn,)`` per row of ``W``
     ``(n_pfn, M)``, or of ``W``'s shape): the authors' rule that no synapse changes sign, for a rule's ``project``."""

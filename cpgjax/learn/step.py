@@ -35,7 +35,7 @@ import optax
 
 from . import motor as motor_mod
 from ..cpg.builder import motor_tonic_weights
-from .rule import Rule, as_gradient, gather_support, mean_change, support_change
+from .rule import Rule, as_gradient, gather_support, mean_change, support_change, support_sign
 
 
 class Static(NamedTuple):
@@ -346,8 +346,8 @@ def step(static: Static, hyper: Hyper, state: TargetState, span: Span, target: T
         put = lambda full, part: full.at[sup, cols].set(part, mode="drop")  # noqa: E731  (padding rows dropped)
         dense = lambda x: hasattr(x, "shape") and x.shape == state.W.shape  # noqa: E731  (the optimiser's per-weight state)
         opt_k = jax.tree_util.tree_map(lambda x: gather_support(x, sup) if dense(x) else x, state.opt_state)
-        sign_k = jnp.concatenate([span.pfn_sign, jnp.ones((1,), span.pfn_sign.dtype)])[sup]
-        W_k, opt_k = _update(static, hyper, gather_support(state.W, sup), opt_k, ch.dw, g, sign_k, True)
+        W_k, opt_k = _update(static, hyper, gather_support(state.W, sup), opt_k, ch.dw, g, support_sign(span.pfn_sign, sup),
+                             static.support_only)
         W = put(state.W, W_k)
         opt_state = jax.tree_util.tree_map(lambda x, y: put(x, y) if dense(x) else y, state.opt_state, opt_k)
     new = TargetState(W, opt_state, ch.motor, g.streak, state.done | g.newly, jnp.where(g.newly, epoch, state.done_epoch),
