@@ -216,12 +216,10 @@ def support_of(W) -> np.ndarray | None:
     ``K`` exceeds :data:`SUPPORT_MAX`."""
     W = np.asarray(W)
     b, n_pfn, M = W.shape
-    t, r, m = np.nonzero(W)
-    counts = np.zeros((b, M), np.int64)
-    np.add.at(counts, (t, m), 1)
-    K = max(1, int(counts.max(initial=0)))
-    if K > SUPPORT_MAX:
+    K = max(1, int(np.count_nonzero(W, axis=1).max(initial=0)))
+    if K > SUPPORT_MAX:  # decided before listing the nonzeros: drawn weights are dense
         return None
+    t, r, m = np.nonzero(W)
     order = np.lexsort((r, m, t))  # by target, column, then row
     t, r, m = t[order], r[order], m[order]
     key = t * M + m
