@@ -97,12 +97,15 @@ def test_frozen_heap_makes_collections_cheap_and_leaves_a_frozen_heap_frozen():
         cheap = time.perf_counter() - t
     assert gc.get_freeze_count() == 0 and cheap < full / 10, (full, cheap)
     gc.freeze()
+    unfrozen = []
+    real_unfreeze = gc.unfreeze
+    gc.unfreeze = lambda: unfrozen.append(1)  # a spy: the count itself drops whenever another thread frees a frozen object
     try:
-        n = gc.get_freeze_count()
         with frozen_heap():
             pass
-        assert gc.get_freeze_count() == n  # someone else's freeze is not undone
+        assert not unfrozen and gc.get_freeze_count() > 0  # someone else's freeze is not undone
     finally:
+        gc.unfreeze = real_unfreeze
         gc.unfreeze()
     del junk
 
