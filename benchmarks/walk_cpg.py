@@ -69,6 +69,9 @@ def main(argv=None):
                     "number of equal windows (the nearest to 20 ms each at 250 Hz), none of the gait left out")
     ap.add_argument("--mirror", action="store_true", help="--readout constructed: the right legs' counts are the left "
                     "partners' half a cycle on (the gait's own symmetry)")
+    ap.add_argument("--mirror-halves", action="store_true", help="--readout constructed: phases 2 and 3 play phases "
+                    "0 and 1's PFN again (CPGConfig(mirror_halves=True)); with --mirror each right leg's neuron gets "
+                    "its left partner's synapses from the PFN half a cycle on")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
@@ -126,10 +129,12 @@ def _constructed(a, argv):
     except ValueError:
         raise SystemExit(f"--calibrate {a.calibrate!r}: expected tonic rates in Hz, comma separated") from None
     if a.tiny:
-        cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
+        cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
+                                      mirror_halves=a.mirror_halves)
         out, cycles, cal, curve_rates = a.out or tempfile.mkdtemp(prefix="walk-cpg-"), range(1, 3), cal[:1], (250.0, 500.0)
     else:
-        cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0)
+        cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
+                                      mirror_halves=a.mirror_halves)
         out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
     t0 = time.perf_counter()
     W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,

@@ -204,3 +204,47 @@ def test_drive_delays():
 def test_bad_config(kw, match):
     with pytest.raises(ValueError, match=match):
         CPGConfig(**kw)
+
+
+def test_mirror_halves_plays_each_phase_s_pfn_again_half_a_cycle_on():
+    """CPGConfig(mirror_halves=True): phase k + 2's PFN is phase k's draw neuron for neuron (Table-1 parameters,
+    drive weights, lateral inhibition, motor signs); run at 250 Hz on the walking layout (its cycle, 1448 ms, and
+    each half a whole number of tonic periods), each PFN neuron's mirror fires half a cycle after it (the median
+    neuron exactly, 90% within 0.2 ms), where drawn apart (the default) they do not. Halves that differ are
+    refused."""
+    from cpgjax.cpg.builder import mirror_pfn
+    from cpgjax.learn import readout as R
+
+    for mirrored in (False, True):
+        cfg = CPGConfig(phase_durations=(320.0, 350.0, 320.0, 350.0), pfn_size=40, mirror_halves=mirrored)
+        cpg, mp = build_cpg(cfg), mirror_pfn(cfg)
+        net, (a, b) = cpg.net, cpg.net.populations["pfn"]
+        assert sorted(mp.tolist()) == list(range(b - a)) and np.array_equal(mp[mp], np.arange(b - a))
+        same = [np.array_equal(getattr(net.params, f)[a:b][mp], getattr(net.params, f)[a:b])
+                for f in ("V_th", "C_m", "tau_m", "E_L", "I_e")]
+        assert all(same) if mirrored else not any(same)
+        assert np.array_equal(cpg.pfn_inhibitory[mp], cpg.pfn_inhibitory) == mirrored
+        into = (net.post >= a) & (net.post < b)
+        drive = into & ~((net.pre >= a) & (net.pre < b)) & (net.weight > 0)  # the chain's drive: one per neuron
+        w = np.zeros(b - a)
+        w[net.post[drive] - a] = net.weight[drive]
+        assert np.count_nonzero(drive) == b - a and np.array_equal(w[mp], w) == mirrored
+        lat = into & (net.pre >= a) & (net.pre < b)
+        key = lambda pre, post, wt: sorted(zip(pre.tolist(), post.tolist(), wt.tolist()))  # noqa: E731
+        p, q = net.pre[lat] - a, net.post[lat] - a
+        assert (key(mp[p], mp[q], net.weight[lat]) == key(p, q, net.weight[lat])) == mirrored
+        up, = R.calibration_upstreams(cfg, [250.0], range(2, 5))
+        m = R.cycle_map(up, range(2, 5))
+        ok = m.reliable & m.reliable[mp]
+        off = np.abs(np.mod(m.time_ms[mp] - m.time_ms, m.period_ms) - m.period_ms / 2)[ok]
+        assert ok.mean() > 0.8
+        if mirrored:
+            assert np.median(off) < 1e-9 and np.percentile(off, 90) <= 0.2 + 1e-9, np.percentile(off, [50, 90])
+        else:
+            assert np.median(off) > 1.0
+    with pytest.raises(ValueError, match=r"mirror_halves = True: expected False for phases \(300.0, 200.0, 250.0"):
+        CPGConfig(phase_durations=(300.0, 200.0, 250.0, 300.0), mirror_halves=True)
+    with pytest.raises(ValueError, match="mirror_halves"):
+        CPGConfig(phase_durations=(300.0, 300.0, 300.0), mirror_halves=True)
+    with pytest.raises(ValueError, match="mirror_halves = 1: expected True or False"):
+        CPGConfig(mirror_halves=1)

@@ -515,3 +515,51 @@ def test_a_rate_switch_within_a_cycle_changes_the_windows_at_the_switch():
     assert np.allclose(np.diff(ends)[:30], 20.0) and np.allclose(np.diff(ends)[40:-1], 14.0)
     _, plain = walking.cycle_windows(gt.targets.neuron, tt, on, [20.0, 20.0], on[-1])
     assert plain.shape[0] < exact.shape[0] or not np.allclose(plain[: exact.shape[0]], exact)
+
+
+def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partner_half_a_cycle_on():
+    """mirrored_spikes: each right leg's spikes are its left partner's, neuron for neuron, half a cycle on (the
+    decoded counts too). walk_cpg.py --tiny --readout constructed --mirror --mirror-halves --whole-windows: each
+    right leg's weights are its partner's from the PFN half a cycle on, and in the run at 250 Hz (a cycle of two
+    whole halves of tonic periods) every right-leg motor spike is its partner's half a cycle later, to the step."""
+    import os
+    import sys
+
+    from cpgjax import RateSchedule
+    from cpgjax.cpg.builder import mirror_pfn
+    from cpgjax.robot.gaits import MIRROR_PAIRS
+
+    N, n, cyc = 25, 72, 1448.0
+    gt = walking.gait_targets("walk", cyc, seed=3, quantizer="diffuse", windows_per_cycle=n, mirror=True)
+    gm = walking.mirrored_spikes(gt, N)
+    t = gm.targets
+    for a, b in MIRROR_PAIRS:
+        for j in (0, 7, 24):
+            ta, tb = t.time_ms[t.neuron == a * N + j], t.time_ms[t.neuron == b * N + j]
+            assert np.allclose(np.sort(np.mod(ta + cyc / 2, cyc)), np.sort(np.mod(tb, cyc)), atol=1e-6)
+    d = walking.decode_cycle(t.neuron, t.time_ms, gm.window_ends_ms)
+    assert all(np.allclose(d[:, b], np.roll(d[:, a], n // 2)) for a, b in MIRROR_PAIRS)
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_cpg
+
+    res = walk_cpg.main(["--tiny", "--readout", "constructed", "--mirror", "--mirror-halves", "--whole-windows"])
+    w = walking.load_walk_cpg(res["export"])
+    cfg, W = w.cpg_config, w.W
+    assert cfg.mirror_halves and res["construction"]["mirrored_readout"]
+    mp = mirror_pfn(cfg)
+    for a, b in MIRROR_PAIRS:
+        assert (W[:, a * N:(a + 1) * N] > 0).any()
+        assert np.array_equal(W[:, b * N:(b + 1) * N], W[mp, a * N:(a + 1) * N])
+    net = walking.network_walk(cfg, W, w.period_curve, RateSchedule.constant(250.0), 12.0, warmup_ms=0.0,
+                               **walking.decoding_of(w))
+    on, P = net.onsets_ms, net.period_ms
+    assert P == pytest.approx(cyc, abs=0.2) and np.allclose(np.diff(on)[4:], cyc)
+    lo, hi = on[4], on[-1]  # from the fifth cycle on, after the start-up's longer cycles
+    for a, b in MIRROR_PAIRS:
+        for j in range(N):
+            ta = net.times_ms[net.neurons == a * N + j]
+            tb = net.times_ms[net.neurons == b * N + j]
+            ta = ta[(ta >= lo) & (ta < hi - P / 2)]
+            tb = tb[(tb >= lo + P / 2) & (tb < hi)]
+            assert np.allclose(np.sort(ta) + P / 2, np.sort(tb), atol=0.11), (a, b, j)

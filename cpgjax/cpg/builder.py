@@ -122,6 +122,13 @@ class CPGConfig:
     motor_inh_fraction: float = 0.2
     w_motor_inh: tuple[float, float] = (-25.0, -1.0)  # paper: U(-25, -1); the authors' code U(-50, -1)
     w_motor_exc: tuple[float, float] = (1.0, 5.0)
+    # --- symmetry ---
+    # False (the paper, the authors' code): every phase's PFN and IN are drawn apart. True: a CPG of 2h phases
+    # whose phase k + h lasts as long as phase k plays phase k's PFN again: the same Table-1 parameters, drive
+    # weights and delays, lateral inhibition and motor signs, neuron for neuron (:func:`mirror_pfn`). A gait
+    # whose second half repeats the first on the other side (a walk's two diagonal pairs) is then played by the
+    # same neurons' timing on both sides, so whatever timing error one side gets the other gets half a cycle on.
+    mirror_halves: bool = False
 
     def __post_init__(self):
         _check_config(self)
@@ -260,6 +267,13 @@ def _check_config(c: "CPGConfig") -> None:
         bad("motor_tonic_gain", "0 with a Poisson tonic drive (the motor layer carries a regular drive's spikes)")
     if c.w_tonic_pfn < 0:
         bad("w_tonic_pfn", "an excitatory weight >= 0 pA (0: the tonic input does not reach the PFN)")
+    if not isinstance(c.mirror_halves, (bool, np.bool_)):
+        bad("mirror_halves", "True or False")
+    if c.mirror_halves:
+        K = len(c.phase_durations)
+        if K % 2 or any(c.phase_durations[k] != c.phase_durations[k + K // 2] for k in range(K // 2)):
+            bad("mirror_halves", f"False for phases {tuple(c.phase_durations)}: True needs an even number of phases, "
+                "phase k + K/2 as long as phase k")
     m = c.motor_inh_fraction
     if not (is_real(m) and 0 <= m <= 1):
         raise ValueError(f"CPGConfig.motor_inh_fraction = {m} must be in [0, 1]")
@@ -368,6 +382,15 @@ def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
     return make_params(n, **draw)
 
 
+def mirror_pfn(cfg: CPGConfig) -> np.ndarray:
+    """``(n_pfn_total,)`` the PFN neuron (index into the PFN, phase-major) that plays neuron ``i``'s part half a
+    cycle on: ``i`` shifted by ``K/2`` phases (an involution). With ``cfg.mirror_halves`` the two are the same draw."""
+    K, n = cfg.n_phases, cfg.pfn_size
+    if K % 2:
+        raise ValueError(f"mirror_pfn: {K} phases; a half-cycle shift needs an even number")
+    return (np.arange(K * n) + (K // 2) * n) % (K * n)
+
+
 def _draw_motor_weights(rng, cfg: CPGConfig, inh: np.ndarray, n_motor: int) -> np.ndarray:
     n_pfn = inh.size
     return np.where(inh[:, None], rng.uniform(*cfg.w_motor_inh, (n_pfn, n_motor)),
@@ -385,7 +408,9 @@ def _add_neurons(b: NetworkBuilder, cfg: CPGConfig, rng):
         T = b.add(f"T{k}", make_params(1))
         Q = b.add(f"Q{k}", make_params(1))
         mods.append((H, I, T, Q))
-    pfn_params = [_pfn_params(cfg, cfg.pfn_size, rng) for _ in range(K)]
+    drawn = K // 2 if cfg.mirror_halves else K
+    pfn_params = [_pfn_params(cfg, cfg.pfn_size, rng) for _ in range(drawn)]
+    pfn_params += pfn_params[: K - drawn]  # mirror_halves: phase k + K/2 takes phase k's draw
     pfns = [b.add(f"pfn{k}", pfn_params[k]) for k in range(K)]
     ins = [b.add(f"in{k}", make_params(cfg.pfn_size)) for k in range(K)]
     return mods, pfn_params, pfns, ins, b.add("motor", make_params(cfg.n_motor))
@@ -455,7 +480,12 @@ def _motor_layer(cfg: CPGConfig, rng, n_pfn: int, motor_weights):
     """Which PFN neurons inhibit the motor pool, the RNG state the initial weights are drawn from, and the
     weights ``(n_pfn, n_motor)``: drawn, or ``motor_weights`` (checked) in their place."""
     inh = np.zeros(n_pfn, bool)
-    inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
+    if cfg.mirror_halves and n_pfn:  # the second half's signs are the first half's
+        h = n_pfn // 2
+        inh[rng.permutation(h)[: int(round(cfg.motor_inh_fraction * h))]] = True
+        inh[h:] = inh[:h]
+    else:
+        inh[rng.permutation(n_pfn)[: int(round(cfg.motor_inh_fraction * n_pfn))]] = True
     motor_state = rng.bit_generator.state
     W = _draw_motor_weights(rng, cfg, inh, cfg.n_motor)
     if motor_weights is not None:
@@ -480,10 +510,17 @@ def build_cpg(cfg: CPGConfig = CPGConfig(), motor_weights=None) -> CPG:
     rng = np.random.default_rng(cfg.seed)
     b = NetworkBuilder(cfg.resolution)
     mods, pfn_params, pfns, ins, motor = _add_neurons(b, cfg, rng)
-    for k in range(cfg.n_phases):
+    K, states = cfg.n_phases, []
+    for k in range(K):
         persistent = _connect_phase(b, cfg, mods, k)
         if cfg.pfn_size:
-            _connect_pfn(b, cfg, rng, k, pfns[k], ins[k], mods[k][2], persistent, pfn_params[k])
+            r = rng
+            if cfg.mirror_halves and k >= K // 2:  # phase k - K/2's draws again, from its generator state
+                r = np.random.default_rng()
+                r.bit_generator.state = states[k - K // 2]
+            else:
+                states.append(rng.bit_generator.state)
+            _connect_pfn(b, cfg, r, k, pfns[k], ins[k], mods[k][2], persistent, pfn_params[k])
     _name_populations(b, cfg, mods, pfns, ins, motor)
     all_pfn = np.concatenate(pfns) if pfns else np.zeros(0, np.int64)
     inh, motor_state, W = _motor_layer(cfg, rng, all_pfn.size, motor_weights)

@@ -144,7 +144,7 @@ def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
                       end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
-                      normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA):
+                      normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA, mirror=None):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -163,7 +163,11 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     window aims exactly and the choice among them is by residual alone (``weight_pa`` and ``latency_ms`` then only name the default, kept by a desired spike
     with another of its neuron within ``TUNE_GAP_MS``). ``normalise``: ``cycle`` compares the rates in time
     normalised over the whole cycle; ``phase`` normalises each phase apart (:func:`cycle_map` in ``ref``'s
-    :func:`phase_frame`), as a decoder anchored at every phase's onset reads the pattern."""
+    :func:`phase_frame`), as a decoder anchored at every phase's onset reads the pattern. ``mirror``: None, or
+    ``(n_pfn,)`` the PFN neuron that plays each one's part half a cycle on (:func:`cpgjax.cpg.builder.mirror_pfn`,
+    on a CPG with ``mirror_halves``): a candidate then needs its mirror to be one too, and its residual is the
+    larger of the two's and of how far, at ``ref`` and at every calibration rate, the mirror's arrival is from
+    half a cycle after its own (the tonic input's grid falls differently on the two halves of a cycle)."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if not (np.isfinite(weight_pa) and weight_pa > 0):
@@ -189,6 +193,17 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         m = cycle_map(up, cycles, frame)
         ok &= m.reliable
         residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base.time_ms))
+    if mirror is not None:
+        mp = np.asarray(mirror)
+        if mp.shape != (ref.n_pfn,) or not np.array_equal(np.sort(mp), np.arange(ref.n_pfn)):
+            raise ValueError(f"mirror: expected a permutation of the {ref.n_pfn} PFN neurons, got shape {mp.shape}")
+        ok &= ok[mp]
+        residual = np.maximum(residual, residual[mp])
+        for up in (ref, *others):
+            m = base if up is ref else cycle_map(up, cycles, frame)
+            P = m.period_ms
+            off = np.mod(m.time_ms[mp] - m.time_ms, P) - P / 2  # (n_pfn,) the mirror's arrival less half a cycle on
+            residual = np.maximum(residual, np.where(np.isfinite(off), np.abs(off) * base.period_ms / P, np.inf))
     cand = np.flatnonzero(ok)
     if cand.size == 0:
         raise ValueError("no PFN neuron fires exactly once per cycle at every rate given: nothing to build a readout on")
