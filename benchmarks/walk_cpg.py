@@ -72,6 +72,9 @@ def main(argv=None):
     ap.add_argument("--mirror-halves", action="store_true", help="--readout constructed: phases 2 and 3 play phases "
                     "0 and 1's PFN again (CPGConfig(mirror_halves=True)); with --mirror each right leg's neuron gets "
                     "its left partner's synapses from the PFN half a cycle on")
+    ap.add_argument("--seed", type=int, default=0, help="--readout constructed: the network's seed (CPGConfig.seed)")
+    ap.add_argument("--tonic-jitter", type=float, default=0.0, help="--readout constructed: the tonic train's interval "
+                    "jitter (a share of its period; CPGConfig(tonic_jitter=...)); 0: clock-regular, as the paper")
     ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
     ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
     a = ap.parse_args(argv)
@@ -130,11 +133,11 @@ def _constructed(a, argv):
         raise SystemExit(f"--calibrate {a.calibrate!r}: expected tonic rates in Hz, comma separated") from None
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
-                                      mirror_halves=a.mirror_halves)
+                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed)
         out, cycles, cal, curve_rates = a.out or tempfile.mkdtemp(prefix="walk-cpg-"), range(1, 3), cal[:1], (250.0, 500.0)
     else:
         cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
-                                      mirror_halves=a.mirror_halves)
+                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed)
         out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
     t0 = time.perf_counter()
     W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,

@@ -30,6 +30,35 @@ def test_regular_drive_matches_the_batch_train():
         d.rate = 20000.0
 
 
+def test_a_jittered_regular_drive_is_the_same_train_live_and_in_batch():
+    """jitter j: each interval is the period times 1 + U(-j, j) (in periods, before the grid), the mean rate the
+    rate's; advanced in chunks of any size (and across a rate change) it is the batch train spike for spike;
+    another seed draws another train; the count over 20 s keeps the rate; j = 0 is the clock-regular train; a jitter out of range is refused."""
+    for j in (0.0, 0.05, 0.25):
+        d = RegularDrive(250.0, 0.1, jitter=j, seed=[3, 1])
+        a = np.concatenate([d.advance(n) for n in (1, 136, 999, 2, 3712)])  # 4850 steps
+        d.rate = 400.0
+        b = np.concatenate([d.advance(n) for n in (17, 4833)])
+        ref = regular_spike_times(RateSchedule((0.0, 485.0), (250.0, 400.0)), 970.0, 0.1, jitter=j, seed=[3, 1])
+        assert np.array_equal(np.concatenate([a, b]), ref)
+        long = regular_spike_times(RateSchedule.constant(250.0), 20000.0, 0.1, jitter=j, seed=[3, 1])
+        iv = np.diff(long)
+        # the spike count: the intervals' running sum is a random walk, 3 of its standard deviations allowed
+        assert abs(long.size - 5000) <= 1 + 3 * j * np.sqrt(5000 / 3) and iv.min() >= 4.0 * (1 - j) - 0.1 - 1e-9 and iv.max() <= 4.0 * (1 + j) + 0.1 + 1e-9
+        if j:
+            assert np.ptp(iv) > 1.5 * 4.0 * j  # the jitter spans most of its range
+            other = regular_spike_times(RateSchedule.constant(250.0), 20000.0, 0.1, jitter=j, seed=[4, 1])
+            assert not np.array_equal(other, long)
+        else:
+            assert np.array_equal(long, regular_spike_times(RateSchedule.constant(250.0), 20000.0, 0.1))
+    with pytest.raises(ValueError, match=r"jitter 0.6: expected a share of the period in \[0, 0.45\]"):
+        RegularDrive(250.0, 0.1, jitter=0.6)
+    with pytest.raises(ValueError, match="tonic_jitter = -0.1: expected a share"):
+        CPGConfig(tonic_jitter=-0.1)
+    with pytest.raises(ValueError, match="tonic_jitter = 0.1: expected 0 with a Poisson"):
+        CPGConfig(tonic_jitter=0.1, tonic_kind="poisson")
+
+
 def test_live_tonic_change_equals_the_scheduled_change():
     """NPG driven live (tonic spikes appended tick by tick, rate switched at the 1.2 s tick) vs the same
     schedule given in advance: identical spike trains (float64). The engine has already been handed the

@@ -563,3 +563,25 @@ def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partne
             ta = ta[(ta >= lo) & (ta < hi - P / 2)]
             tb = tb[(tb >= lo + P / 2) & (tb < hi)]
             assert np.allclose(np.sort(ta) + P / 2, np.sort(tb), atol=0.11), (a, b, j)
+
+
+def test_walk_symmetry_benchmark_tiny_judges_each_network_s_sweep():
+    """benchmarks/walk_symmetry.py --tiny: one small mirrored network built, walked at the sweep's rates and
+    through the ramp from a standing start, its floors judged and summarised; a bad variant is refused by name."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    import walk_symmetry
+
+    out = walk_symmetry.main(["--tiny"])
+    v = out["variants"]["mirrored"]
+    run = v["runs"]["0"]
+    assert [r["rate_hz"] for r in run["cpg_rate_sweep"]] == [200.0, 400.0, 600.0]
+    s = v["summary"]
+    drifts = [r["heading_drift_deg"] for r in run["cpg_rate_sweep"]] + [run["cpg_ramp"]["heading_drift_deg"]]
+    assert s["walks"] == 4 and s["share_within_15deg"] == np.mean(np.abs(drifts) < 15)
+    assert s["max_abs_drift_deg"] == pytest.approx(np.max(np.abs(drifts)))
+    assert s["networks_straight_everywhere"] == int(run["speed_floors"]["heading_drift_below_15deg"])
+    with pytest.raises(SystemExit, match="--variants"):
+        walk_symmetry.main(["--tiny", "--variants", "round"])

@@ -174,6 +174,9 @@ def orbit_start(cfg, tonic_hz: float = 250.0, *, tol_ms: float = 1.0, n_cycles: 
     largest deviation in cycles 1..n-2)``. A regular drive only (a Poisson drive has no tonic phase)."""
     if cfg.tonic_kind != "regular":
         raise ValueError(f"orbit_start: CPGConfig.tonic_kind = {cfg.tonic_kind!r}; only a regular drive has an orbit")
+    if cfg.tonic_jitter:
+        raise ValueError(f"orbit_start: CPGConfig.tonic_jitter = {cfg.tonic_jitter!r}; only a clock-regular drive has "
+                         "an orbit")
     if not (np.isfinite(tonic_hz) and tonic_hz > 0):
         raise ValueError(f"orbit_start: tonic_hz = {tonic_hz!r}; expected a rate > 0 Hz")
     h = cfg.resolution

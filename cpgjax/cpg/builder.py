@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sim.inputs import Inputs, RateSchedule
+from ..sim.inputs import MAX_JITTER, Inputs, RateSchedule
 from ..sim.network import Network, NetworkBuilder, delay_to_steps
 from ..sim.neuron import make_params
 from ..util.values import is_finite, is_int, is_real
@@ -99,6 +99,12 @@ class CPGConfig:
     motor_tonic_gain: float = 0.0
     tonic: RateSchedule = field(default_factory=lambda: RateSchedule.constant(250.0))
     tonic_kind: str = "regular"  # or "poisson"
+    # A regular tonic train's interval jitter: each interval is the rate's period times 1 + U(-j, j), drawn from
+    # the network's seed (:func:`tonic_seed`); 0 (the paper, the authors' code): a clock-regular train. The NPG's
+    # transitions follow the train's spikes, so at a rate where a cycle locks to an odd number of periods the two
+    # halves of every cycle fall differently on the train's grid; a small jitter spreads that over the cycles
+    # (benchmarks/README.md, the walking robot across rates).
+    tonic_jitter: float = 0.0
     tonic_stop: float = np.inf  # ms; the tonic input is cut from this time on
     t_start: float = 5.0
     w_start: float = 1800.0
@@ -233,6 +239,11 @@ def _check_config(c: "CPGConfig") -> None:
         raise ValueError(f"CPGConfig.pfn_params = {c.pfn_params!r}; expected 'paper' or 'nest'")
     if c.tonic_kind not in ("regular", "poisson"):
         raise ValueError(f"CPGConfig.tonic_kind = {c.tonic_kind!r}; expected 'regular' or 'poisson'")
+    j = c.tonic_jitter
+    if not (is_finite(j) and 0 <= j <= MAX_JITTER):
+        bad("tonic_jitter", f"a share of the tonic period in [0, {MAX_JITTER}] (0: a clock-regular train)")
+    if j > 0 and c.tonic_kind != "regular":
+        bad("tonic_jitter", "0 with a Poisson tonic drive (a Poisson train has no period to jitter)")
     if not isinstance(c.tonic, RateSchedule):
         bad("tonic", "a cpgjax.RateSchedule (for a constant rate: RateSchedule.constant(250.0))")
     for name in ("tonic_stop", "stop_time"):
@@ -346,7 +357,7 @@ class CPG:
             sched = RateSchedule(tuple(ts[i] for i in keep) + (float(cfg.tonic_stop),),
                                  tuple(rs[i] for i in keep) + (0.0,))
         if cfg.tonic_kind == "regular":
-            inp.add_regular(sched, t_sim, driven, w, cfg.delay, h)
+            inp.add_regular(sched, t_sim, driven, w, cfg.delay, h, jitter=cfg.tonic_jitter, seed=tonic_seed(cfg))
         else:
             inp.add_poisson(sched, driven, w, cfg.delay, h)
         inp.add_spike_generator([cfg.t_start], self.indices("H0"), cfg.w_start, cfg.delay, h)
@@ -380,6 +391,11 @@ def _pfn_params(cfg: CPGConfig, n: int, rng: np.random.Generator):
     draw["V_reset"] = np.minimum(draw["V_reset"], draw["V_th"] - 1.0)
     draw["V_m"] = draw["E_L"].copy()
     return make_params(n, **draw)
+
+
+def tonic_seed(cfg: CPGConfig) -> list:
+    """The seed a jittered tonic train (``tonic_jitter``) is drawn from: the network's, apart from the builder's."""
+    return [int(cfg.seed), 0x7041C]
 
 
 def mirror_pfn(cfg: CPGConfig) -> np.ndarray:

@@ -190,7 +190,9 @@ class CPGSource:
         inputs.horizon_ms = None  # the drive is extended live, tick by tick: no fixed horizon
         self.kind = cfg.tonic_kind
         if self.kind == "regular":
-            self.drive = RegularDrive(rate0, self.h)
+            from ..cpg.builder import tonic_seed
+
+            self.drive = RegularDrive(rate0, self.h, jitter=cfg.tonic_jitter, seed=tonic_seed(cfg))
         else:
             self.drive = None
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))

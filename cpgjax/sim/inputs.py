@@ -64,20 +64,60 @@ class RateSchedule:
         return np.asarray(self.rates, np.float64)[i]
 
 
-def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float) -> np.ndarray:
+def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float, *, jitter: float = 0.0,
+                        seed=0) -> np.ndarray:
     """Regular spike train whose instantaneous rate follows ``schedule``: a phase accumulator.
 
     The phase grows by ``rate * h`` per step; a spike is stamped at the end of each step in which it
     crosses an integer. At a constant rate ``f`` this gives spikes at ``1/f, 2/f, ...`` (rounded up to
     the grid); a rate change acts from the next step on, also in the middle of an inter-spike interval.
+    ``jitter`` j in [0, MAX_JITTER]: the crossings are instead the running sum of intervals ``1 + U(-j, j)``
+    (in periods), drawn in order from ``seed``: the same mean rate, each interval up to j of a period longer or
+    shorter (:class:`RegularDrive` draws the same train chunk by chunk).
     Returns spike times in ms (on the grid), float64.
     """
     n = int(round(t_sim / resolution))
     rate = schedule.per_step(n, resolution)
     if (rate * resolution / 1000.0 > 1.0).any():
         raise ValueError(f"regular drive rate {rate.max()} Hz exceeds one spike per step (1/{resolution} ms)")
-    steps, _ = _accumulate(0.0, rate * resolution / 1000.0)
+    steps, _ = _Crossings(jitter, seed).steps(0.0, rate * resolution / 1000.0)
     return (steps + 1) * resolution
+
+
+#: The largest interval jitter of a regular drive (a share of its period): below half a period, intervals stay
+#: longer than half a period, so that no two spikes fall in one step at up to half a spike per step.
+MAX_JITTER: float = 0.45
+
+
+class _Crossings:
+    """Where a regular drive's phase accumulator spikes: at every integer (``jitter`` 0), or at the running sum
+    of intervals ``1 + U(-jitter, jitter)`` drawn in order from ``seed`` (one draw per spike, so a chunked drive
+    draws the same train)."""
+
+    def __init__(self, jitter: float = 0.0, seed=0):
+        j = float(jitter)
+        if not (np.isfinite(j) and 0.0 <= j <= MAX_JITTER):
+            raise ValueError(f"regular drive jitter {jitter!r}: expected a share of the period in [0, {MAX_JITTER}]")
+        self.j = j
+        self.rng = np.random.default_rng(seed) if j else None
+        self.next = self._interval() if j else None  # the phase of the next spike
+
+    def _interval(self) -> float:
+        return 1.0 + float(self.rng.uniform(-self.j, self.j))
+
+    def steps(self, phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
+        """From ``phase0``, add ``inc[k]`` in step k; returns the steps in which a spike falls, and the final
+        phase."""
+        if not self.j:
+            return _accumulate(phase0, inc)
+        phase = phase0 + np.cumsum(inc)
+        end = float(phase[-1]) if inc.size else phase0
+        at = []
+        while self.next <= end + 1e-9:
+            at.append(self.next)
+            self.next += self._interval()
+        idx = np.searchsorted(phase + 1e-9, np.asarray(at, np.float64), side="left")
+        return np.unique(idx).astype(np.int64), end
 
 
 def _accumulate(phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
@@ -91,13 +131,15 @@ def _accumulate(phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
 class RegularDrive:
     """The phase accumulator of :func:`regular_spike_times`, advanced chunk by chunk so that the rate can
     change live: ``advance(n)`` returns the spike times (ms) of the next ``n`` steps at the current ``rate``
-    (Hz); a new rate acts from the first step of the next ``advance``."""
+    (Hz); a new rate acts from the first step of the next ``advance``. ``jitter``, ``seed``: as
+    :func:`regular_spike_times` (the same train at a constant rate)."""
 
-    def __init__(self, rate_hz: float, resolution: float):
+    def __init__(self, rate_hz: float, resolution: float, *, jitter: float = 0.0, seed=0):
         self.h = float(resolution)
         self.rate = rate_hz
         self.step = 0
         self.phase = 0.0
+        self._crossings = _Crossings(jitter, seed)
 
     @property
     def rate(self) -> float:
@@ -111,7 +153,7 @@ class RegularDrive:
         self._rate = r
 
     def advance(self, n_steps: int) -> np.ndarray:
-        idx, self.phase = _accumulate(self.phase, np.full(n_steps, self._rate * self.h / 1000.0))
+        idx, self.phase = self._crossings.steps(self.phase, np.full(n_steps, self._rate * self.h / 1000.0))
         times = (self.step + idx + 1) * self.h
         self.step += n_steps
         return times
@@ -166,11 +208,13 @@ class Inputs:
             SpikeGenerator(times_to_stamps(times_ms, resolution, round_offgrid=round_offgrid), targets, w, d)
         )
 
-    def add_regular(self, schedule: RateSchedule, t_sim: float, targets, weight, delay_ms, resolution: float) -> None:
-        """A regular drive (one generator) following ``schedule`` for ``t_sim`` ms."""
+    def add_regular(self, schedule: RateSchedule, t_sim: float, targets, weight, delay_ms, resolution: float, *,
+                    jitter: float = 0.0, seed=0) -> None:
+        """A regular drive (one generator) following ``schedule`` for ``t_sim`` ms (``jitter``, ``seed``: see
+        :func:`regular_spike_times`)."""
         self.horizon_ms = float(t_sim) if self.horizon_ms is None else max(self.horizon_ms, float(t_sim))
-        self.add_spike_generator(regular_spike_times(schedule, t_sim, resolution), targets, weight, delay_ms,
-                                 resolution)
+        self.add_spike_generator(regular_spike_times(schedule, t_sim, resolution, jitter=jitter, seed=seed), targets,
+                                 weight, delay_ms, resolution)
 
     def add_poisson(self, schedule: RateSchedule, targets, weight, delay_ms, resolution: float) -> None:
         targets = np.atleast_1d(np.asarray(targets, np.int32))
