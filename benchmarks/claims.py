@@ -373,6 +373,13 @@ CLAIMS = [
      [(lambda d: _pc(d, "cycle_whole_windows_mirrored")[0], ".1f"), (lambda d: _pc(d, "cycle_whole_windows_mirrored")[1], ".2f"),
       (lambda d: _pc(d, "cycle_whole_windows_mirrored")[2], ".2f")]),
     ("benchmarks/README.md", "| the gait replayed | {} deg | 1 |", "walk_gap.json", [(lambda d: _pc(d, "replay")[0], ".1f")]),
+    *[("benchmarks/README.md", f"(`{v}`) | {{}}% | {{}} deg | {{}} deg | {{}} of 3 | {{}} of 3 |", "walk_symmetry.json",
+       [(lambda d, v=v: 100 * d["variants"][v]["summary"]["share_within_15deg"], ".0f"),
+        (lambda d, v=v: d["variants"][v]["summary"]["median_abs_drift_deg"], ".1f"),
+        (lambda d, v=v: d["variants"][v]["summary"]["max_abs_drift_deg"], ".1f"),
+        (lambda d, v=v: d["variants"][v]["summary"]["networks_straight_everywhere"], "d"),
+        (lambda d, v=v: d["variants"][v]["summary"]["networks_meeting_every_floor"], "d")])
+      for v in ("cycle", "mirrored", "mirrored_jitter_0.05")],
     ("benchmarks/README.md", "rate ({}-{} deg in 20 s)", "gait_speed.json",
      [(lambda d: _turning(d)[0], ".0f"), (lambda d: _turning(d)[1], ".0f")]),
     ("benchmarks/README.md", "it falls silent {}-{} ms after the cut", "self_sustaining.json",
@@ -525,7 +532,8 @@ def check(claims=CLAIMS, root=ROOT) -> list[str]:
 
 #: the script that writes each results file (a name's prefix stands for every file that starts with it)
 MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "gait.py --sweep-only",
-           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "deploy": "deploy.py",
+           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py",
+           "deploy": "deploy.py",
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
            "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py", "epoch_profile": "epoch_profile.py",
