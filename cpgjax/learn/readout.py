@@ -189,8 +189,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     base = cycle_map(ref, cycles, frame)
     ok = base.reliable & (sign > 0)
     residual = np.where(base.reliable, base.spread_ms, np.inf)
-    for up in others:
-        m = cycle_map(up, cycles, frame)
+    maps = [cycle_map(up, cycles, frame) for up in others]
+    for m in maps:
         ok &= m.reliable
         residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base.time_ms))
     if mirror is not None:
@@ -199,8 +199,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
             raise ValueError(f"mirror: expected a permutation of the {ref.n_pfn} PFN neurons, got shape {mp.shape}")
         ok &= ok[mp]
         residual = np.maximum(residual, residual[mp])
-        for up in (ref, *others):
-            m = base if up is ref else cycle_map(up, cycles, frame)
+        for m in (base, *maps):
             P = m.period_ms
             off = np.mod(m.time_ms[mp] - m.time_ms, P) - P / 2  # (n_pfn,) the mirror's arrival less half a cycle on
             residual = np.maximum(residual, np.where(np.isfinite(off), np.abs(off) * base.period_ms / P, np.inf))
