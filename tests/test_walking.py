@@ -531,7 +531,7 @@ def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partne
 
     N, n, cyc = 25, 72, 1448.0
     gt = walking.gait_targets("walk", cyc, seed=3, quantizer="diffuse", windows_per_cycle=n, mirror=True)
-    gm = walking.mirrored_spikes(gt, N)
+    gm = walking.mirrored_spikes(gt)
     t = gm.targets
     for a, b in MIRROR_PAIRS:
         for j in (0, 7, 24):

@@ -169,23 +169,24 @@ def _mirrored(gait, counts: np.ndarray, ang: np.ndarray) -> np.ndarray:
     return out
 
 
-def mirrored_spikes(gt: GaitTargets, n_per_joint: int) -> GaitTargets:
+def mirrored_spikes(gt: GaitTargets, code: PopulationCode | None = None) -> GaitTargets:
     """``gt`` with each right leg's spikes (``gaits.MIRROR_PAIRS``) its left partner's, neuron for neuron, half a
-    cycle on (``cycle_ms / 2`` rounded to the 0.1 ms grid, modulo the cycle): what a readout mirrored on a
+    cycle on (``cycle_ms / 2`` rounded to the code's grid, modulo the cycle): what a readout mirrored on a
     CPG with ``mirror_halves`` plays (:func:`construct_walk`). The decoded counts are the partner's shifted by half
     a cycle; with the 5 ms margins a shift off the window grid by less than the margin keeps every spike in the
     window it mirrors."""
     from ..robot.gaits import MIRROR_PAIRS
 
-    t, cyc, N = gt.targets, gt.cycle_ms, int(n_per_joint)
-    half = round(cyc / 2 / 0.1) * 0.1
+    code = code or PopulationCode()
+    t, cyc, N, h = gt.targets, gt.cycle_ms, code.neurons_per_joint, code.resolution
+    half = round(cyc / 2 / h) * h
     joint = t.neuron // N
     keep = ~np.isin(joint, [b for _, b in MIRROR_PAIRS])
     nn, tt = [t.neuron[keep]], [t.time_ms[keep]]
     for a, b in MIRROR_PAIRS:
         m = joint == a
         nn.append(t.neuron[m] + (b - a) * N)
-        tt.append(np.round(np.mod(t.time_ms[m] + half, cyc) / 0.1) * 0.1)
+        tt.append(np.round(np.mod(t.time_ms[m] + half, cyc) / h) * h)
     n, tm = np.concatenate(nn), np.concatenate(tt)
     tm = np.where(tm <= 0, cyc, tm)  # a stamp of 0 is the cycle's end (windows hold (start, end])
     o = np.lexsort((n, tm))
@@ -794,7 +795,7 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     from the PFN neurons half a cycle on (:func:`cpgjax.cpg.builder.mirror_pfn`), so that it plays the partner's
     spikes half a cycle later, timing errors included (the targets returned: :func:`mirrored_spikes`). Returns
     ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
-    from ..cpg.builder import build_cpg
+    from ..cpg.builder import build_cpg, mirror_pfn
     from ..learn import readout as readout_mod
 
     cycles = [int(c) for c in cycles]
@@ -811,18 +812,17 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     gt = gait_targets(gait, cycle_ms, code=code, seed=seed, margin_ms=margin_ms, quantizer=quantizer,
                       windows_per_cycle=windows_per_cycle, mirror=mirror)
     mirror_net = bool(mirror and cfg.mirror_halves)
+    mp = mirror_pfn(cfg) if mirror_net else None
     if mirror_net:
-        gt = mirrored_spikes(gt, code.neurons_per_joint)
+        gt = mirrored_spikes(gt, code)
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
-    from ..cpg.builder import mirror_pfn
-
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
-                                            normalise=normalise, mirror=mirror_pfn(cfg) if mirror_net else None)
+                                            normalise=normalise, mirror=mp)
     if mirror_net:  # each right leg's neuron: its partner's synapses from the PFN neurons half a cycle on
         from ..robot.gaits import MIRROR_PAIRS
 
-        mp, N = mirror_pfn(cfg), code.neurons_per_joint
+        N = code.neurons_per_joint
         for a, b in MIRROR_PAIRS:
             W[0, :, b * N:(b + 1) * N] = W[0, mp, a * N:(a + 1) * N]
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms,
