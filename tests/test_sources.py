@@ -30,6 +30,31 @@ def test_regular_drive_matches_the_batch_train():
         d.rate = 20000.0
 
 
+@pytest.mark.parametrize("rate", [200.0, 250.0, 350.0, 500.0, 600.0])
+def test_a_regular_train_spikes_at_every_period_rounded_up_to_the_grid_for_a_minute(rate):
+    """The k-th spike of a regular train at f Hz is stamped at k / f rounded up to the 0.1 ms grid, for 60 s
+    (closed form, exact integer arithmetic): a float running sum of the phase drifted a step late after a few
+    seconds at rates whose period is a whole number of steps (200 Hz from 7.1 s, 500 Hz from 3.4 s)."""
+    t = regular_spike_times(RateSchedule.constant(rate), 60000.0, 0.1)
+    k = np.arange(1, int(rate * 60) + 1, dtype=np.int64)
+    want = -(-(k * 10000) // int(rate)) * 0.1  # ceil(k * 1e4 / f) steps of 0.1 ms
+    assert t.size == k.size and np.allclose(t, want, rtol=0, atol=1e-9)
+
+
+def test_a_live_drive_equals_the_batch_train_through_a_rate_change_for_a_minute():
+    """Chunk by chunk as the live source draws it (100 ms chunks, the new rate from the next chunk) and in one
+    piece from the schedule, a regular train switched from 250 to 500 Hz at 2.001 s is the same spike for spike
+    over 60 s (the float running sum put them a step apart from 3.8 s on)."""
+    d, out = RegularDrive(250.0, 0.1), []
+    for c in range(600):
+        if c == 20:
+            d.rate = 500.0
+        out.append(d.advance(1000 + (10 if c == 0 else 0)))
+    live = np.concatenate(out)
+    ref = regular_spike_times(RateSchedule((0.0, 2001.0), (250.0, 500.0)), 60001.0, 0.1)
+    assert live.size > 29000 and np.array_equal(live, ref)
+
+
 def test_a_jittered_regular_drive_is_the_same_train_live_and_in_batch():
     """jitter j: each interval is the period times 1 + U(-j, j) (in periods, before the grid), the mean rate the
     rate's; advanced in chunks of any size (and across a rate change) it is the batch train spike for spike;

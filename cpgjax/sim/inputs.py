@@ -80,7 +80,7 @@ def regular_spike_times(schedule: RateSchedule, t_sim: float, resolution: float,
     rate = schedule.per_step(n, resolution)
     if (rate * resolution / 1000.0 > 1.0).any():
         raise ValueError(f"regular drive rate {rate.max()} Hz exceeds one spike per step (1/{resolution} ms)")
-    steps, _ = _Crossings(jitter, seed).steps(0.0, rate * resolution / 1000.0)
+    steps, _ = _Crossings(jitter, seed).steps(0, rate * resolution / 1000.0)
     return (steps + 1) * resolution
 
 
@@ -100,32 +100,37 @@ class _Crossings:
             raise ValueError(f"regular drive jitter {jitter!r}: expected a share of the period in [0, {MAX_JITTER}]")
         self.j = j
         self.rng = np.random.default_rng(seed) if j else None
-        self.next = self._interval() if j else None  # the phase of the next spike
+        self.next = self._interval() if j else None  # the phase of the next spike (PHASE_UNITS)
 
-    def _interval(self) -> float:
-        return 1.0 + float(self.rng.uniform(-self.j, self.j))
+    def _interval(self) -> int:
+        return int(round((1.0 + float(self.rng.uniform(-self.j, self.j))) * PHASE_UNITS))
 
-    def steps(self, phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
-        """From ``phase0``, add ``inc[k]`` in step k; returns the steps in which a spike falls, and the final
-        phase."""
+    def steps(self, phase0: int, inc: np.ndarray) -> tuple[np.ndarray, int]:
+        """From ``phase0`` (an integer, :data:`PHASE_UNITS` per period), add ``inc[k]`` (a share of a period) in
+        step k; returns the steps in which a spike falls, and the final phase."""
+        phase = int(phase0) + np.cumsum(phase_increments(inc))
+        end = int(phase[-1]) if inc.size else int(phase0)
         if not self.j:
-            return _accumulate(phase0, inc)
-        phase = phase0 + np.cumsum(inc)
-        end = float(phase[-1]) if inc.size else phase0
+            count = np.concatenate([[int(phase0)], phase]) // PHASE_UNITS
+            return np.nonzero(np.diff(count) > 0)[0], end
         at = []
-        while self.next <= end + 1e-9:
+        while self.next <= end:
             at.append(self.next)
             self.next += self._interval()
-        idx = np.searchsorted(phase + 1e-9, np.asarray(at, np.float64), side="left")
+        idx = np.searchsorted(phase, np.asarray(at, np.int64), side="left")
         return np.unique(idx).astype(np.int64), end
 
 
-def _accumulate(phase0: float, inc: np.ndarray) -> tuple[np.ndarray, float]:
-    """The regular drive's phase accumulator: from ``phase0``, add ``inc[k]`` in step k; returns the steps in
-    which the phase crosses an integer, and the final phase."""
-    phase = phase0 + np.cumsum(inc)
-    count = np.floor(np.concatenate([[phase0], phase]) + 1e-9)
-    return np.nonzero(np.diff(count) > 0)[0], float(phase[-1]) if inc.size else phase0
+#: The regular drive's phase is counted in integers, this many per period: exact sums, so that a train drawn
+#: in one piece and one drawn chunk by chunk (live) cross at the same steps however long they run (a float
+#: running sum drifted by a step after a few seconds at rates whose period is a whole number of steps). A
+#: rate's per-step increment is rounded to 1 / PHASE_UNITS of a period (at most 5e-10 of a period per step).
+PHASE_UNITS: int = 10 ** 9
+
+
+def phase_increments(inc) -> np.ndarray:
+    """Per-step phase increments (a share of a period each) in :data:`PHASE_UNITS`, int64."""
+    return np.rint(np.asarray(inc, np.float64) * PHASE_UNITS).astype(np.int64)
 
 
 class RegularDrive:
@@ -138,7 +143,7 @@ class RegularDrive:
         self.h = float(resolution)
         self.rate = rate_hz
         self.step = 0
-        self.phase = 0.0
+        self.phase = 0  # PHASE_UNITS per period
         self._crossings = _Crossings(jitter, seed)
 
     @property
