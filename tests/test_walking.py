@@ -262,8 +262,46 @@ def test_live_cycle_decoder_equals_the_batch_decoder_of_the_same_run():
     assert np.all(live[: int(on[0] // 20)] == 45.0) and np.ptp(live[-50:], axis=0).max() > 20
     with pytest.raises(ValueError, match="no smoothing"):
         CPGSource(cpg, decoder="cycle", smoothing=1.0, background=False)
-    with pytest.raises(ValueError, match="decoder 'phase'"):
+    with pytest.raises(ValueError, match="decoder 'fourier'"):
+        CPGSource(cpg, decoder="fourier", background=False)
+    with pytest.raises(ValueError, match="pass period_curve"):
         CPGSource(cpg, decoder="phase", background=False)
+
+
+def test_live_phase_decoder_equals_the_batch_decoder_through_a_rate_change():
+    """CPGSource(decoder='phase'): every phase's onset seen live (its first H spike after its T spike), each
+    phase's windows at that phase's duration for the rate in force; 2 s at 250 Hz, then 500 Hz set live, give
+    tick by tick exactly the commands network_walk's phase decoder gives for the batch run of the same schedule
+    (the change where it acts live), on the shipped walking CPG's network, with a readout encoded in whole
+    windows (window_scale); neutral before the first window."""
+    from cpgjax.sim.inputs import RateSchedule
+    from cpgjax.live.sources import CPGSource
+    from cpgjax import build_cpg
+
+    w = walking.load_walk_cpg()
+    cfg = w.cpg_config
+    pc = walking.phase_curve(cfg, (250.0, 500.0))
+    scale = 1448.0 / (72 * 20.0)
+    cpg = build_cpg(cfg, motor_weights=np.asarray(w.W, np.float64))
+    src = CPGSource(cpg, tonic_hz=250.0, smoothing=None, background=False, period_curve=w.period_curve,
+                    decoder="phase", window_scale=scale, phase_curve=pc)
+    n1, n2 = 100, 100
+    live = [src.next(0.02) for _ in range(n1)]
+    src.set_tonic(500.0)
+    t_act = src._rates[-1][0]
+    live = np.array(live + [src.next(0.02) for _ in range(n2)])
+    net = walking.network_walk(cfg, w.W, w.period_curve, RateSchedule((0.0, t_act), (250.0, 500.0)),
+                               (n1 + n2) * 0.02 + 1.5, warmup_ms=0.0, decoder="phase", pcurve=pc,
+                               window_scale=scale)  # longer: every onset before the last tick completes its phase
+    batch = net.commands[: n1 + n2]
+    on = net.onsets_ms
+    assert on.size >= 3 and 2000.0 < t_act <= 2010.0
+    assert np.allclose(live, batch, atol=1e-9)
+    assert np.all(live[: int(on[0] // 20)] == 45.0) and np.ptp(live[-50:], axis=0).max() > 20
+    # the phase windows are not the cycle's: the same run through the cycle decoder reads other commands
+    cyc = walking.network_walk(cfg, w.W, w.period_curve, RateSchedule((0.0, t_act), (250.0, 500.0)),
+                               (n1 + n2) * 0.02 + 1.5, warmup_ms=0.0, decoder="cycle", window_scale=scale)
+    assert np.abs(cyc.commands[: n1 + n2] - batch).max() > 1.0
 
 
 def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
@@ -478,9 +516,11 @@ def test_walk_cpg_benchmark_tiny_constructs_a_loadable_walking_cpg():
     assert res["construction"]["calibration_rates_hz"] == [200.0]
     with pytest.raises(SystemExit, match="--calibrate"):
         walk_cpg.main(["--tiny", "--readout", "constructed", "--calibrate", "fast"])
-    # deployed, it is decoded live as it was judged: the cycle decoder, no smoothing; a phase-decoded one is refused
+    # deployed, it is decoded live as it was judged: the cycle decoder, no smoothing; a phase-decoded one by the
+    # phase decoder; an unknown decoder is refused by name
     import json
 
+    from cpgjax.learn.checkpoint import CheckpointError
     from cpgjax.live.deploy import make_source
 
     src = make_source("cpg", weights=res["export"], out=None, warmup_ms=200.0)
@@ -491,7 +531,13 @@ def test_walk_cpg_benchmark_tiny_constructs_a_loadable_walking_cpg():
     meta = os.path.join(res["export"], "cpg_config.json")
     d = json.load(open(meta))
     json.dump({**d, "decoder": "phase"}, open(meta, "w"))
-    with pytest.raises(ValueError, match="phase decoder"):
+    src = make_source("cpg", weights=res["export"], out=None, warmup_ms=200.0)
+    try:
+        assert src.decoder == "phase" and src._smoothing is None and len(src.phase_curve) == 9
+    finally:
+        src.close()
+    json.dump({**d, "decoder": "fourier"}, open(meta, "w"))
+    with pytest.raises(ValueError, match="decoder 'fourier'"):
         make_source("cpg", weights=res["export"], out=None)
 
 

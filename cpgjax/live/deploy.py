@@ -66,10 +66,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             except CheckpointError as e:
                 raise ValueError(f"cannot load the walking CPG {weights or shipped_dir()!r}: {e}") from None
             cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
-            if decoding["decoder"] == "phase":
-                raise ValueError(f"the walking CPG {weights!r} is decoded by the phase decoder (its cpg_config.json), "
-                                 "which the live source does not have: deploy one decoded by 'sliding' or 'cycle'")
-            if decoding["decoder"] == "cycle":
+            if decoding["decoder"] != "sliding":
                 smoothing = None  # the line through the windows' angles is the command, as the CPG was judged
             if out:
                 print(f"cpgjax deploy: {w.meta.get('readout', 'learned')} walking CPG from {weights or shipped_dir()} "

@@ -141,6 +141,10 @@ def save_trajectory(path, commands, control_dt: float) -> None:
     np.savez(path, commands=c, control_dt=float(control_dt))
 
 
+#: the decoders of :class:`CPGSource` (those of :func:`cpgjax.tasks.walking.network_walk`)
+LIVE_DECODERS = ("sliding", "cycle", "phase")
+
+
 class CPGSource:
     """A CPG simulated live: the engine advances in chunks of ``lookahead_ms`` (in a background thread, ahead
     of the driver), and each tick's value is the decoded motor spikes of the coding window (``code.window_ms``,
@@ -166,14 +170,20 @@ class CPGSource:
         pattern's encoding counted from each cycle onset (the first H0 spike after a T0 spike, seen live),
         the line through their angles read one window late (:func:`cpgjax.tasks.walking.decode_aligned`,
         causal: the same commands as :func:`cpgjax.tasks.walking.network_walk` decodes from a batch run of the
-        same network; a tonic change starts windows of the new length where it acts); no smoothing then.
+        same network; a tonic change starts windows of the new length where it acts); no smoothing then; or
+        ``phase``: the same with every phase's onset as an anchor (the first H_k spike after a T_k spike), each
+        phase's windows following that phase's own duration at the rate in force (``phase_curve``), as
+        :func:`cpgjax.tasks.walking.network_walk` decodes with ``decoder="phase"``.
       window_scale: the encoded window over ``code.window_ms`` (:func:`cpgjax.tasks.walking.window_scale`).
+      phase_curve: ``decoder="phase"``: each phase's duration per rate (:func:`cpgjax.tasks.walking.phase_curve`;
+        None: measured here, the NPG alone simulated, as ``network_walk`` measures it).
     ``rtf``: simulated time / compute time so far (the real-time factor); ``compute_s``, ``sim_ms``.
     """
 
     def __init__(self, cpg=None, *, tonic_hz: float | None = None, code=None, x64: bool = False,
                  smoothing: float | None = None, lookahead_ms: float = 100.0, background: bool = True,
-                 period_curve: dict | None = None, decoder: str = "sliding", window_scale: float = 1.0):
+                 period_curve: dict | None = None, decoder: str = "sliding", window_scale: float = 1.0,
+                 phase_curve: dict | None = None):
         self.cpg = cpg if cpg is not None else build_cpg(CPGConfig())
         cfg = self.cpg.config
         self.code = code or PopulationCode.of(cfg)
@@ -196,9 +206,9 @@ class CPGSource:
         else:
             self.drive = None
             inputs.poisson[0] = dataclasses.replace(inputs.poisson[0], schedule=RateSchedule.constant(rate0))
-        if decoder not in ("sliding", "cycle"):
-            raise ValueError(f"decoder {decoder!r}: the live source decodes with 'sliding' or 'cycle'")
-        if decoder == "cycle" and smoothing is not None:
+        if decoder not in LIVE_DECODERS:
+            raise ValueError(f"decoder {decoder!r}: the live source decodes with one of {LIVE_DECODERS}")
+        if decoder != "sliding" and smoothing is not None:
             raise ValueError("the cycle decoder draws the line through its windows' angles: no smoothing "
                              f"(smoothing = {smoothing!r}); pass smoothing=None")
         if not (is_finite(window_scale) and 0.5 < window_scale < 2.0):
@@ -207,10 +217,23 @@ class CPGSource:
         self.period_curve = period_curve
         self.window_ms = self._window(rate0)
         self.tonic_hz = rate0
-        self._rates = [(0.0, self.window_ms)]  # (time the rate acts from, its window), for the cycle decoder
-        self._onsets: list = []
-        self._t0_last, self._armed = -np.inf, True  # the cycle onsets: the first H0 spike after a T0 spike
-        record = "motor" if decoder == "sliding" else ["motor", "H0", "T0"]
+        self._rates = [(0.0, self.window_ms, rate0)]  # (time the rate acts from, its window, the rate)
+        self._onsets: list = []  # (time, phase) of the phase onsets seen (cycle decoder: phase 0 only)
+        K = cfg.n_phases if decoder == "phase" else 1
+        self._t_last, self._armed = [-np.inf] * K, [True] * K  # a phase's onset: its first H spike after a T spike
+        if decoder == "phase":
+            from ..tasks.walking import phase_curve as _phase_curve
+
+            if period_curve is None:
+                raise ValueError("decoder 'phase' follows each phase's duration across rates: pass period_curve "
+                                 "(and phase_curve) of the walking CPG")
+            self.phase_curve = phase_curve if phase_curve is not None else _phase_curve(cfg)
+            bad = [r for r, d in self.phase_curve.items() if len(d) != cfg.n_phases]
+            if bad:
+                raise ValueError(f"phase_curve at {bad} Hz: expected {cfg.n_phases} phase durations per rate")
+        self._phase_windows: dict = {}
+        record = {"sliding": "motor", "cycle": ["motor", "H0", "T0"],
+                  "phase": ["motor"] + [f"{x}{k}" for x in "HT" for k in range(K)]}[decoder]
         self.sim = Simulator(self.cpg.net, inputs, record_spikes=record, x64=x64,
                              key=jax.random.key(cfg.seed) if inputs.poisson else None)
         self.m = self.sim.static.block
@@ -259,7 +282,7 @@ class CPGSource:
         self.window_ms = self._window(tonic_hz)
         self.tonic_hz = tonic_hz
         # the new rate acts from the next chunk, one engine window into it (the engine holds its next window)
-        self._rates.append((self.sim.t_ms + self.m * self.h, self.window_ms))
+        self._rates.append((self.sim.t_ms + self.m * self.h, self.window_ms, tonic_hz))
 
     def speed_up(self, factor: float):
         self.set_tonic(self.tonic_hz * factor)
@@ -289,14 +312,15 @@ class CPGSource:
                 self.sim.set_generator_spikes(0, new, replace=False)
         t0_chunk = self.sim.t_ms
         r = self.sim.run(dt_ms * ticks)
-        ms, mt = r.of("motor") if self.decoder == "cycle" else (r.senders, r.times)
+        ms, mt = (r.senders, r.times) if self.decoder == "sliding" else r.of("motor")
         self.motor_spikes += int(ms.size)
         ids = np.concatenate([self._recent[0], ms - self.motor0])
         ts = np.concatenate([self._recent[1], mt])
         ends = t0_chunk + (np.arange(ticks) + 1) * dt_ms
-        if self.decoder == "cycle":
+        if self.decoder != "sliding":
             out = self._decode_cycle(r, ids, ts, dt_ms, ticks)
-            keep = ts >= (self._onsets[-3] if len(self._onsets) >= 3 else self.sim.t_ms - 5000.0)
+            starts = [t for t, k in self._onsets if k == 0]
+            keep = ts >= (starts[-3] if len(starts) >= 3 else self.sim.t_ms - 5000.0)
         else:
             raw = np.array([self.code.angles_in(ids, ts, t - self.window_ms, t) for t in ends])
             theta, self._last = self.code.smooth(raw, self._smoothing, self._last)  # carried from chunk to chunk
@@ -308,35 +332,55 @@ class CPGSource:
         return out
 
     def _decode_cycle(self, r, ids, ts, dt_ms: float, ticks: int) -> list:
-        """The cycle decoder's commands at this chunk's ``ticks`` ticks: new cycle onsets from the chunk's H0
-        and T0 spikes, then :func:`~cpgjax.tasks.walking.decode_aligned` over the last cycles' spikes (on the
-        tick grid from an origin before them; only the chunk's ticks kept)."""
-        from ..tasks.walking import decode_aligned, rate_anchors
+        """The cycle (or phase) decoder's commands at this chunk's ``ticks`` ticks: new phase onsets from the
+        chunk's H and T spikes (each phase's first H spike after its T spike; the cycle decoder: phase 0's), then
+        :func:`~cpgjax.tasks.walking.decode_aligned` over the last cycles' spikes (on the tick grid from an origin
+        before them; only the chunk's ticks kept), with the anchors :func:`~cpgjax.tasks.walking.network_walk`
+        gives the same run."""
+        from ..tasks.walking import SLOW_HZ, decode_aligned, phase_durations_at, phase_offsets, phase_windows, \
+            rate_anchors
 
-        h0 = r.of("H0")[1]
-        t0 = r.of("T0")[1]
-        ev = sorted([(float(t), 0) for t in t0] + [(float(t), 1) for t in h0])  # a T0 before an H0 at one time
-        for t, is_h in ev:
+        ev = []
+        for k in range(len(self._armed)):  # a T before an H at one time
+            ev += [(float(t), 0, k) for t in r.of(f"T{k}")[1]] + [(float(t), 1, k) for t in r.of(f"H{k}")[1]]
+        for t, is_h, k in sorted(ev):
             if not is_h:
-                self._t0_last, self._armed = t, True
-            elif self._armed and t > self._t0_last:
-                self._onsets.append(t)
-                self._armed = False
-        self._onsets = self._onsets[-4:]
+                self._t_last[k], self._armed[k] = t, True
+            elif self._armed[k] and t > self._t_last[k]:
+                self._onsets.append((t, k))
+                self._armed[k] = False
+        starts = [i for i, (_, k) in enumerate(self._onsets) if k == 0]
+        self._onsets = self._onsets[starts[-4]:] if len(starts) >= 4 else self._onsets
         t_end = self.sim.t_ms
         if not self._onsets:
             return [np.full(self.code.n_joints, allbot.NEUTRAL_DEG)] * ticks
-        times = np.array([t for t, _ in self._rates])
-        wins = np.array([w for _, w in self._rates])
-        win_at = lambda t: wins[np.maximum(np.searchsorted(times, t, side="right") - 1, 0)]  # noqa: E731
-        origin = np.floor((min(self._onsets[0], ts.min(initial=t_end)) - 1.0) / dt_ms) * dt_ms
-        on = np.asarray(self._onsets)
+        times = np.array([x[0] for x in self._rates])
+        wins = np.array([x[1] for x in self._rates])
+        rates = np.array([x[2] for x in self._rates])
+        seg_of = lambda t: np.maximum(np.searchsorted(times, t, side="right") - 1, 0)  # noqa: E731
+        win_at = lambda t: wins[seg_of(t)]  # noqa: E731
+        origin = np.floor((min(self._onsets[0][0], ts.min(initial=t_end)) - 1.0) / dt_ms) * dt_ms
+        on = np.array([t for t, _ in self._onsets])
+        ph = np.array([k for _, k in self._onsets], np.int64)
         changes = times[(times > origin) & (times < t_end)]
-        a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)),
-                                  code_window_ms=self.code.window_ms)
+        W = self.code.window_ms
+        if self.decoder == "phase":
+            pc, ws = self.phase_curve, self.window_scale
+
+            def pw(t, k):
+                x = float(rates[seg_of(t)])
+                if x not in self._phase_windows:
+                    self._phase_windows[x] = phase_windows(pc, x, window_ms=W) * ws
+                return float(self._phase_windows[x][k])
+
+            a, ref, aw = rate_anchors(on, np.asarray(phase_offsets(pc))[ph] / ws, changes, pw, ph, code_window_ms=W)
+            kw = dict(ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))) / ws)
+        else:
+            a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)), code_window_ms=W)
+            kw = {}
         n_t = int(round((t_end - origin) / dt_ms))
         cmd = decode_aligned(ids, ts - origin, a - origin, dt_ms, n_t, lambda t: win_at(t + origin), self.code,
-                             anchor_window_ms=aw, anchor_ref_ms=ref)
+                             anchor_window_ms=aw, anchor_ref_ms=ref, **kw)
         return list(cmd[-ticks:])
 
     def _worker(self, dt_ms: float):
