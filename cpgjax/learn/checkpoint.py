@@ -173,7 +173,7 @@ class Export(NamedTuple):
 
 def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: dict | None = None,
                    instance_seeds=None) -> str:
-    """Write ``out_dir/weights.npz`` (``W`` float32 ``(B, n_pfn, max n_motor)``, ``n_motor`` ``(B,)``, and
+    """Write ``out_dir/weights.npz`` (compressed; ``W`` float32 ``(B, n_pfn, max n_motor)``, ``n_motor`` ``(B,)``, and
     ``instance_seed`` ``(B,)``: target b's weights belong to ``build_cpg(cpg_config.replace(seed=instance_seed[b]))``)
     and ``out_dir/cpg_config.json``, each atomically. ``instance_seeds=None``: every target on ``cpg_config``'s
     own instance. Returns the npz path."""
@@ -186,7 +186,8 @@ def export_weights(out_dir: str, cpg_config: CPGConfig, W, n_motor, *, extra: di
     if seeds.shape != n_motor.shape:
         raise ValueError(f"instance_seeds has shape {seeds.shape}; expected ({n_motor.size},)")
     path = os.path.join(out_dir, "weights.npz")
-    _atomic_write(path, lambda p: np.savez(p, W=W, n_motor=n_motor, instance_seed=seeds))
+    # compressed: a constructed readout is mostly zeros (6000 x 200 float32 is 4.8 MB raw, ~0.1 MB so)
+    _atomic_write(path, lambda p: np.savez_compressed(p, W=W, n_motor=n_motor, instance_seed=seeds))
     meta = {"cpg_config": config_to_dict(cpg_config), "cpgjax_version": __version__,
             "weights_sha256": _digest([W, n_motor, seeds])}
     meta.update(extra or {})
