@@ -72,6 +72,9 @@ def main(argv=None):
     ap.add_argument("--mirror-halves", action="store_true", help="--readout constructed: phases 2 and 3 play phases "
                     "0 and 1's PFN again (CPGConfig(mirror_halves=True)); with --mirror each right leg's neuron gets "
                     "its left partner's synapses from the PFN half a cycle on")
+    ap.add_argument("--motor-timing", action="store_true", help="--readout constructed: judge each PFN neuron across "
+                    "rates by the motor spike it would cause (its arrival plus the synapse's latency, which does not "
+                    "shrink with the cycle) instead of its arrival")
     ap.add_argument("--seed", type=int, default=0, help="--readout constructed: the network's seed (CPGConfig.seed)")
     ap.add_argument("--tonic-jitter", type=float, default=0.0, help="--readout constructed: the tonic train's interval "
                     "jitter (a share of its period; CPGConfig(tonic_jitter=...)); 0: clock-regular, as the paper")
@@ -143,7 +146,8 @@ def _constructed(a, argv):
     W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
                                          quantizer=a.quantizer, residual_weight=a.residual_weight,
                                          tune_latency=a.tune_latency, normalise=a.normalise,
-                                         windows_per_cycle="whole" if a.whole_windows else None, mirror=a.mirror)
+                                         windows_per_cycle="whole" if a.whole_windows else None, mirror=a.mirror,
+                                         motor_timing=a.motor_timing)
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, curve_rates)
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",

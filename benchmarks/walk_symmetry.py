@@ -1,7 +1,7 @@
 """How often a constructed walking CPG walks straight at every speed, over several networks: the heading of one
 20 s walk is close to chaotic, so one network's sweep says little about a design.
 
-    python benchmarks/walk_symmetry.py            # results/walk_symmetry.json (~3 min per network and variant)
+    python benchmarks/walk_symmetry.py --jobs 2   # results/walk_symmetry.json (3-15 min per network and variant)
     python benchmarks/walk_symmetry.py --tiny     # one small network, one variant, 2 s walks, no file
 
 Each variant is a ``walk_cpg.py --readout constructed`` design (flags below); for each network seed it is built
@@ -28,12 +28,29 @@ VARIANTS = {
     "mirrored": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase"],
     "mirrored_jitter_0.05": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                              "--tonic-jitter", "0.05"],
+    # the same on a larger PFN: more candidates for each desired spike, chosen for their timing across rates
+    "mirrored_pfn1500": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
+                         "--pfn-size", "1500"],
+    "mirrored_pfn2500": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
+                         "--pfn-size", "2500"],
 }
+
+
+#: the variants run by default: the baseline and the mirrored designs on the default and larger PFNs
+DEFAULT_VARIANTS = ("cycle", "mirrored", "mirrored_pfn1500", "mirrored_pfn2500")
+
+
+def _run_job(job):
+    name, seed, T, tiny = job
+    sys.path.insert(0, HERE)
+    return name, seed, run_one(VARIANTS[name], seed, T, tiny)
 
 
 def _args(ap):
     ap.add_argument("--seeds", default="0,1,2", help="network seeds (CPGConfig.seed), comma separated")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"of {', '.join(VARIANTS)}")
+    ap.add_argument("--variants", default=",".join(DEFAULT_VARIANTS), help=f"of {', '.join(VARIANTS)}")
+    ap.add_argument("--jobs", type=int, default=1, help="networks built and walked at once, one process each "
+                    "(each run is one-threaded: up to the cores)")
 
 
 def run_one(flags, seed: int, T: float, tiny: bool) -> dict:
@@ -78,14 +95,32 @@ def main(argv=None):
         seeds = [int(x) for x in a.seeds.split(",") if x.strip()]
     except ValueError:
         raise SystemExit(f"--seeds {a.seeds!r}: expected integers, comma separated") from None
+    if a.jobs < 1:
+        raise SystemExit(f"--jobs {a.jobs}: expected at least 1")
     if a.tiny:
         names, seeds = names[1:2], seeds[:1]
+    jobs = [(name, s, T, a.tiny) for name in names for s in seeds]
+    if a.jobs == 1:
+        done = [_run_job(j) for j in jobs]
+    else:  # spawned, not forked: JAX's threads do not survive a fork
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        with cf.ProcessPoolExecutor(a.jobs, mp_context=mp.get_context("spawn")) as ex:
+            done = list(ex.map(_run_job, sorted(jobs, key=lambda j: -_cost(j[0]))))  # the longest first
+    got = {(name, s): row for name, s, row in done}
     out = {"variants": {}, "seeds": seeds, "warmup_ms": 0.0}
     for name in names:
-        runs = {str(s): run_one(VARIANTS[name], s, T, a.tiny) for s in seeds}
+        runs = {str(s): got[name, s] for s in seeds}
         out["variants"][name] = {"flags": VARIANTS[name], "summary": summary(list(runs.values())), "runs": runs}
         print(name, out["variants"][name]["summary"], flush=True)
     return report(out, a.out, write=not a.tiny)
+
+
+def _cost(name: str) -> int:
+    """PFN neurons per phase of a variant (its run's cost grows with it)."""
+    f = VARIANTS[name]
+    return int(f[f.index("--pfn-size") + 1]) if "--pfn-size" in f else 500
 
 
 if __name__ == "__main__":

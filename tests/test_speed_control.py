@@ -281,6 +281,40 @@ def test_phase_normalised_cycle_map_follows_each_phase_apart():
         phase_frame(ref._replace(phase_onsets=np.zeros((0, 0), np.int64)), [0])
 
 
+def test_motor_timing_judges_a_candidate_by_the_motor_spike_it_causes_across_rates():
+    """cycle_map(latency_ms=L) normalises arrival + L (closed form: 20 ms into a 250 ms phase that lasts 300 ms
+    at the reference, L = 3: 100 + 23 * 300 / 250 = 127.6 ms). Two PFN neurons arrive 24 ms into phase 1 at the
+    reference; at the other rate neuron 0 arrives 20 ms in (its arrival scales with the phase), neuron 1 19.5 ms
+    in (its motor spike 3 ms later scales: (19.5 + 3) * 1.2 = 27). construct_readout picks neuron 0 by arrival
+    and neuron 1 with motor_timing (each the one with no residual by its measure; the other's is 0.6 ms)."""
+    from cpgjax.learn.readout import construct_readout, cycle_map, phase_frame
+    from cpgjax.learn.targets import Targets
+    from cpgjax.learn.upstream import Upstream
+
+    def up(d0, d1, t0, t1):  # 4 cycles of phases (d0, d1) ms; neurons 0 and 1 at t0 and t1 ms into phase 1
+        P = d0 + d1
+        on = np.arange(5) * P * 10
+        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
+        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in (t0, t1)], axis=1).ravel()  # arrival = step + 1
+        rows = np.tile(np.arange(2, dtype=np.int32), 4)
+        o = np.argsort(st, kind="stable")
+        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=2,
+                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
+
+    ref, other = up(100.0, 300.0, 24.0, 24.0), up(50.0, 250.0, 20.0, 19.5)
+    cyc = [0, 1, 2]
+    frame = phase_frame(ref, cyc)
+    assert np.allclose(cycle_map(other, cyc, frame, 3.0).time_ms, [100 + 23 * 1.2, 100 + 22.5 * 1.2])
+    assert np.allclose(cycle_map(ref, cyc, frame, 3.0).time_ms, [127.0, 127.0])
+    tg = Targets(np.array([1]), np.zeros(1, np.int64), np.zeros(1, np.int64), np.array([124.0 + 2.7]))
+    kw = dict(cycles=cyc, others=[other], residual_weight=1.0, normalise="phase", latency_ms=3.0)
+    W, info = construct_readout(ref, tg, np.ones(2), **kw)
+    Wm, info_m = construct_readout(ref, tg, np.ones(2), motor_timing=True, **kw)
+    assert np.flatnonzero(W[0, :, 0]).tolist() == [0] and np.flatnonzero(Wm[0, :, 0]).tolist() == [1]
+    assert info["residual_of_chosen"]["max_ms"] == pytest.approx(0.0, abs=1e-9) and info_m["motor_timing"]
+    assert info_m["residual_of_chosen"]["max_ms"] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.8 ms at 1250 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims

@@ -108,8 +108,10 @@ def _cycles(up: Upstream, cycles) -> np.ndarray:
     return cycles
 
 
-def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
-    """Each PFN neuron's arrival in ``cycles`` (indices into ``up``'s complete cycles). ``frame``: a
+def cycle_map(up: Upstream, cycles, frame=None, latency_ms: float = 0.0) -> CycleMap:
+    """Each PFN neuron's arrival in ``cycles`` (indices into ``up``'s complete cycles), plus ``latency_ms`` (the
+    motor spike it would cause that much after the arrival: a latency that does not scale with the rate, added
+    before the time is normalised). ``frame``: a
     :func:`phase_frame` (of the reference run) to normalise each phase apart: an arrival ``d`` ms after phase
     ``k``'s onset in its cycle (the last phase started by then) is placed at ``frame`` onset ``k`` plus ``d``
     scaled by ``frame`` duration ``k`` over that phase's median duration in this run (what the phase-anchored
@@ -128,11 +130,11 @@ def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
         m = (arr >= s0) & (arr < s1)
         np.add.at(n[j], up.rows[m], 1)
         if frame is None:
-            t[j, up.rows[m]] = (arr[m] - s0) * h
+            t[j, up.rows[m]] = (arr[m] - s0) * h + latency_ms
         else:
             ph_on = up.phase_onsets[c] - 1  # (K,) steps
             k = np.clip(np.searchsorted(ph_on, arr[m], side="right") - 1, 0, None)
-            t[j, up.rows[m]] = f_on[k] + (arr[m] - ph_on[k]) * h * f_dur[k] / dur[k]
+            t[j, up.rows[m]] = f_on[k] + ((arr[m] - ph_on[k]) * h + latency_ms) * f_dur[k] / dur[k]
     once = (n == 1).all(axis=0)
     tt = np.where(once, t, 0.0)  # every cycle has the one arrival where once holds
     spread = np.where(once, tt.max(axis=0) - tt.min(axis=0), np.inf)
@@ -144,7 +146,8 @@ def cycle_map(up: Upstream, cycles, frame=None) -> CycleMap:
 def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, cycles, others=(),
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
                       end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
-                      normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA, mirror=None):
+                      normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA, mirror=None,
+                      motor_timing: bool = False):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -167,7 +170,10 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     ``(n_pfn,)`` the PFN neuron that plays each one's part half a cycle on (:func:`cpgjax.cpg.builder.mirror_pfn`,
     on a CPG with ``mirror_halves``): a candidate then needs its mirror to be one too, and its residual is the
     larger of the two's and of how far, at ``ref`` and at every calibration rate, the mirror's arrival is from
-    half a cycle after its own (the tonic input's grid falls differently on the two halves of a cycle)."""
+    half a cycle after its own (the tonic input's grid falls differently on the two halves of a cycle).
+    ``motor_timing``: the residual compares the motor spikes a candidate would cause (its arrival plus
+    ``latency_ms``, which does not shrink with the cycle: at 600 Hz on the walking layout a perfectly scaling
+    arrival puts its motor spike 1.6 ms late, time-normalised) instead of the arrivals."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if not (np.isfinite(weight_pa) and weight_pa > 0):
@@ -187,19 +193,21 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         raise ValueError(f"pfn_sign has shape {sign.shape}; expected ({ref.n_pfn},)")
     frame = phase_frame(ref, cycles) if normalise == "phase" else None
     base = cycle_map(ref, cycles, frame)
+    lat = latency_ms if motor_timing else 0.0
+    base_m = cycle_map(ref, cycles, frame, lat) if motor_timing else base  # what the residual compares
     ok = base.reliable & (sign > 0)
     residual = np.where(base.reliable, base.spread_ms, np.inf)
-    maps = [cycle_map(up, cycles, frame) for up in others]
+    maps = [cycle_map(up, cycles, frame, lat) for up in others]
     for m in maps:
         ok &= m.reliable
-        residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base.time_ms))
+        residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base_m.time_ms))
     if mirror is not None:
         mp = np.asarray(mirror)
         if mp.shape != (ref.n_pfn,) or not np.array_equal(np.sort(mp), np.arange(ref.n_pfn)):
             raise ValueError(f"mirror: expected a permutation of the {ref.n_pfn} PFN neurons, got shape {mp.shape}")
         ok &= ok[mp]
         residual = np.maximum(residual, residual[mp])
-        for m in (base, *maps):
+        for m in (base_m, *maps):
             P = m.period_ms
             off = np.mod(m.time_ms[mp] - m.time_ms, P) - P / 2  # (n_pfn,) the mirror's arrival less half a cycle on
             residual = np.maximum(residual, np.where(np.isfinite(off), np.abs(off) * base.period_ms / P, np.inf))
@@ -250,7 +258,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     return W, {"candidates": int(cand.size), "share_of_pfn": float(cand.size / ref.n_pfn),
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
                "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
-               "aim_window_ms": aim_window_ms, "tune_latency": tune_latency, "normalise": normalise}
+               "aim_window_ms": aim_window_ms, "tune_latency": tune_latency, "normalise": normalise,
+               "motor_timing": bool(motor_timing)}
 
 
 def calibration_upstreams(cfg, calibrate_hz, cycles) -> list:
