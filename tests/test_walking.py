@@ -298,10 +298,10 @@ def test_live_phase_decoder_equals_the_batch_decoder_through_a_rate_change():
     assert on.size >= 3 and 2000.0 < t_act <= 2010.0
     assert np.allclose(live, batch, atol=1e-9)
     assert np.all(live[: int(on[0] // 20)] == 45.0) and np.ptp(live[-50:], axis=0).max() > 20
-    # the phase windows are not the cycle's: the same run through the cycle decoder reads other commands
-    cyc = walking.network_walk(cfg, w.W, w.period_curve, RateSchedule((0.0, t_act), (250.0, 500.0)),
-                               (n1 + n2) * 0.02 + 1.5, warmup_ms=0.0, decoder="cycle", window_scale=scale)
-    assert np.abs(cyc.commands[: n1 + n2] - batch).max() > 1.0
+    # the phase windows are not the cycle's: the same spikes through the cycle decoder read other commands
+    cyc = walking.decode_aligned(net.neurons, net.times_ms, on, 20.0, n1,
+                                 walking.window_for_rate(w.period_curve, 250.0) * scale)
+    assert np.abs(cyc - batch[:n1]).max() > 1.0
 
 
 def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
