@@ -82,6 +82,21 @@ def _turning(d):
     return min(t), max(t)
 
 
+def _fwd_ratios(d, v) -> list:
+    """Forward distance over the replay's, every rate of every network of a walk_symmetry variant."""
+    return [r["forward_cm_20s"] / r["replay_forward_cm_20s"] for run in d["variants"][v]["runs"].values()
+            for r in run["cpg_rate_sweep"]]
+
+
+def _slowdown_600(d) -> list:
+    """How much slower (%) each mirrored_pfn2500 network walks at 600 Hz than at 550 Hz."""
+    out = []
+    for run in d["variants"]["mirrored_pfn2500"]["runs"].values():
+        f = {r["rate_hz"]: r["forward_cm_20s"] for r in run["cpg_rate_sweep"]}
+        out.append(100 * (1 - f[600.0] / f[550.0]))
+    return out
+
+
 def _fwd_over_replay(d):
     return [r["forward_cm_20s"] / r["replay_forward_cm_20s"] for r in d["cpg_rate_sweep"]]
 
@@ -379,7 +394,18 @@ CLAIMS = [
         (lambda d, v=v: d["variants"][v]["summary"]["max_abs_drift_deg"], ".1f"),
         (lambda d, v=v: d["variants"][v]["summary"]["networks_straight_everywhere"], "d"),
         (lambda d, v=v: d["variants"][v]["summary"]["networks_meeting_every_floor"], "d")])
-      for v in ("cycle", "mirrored", "mirrored_jitter_0.05")],
+      for v in ("cycle", "mirrored", "mirrored_pfn1500", "mirrored_pfn2500")],
+    ("README.md", "three networks, at {}-{}x the replay's distance (`walk_symmetry.json`); its speed still drops by {}-{}% from 550 to\n600 Hz",
+     "walk_symmetry.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500"]["summary"]["networks_straight_everywhere"] == 3
+       and min(_fwd_ratios(d, "mirrored_pfn2500")), ".2f"), (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500")), ".2f"),
+      (lambda d: min(_slowdown_600(d)), ".0f"), (lambda d: max(_slowdown_600(d)), ".0f")]),
+    ("benchmarks/README.md", "and other rates turn: {}% of its walks within\n  15 deg", "walk_symmetry_ecea43c.json",
+     [(lambda d: 100 * d["variants"]["mirrored_jitter_0.05"]["summary"]["share_within_15deg"], ".0f")]),
+    ("benchmarks/README.md", "the walk at 600 Hz is {}-{}% slower than at 550 Hz on every network", "walk_symmetry.json",
+     [(lambda d: min(_slowdown_600(d)), ".0f"), (lambda d: max(_slowdown_600(d)), ".0f")]),
+    ("benchmarks/README.md", "every network walks at >= 0.8x the\n  replay at every rate ({}-{}x)", "walk_symmetry.json",
+     [(lambda d: min(_fwd_ratios(d, "mirrored_pfn2500")), ".2f"), (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500")), ".2f")]),
     ("benchmarks/README.md", "rate ({}-{} deg in 20 s)", "gait_speed.json",
      [(lambda d: _turning(d)[0], ".0f"), (lambda d: _turning(d)[1], ".0f")]),
     ("benchmarks/README.md", "it falls silent {}-{} ms after the cut", "self_sustaining.json",
@@ -532,7 +558,7 @@ def check(claims=CLAIMS, root=ROOT) -> list[str]:
 
 #: the script that writes each results file (a name's prefix stands for every file that starts with it)
 MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "gait.py --sweep-only",
-           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py",
+           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py", "walk_symmetry_ecea43c": "walk_symmetry.py",
            "deploy": "deploy.py",
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":

@@ -108,14 +108,15 @@ def test_warped_motor_replays_the_full_network_exactly():
 
 def test_motor_tonic_gain_for_the_trainers_network():
     """1000 x the slope of 1/period against the rate, 250-500 Hz, on the recommended network: its periods are
-    1000.0 and 718.3 ms (as speed_modulation.py measures), so the gain is 1000 (1/718.3 - 1/1000) / 250."""
+    1000.0 and 718.8 ms, so the gain is 1000 (1/718.8 - 1/1000) / 250 (718.3 ms and 0.1% more gain before the
+    regular train was made exact: the value benchmarks/configs/motor_gain.toml keeps)."""
     from cpgjax.cpg.analysis import motor_tonic_gain_for
     from cpgjax.learn.presets import recommended
 
     cfg, _ = recommended()
     g = motor_tonic_gain_for(cfg)
-    assert g == pytest.approx(1000 * (1 / 718.3 - 1 / 1000.0) / 250, rel=2e-3)
-    assert g == pytest.approx(1.5664e-3, rel=1e-3)  # the value in benchmarks/configs/motor_gain.toml
+    assert g == pytest.approx(1000 * (1 / 718.8 - 1 / 1000.0) / 250, rel=1e-3)
+    assert g == pytest.approx(1.5664e-3, rel=2e-3)  # the value in benchmarks/configs/motor_gain.toml
     with pytest.raises(ValueError, match="rates"):
         motor_tonic_gain_for(cfg, (500.0, 250.0))
 
