@@ -42,7 +42,8 @@ DEFAULT_VARIANTS = ("cycle", "mirrored", "mirrored_pfn1500", "mirrored_pfn2500")
 
 def _run_job(job):
     name, seed, T, tiny = job
-    sys.path.insert(0, HERE)
+    if HERE not in sys.path:  # a spawned worker
+        sys.path.insert(0, HERE)
     return name, seed, run_one(VARIANTS[name], seed, T, tiny)
 
 

@@ -209,7 +209,7 @@ class CPGSource:
         if decoder not in LIVE_DECODERS:
             raise ValueError(f"decoder {decoder!r}: the live source decodes with one of {LIVE_DECODERS}")
         if decoder != "sliding" and smoothing is not None:
-            raise ValueError("the cycle decoder draws the line through its windows' angles: no smoothing "
+            raise ValueError(f"the {decoder} decoder draws the line through its windows' angles: no smoothing "
                              f"(smoothing = {smoothing!r}); pass smoothing=None")
         if not (is_finite(window_scale) and 0.5 < window_scale < 2.0):
             raise ValueError(f"window_scale = {window_scale!r}: expected the encoded window over the code's, near 1")
@@ -231,7 +231,6 @@ class CPGSource:
             bad = [r for r, d in self.phase_curve.items() if len(d) != cfg.n_phases]
             if bad:
                 raise ValueError(f"phase_curve at {bad} Hz: expected {cfg.n_phases} phase durations per rate")
-        self._phase_windows: dict = {}
         record = {"sliding": "motor", "cycle": ["motor", "H0", "T0"],
                   "phase": ["motor"] + [f"{x}{k}" for x in "HT" for k in range(K)]}[decoder]
         self.sim = Simulator(self.cpg.net, inputs, record_spikes=record, x64=x64,
@@ -318,7 +317,7 @@ class CPGSource:
         ts = np.concatenate([self._recent[1], mt])
         ends = t0_chunk + (np.arange(ticks) + 1) * dt_ms
         if self.decoder != "sliding":
-            out = self._decode_cycle(r, ids, ts, dt_ms, ticks)
+            out = self._decode_aligned(r, ids, ts, dt_ms, ticks)
             starts = [t for t, k in self._onsets if k == 0]
             keep = ts >= (starts[-3] if len(starts) >= 3 else self.sim.t_ms - 5000.0)
         else:
@@ -331,14 +330,13 @@ class CPGSource:
         self.sim_ms += dt_ms * ticks
         return out
 
-    def _decode_cycle(self, r, ids, ts, dt_ms: float, ticks: int) -> list:
+    def _decode_aligned(self, r, ids, ts, dt_ms: float, ticks: int) -> list:
         """The cycle (or phase) decoder's commands at this chunk's ``ticks`` ticks: new phase onsets from the
         chunk's H and T spikes (each phase's first H spike after its T spike; the cycle decoder: phase 0's), then
         :func:`~cpgjax.tasks.walking.decode_aligned` over the last cycles' spikes (on the tick grid from an origin
         before them; only the chunk's ticks kept), with the anchors :func:`~cpgjax.tasks.walking.network_walk`
         gives the same run."""
-        from ..tasks.walking import SLOW_HZ, decode_aligned, phase_durations_at, phase_offsets, phase_windows, \
-            rate_anchors
+        from ..tasks.walking import aligned_anchors, decode_aligned
 
         ev = []
         for k in range(len(self._armed)):  # a T before an H at one time
@@ -363,24 +361,12 @@ class CPGSource:
         on = np.array([t for t, _ in self._onsets])
         ph = np.array([k for _, k in self._onsets], np.int64)
         changes = times[(times > origin) & (times < t_end)]
-        W = self.code.window_ms
-        if self.decoder == "phase":
-            pc, ws = self.phase_curve, self.window_scale
-
-            def pw(t, k):
-                x = float(rates[seg_of(t)])
-                if x not in self._phase_windows:
-                    self._phase_windows[x] = phase_windows(pc, x, window_ms=W) * ws
-                return float(self._phase_windows[x][k])
-
-            a, ref, aw = rate_anchors(on, np.asarray(phase_offsets(pc))[ph] / ws, changes, pw, ph, code_window_ms=W)
-            kw = dict(ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))) / ws)
-        else:
-            a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)), code_window_ms=W)
-            kw = {}
+        a, aw, kw = aligned_anchors(on, ph, changes, lambda t: rates[seg_of(t)], win_at,
+                                    pcurve=self.phase_curve if self.decoder == "phase" else None,
+                                    window_scale=self.window_scale, code_window_ms=self.code.window_ms)
         n_t = int(round((t_end - origin) / dt_ms))
         cmd = decode_aligned(ids, ts - origin, a - origin, dt_ms, n_t, lambda t: win_at(t + origin), self.code,
-                             anchor_window_ms=aw, anchor_ref_ms=ref, **kw)
+                             anchor_window_ms=aw, **kw)
         return list(cmd[-ticks:])
 
     def _worker(self, dt_ms: float):

@@ -509,6 +509,35 @@ def rate_anchors(anchors_ms, ref_ms, changes_ms, window_of, phase=None, *, code_
     return np.asarray(t_out), np.asarray(r_out), np.asarray(w_out)
 
 
+def aligned_anchors(onsets_ms, phases, changes_ms, rate_of, window_at, *, pcurve: dict | None = None,
+                    window_scale: float = 1.0, code_window_ms: float = 20.0):
+    """The anchors of :func:`decode_aligned` for a run: ``(anchors, anchor_window_ms, kw)`` (``kw``: its
+    ``anchor_ref_ms`` and, for the phase decoder, ``ref_cycle_ms``). The cycle decoder (``pcurve`` None):
+    ``onsets_ms`` are the cycle onsets, each window ``window_at(t)`` (ms) at the rate in force at run time ``t``.
+    The phase decoder: ``onsets_ms`` every phase's onset (sorted) and ``phases`` their indices, each anchored to
+    that phase's onset in the encoded cycle (:func:`phase_offsets` of ``pcurve``) and its windows following that
+    phase's duration at ``rate_of(t)`` (Hz; :func:`phase_windows`). ``changes_ms``: the rate changes in the run
+    (:func:`rate_anchors`). The same for a batch run (:func:`network_walk`) and a live one (``CPGSource``)."""
+    on = np.asarray(onsets_ms, np.float64)
+    if pcurve is None:
+        a, ref, aw = rate_anchors(on, np.zeros(on.size), changes_ms, lambda t, k: float(window_at(t)),
+                                  code_window_ms=code_window_ms)
+        return a, aw, {"anchor_ref_ms": ref}
+    ph = np.asarray(phases, np.int64)
+    cache: dict = {}
+
+    def pw(t, k):
+        x = float(rate_of(t))
+        if x not in cache:
+            cache[x] = phase_windows(pcurve, x, window_ms=code_window_ms) * window_scale
+        return float(cache[x][k])
+
+    a, ref, aw = rate_anchors(on, np.asarray(phase_offsets(pcurve))[ph] / window_scale, changes_ms, pw, ph,
+                              code_window_ms=code_window_ms)
+    return a, aw, {"anchor_ref_ms": ref,
+                   "ref_cycle_ms": float(sum(phase_durations_at(pcurve, SLOW_HZ))) / window_scale}
+
+
 #: The decoders of :func:`network_walk`: ``cycle`` (:func:`decode_aligned`, windows from each cycle onset: the
 #: default), ``phase`` (the same with every phase's onset as an anchor) and ``sliding`` (:func:`decode_sliding`
 #: with its moving average: the decoder before the speed study)
@@ -610,19 +639,15 @@ def network_walk(cfg: CPGConfig, W, curve: dict, schedule, seconds: float = 20.0
         rates = np.asarray(schedule.rates, np.float64)
         rate_of = lambda t: rates[seg_of(t)]  # noqa: E731
         if decoder == "phase":
-            pc = pcurve if pcurve is not None else phase_curve(cfg)
             iv = analysis.phase_intervals(r, cpg)
             real = np.concatenate([iv[k][:, 0] for k in range(cfg.n_phases)])
             phase = np.concatenate([np.full(iv[k].shape[0], k) for k in range(cfg.n_phases)])
             o = np.argsort(real, kind="stable")
-            pw = {x: phase_windows(pc, x, window_ms=code.window_ms) * window_scale for x in set(rates.tolist())}
-            a, ref, aw = rate_anchors(real[o], np.asarray(phase_offsets(pc))[phase[o]] / window_scale, changes,
-                                      lambda t, k: pw[float(rate_of(t))][k], phase[o], code_window_ms=code.window_ms)
-            kw = dict(anchor_ref_ms=ref, ref_cycle_ms=float(sum(phase_durations_at(pc, SLOW_HZ))) / window_scale)
+            a, aw, kw = aligned_anchors(real[o], phase[o], changes, rate_of, win_at, window_scale=window_scale,
+                                        pcurve=pcurve if pcurve is not None else phase_curve(cfg),
+                                        code_window_ms=code.window_ms)
         else:
-            a, ref, aw = rate_anchors(on, np.zeros(on.size), changes, lambda t, k: float(win_at(t)),
-                                      code_window_ms=code.window_ms)
-            kw = dict(anchor_ref_ms=ref)
+            a, aw, kw = aligned_anchors(on, None, changes, rate_of, win_at, code_window_ms=code.window_ms)
         cmd = raw = decode_aligned(nn, sh, a - warmup_ms, tick_ms, n_t, lambda t: win_at(t + warmup_ms), code,
                                    anchor_window_ms=aw, **kw)
         lag = 1.5 * win  # the line through window ends (each the gait at its window's middle), read one window late
