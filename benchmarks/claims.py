@@ -84,8 +84,7 @@ def _turning(d):
 
 def _fwd_ratios(d, v) -> list:
     """Forward distance over the replay's, every rate of every network of a walk_symmetry variant."""
-    return [r["forward_cm_20s"] / r["replay_forward_cm_20s"] for run in d["variants"][v]["runs"].values()
-            for r in run["cpg_rate_sweep"]]
+    return [x for run in d["variants"][v]["runs"].values() for x in _fwd_over_replay(run)]
 
 
 def _slowdown_600(d) -> list:
