@@ -75,6 +75,10 @@ def main(argv=None):
     ap.add_argument("--motor-timing", action="store_true", help="--readout constructed: judge each PFN neuron across "
                     "rates by the motor spike it would cause (its arrival plus the synapse's latency, which does not "
                     "shrink with the cycle) instead of its arrival")
+    ap.add_argument("--neurons-per-joint", type=int, default=25, help="--readout constructed: motor neurons per joint "
+                    "(the paper: 25; a joint's angle is its count of spikes in a window over this many neurons)")
+    ap.add_argument("--group", type=int, default=1, help="--readout constructed: PFN neurons per desired spike, each "
+                    "1/group of the one-synapse weight, chosen so that their timing moves across rates cancel")
     ap.add_argument("--seed", type=int, default=0, help="--readout constructed: the network's seed (CPGConfig.seed)")
     ap.add_argument("--tonic-jitter", type=float, default=0.0, help="--readout constructed: the tonic train's interval "
                     "jitter (a share of its period; CPGConfig(tonic_jitter=...)); 0: clock-regular, as the paper")
@@ -136,18 +140,23 @@ def _constructed(a, argv):
         raise SystemExit(f"--calibrate {a.calibrate!r}: expected tonic rates in Hz, comma separated") from None
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
-                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed)
+                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed,
+                                      neurons_per_joint=a.neurons_per_joint)
         out, cycles, cal, curve_rates = a.out or tempfile.mkdtemp(prefix="walk-cpg-"), range(1, 3), cal[:1], (250.0, 500.0)
     else:
         cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
-                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed)
+                                      mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed,
+                                      neurons_per_joint=a.neurons_per_joint)
         out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
     t0 = time.perf_counter()
-    W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
-                                         quantizer=a.quantizer, residual_weight=a.residual_weight,
-                                         tune_latency=a.tune_latency, normalise=a.normalise,
-                                         windows_per_cycle="whole" if a.whole_windows else None, mirror=a.mirror,
-                                         motor_timing=a.motor_timing)
+    try:
+        W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
+                                             quantizer=a.quantizer, residual_weight=a.residual_weight,
+                                             tune_latency=a.tune_latency, normalise=a.normalise,
+                                             windows_per_cycle="whole" if a.whole_windows else None,
+                                             mirror=a.mirror, motor_timing=a.motor_timing, group=a.group)
+    except ValueError as e:  # a readout the PFN cannot play (too few candidates for --group, say), or bad flags
+        raise SystemExit(f"walk_cpg.py --readout constructed: {e}") from None
     wall = time.perf_counter() - t0
     curve = walking.period_curve(cfg, curve_rates)
     extra = {"period_curve_ms": {str(k): v for k, v in curve.items()}, "gait": "walk", "readout": "constructed",

@@ -316,6 +316,57 @@ def test_motor_timing_judges_a_candidate_by_the_motor_spike_it_causes_across_rat
     assert info_m["residual_of_chosen"]["max_ms"] == pytest.approx(0.0, abs=1e-9)
 
 
+def test_a_group_of_pfn_neurons_per_spike_cancels_their_moves_across_rates():
+    """construct_readout(group=k): five PFN neurons arrive 24 ms into phase 1 at the reference; at the other rate
+    (phase 1: 300 -> 250 ms) they arrive 20 + d ms in, d = 0.5, -0.5, 1.5, 0.3, -0.2 ms, a time-normalised move of
+    1.2 d = +0.6, -0.6, +1.8, +0.36, -0.24 ms. One synapse: neuron 4 (residual 0.24 ms). A group of 2 adds the
+    neuron whose move cancels best: neuron 3 (mean move 0.06 ms); of 3, then neuron 1 (mean 0.16 ms); each member
+    carries WEIGHT_PA / k. In the full network a group of two per desired spike keeps the counts as one synapse
+    does. A group that cannot be filled, and bad arguments, are refused by name."""
+    from cpgjax.learn.readout import WEIGHT_PA, construct_readout
+    from cpgjax.learn.targets import Targets
+    from cpgjax.learn.upstream import Upstream
+
+    def up(d0, d1, ts):  # 4 cycles of phases (d0, d1) ms; neuron i at ts[i] ms into phase 1
+        on = np.arange(5) * (d0 + d1) * 10
+        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
+        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in ts], axis=1).ravel()  # arrival = step + 1
+        rows = np.tile(np.arange(len(ts), dtype=np.int32), 4)
+        o = np.argsort(st, kind="stable")
+        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=len(ts),
+                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
+
+    d = np.array([0.5, -0.5, 1.5, 0.3, -0.2])
+    ref, other = up(100.0, 300.0, [24.0] * 5), up(50.0, 250.0, 20.0 + d)
+    tg = Targets(np.array([1]), np.zeros(1, np.int64), np.zeros(1, np.int64), np.array([124.0 + 2.7]))
+    kw = dict(cycles=[0, 1, 2], others=[other], residual_weight=1.0, normalise="phase")
+    for k, members, resid in ((1, [4], 0.24), (2, [3, 4], 0.06), (3, [1, 3, 4], 0.16)):
+        W, info = construct_readout(ref, tg, np.ones(5), group=k, **kw)
+        assert np.flatnonzero(W[0, :, 0]).tolist() == members
+        assert np.allclose(W[0, members, 0], WEIGHT_PA / k) and info["group"] == k
+        assert info["residual_of_chosen"]["max_ms"] == pytest.approx(resid, abs=1e-6)
+        assert info["aim_error"]["max_ms"] == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(ValueError, match="no 6 PFN neurons left"):
+        construct_readout(ref, tg, np.ones(5), group=6, **kw)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="group"):
+            construct_readout(ref, tg, np.ones(5), group=bad, **kw)
+    with pytest.raises(ValueError, match="tune_latency"):
+        construct_readout(ref, tg, np.ones(5), group=2, tune_latency=True, **kw)
+    with pytest.raises(ValueError, match="group_span_ms"):
+        construct_readout(ref, tg, np.ones(5), group=2, group_span_ms=0.0, **kw)
+    # in the full network: two half-weight synapses per desired spike fire the motor neuron once, near its time
+    from cpgjax.learn.evaluate import evaluate
+    from cpgjax.learn.train import TrainConfig, prepare
+
+    cfg = CPGConfig(**{**SMALL, "pfn_size": 600}, n_joints=1, neurons_per_joint=6)  # a denser PFN: 1200 neurons
+    p = prepare(cfg, TrainConfig(skip_cycles=2, train_cycles=2), None, n_random=2, pool_sizes=(4, 6), target_seed=1)
+    W2, info2 = construct_readout(p.upstreams[0][0], p.targets, p.pfn_sign[0], cycles=[2, 3], group=2)
+    assert np.all((W2 == 0) | (W2 == WEIGHT_PA / 2)) and (W2 != 0).sum() == 2 * p.targets.target.size
+    ev = evaluate(cfg, p.targets, W2, cycles=[2, 3]).summary()
+    assert ev["share_neurons_right"] >= 0.9 and info2["aim_error"]["median_ms"] < 3.0
+
+
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.8 ms at 1250 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims

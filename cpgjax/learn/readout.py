@@ -44,6 +44,9 @@ TUNE_PA = (1250.0, 2600.0)
 #: a desired spike with another of the same neuron within this much (ms, before or after) keeps the untuned weight:
 #: the neuron is not at rest there (about 3 membrane time constants), and the latency curve does not hold
 TUNE_GAP_MS = 30.0
+#: a group's members (``construct_readout(group=...)``) arrive within this much (ms) of the first one chosen: the
+#: motor neuron's synaptic current (2 ms alpha) then sums them into one spike near their mean arrival
+GROUP_SPAN_MS = 3.0
 #: how the rates' timings are compared (:func:`construct_readout`)
 NORMALISE = ("cycle", "phase")
 
@@ -147,7 +150,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
                       end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
                       normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA, mirror=None,
-                      motor_timing: bool = False):
+                      motor_timing: bool = False, group: int = 1, group_span_ms: float = GROUP_SPAN_MS):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -173,9 +176,22 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     half a cycle after its own (the tonic input's grid falls differently on the two halves of a cycle).
     ``motor_timing``: the residual compares the motor spikes a candidate would cause (its arrival plus
     ``latency_ms``, which does not shrink with the cycle: at 600 Hz on the walking layout a perfectly scaling
-    arrival puts its motor spike 1.6 ms late, time-normalised) instead of the arrivals."""
+    arrival puts its motor spike 1.6 ms late, time-normalised) instead of the arrivals. ``group``: each desired
+    spike is played by this many PFN neurons, each with ``weight_pa / group`` (alone each stays below threshold;
+    together, arriving within ``group_span_ms`` of the first one chosen, they fire the motor neuron as one
+    synapse of ``weight_pa`` would at their mean arrival): the first is chosen as for one synapse (the best
+    one with ``group - 1`` free candidates within the span), each next one greedily, so that the group's mean arrival aims best and the group's signed moves across rates (and
+    its mirrors' offsets) cancel; its residual is the largest |mean move| (or the members' mean spread from
+    cycle to cycle at ``ref``, if larger). With ``group`` 1 the choice is the one-synapse choice above."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
+    if isinstance(group, bool) or not isinstance(group, (int, np.integer)) or group < 1:
+        raise ValueError(f"group = {group!r}: expected a whole number of PFN neurons per desired spike >= 1")
+    if group > 1 and (tune_latency or aim_window_ms is not None):
+        raise ValueError("group > 1 with tune_latency or aim_window_ms: both choose one synapse per spike; "
+                         "choose one of the two")
+    if not (np.isfinite(group_span_ms) and group_span_ms > 0):
+        raise ValueError(f"group_span_ms = {group_span_ms!r}: expected a finite number > 0 (ms)")
     if not (np.isfinite(weight_pa) and weight_pa > 0):
         raise ValueError(f"weight_pa = {weight_pa!r}: expected an excitatory weight > 0 pA")
     for name, v in (("latency_ms", latency_ms), ("residual_weight", residual_weight), ("end_guard_ms", end_guard_ms),
@@ -196,27 +212,30 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     lat = latency_ms if motor_timing else 0.0
     base_m = cycle_map(ref, cycles, frame, lat) if motor_timing else base  # what the residual compares
     ok = base.reliable & (sign > 0)
-    residual = np.where(base.reliable, base.spread_ms, np.inf)
+    spread = np.where(base.reliable, base.spread_ms, np.inf)
     maps = [cycle_map(up, cycles, frame, lat) for up in others]
+    moves = [m.time_ms * base.period_ms / m.period_ms - base_m.time_ms for m in maps]  # signed, (n_pfn,) each
     for m in maps:
         ok &= m.reliable
-        residual = np.maximum(residual, np.abs(m.time_ms * base.period_ms / m.period_ms - base_m.time_ms))
     if mirror is not None:
         mp = np.asarray(mirror)
         if mp.shape != (ref.n_pfn,) or not np.array_equal(np.sort(mp), np.arange(ref.n_pfn)):
             raise ValueError(f"mirror: expected a permutation of the {ref.n_pfn} PFN neurons, got shape {mp.shape}")
         ok &= ok[mp]
-        residual = np.maximum(residual, residual[mp])
+        spread = np.maximum(spread, spread[mp])
+        moves += [d[mp] for d in moves]
         for m in (base_m, *maps):
             P = m.period_ms
             off = np.mod(m.time_ms[mp] - m.time_ms, P) - P / 2  # (n_pfn,) the mirror's arrival less half a cycle on
-            residual = np.maximum(residual, np.where(np.isfinite(off), np.abs(off) * base.period_ms / P, np.inf))
+            moves.append(np.where(np.isfinite(off), off * base.period_ms / P, np.inf))
+    F = np.asarray(moves, np.float64).reshape(len(moves), ref.n_pfn)  # (n_features, n_pfn) signed moves (ms)
+    residual = np.maximum(spread, np.abs(F).max(axis=0, initial=0.0))
     cand = np.flatnonzero(ok)
     if cand.size == 0:
         raise ValueError("no PFN neuron fires exactly once per cycle at every rate given: nothing to build a readout on")
     W = np.zeros((targets.n_targets, ref.n_pfn, int(targets.n_motor.max(initial=0))), np.float32)
     aim, used = [], []
-    t_c, r_c = base.time_ms[cand], residual[cand]
+    t_c, r_c, F_c, s_c = base.time_ms[cand], residual[cand], F[:, cand], spread[cand]
     last = base.period_ms - end_guard_ms
     if tune_latency:
         curve_w, curve_lat = latency_curve(ref.resolution, lo_pa, hi_pa)
@@ -238,6 +257,22 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                 if not np.isfinite(off[k]):
                     raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike at {t:.1f} ms "
                                      f"(each of its {len(ts)} spikes needs one of the {cand.size} candidates)")
+                if group > 1:  # the best first member that has room for a group around it
+                    score = off + residual_weight * r_c
+                    ks = None
+                    for k in np.argsort(score, kind="stable")[: int(np.isfinite(score).sum())]:
+                        ks, r_g = _grow_group(int(k), group, want - lo, t_c, F_c, s_c, taken + late,
+                                              group_span_ms, residual_weight)
+                        if ks is not None:
+                            break
+                    if ks is None:
+                        raise ValueError(f"target {b}, motor neuron {i}: no {group} PFN neurons left within "
+                                         f"{group_span_ms:g} ms for its spike at {t:.1f} ms")
+                    W[b, cand[ks], i] = weight_pa / group
+                    taken[ks] = np.inf
+                    aim.append(float(np.mean(t_c[ks])) + lo - t)
+                    used.append(r_g)
+                    continue
                 lat = float(np.clip(want[k], lo, hi))
                 if tune:  # the weight whose latency is nearest the one wanted
                     j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
@@ -259,7 +294,34 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                "aim_error": stats(aim), "residual_of_chosen": stats(used), "latency_ms": latency_ms,
                "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
                "aim_window_ms": aim_window_ms, "tune_latency": tune_latency, "normalise": normalise,
-               "motor_timing": bool(motor_timing)}
+               "motor_timing": bool(motor_timing), "group": int(group),
+               **({"group_span_ms": float(group_span_ms)} if group > 1 else {})}
+
+
+def _grow_group(first: int, size: int, want, t_c, F_c, s_c, barred, span_ms: float, residual_weight: float):
+    """``(members, residual)`` of one desired spike's group of ``size`` candidates (indices into the candidate
+    arrays), grown greedily from ``first``: each next member is the one, among those not ``barred`` (inf) and
+    arriving within ``span_ms`` of ``first``, that minimises the group's |mean aim error| (``want``: the arrival
+    that aims exactly, less each arrival; ``t_c`` the arrivals) plus ``residual_weight`` times its residual (the
+    larger of the largest |mean signed move| over ``F_c`` ``(n_features, n_cand)`` and the members' mean
+    ``s_c`` spread). ``(None, None)`` when too few candidates are left."""
+    target = float(t_c[first] + want[first])  # the arrival that aims exactly
+    free = np.isfinite(barred) & (np.abs(t_c - t_c[first]) <= span_ms)
+    free[first] = False
+    ks, sum_t, sum_f, sum_s = [first], float(t_c[first]), F_c[:, first].copy(), float(s_c[first])
+    for n in range(2, size + 1):
+        if not free.any():
+            return None, None
+        idx = np.flatnonzero(free)
+        aim = np.abs((sum_t + t_c[idx]) / n - target)
+        res = np.maximum(np.abs((sum_f[:, None] + F_c[:, idx]) / n).max(axis=0, initial=0.0), (sum_s + s_c[idx]) / n)
+        j = int(idx[np.argmin(aim + residual_weight * res)])
+        ks.append(j)
+        free[j] = False
+        sum_t, sum_s = sum_t + float(t_c[j]), sum_s + float(s_c[j])
+        sum_f += F_c[:, j]
+    r = max(float(np.abs(sum_f / size).max(initial=0.0)), sum_s / size)
+    return np.asarray(ks), r
 
 
 def calibration_upstreams(cfg, calibrate_hz, cycles) -> list:
@@ -296,5 +358,5 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout",
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "GROUP_SPAN_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout",
            "calibration_upstreams", "constructed_start"]

@@ -805,7 +805,7 @@ CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
                    quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
                    tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None,
-                   mirror: bool = False, motor_timing: bool = False):
+                   mirror: bool = False, motor_timing: bool = False, group: int = 1):
     """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
     encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
     by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
@@ -819,7 +819,8 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     ``mirror_halves`` the readout is mirrored too: each right leg's motor neuron gets its left partner's synapses
     from the PFN neurons half a cycle on (:func:`cpgjax.cpg.builder.mirror_pfn`), so that it plays the partner's
     spikes half a cycle later, timing errors included (the targets returned: :func:`mirrored_spikes`).
-    ``motor_timing``: candidates judged across rates by the motor spikes they cause (``construct_readout``). Returns
+    ``motor_timing``: candidates judged across rates by the motor spikes they cause; ``group``: PFN neurons per
+    desired spike, chosen so that their moves across rates cancel (both ``construct_readout``). Returns
     ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg, mirror_pfn
     from ..learn import readout as readout_mod
@@ -844,7 +845,8 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     sign = np.where(build_cpg(cfg).pfn_inhibitory, -1, 1)
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
-                                            normalise=normalise, mirror=mp, motor_timing=motor_timing)
+                                            normalise=normalise, mirror=mp, motor_timing=motor_timing,
+                                            group=group)
     if mirror_net:  # each right leg's neuron: its partner's synapses from the PFN neurons half a cycle on
         from ..robot.gaits import MIRROR_PAIRS
 
