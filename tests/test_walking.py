@@ -637,7 +637,7 @@ def test_walk_tolerance_benchmark_tiny_moves_each_desired_spike_by_one_offset():
     """benchmarks/walk_tolerance.py --tiny: the mirrored design's perfect code walked at two rates with each
     desired spike moved by one offset per draw. Sigma 0 is one walk (the code itself: 72 whole windows, 3800
     desired spikes of 200 neurons); a draw's offsets are its own (two draws of 3 ms walk differently, as the
-    floors' judgement of each says); the floors are gait.speed_floors' rules on those numbers; bad options are
+    floors' judgement of each says); growing offsets are none at 250 Hz; the floors are gait.speed_floors' rules on those numbers; bad options are
     refused by name."""
     import os
     import sys
@@ -648,13 +648,16 @@ def test_walk_tolerance_benchmark_tiny_moves_each_desired_spike_by_one_offset():
     out = walk_tolerance.main(["--tiny", "--sigmas", "0,3", "--draws", "2"])
     c = out["codes"]["25"]
     assert c["windows_per_cycle"] == 72 and c["desired_spikes"] == 3800 and out["rates_hz"] == [250.0, 500.0]
-    s0, s3 = c["sigma_0"], c["sigma_3"]
+    s0, s3, g3 = c["sigma_0"], c["fixed"]["sigma_3"], c["grow"]["sigma_3"]
     assert np.shape(s0["forward_cm_20s"]) == (1, 2) and np.shape(s3["forward_cm_20s"]) == (2, 2)
     assert s3["forward_cm_20s"][0] != s3["forward_cm_20s"][1] != s0["forward_cm_20s"][0]
-    for row in (s0, s3):
+    # growing offsets are none at 250 Hz: the code itself walks there, the fixed offsets' walk differs
+    assert [r[0] for r in g3["forward_cm_20s"]] == [s0["forward_cm_20s"][0][0]] * 2 != [r[0] for r in s3["forward_cm_20s"]]
+    for row in (s0, s3, g3):
         for f, up, ok in zip(row["forward_cm_20s"], row["rises"], row["ge_0.8_of_replay"]):
             assert up == (f[1] >= 0.95 * f[0])
             assert ok == all(x >= 0.8 * p for x, p in zip(f, c["replay_forward_cm_20s"]))
-    for bad in (["--sigmas", "fast"], ["--sigmas", "-1"], ["--draws", "0"], ["--neurons-per-joint", "0"]):
+    for bad in (["--sigmas", "fast"], ["--sigmas", "-1"], ["--draws", "0"], ["--neurons-per-joint", "0"],
+                ["--modes", "wobble"]):
         with pytest.raises(SystemExit, match="--"):
             walk_tolerance.main(["--tiny", *bad])
