@@ -23,6 +23,25 @@ def json_get(root, name):
         return json.load(f)
 
 
+def _tol(d, n, mode, sigma):
+    """One cell of the walk_tolerance table: the draws that rise with the rate, and those straight at every rate."""
+    r = d["codes"][n][mode][f"sigma_{sigma:g}"]
+    k = len(r["rises"])
+    straight = sum(all(abs(x) < 15 for x in row) for row in r["heading_drift_deg"])
+    return f"{sum(r['rises'])}/{k} rise, {straight}/{k} straight"
+
+
+def _tol_ratios(d, n, code_only=False):
+    """(least, largest) forward over the replay in a walk_tolerance file's code ``n``: over the code itself
+    (``code_only``, which must rise with the rate) or over every draw of every row."""
+    c = d["codes"][n]
+    rows = [c["sigma_0"]] + ([] if code_only else [c[m][k] for m in d["modes"] for k in c[m]])
+    if code_only and not all(c["sigma_0"]["rises"]):
+        raise ValueError("the code itself does not rise with the rate")
+    r = [f / p for row in rows for draw in row["forward_cm_20s"] for f, p in zip(draw, c["replay_forward_cm_20s"])]
+    return min(r), max(r)
+
+
 def _lever_cells():
     """The speed lever table's cells of one speed_modulation file: per rate 200-600 Hz the patterns surviving and
     (in brackets) the neurons keeping their count; then the share learned and the mean shift at 250 Hz."""
@@ -401,6 +420,17 @@ CLAIMS = [
       (lambda d: min(_slowdown_600(d)), ".0f"), (lambda d: max(_slowdown_600(d)), ".0f")]),
     ("benchmarks/README.md", "and other rates turn: {}% of its walks within\n  15 deg", "walk_symmetry_ecea43c.json",
      [(lambda d: 100 * d["variants"]["mirrored_jitter_0.05"]["summary"]["share_within_15deg"], ".0f")]),
+    *[("benchmarks/README.md", f"| {n} per joint | {m} | {{}} | {{}} | {{}} |", f, [(lambda d, n=n, m=m, g=g: _tol(d, n, m, g), "s")
+                                                                         for g in (2, 3, 4)])
+      for n, f in (("25", "walk_tolerance.json"), ("50", "walk_tolerance_n50.json")) for m in ("fixed", "grow")],
+    ("benchmarks/README.md", "the 25-per-joint code walks {}-{}x the replay and rises at every step, the 50-per-joint code\n{}-{}x",
+     "walk_tolerance.json",
+     [(lambda d: _tol_ratios(d, "25", True)[0], ".2f"), (lambda d: _tol_ratios(d, "25", True)[1], ".2f"),
+      (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[0], ".2f"),
+      (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[1], ".2f")]),
+    ("benchmarks/README.md", "every draw of every row walks at >= 0.8x the replay at every rate ({}-{}x)", "walk_tolerance.json",
+     [(lambda d: min(_tol_ratios(d, "25")[0], _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50")[0]), ".2f"),
+      (lambda d: max(_tol_ratios(d, "25")[1], _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50")[1]), ".2f")]),
     ("benchmarks/README.md", "the walk at 600 Hz is {}-{}% slower than at 550 Hz on every network", "walk_symmetry.json",
      [(lambda d: min(_slowdown_600(d)), ".0f"), (lambda d: max(_slowdown_600(d)), ".0f")]),
     ("benchmarks/README.md", "every network walks at >= 0.8x the\n  replay at every rate ({}-{}x)", "walk_symmetry.json",
@@ -558,6 +588,7 @@ def check(claims=CLAIMS, root=ROOT) -> list[str]:
 #: the script that writes each results file (a name's prefix stands for every file that starts with it)
 MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "gait.py --sweep-only",
            "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py", "walk_symmetry_ecea43c": "walk_symmetry.py",
+           "walk_tolerance": "walk_tolerance.py",
            "deploy": "deploy.py",
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
