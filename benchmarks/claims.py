@@ -42,6 +42,14 @@ def _tol_ratios(d, n, code_only=False):
     return min(r), max(r)
 
 
+def _tol_edge(d, n="25"):
+    """(the largest sigma at which every draw of both modes rises with the rate, the smallest at which none
+    does) in a walk_tolerance file."""
+    c = d["codes"][n]
+    rise = {s: [r for m in d["modes"] for r in c[m][f"sigma_{s:g}"]["rises"]] for s in d["sigmas_ms"] if s}
+    return max(s for s, r in rise.items() if all(r)), min(s for s, r in rise.items() if not any(r))
+
+
 def _lever_cells():
     """The speed lever table's cells of one speed_modulation file: per rate 200-600 Hz the patterns surviving and
     (in brackets) the neurons keeping their count; then the share learned and the mean shift at 250 Hz."""
@@ -428,6 +436,8 @@ CLAIMS = [
      [(lambda d: _tol_ratios(d, "25", True)[0], ".2f"), (lambda d: _tol_ratios(d, "25", True)[1], ".2f"),
       (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[0], ".2f"),
       (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[1], ".2f")]),
+    ("README.md", "the code tolerates motor spikes off by\nabout {} ms, the same every cycle, and fails at {}", "walk_tolerance.json",
+     [(lambda d: _tol_edge(d)[0], "g"), (lambda d: _tol_edge(d)[1], "g")]),
     ("benchmarks/README.md", "every draw of every row walks at >= 0.8x the replay at every rate ({}-{}x)", "walk_tolerance.json",
      [(lambda d: min(_tol_ratios(d, "25")[0], _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50")[0]), ".2f"),
       (lambda d: max(_tol_ratios(d, "25")[1], _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50")[1]), ".2f")]),
