@@ -180,9 +180,12 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     spike is played by this many PFN neurons, each with ``weight_pa / group`` (alone each stays below threshold;
     together, arriving within ``group_span_ms`` of the first one chosen, they fire the motor neuron as one
     synapse of ``weight_pa`` would at their mean arrival): the first is chosen as for one synapse (the best
-    one with ``group - 1`` free candidates within the span), each next one greedily, so that the group's mean arrival aims best and the group's signed moves across rates (and
-    its mirrors' offsets) cancel; its residual is the largest |mean move| (or the members' mean spread from
-    cycle to cycle at ``ref``, if larger). With ``group`` 1 the choice is the one-synapse choice above."""
+    one with ``group - 1`` free candidates within the span), each next one greedily, so that the group's mean
+    arrival aims best and the group's signed moves across rates (and its mirrors' offsets) cancel; its residual
+    is the largest |mean move| (or the members' mean spread from cycle to cycle at ``ref``, if larger). With
+    ``group`` 1 the choice is the one-synapse choice above. Measured on the walking CPG (benchmarks/HISTORY.md):
+    neighbours in time move alike, so the moves hardly cancel, and where the members drift apart at another
+    rate their sum fires late or not at all; worse than one synapse at the fast rates."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if isinstance(group, bool) or not isinstance(group, (int, np.integer)) or group < 1:
