@@ -112,6 +112,16 @@ def cpg_ramp(w, T: float, warmup_ms: float = walking.WARMUP_MS) -> dict:
     return {"ramp_hz": list(RAMP_HZ), "steps": n, **{k: m[k] for k in keep}}
 
 
+def rises_with_rate(fwd) -> bool:
+    """The rising floor: each forward distance (in rate order) >= the one before minus 5%; a missing one fails."""
+    return None not in fwd and all(b >= 0.95 * a for a, b in zip(fwd, fwd[1:]))
+
+
+def keeps_share_of_replay(fwd, replay, share: float = 0.8) -> bool:
+    """Every forward distance >= ``share`` of the replayed gait's at the same period (a missing replay fails)."""
+    return all(p and f >= share * p for f, p in zip(fwd, replay))
+
+
 def speed_floors(out: dict) -> dict:
     """The walking robot at any speed: no fall, |heading drift| < 15 deg, forward >= 80% of the replay at the
     same period, forward rising with the rate (each >= the previous minus 5%), over the sweep and the ramp."""
@@ -121,9 +131,8 @@ def speed_floors(out: dict) -> dict:
         "no_fall": not any(r["fell"] for r in sw) and not out["cpg_ramp"]["fell"],
         "heading_drift_below_15deg": all(abs(r["heading_drift_deg"]) < 15 for r in sw)
                                      and abs(out["cpg_ramp"]["heading_drift_deg"]) < 15,
-        "forward_ge_0.8_of_replay": all(r["replay_forward_cm_20s"] and r["forward_cm_20s"] >= 0.8 * r["replay_forward_cm_20s"]
-                                        for r in sw),
-        "forward_rises_with_rate": None not in fwd and all(b >= 0.95 * a for a, b in zip(fwd, fwd[1:])),
+        "forward_ge_0.8_of_replay": keeps_share_of_replay(fwd, [r["replay_forward_cm_20s"] for r in sw]),
+        "forward_rises_with_rate": rises_with_rate(fwd),
         "rates_failing_drift": [r["rate_hz"] for r in sw if abs(r["heading_drift_deg"]) >= 15],
     }
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from common import report, walk_args
-from gait import SWEEP_HZ
+from gait import SWEEP_HZ, keeps_share_of_replay, rises_with_rate
 from walk_gap import DT, _walk
 
 from cpgjax.cpg.coding import PopulationCode
@@ -101,8 +101,7 @@ def tolerance(cfg, T: float, rates, sigmas, draws: int, neurons_per_joint: int, 
             drift.append(d_row)
         (out if mode is None else out.setdefault(mode, {}))[f"sigma_{sig:g}"] = {
             "forward_cm_20s": fwd, "heading_drift_deg": drift,
-            "rises": [all(b >= 0.95 * a for a, b in zip(r, r[1:])) for r in fwd],
-            "ge_0.8_of_replay": [all(f >= 0.8 * p for f, p in zip(r, replay)) for r in fwd],
+            "rises": [rises_with_rate(r) for r in fwd], "ge_0.8_of_replay": [keeps_share_of_replay(r, replay) for r in fwd],
             "max_abs_drift_deg": float(np.abs(drift).max())}
     return out
 

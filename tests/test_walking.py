@@ -637,8 +637,8 @@ def test_walk_tolerance_benchmark_tiny_moves_each_desired_spike_by_one_offset():
     """benchmarks/walk_tolerance.py --tiny: the mirrored design's perfect code walked at two rates with each
     desired spike moved by one offset per draw. Sigma 0 is one walk (the code itself: 72 whole windows, 3800
     desired spikes of 200 neurons); a draw's offsets are its own (two draws of 3 ms walk differently, as the
-    floors' judgement of each says); growing offsets are none at 250 Hz; the floors are gait.speed_floors' rules on those numbers; bad options are
-    refused by name."""
+    floors' judgement of each says); growing offsets are none at 250 Hz; the floors are gait.speed_floors' rules
+    on those numbers; bad options are refused by name."""
     import os
     import sys
 
