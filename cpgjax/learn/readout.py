@@ -255,13 +255,12 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                 late = np.where(t_c + lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
                 off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late + taken
                 near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
-                k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else \
-                    int(np.argmin(off + residual_weight * r_c))
+                score = off + residual_weight * r_c
+                k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else int(np.argmin(score))
                 if not np.isfinite(off[k]):
                     raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike at {t:.1f} ms "
                                      f"(each of its {len(ts)} spikes needs one of the {cand.size} candidates)")
-                if group > 1:  # the best first member that has room for a group around it
-                    score = off + residual_weight * r_c
+                if group > 1:  # the best first member (by score) that has room for a group around it
                     ks = None
                     for k in np.argsort(score, kind="stable")[: int(np.isfinite(score).sum())]:
                         ks, r_g = _grow_group(int(k), group, want - lo, t_c, F_c, s_c, taken + late,
