@@ -79,6 +79,11 @@ def main(argv=None):
                     "(the paper: 25; a joint's angle is its count of spikes in a window over this many neurons)")
     ap.add_argument("--group", type=int, default=1, help="--readout constructed: PFN neurons per desired spike, each "
                     "1/group of the one-synapse weight, chosen so that their timing moves across rates cancel")
+    ap.add_argument("--aim", default="time", choices=("time", "window"), help="--readout constructed: aim each "
+                    "desired spike at its time, or only at its coding window (the PFN neuron that stays deepest "
+                    "inside it at every rate)")
+    ap.add_argument("--cycles", default="2-7", help="--readout constructed: the cycles the PFN's timing is read in, "
+                    "FIRST-LAST (0: the first)")
     ap.add_argument("--seed", type=int, default=0, help="--readout constructed: the network's seed (CPGConfig.seed)")
     ap.add_argument("--tonic-jitter", type=float, default=0.0, help="--readout constructed: the tonic train's interval "
                     "jitter (a share of its period; CPGConfig(tonic_jitter=...)); 0: clock-regular, as the paper")
@@ -88,6 +93,13 @@ def main(argv=None):
     rates = tuple(float(x) for x in a.rates.split(","))
     if a.readout == "constructed":
         return _constructed(a, argv)
+    try:
+        lo, hi = (int(x) for x in a.cycles.split("-"))
+        if not 0 <= lo <= hi:
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"--cycles {a.cycles!r}: expected FIRST-LAST, cycle indices 0 <= FIRST <= LAST (0: the "
+                         "first)") from None
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
         tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_hz=rates)
@@ -138,6 +150,13 @@ def _constructed(a, argv):
         cal = tuple(float(x) for x in a.calibrate.split(",") if x.strip())
     except ValueError:
         raise SystemExit(f"--calibrate {a.calibrate!r}: expected tonic rates in Hz, comma separated") from None
+    try:
+        lo, hi = (int(x) for x in a.cycles.split("-"))
+        if not 0 <= lo <= hi:
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"--cycles {a.cycles!r}: expected FIRST-LAST, cycle indices 0 <= FIRST <= LAST (0: the "
+                         "first)") from None
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
                                       mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed,
@@ -147,14 +166,15 @@ def _constructed(a, argv):
         cfg = walking.walk_cpg_config(pfn_size=a.pfn_size, w_drive=(200.0, 1100.0), w_tonic_pfn=100.0,
                                       mirror_halves=a.mirror_halves, tonic_jitter=a.tonic_jitter, seed=a.seed,
                                       neurons_per_joint=a.neurons_per_joint)
-        out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(2, 8), walking.CURVE_RATES_HZ
+        out, cycles, curve_rates = a.out or os.path.join(HERE, "..", "assets", "walk_cpg"), range(lo, hi + 1), walking.CURVE_RATES_HZ
     t0 = time.perf_counter()
     try:
         W, gt, info = walking.construct_walk(cfg, calibrate_hz=cal, cycles=cycles, margin_ms=a.margin_ms,
                                              quantizer=a.quantizer, residual_weight=a.residual_weight,
                                              tune_latency=a.tune_latency, normalise=a.normalise,
                                              windows_per_cycle="whole" if a.whole_windows else None,
-                                             mirror=a.mirror, motor_timing=a.motor_timing, group=a.group)
+                                             mirror=a.mirror, motor_timing=a.motor_timing, group=a.group,
+                                             aim=a.aim)
     except ValueError as e:  # a readout the PFN cannot play (too few candidates for --group, say), or bad flags
         raise SystemExit(f"walk_cpg.py --readout constructed: {e}") from None
     wall = time.perf_counter() - t0

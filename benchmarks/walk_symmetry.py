@@ -33,6 +33,10 @@ VARIANTS = {
                          "--pfn-size", "1500"],
     "mirrored_pfn2500": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                          "--pfn-size", "2500"],
+    # the same, each desired spike aimed at its coding window only: the PFN neuron whose motor spike stays
+    # deepest inside it at every calibration rate
+    "mirrored_pfn2500_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
+                                "--pfn-size", "2500", "--aim", "window"],
 }
 
 

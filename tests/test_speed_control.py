@@ -367,6 +367,60 @@ def test_a_group_of_pfn_neurons_per_spike_cancels_their_moves_across_rates():
     assert ev["share_neurons_right"] >= 0.9 and info2["aim_error"]["median_ms"] < 3.0
 
 
+def test_the_window_choice_plays_each_spike_deepest_inside_its_window_at_every_rate():
+    """construct_readout(window_ends_ms=...): windows of 20 ms; motor spikes (arrival + 2.7 ms) at the reference
+    at 124.9, 129.7, 131.5, 138.1 and 126.1 ms. At the other rate phase 1 lasts 250 of the reference's 300 ms;
+    an arrival t' ms into it puts its motor spike at 100 + 1.2 (t' + 2.7) ms time-normalised: moves of +0.54,
+    +5.94, -0.66, +0.54 and +15.54 ms (the 2.7 ms latency does not shrink: +0.54 for a perfectly scaling arrival).
+    Depth inside the window (120, 140] at both rates (closed form): 4.9, 4.36, 8.5, 1.36 and -1.64 ms. Four
+    motor neurons with a spike anywhere in that window: the first gets the deepest (neuron 2), the next the
+    deepest of the safe ones (>= 4 ms) not used yet (0, then 1), the fourth the deepest again (2). A neuron's
+    two spikes are played >= 10 ms apart: after 138.1 ms the next window's deepest (147.1 ms) is barred and
+    154.3 is played. played_targets gives the spikes played; bad windows are refused by name."""
+    from cpgjax.learn.readout import WEIGHT_PA, construct_readout, played_targets
+    from cpgjax.learn.targets import Targets
+    from cpgjax.learn.upstream import Upstream
+
+    def up(d0, d1, ts):  # 4 cycles of phases (d0, d1) ms; neuron i at ts[i] ms into phase 1
+        on = np.arange(5) * (d0 + d1) * 10
+        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
+        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in ts], axis=1).ravel()  # arrival = step + 1
+        rows = np.tile(np.arange(len(ts), dtype=np.int32), 4)
+        o = np.argsort(st, kind="stable")
+        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=len(ts),
+                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
+
+    ends = np.arange(1, 21) * 20.0
+    # a move of 1.2 (t' + 2.7) - (t + 2.7) (t, t' ms into phase 1 at the reference and the other rate)
+    ref = up(100.0, 300.0, [22.2, 27.0, 28.8, 35.4, 23.4])
+    other = up(50.0, 250.0, [18.5, 27.0, 23.0, 29.5, 32.0])
+    kw = dict(cycles=[0, 1, 2], others=[other], normalise="phase", window_ends_ms=ends)
+    tg = Targets(np.array([4]), np.zeros(4, np.int64), np.arange(4, dtype=np.int64), np.full(4, 121.0))
+    W, info = construct_readout(ref, tg, np.ones(5), **kw)
+    assert [np.flatnonzero(W[0, :, i]).tolist() for i in range(4)] == [[2], [0], [1], [2]]
+    assert np.all(W[W != 0] == WEIGHT_PA) and info["pfn_neurons_used"] == 3
+    assert info["window_margin"]["max_ms"] == pytest.approx(8.5, abs=1e-6)
+    assert info["window_margin"]["median_ms"] == pytest.approx((4.9 + 8.5) / 2, abs=1e-6)
+    assert info["window_margin"]["share_outside"] == 0.0 and info["window_margin"]["share_safe"] == 1.0
+    played = played_targets(ref, W, [0, 1, 2], normalise="phase")
+    assert played.neuron.tolist() == [0, 1, 2, 3] and np.allclose(played.time_ms, [131.5, 124.9, 129.7, 131.5])
+    alone = Targets(np.array([1]), np.zeros(1, np.int64), np.zeros(1, np.int64), np.array([139.0]))
+    Wa, _ = construct_readout(ref, alone, np.array([1, 1, -1, 1, 1]), **kw)  # neuron 2 inhibitory: not a candidate
+    assert np.flatnonzero(Wa[0, :, 0]).tolist() == [0]
+    # the gap: motor spikes at 138.1 (depth 1.36), 147.1 (7.1) and 154.3 ms (5.16), each moving +0.54 ms
+    ref2, other2 = up(100.0, 300.0, [35.4, 44.4, 51.6]), up(50.0, 250.0, [29.5, 37.0, 43.0])
+    tg2 = Targets(np.array([2]), np.zeros(3, np.int64), np.array([0, 0, 1]), np.array([125.0, 150.0, 150.0]))
+    W2, info2 = construct_readout(ref2, tg2, np.ones(3), **{**kw, "others": [other2]})
+    assert [np.flatnonzero(W2[0, :, i]).tolist() for i in range(2)] == [[0, 2], [1]]
+    assert info2["window_margin"]["share_safe"] == pytest.approx(2 / 3)
+    with pytest.raises(ValueError, match="window_ends_ms"):
+        construct_readout(ref, tg, np.ones(5), **{**kw, "window_ends_ms": ends[::-1]})
+    with pytest.raises(ValueError, match="group"):
+        construct_readout(ref, tg, np.ones(5), group=2, **kw)
+    with pytest.raises(ValueError, match="past the last window"):
+        construct_readout(ref, tg, np.ones(5), **{**kw, "window_ends_ms": ends[:5]})
+
+
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.8 ms at 1250 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims

@@ -565,8 +565,8 @@ def test_a_rate_switch_within_a_cycle_changes_the_windows_at_the_switch():
 
 def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partner_half_a_cycle_on():
     """mirrored_spikes: each right leg's spikes are its left partner's, neuron for neuron, half a cycle on (the
-    decoded counts too). walk_cpg.py --tiny --readout constructed --mirror --mirror-halves --whole-windows: each
-    right leg's weights are its partner's from the PFN half a cycle on, and in the run at 250 Hz (a cycle of two
+    decoded counts too). walk_cpg.py --tiny --readout constructed --mirror --mirror-halves --whole-windows --aim
+    window: each right leg's weights are its partner's from the PFN half a cycle on, and in the run at 250 Hz (a cycle of two
     whole halves of tonic periods) every right-leg motor spike is its partner's half a cycle later, to the step."""
     import os
     import sys
@@ -589,10 +589,15 @@ def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partne
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
     import walk_cpg
 
-    res = walk_cpg.main(["--tiny", "--readout", "constructed", "--mirror", "--mirror-halves", "--whole-windows"])
+    res = walk_cpg.main(["--tiny", "--readout", "constructed", "--mirror", "--mirror-halves", "--whole-windows",
+                         "--aim", "window"])
     w = walking.load_walk_cpg(res["export"])
     cfg, W = w.cpg_config, w.W
-    assert cfg.mirror_halves and res["construction"]["mirrored_readout"]
+    assert cfg.mirror_halves and res["construction"]["mirrored_readout"] and res["construction"]["aim"] == "window"
+    m = res["construction"]["window_margin"]  # each spike aimed at its window only, at its deepest candidate
+    assert m["max_ms"] <= 10.0 and 0.0 <= m["share_outside"] < 1.0 and res["construction"]["motor_timing"]
+    with pytest.raises(SystemExit, match="--cycles"):
+        walk_cpg.main(["--tiny", "--readout", "constructed", "--cycles", "5-2"])
     mp = mirror_pfn(cfg)
     for a, b in MIRROR_PAIRS:
         assert (W[:, a * N:(a + 1) * N] > 0).any()

@@ -47,6 +47,14 @@ TUNE_GAP_MS = 30.0
 #: a group's members (``construct_readout(group=...)``) arrive within this much (ms) of the first one chosen: the
 #: motor neuron's synaptic current (2 ms alpha) then sums them into one spike near their mean arrival
 GROUP_SPAN_MS = 3.0
+#: ``construct_readout(window_ends_ms=...)``: two spikes of one motor neuron are played at least this far apart
+#: (ms), as the encoder's 5 ms margins keep them (past the 2 ms refractory period, the synaptic current of the
+#: first gone)
+WINDOW_GAP_MS = 10.0
+#: ``construct_readout(window_ends_ms=...)``: a candidate whose motor spike stays this far (ms) inside its window at
+#: every rate counts as safe; among the safe ones the least used is chosen, so that one window's count is not
+#: carried by one PFN neuron alone
+WINDOW_SAFE_MS = 4.0
 #: how the rates' timings are compared (:func:`construct_readout`)
 NORMALISE = ("cycle", "phase")
 
@@ -150,7 +158,8 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                       latency_ms: float = LATENCY_MS, weight_pa: float = WEIGHT_PA, residual_weight: float = 0.0,
                       end_guard_ms: float = 1.0, aim_window_ms: float | None = None, tune_latency: bool = False,
                       normalise: str = "cycle", tune_pa: tuple[float, float] = TUNE_PA, mirror=None,
-                      motor_timing: bool = False, group: int = 1, group_span_ms: float = GROUP_SPAN_MS):
+                      motor_timing: bool = False, group: int = 1, group_span_ms: float = GROUP_SPAN_MS,
+                      window_ends_ms=None, window_safe_ms: float = WINDOW_SAFE_MS):
     """Weights ``(B, n_pfn, max n_motor)`` (float32) that play each target of ``targets`` with one synapse of
     ``weight_pa`` per desired spike (every other weight 0), from excitatory PFN neurons only (``pfn_sign``
     ``(n_pfn,)``: +1 excitatory); and a dict of how well the choice could aim.
@@ -185,7 +194,18 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     is the largest |mean move| (or the members' mean spread from cycle to cycle at ``ref``, if larger). With
     ``group`` 1 the choice is the one-synapse choice above. Measured on the walking CPG (benchmarks/HISTORY.md):
     neighbours in time move alike, so the moves hardly cancel, and where the members drift apart at another
-    rate their sum fires late or not at all; worse than one synapse at the fast rates."""
+    rate their sum fires late or not at all; worse than one synapse at the fast rates.
+
+    ``window_ends_ms``: None, or ``(n_windows,)`` the ends of a population code's counting windows in ``ref``'s
+    cycle (ms, increasing; the first starts at 0): each desired spike then only names its window, not its time
+    (a count decoder reads no more), and is played by the candidate whose motor spike (arrival plus
+    ``latency_ms``, time-normalised as ``motor_timing`` does: implied) stays deepest inside that window at ``ref``
+    (its spread from cycle to cycle included) and at every calibration rate (its signed moves, and its mirror's,
+    half a cycle on), ``window_safe_ms`` deep counting as safe: among
+    the safe ones the one used least so far, so that a window's count is spread over several PFN neurons. Two
+    spikes of one motor neuron are played at least ``WINDOW_GAP_MS`` apart. The aim error reported is then how
+    far each played spike lies from its desired time, and ``window_margin`` the depth reached (negative: outside
+    its window at some rate)."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if isinstance(group, bool) or not isinstance(group, (int, np.integer)) or group < 1:
@@ -193,6 +213,15 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     if group > 1 and (tune_latency or aim_window_ms is not None):
         raise ValueError("group > 1 with tune_latency or aim_window_ms: both choose one synapse per spike; "
                          "choose one of the two")
+    if window_ends_ms is not None:
+        ends = np.asarray(window_ends_ms, np.float64)
+        if ends.ndim != 1 or ends.size == 0 or not np.isfinite(ends).all() or ends[0] <= 0 or (np.diff(ends) <= 0).any():
+            raise ValueError(f"window_ends_ms: expected increasing window ends > 0 ms, got {ends.tolist()[:8]}")
+        if group > 1 or tune_latency or aim_window_ms is not None:
+            raise ValueError("window_ends_ms with group > 1, tune_latency or aim_window_ms: the window choice plays "
+                             "one synapse of weight_pa per spike; choose one of them")
+        if not (np.isfinite(window_safe_ms) and window_safe_ms >= 0):
+            raise ValueError(f"window_safe_ms = {window_safe_ms!r}: expected a finite depth >= 0 (ms)")
     if not (np.isfinite(group_span_ms) and group_span_ms > 0):
         raise ValueError(f"group_span_ms = {group_span_ms!r}: expected a finite number > 0 (ms)")
     if not (np.isfinite(weight_pa) and weight_pa > 0):
@@ -212,6 +241,7 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         raise ValueError(f"pfn_sign has shape {sign.shape}; expected ({ref.n_pfn},)")
     frame = phase_frame(ref, cycles) if normalise == "phase" else None
     base = cycle_map(ref, cycles, frame)
+    motor_timing = bool(motor_timing or window_ends_ms is not None)  # a window holds motor spikes
     lat = latency_ms if motor_timing else 0.0
     base_m = cycle_map(ref, cycles, frame, lat) if motor_timing else base  # what the residual compares
     ok = base.reliable & (sign > 0)
@@ -227,11 +257,16 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         ok &= ok[mp]
         spread = np.maximum(spread, spread[mp])
         moves += [d[mp] for d in moves]
+        offs = []
         for m in (base_m, *maps):
             P = m.period_ms
             off = np.mod(m.time_ms[mp] - m.time_ms, P) - P / 2  # (n_pfn,) the mirror's arrival less half a cycle on
-            moves.append(np.where(np.isfinite(off), off * base.period_ms / P, np.inf))
+            offs.append(np.where(np.isfinite(off), off * base.period_ms / P, np.inf))
+        # the window choice: where the mirror's spike lands against its window half a cycle on, at each rate
+        sides = moves[: len(maps)] + [offs[0]] + [d + o for d, o in zip(moves[: len(maps)], offs[1:])]
+        moves += offs
     F = np.asarray(moves, np.float64).reshape(len(moves), ref.n_pfn)  # (n_features, n_pfn) signed moves (ms)
+    F_win = F if mirror is None else np.asarray(sides, np.float64).reshape(len(sides), ref.n_pfn)
     residual = np.maximum(spread, np.abs(F).max(axis=0, initial=0.0))
     cand = np.flatnonzero(ok)
     if cand.size == 0:
@@ -245,7 +280,11 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         lat_lo, lat_hi = float(curve_lat.min()), float(curve_lat.max())
     else:
         lat_lo = lat_hi = latency_ms
-    for b in range(targets.n_targets):
+    if window_ends_ms is not None:
+        W, aim, depth, chosen = _window_choice(targets, W, cand, t_c + latency_ms, F_win[:, cand], s_c, ends,
+                                               last, base.period_ms, weight_pa, window_safe_ms)
+        used = list(r_c[chosen])
+    for b in range(targets.n_targets if window_ends_ms is None else 0):
         for i, ts in enumerate(targets.of(b)):
             taken = np.zeros(cand.size)  # inf where a PFN neuron already plays one of this neuron's spikes
             for t in ts:
@@ -297,7 +336,50 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
                "weight_pa": weight_pa, "residual_weight": residual_weight, "end_guard_ms": end_guard_ms,
                "aim_window_ms": aim_window_ms, "tune_latency": tune_latency, "normalise": normalise,
                "motor_timing": bool(motor_timing), "group": int(group),
-               **({"group_span_ms": float(group_span_ms)} if group > 1 else {})}
+               **({"group_span_ms": float(group_span_ms)} if group > 1 else {}),
+               **({"window_margin": {**stats(depth), "share_outside": float(np.mean(depth <= 0)),
+                                     "share_safe": float(np.mean(depth >= window_safe_ms))},
+                   "window_safe_ms": float(window_safe_ms), "pfn_neurons_used": int((W != 0).any(axis=2).sum())}
+                  if window_ends_ms is not None else {})}
+
+
+def _window_choice(targets, W, cand, p0, F_c, s_c, ends, last, period, weight_pa, safe_ms):
+    """The window choice of :func:`construct_readout` (``window_ends_ms``): ``(W, aim (n,), depth (n,), chosen
+    (n,))``, per desired spike its played spike's offset from the desired time, its depth inside its window and
+    its candidate's index. ``p0``
+    ``(n_cand,)``: each candidate's motor spike at the reference rate (ms); ``F_c`` ``(n_features, n_cand)`` its
+    signed moves; ``s_c`` its spread from cycle to cycle; ``last``: the latest motor spike kept in the cycle."""
+    starts = np.append(0.0, ends[:-1])
+    late = np.maximum.reduce([s_c, F_c.max(axis=0, initial=0.0), np.zeros_like(s_c)])  # how far it may come later
+    early = np.maximum.reduce([s_c, (-F_c).max(axis=0, initial=0.0), np.zeros_like(s_c)])
+    uses = np.zeros(p0.size)
+    aim, depth, chosen = [], [], []
+    for b in range(targets.n_targets):
+        for i, ts in enumerate(targets.of(b)):
+            played = []
+            for t in ts:
+                w = int(np.searchsorted(ends, t - 1e-9))  # windows (start, end]
+                if w >= ends.size:
+                    raise ValueError(f"target {b}, motor neuron {i}: its spike at {t:.1f} ms lies past the last "
+                                     f"window's end ({ends[-1]:.1f} ms)")
+                d = np.minimum(p0 - early - starts[w], ends[w] - p0 - late)
+                bar = p0 > last
+                for q in played:  # this neuron's spikes played already: apart by WINDOW_GAP_MS, around the cycle too
+                    gap = np.abs(p0 - q)
+                    bar |= np.minimum(gap, period - gap) < WINDOW_GAP_MS
+                d = np.where(bar, -np.inf, d)
+                safe = d >= safe_ms
+                k = int(np.argmin(np.where(safe, uses - d * 1e-6, np.inf))) if safe.any() else int(np.argmax(d))
+                if not np.isfinite(d[k]):
+                    raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike in the window "
+                                     f"({starts[w]:.1f}, {ends[w]:.1f}] ms ({WINDOW_GAP_MS:g} ms from its others)")
+                W[b, cand[k], i] = weight_pa
+                uses[k] += 1
+                played.append(p0[k])
+                aim.append(p0[k] - t)
+                depth.append(d[k])
+                chosen.append(k)
+    return W, aim, np.asarray(depth), np.asarray(chosen, np.int64)
 
 
 def _grow_group(first: int, size: int, want, t_c, F_c, s_c, barred, span_ms: float, residual_weight: float):
@@ -324,6 +406,26 @@ def _grow_group(first: int, size: int, want, t_c, F_c, s_c, barred, span_ms: flo
         sum_f += F_c[:, j]
     r = max(float(np.abs(sum_f / size).max(initial=0.0)), sum_s / size)
     return np.asarray(ks), r
+
+
+def played_targets(ref: Upstream, W, cycles, *, normalise: str = "cycle", latency_ms: float = LATENCY_MS):
+    """The motor spikes a one-synapse readout ``W`` ``(B, n_pfn, n_motor)`` plays at ``ref``'s rate, as
+    :class:`~cpgjax.learn.targets.Targets`: each nonzero weight's PFN neuron's median arrival in ``cycles``
+    (normalised as ``construct_readout``'s ``normalise``) plus ``latency_ms``, on the grid."""
+    if normalise not in NORMALISE:
+        raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
+    frame = phase_frame(ref, cycles) if normalise == "phase" else None
+    base = cycle_map(ref, cycles, frame)
+    W = np.asarray(W)
+    b, n, i = np.nonzero(W)
+    t = base.time_ms[n] + latency_ms
+    if not np.isfinite(t).all():
+        raise ValueError("W has a synapse from a PFN neuron that does not fire once in every one of the cycles")
+    h = ref.resolution
+    t = np.round(t / h) * h
+    o = np.lexsort((t, i, b))
+    return targets_mod.validate(targets_mod.Targets(np.full(W.shape[0], W.shape[2], np.int64), b[o], i[o], t[o]),
+                                cycle_ms=base.period_ms)
 
 
 def calibration_upstreams(cfg, calibrate_hz, cycles) -> list:
@@ -360,5 +462,5 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "GROUP_SPAN_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout",
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "GROUP_SPAN_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "played_targets",
            "calibration_upstreams", "constructed_start"]

@@ -805,7 +805,7 @@ CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
                    quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
                    tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None,
-                   mirror: bool = False, motor_timing: bool = False, group: int = 1):
+                   mirror: bool = False, motor_timing: bool = False, group: int = 1, aim: str = "time"):
     """A walking readout **constructed, not learned** (:func:`cpgjax.learn.readout.construct_readout`): the gait
     encoded over the CPG's cycle at 250 Hz (:func:`gait_targets`, encoding ``seed``), each desired spike played
     by one strong synapse from a PFN neuron chosen for its timing at 250 Hz and, time-normalised, at every rate
@@ -820,11 +820,16 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     from the PFN neurons half a cycle on (:func:`cpgjax.cpg.builder.mirror_pfn`), so that it plays the partner's
     spikes half a cycle later, timing errors included (the targets returned: :func:`mirrored_spikes`).
     ``motor_timing``: candidates judged across rates by the motor spikes they cause; ``group``: PFN neurons per
-    desired spike, chosen so that their moves across rates cancel (both ``construct_readout``). Returns
+    desired spike, chosen so that their moves across rates cancel (both ``construct_readout``). ``aim``:
+    ``"time"`` aims each desired spike at its time; ``"window"`` only at its coding window (the decoder counts
+    spikes per window): the PFN neuron whose motor spike stays deepest inside it at every rate is chosen
+    (``construct_readout(window_ends_ms=...)``), and the targets returned are the spikes played. Returns
     ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg, mirror_pfn
     from ..learn import readout as readout_mod
 
+    if aim not in ("time", "window"):
+        raise ValueError(f"aim {aim!r}: expected 'time' or 'window'")
     cycles = [int(c) for c in cycles]
     if not cycles or min(cycles) < 0:
         raise ValueError(f"cycles {cycles}: expected cycle indices >= 0 (0: the first)")
@@ -846,13 +851,15 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
                                             normalise=normalise, mirror=mp, motor_timing=motor_timing,
-                                            group=group)
+                                            group=group, window_ends_ms=gt.window_ends_ms if aim == "window" else None)
     if mirror_net:  # each right leg's neuron: its partner's synapses from the PFN neurons half a cycle on
         from ..robot.gaits import MIRROR_PAIRS
 
         N = code.neurons_per_joint
         for a, b in MIRROR_PAIRS:
             W[0, :, b * N:(b + 1) * N] = W[0, mp, a * N:(a + 1) * N]
+    if aim == "window":
+        gt = gt._replace(targets=readout_mod.played_targets(ref, W[:, :, : cfg.n_motor], cycles, normalise=normalise))
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms,
-            "windows_per_cycle": windows_per_cycle, "mirror": mirror, "mirrored_readout": mirror_net}
+            "windows_per_cycle": windows_per_cycle, "mirror": mirror, "mirrored_readout": mirror_net, "aim": aim}
     return W[0, :, : cfg.n_motor], gt, info
