@@ -421,6 +421,30 @@ def test_the_window_choice_plays_each_spike_deepest_inside_its_window_at_every_r
         construct_readout(ref, tg, np.ones(5), **{**kw, "window_ends_ms": ends[:5]})
 
 
+def test_the_window_weight_fires_one_spike_per_arrival_in_a_fast_run_where_the_default_weight_does_not():
+    """WINDOW_WEIGHT_PA: eight arrivals at equal intervals on resting NEST-default motor neurons (the engine,
+    float64): 1500 pA fires exactly eight spikes at every interval of 4.5-16 ms; 2000 pA (WEIGHT_PA) more than
+    eight at 5-12 ms (its current outlasts the refractory period), exactly eight from 12.5 ms."""
+    from cpgjax.learn.readout import WEIGHT_PA, WINDOW_WEIGHT_PA
+    from cpgjax.sim.engine import Simulator
+    from cpgjax.sim.inputs import Inputs
+    from cpgjax.sim.network import NetworkBuilder
+    from cpgjax.sim.neuron import make_params
+
+    gaps = np.arange(4.5, 16.5, 0.5)
+    counts = {}
+    for w in (WINDOW_WEIGHT_PA, WEIGHT_PA):
+        b = NetworkBuilder(0.1)
+        m = b.add("m", make_params(gaps.size))
+        inp = Inputs()
+        for i, g in enumerate(gaps):
+            inp.add_spike_generator(list(10.0 + g * np.arange(8)), m[i:i + 1], w, 1.0, 0.1)
+        r = Simulator(b.build(), inp, x64=True).run(150.0)
+        counts[w] = np.bincount(np.asarray(r.senders) - int(m[0]), minlength=gaps.size)
+    assert (counts[WINDOW_WEIGHT_PA] == 8).all()
+    assert (counts[WEIGHT_PA][(gaps >= 5.0) & (gaps <= 12.0)] > 8).all() and (counts[WEIGHT_PA][gaps >= 12.5] == 8).all()
+
+
 def test_latency_curve_and_a_tuned_readout_aim_each_spike_by_its_weight():
     """latency_curve: one motor spike at every listed weight, later the weaker the synapse (4.8 ms at 1250 pA,
     2.2 ms at 2600 pA, the engine in float64; closed check: the 2000 pA default's 2.7 ms); tune_latency then aims

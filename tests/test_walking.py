@@ -594,6 +594,9 @@ def test_a_mirrored_readout_on_mirrored_halves_plays_each_left_leg_on_its_partne
     w = walking.load_walk_cpg(res["export"])
     cfg, W = w.cpg_config, w.W
     assert cfg.mirror_halves and res["construction"]["mirrored_readout"] and res["construction"]["aim"] == "window"
+    from cpgjax.learn.readout import WINDOW_WEIGHT_PA
+
+    assert set(np.unique(W).tolist()) == {0.0, WINDOW_WEIGHT_PA} and res["construction"]["latency_ms"] == 3.6
     m = res["construction"]["window_margin"]  # each spike aimed at its window only, at its deepest candidate
     assert m["max_ms"] <= 10.0 and 0.0 <= m["share_outside"] < 1.0 and res["construction"]["motor_timing"]
     with pytest.raises(SystemExit, match="--cycles"):

@@ -51,6 +51,13 @@ GROUP_SPAN_MS = 3.0
 #: (ms), as the encoder's 5 ms margins keep them (past the 2 ms refractory period, the synaptic current of the
 #: first gone)
 WINDOW_GAP_MS = 10.0
+#: the one-spike weight of a readout aimed at windows (``construct_walk(aim="window")``): a motor neuron playing a
+#: run of consecutive windows gets one arrival per window, which a fast rate brings within a few ms of each other.
+#: Measured (the engine, float64, eight arrivals at equal intervals on a resting NEST-default neuron): 2000 pA
+#: (``WEIGHT_PA``) fires 9-11 spikes for the eight at every interval of 4-12 ms (the alpha current outlasts the
+#: 2 ms refractory period and adds to the next arrival's), exactly eight from 12.5 ms; 1500 pA exactly eight at
+#: every interval from 4.5 ms. Its latency from rest is 3.6 ms (:func:`latency_curve`)
+WINDOW_WEIGHT_PA = 1500.0
 #: ``construct_readout(window_ends_ms=...)``: a candidate whose motor spike stays this far (ms) inside its window at
 #: every rate counts as safe; among the safe ones the least used is chosen, so that one window's count is not
 #: carried by one PFN neuron alone
@@ -462,5 +469,5 @@ def constructed_start(problem, *, calibrate_hz=(300.0, 400.0, 500.0, 600.0), cyc
     return problem._replace(start_weights=W, train_config=tc.replace(support_only=True)), info
 
 
-__all__ = ["WEIGHT_PA", "LATENCY_MS", "TUNE_PA", "TUNE_GAP_MS", "GROUP_SPAN_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "played_targets",
+__all__ = ["WEIGHT_PA", "LATENCY_MS", "WINDOW_WEIGHT_PA", "TUNE_PA", "TUNE_GAP_MS", "GROUP_SPAN_MS", "latency_curve", "CycleMap", "cycle_map", "construct_readout", "played_targets",
            "calibration_upstreams", "constructed_start"]

@@ -802,6 +802,17 @@ def finetune_walk(cfg: CPGConfig, tc, W, encoding_seed: int, *, gait="walk", mar
 CALIBRATE_HZ: tuple[float, ...] = (200.0, 300.0, 400.0, 500.0, 600.0)
 
 
+def _window_aim(gt: GaitTargets, cfg: CPGConfig) -> dict:
+    """``construct_readout``'s arguments for a readout aimed at ``gt``'s coding windows: the windows, and the
+    weight that fires one spike per arrival however closely a fast rate packs a run of windows
+    (``readout.WINDOW_WEIGHT_PA``), with its latency."""
+    from ..learn import readout as readout_mod
+
+    w, lat = readout_mod.latency_curve(cfg.resolution)
+    k = int(np.argmin(np.abs(w - readout_mod.WINDOW_WEIGHT_PA)))
+    return {"window_ends_ms": gt.window_ends_ms, "weight_pa": float(w[k]), "latency_ms": float(lat[k])}
+
+
 def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cycles=range(2, 8), seed: int = 0,
                    quantizer: str = "diffuse", margin_ms: float = MARGIN_MS, residual_weight: float = 0.75,
                    tune_latency: bool = False, normalise: str = "cycle", windows_per_cycle: int | None = None,
@@ -823,7 +834,8 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     desired spike, chosen so that their moves across rates cancel (both ``construct_readout``). ``aim``:
     ``"time"`` aims each desired spike at its time; ``"window"`` only at its coding window (the decoder counts
     spikes per window): the PFN neuron whose motor spike stays deepest inside it at every rate is chosen
-    (``construct_readout(window_ends_ms=...)``), and the targets returned are the spikes played. Returns
+    (``construct_readout(window_ends_ms=...)``) with synapses of ``readout.WINDOW_WEIGHT_PA`` (one spike per
+    arrival at any rate), and the targets returned are the spikes played. Returns
     ``(W (n_pfn, n_motor) float32, GaitTargets, info)``."""
     from ..cpg.builder import build_cpg, mirror_pfn
     from ..learn import readout as readout_mod
@@ -851,7 +863,7 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
     W, info = readout_mod.construct_readout(ref, gt.targets, sign, cycles=cycles, others=others,
                                             residual_weight=residual_weight, tune_latency=tune_latency,
                                             normalise=normalise, mirror=mp, motor_timing=motor_timing,
-                                            group=group, window_ends_ms=gt.window_ends_ms if aim == "window" else None)
+                                            group=group, **_window_aim(gt, cfg) if aim == "window" else {})
     if mirror_net:  # each right leg's neuron: its partner's synapses from the PFN neurons half a cycle on
         from ..robot.gaits import MIRROR_PAIRS
 
@@ -859,7 +871,8 @@ def construct_walk(cfg: CPGConfig, gait="walk", *, calibrate_hz=CALIBRATE_HZ, cy
         for a, b in MIRROR_PAIRS:
             W[0, :, b * N:(b + 1) * N] = W[0, mp, a * N:(a + 1) * N]
     if aim == "window":
-        gt = gt._replace(targets=readout_mod.played_targets(ref, W[:, :, : cfg.n_motor], cycles, normalise=normalise))
+        gt = gt._replace(targets=readout_mod.played_targets(ref, W[:, :, : cfg.n_motor], cycles, normalise=normalise,
+                                                            latency_ms=info["latency_ms"]))
     info = {**info, "calibration_rates_hz": [float(r) for r in calibrate_hz], "cycles": cycles, "cycle_ms": cycle_ms,
             "windows_per_cycle": windows_per_cycle, "mirror": mirror, "mirrored_readout": mirror_net, "aim": aim}
     return W[0, :, : cfg.n_motor], gt, info
