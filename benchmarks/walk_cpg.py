@@ -93,13 +93,6 @@ def main(argv=None):
     rates = tuple(float(x) for x in a.rates.split(","))
     if a.readout == "constructed":
         return _constructed(a, argv)
-    try:
-        lo, hi = (int(x) for x in a.cycles.split("-"))
-        if not 0 <= lo <= hi:
-            raise ValueError
-    except ValueError:
-        raise SystemExit(f"--cycles {a.cycles!r}: expected FIRST-LAST, cycle indices 0 <= FIRST <= LAST (0: the "
-                         "first)") from None
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
         tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_hz=rates)

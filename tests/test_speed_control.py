@@ -290,19 +290,8 @@ def test_motor_timing_judges_a_candidate_by_the_motor_spike_it_causes_across_rat
     and neuron 1 with motor_timing (each the one with no residual by its measure; the other's is 0.6 ms)."""
     from cpgjax.learn.readout import construct_readout, cycle_map, phase_frame
     from cpgjax.learn.targets import Targets
-    from cpgjax.learn.upstream import Upstream
 
-    def up(d0, d1, t0, t1):  # 4 cycles of phases (d0, d1) ms; neurons 0 and 1 at t0 and t1 ms into phase 1
-        P = d0 + d1
-        on = np.arange(5) * P * 10
-        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
-        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in (t0, t1)], axis=1).ravel()  # arrival = step + 1
-        rows = np.tile(np.arange(2, dtype=np.int32), 4)
-        o = np.argsort(st, kind="stable")
-        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=2,
-                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
-
-    ref, other = up(100.0, 300.0, 24.0, 24.0), up(50.0, 250.0, 20.0, 19.5)
+    ref, other = _two_phase_upstream(100.0, 300.0, [24.0, 24.0]), _two_phase_upstream(50.0, 250.0, [20.0, 19.5])
     cyc = [0, 1, 2]
     frame = phase_frame(ref, cyc)
     assert np.allclose(cycle_map(other, cyc, frame, 3.0).time_ms, [100 + 23 * 1.2, 100 + 22.5 * 1.2])
@@ -316,6 +305,20 @@ def test_motor_timing_judges_a_candidate_by_the_motor_spike_it_causes_across_rat
     assert info_m["residual_of_chosen"]["max_ms"] == pytest.approx(0.0, abs=1e-9)
 
 
+def _two_phase_upstream(d0, d1, ts):
+    """An upstream run of 4 cycles of two phases (d0, d1) ms at 0.1 ms, PFN neuron i arriving ts[i] ms into
+    phase 1 in every cycle."""
+    from cpgjax.learn.upstream import Upstream
+
+    on = np.arange(5) * (d0 + d1) * 10
+    ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
+    st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in ts], axis=1).ravel()  # arrival = step + 1
+    rows = np.tile(np.arange(len(ts), dtype=np.int32), 4)
+    o = np.argsort(st, kind="stable")
+    return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=len(ts),
+                    delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
+
+
 def test_a_group_of_pfn_neurons_per_spike_cancels_their_moves_across_rates():
     """construct_readout(group=k): five PFN neurons arrive 24 ms into phase 1 at the reference; at the other rate
     (phase 1: 300 -> 250 ms) they arrive 20 + d ms in, d = 0.5, -0.5, 1.5, 0.3, -0.2 ms, a time-normalised move of
@@ -325,19 +328,9 @@ def test_a_group_of_pfn_neurons_per_spike_cancels_their_moves_across_rates():
     does. A group that cannot be filled, and bad arguments, are refused by name."""
     from cpgjax.learn.readout import WEIGHT_PA, construct_readout
     from cpgjax.learn.targets import Targets
-    from cpgjax.learn.upstream import Upstream
-
-    def up(d0, d1, ts):  # 4 cycles of phases (d0, d1) ms; neuron i at ts[i] ms into phase 1
-        on = np.arange(5) * (d0 + d1) * 10
-        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
-        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in ts], axis=1).ravel()  # arrival = step + 1
-        rows = np.tile(np.arange(len(ts), dtype=np.int32), 4)
-        o = np.argsort(st, kind="stable")
-        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=len(ts),
-                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
 
     d = np.array([0.5, -0.5, 1.5, 0.3, -0.2])
-    ref, other = up(100.0, 300.0, [24.0] * 5), up(50.0, 250.0, 20.0 + d)
+    ref, other = _two_phase_upstream(100.0, 300.0, [24.0] * 5), _two_phase_upstream(50.0, 250.0, 20.0 + d)
     tg = Targets(np.array([1]), np.zeros(1, np.int64), np.zeros(1, np.int64), np.array([124.0 + 2.7]))
     kw = dict(cycles=[0, 1, 2], others=[other], residual_weight=1.0, normalise="phase")
     for k, members, resid in ((1, [4], 0.24), (2, [3, 4], 0.06), (3, [1, 3, 4], 0.16)):
@@ -379,21 +372,11 @@ def test_the_window_choice_plays_each_spike_deepest_inside_its_window_at_every_r
     154.3 is played. played_targets gives the spikes played; bad windows are refused by name."""
     from cpgjax.learn.readout import WEIGHT_PA, construct_readout, played_targets
     from cpgjax.learn.targets import Targets
-    from cpgjax.learn.upstream import Upstream
-
-    def up(d0, d1, ts):  # 4 cycles of phases (d0, d1) ms; neuron i at ts[i] ms into phase 1
-        on = np.arange(5) * (d0 + d1) * 10
-        ph = np.column_stack([on[:-1], on[:-1] + d0 * 10])
-        st = np.stack([ph[:, 1] - 2 + int(round(t * 10)) for t in ts], axis=1).ravel()  # arrival = step + 1
-        rows = np.tile(np.arange(len(ts), dtype=np.int32), 4)
-        o = np.argsort(st, kind="stable")
-        return Upstream(rows=rows[o], steps=st[o].astype(np.int64), onsets=on.astype(np.int64), n_pfn=len(ts),
-                        delay_steps=1, n_steps=int(on[-1]) + 10, resolution=0.1, phase_onsets=ph.astype(np.int64))
 
     ends = np.arange(1, 21) * 20.0
     # a move of 1.2 (t' + 2.7) - (t + 2.7) (t, t' ms into phase 1 at the reference and the other rate)
-    ref = up(100.0, 300.0, [22.2, 27.0, 28.8, 35.4, 23.4])
-    other = up(50.0, 250.0, [18.5, 27.0, 23.0, 29.5, 32.0])
+    ref = _two_phase_upstream(100.0, 300.0, [22.2, 27.0, 28.8, 35.4, 23.4])
+    other = _two_phase_upstream(50.0, 250.0, [18.5, 27.0, 23.0, 29.5, 32.0])
     kw = dict(cycles=[0, 1, 2], others=[other], normalise="phase", window_ends_ms=ends)
     tg = Targets(np.array([4]), np.zeros(4, np.int64), np.arange(4, dtype=np.int64), np.full(4, 121.0))
     W, info = construct_readout(ref, tg, np.ones(5), **kw)
@@ -408,7 +391,8 @@ def test_the_window_choice_plays_each_spike_deepest_inside_its_window_at_every_r
     Wa, _ = construct_readout(ref, alone, np.array([1, 1, -1, 1, 1]), **kw)  # neuron 2 inhibitory: not a candidate
     assert np.flatnonzero(Wa[0, :, 0]).tolist() == [0]
     # the gap: motor spikes at 138.1 (depth 1.36), 147.1 (7.1) and 154.3 ms (5.16), each moving +0.54 ms
-    ref2, other2 = up(100.0, 300.0, [35.4, 44.4, 51.6]), up(50.0, 250.0, [29.5, 37.0, 43.0])
+    ref2 = _two_phase_upstream(100.0, 300.0, [35.4, 44.4, 51.6])
+    other2 = _two_phase_upstream(50.0, 250.0, [29.5, 37.0, 43.0])
     tg2 = Targets(np.array([2]), np.zeros(3, np.int64), np.array([0, 0, 1]), np.array([125.0, 150.0, 150.0]))
     W2, info2 = construct_readout(ref2, tg2, np.ones(3), **{**kw, "others": [other2]})
     assert [np.flatnonzero(W2[0, :, i]).tolist() for i in range(2)] == [[0, 2], [1]]
