@@ -114,10 +114,10 @@ def _fwd_ratios(d, v) -> list:
     return [x for run in d["variants"][v]["runs"].values() for x in _fwd_over_replay(run)]
 
 
-def _slowdown_600(d) -> list:
-    """How much slower (%) each mirrored_pfn2500 network walks at 600 Hz than at 550 Hz."""
+def _slowdown_600(d, v="mirrored_pfn2500") -> list:
+    """How much slower (%) each network of a walk_symmetry variant walks at 600 Hz than at 550 Hz."""
     out = []
-    for run in d["variants"]["mirrored_pfn2500"]["runs"].values():
+    for run in d["variants"][v]["runs"].values():
         f = {r["rate_hz"]: r["forward_cm_20s"] for r in run["cpg_rate_sweep"]}
         out.append(100 * (1 - f[600.0] / f[550.0]))
     return out
@@ -421,6 +421,45 @@ CLAIMS = [
         (lambda d, v=v: d["variants"][v]["summary"]["networks_straight_everywhere"], "d"),
         (lambda d, v=v: d["variants"][v]["summary"]["networks_meeting_every_floor"], "d")])
       for v in ("cycle", "mirrored", "mirrored_pfn1500", "mirrored_pfn2500")],
+    ("benchmarks/README.md", "(`mirrored_pfn2500_window`, below) | {}% | {} deg | {} deg | {} of 3 | {} of 3 |",
+     "walk_symmetry_window.json",
+     [(lambda d: 100 * d["variants"]["mirrored_pfn2500_window"]["summary"]["share_within_15deg"], ".0f"),
+      (lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["median_abs_drift_deg"], ".1f"),
+      (lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["max_abs_drift_deg"], ".1f"),
+      (lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_straight_everywhere"], "d"),
+      (lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"], "d")]),
+    *[("benchmarks/README.md", f"| `mirrored_pfn2500_window` | {s} | none | {{}} | {{}}-{{}}x | none | {{}} / {{}} deg |",
+       "walk_symmetry_window.json",
+       [(lambda d, s=s: d["variants"]["mirrored_pfn2500_window"]["runs"][s]["cpg_ramp"]["heading_drift_deg"], "+.1f"),
+        (lambda d, s=s: min(_fwd_over_replay(d["variants"]["mirrored_pfn2500_window"]["runs"][s])), ".2f"),
+        (lambda d, s=s: max(_fwd_over_replay(d["variants"]["mirrored_pfn2500_window"]["runs"][s])), ".2f"),
+        *[(lambda d, s=s, r=r: {x["rate_hz"]: x["decoded_rmse_deg"] for x in
+                                d["variants"]["mirrored_pfn2500_window"]["runs"][s]["cpg_rate_sweep"]}[r], ".1f")
+          for r in (250.0, 600.0)]])
+      for s in ("0", "1", "2")],
+    ("benchmarks/README.md", "every walk stays within 15 deg (largest\n{} deg), none falls, each network walks at {}-{}x the replay's distance",
+     "walk_symmetry_window.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["share_within_15deg"] == 1.0
+       and d["variants"]["mirrored_pfn2500_window"]["summary"]["falls"] == 0
+       and d["variants"]["mirrored_pfn2500_window"]["summary"]["max_abs_drift_deg"], ".1f"),
+      (lambda d: min(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f"),
+      (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f")]),
+    ("benchmarks/README.md", "rises with the rate at every step: at 600 Hz {}, {} and {} cm, the fastest of each sweep",
+     "walk_symmetry_window.json",
+     [(lambda d, s=s: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_rising"] == 3 and
+       max(d["variants"]["mirrored_pfn2500_window"]["runs"][s]["cpg_rate_sweep"], key=lambda x: x["forward_cm_20s"])
+       ["forward_cm_20s"] if max(d["variants"]["mirrored_pfn2500_window"]["runs"][s]["cpg_rate_sweep"],
+                                 key=lambda x: x["forward_cm_20s"])["rate_hz"] == 600.0 else None, ".1f")
+      for s in ("0", "1", "2")]),
+    ("benchmarks/README.md", "(`walk_symmetry_window_9c4a927.json`) met them on {} of 3 (network 2 walked {}% slower at 600 Hz than at 550 Hz)",
+     "walk_symmetry_window_9c4a927.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"], "d"),
+      (lambda d: _slowdown_600(d, "mirrored_pfn2500_window")[2], ".0f")]),
+    ("README.md", "on all three networks: no fall, within 15 deg at every rate and through the ramp, {}-{}x the replay's\ndistance",
+     "walk_symmetry_window.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"] == 3
+       and min(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f"),
+      (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f")]),
     ("README.md", "three networks, at {}-{}x the replay's distance (`walk_symmetry.json`); its speed still drops by {}-{}% from 550 to\n600 Hz",
      "walk_symmetry.json",
      [(lambda d: d["variants"]["mirrored_pfn2500"]["summary"]["networks_straight_everywhere"] == 3
