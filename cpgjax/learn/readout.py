@@ -48,8 +48,8 @@ TUNE_GAP_MS = 30.0
 #: motor neuron's synaptic current (2 ms alpha) then sums them into one spike near their mean arrival
 GROUP_SPAN_MS = 3.0
 #: ``construct_readout(window_ends_ms=...)``: two spikes of one motor neuron are played at least this far apart
-#: (ms), as the encoder's 5 ms margins keep them (past the 2 ms refractory period, the synaptic current of the
-#: first gone)
+#: (ms) at the reference rate, as the encoder's 5 ms margins keep them: 6.4 ms at 600 Hz on the walking CPG, where
+#: ``WINDOW_WEIGHT_PA`` still fires one spike per arrival (from 4.5 ms apart)
 WINDOW_GAP_MS = 10.0
 #: the one-spike weight of a readout aimed at windows (``construct_walk(aim="window")``): a motor neuron playing a
 #: run of consecutive windows gets one arrival per window, which a fast rate brings within a few ms of each other.
@@ -208,9 +208,10 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     (a count decoder reads no more), and is played by the candidate whose motor spike (arrival plus
     ``latency_ms``, time-normalised as ``motor_timing`` does: implied) stays deepest inside that window at ``ref``
     (its spread from cycle to cycle included) and at every calibration rate (its signed moves, and its mirror's,
-    half a cycle on), ``window_safe_ms`` deep counting as safe: among
-    the safe ones the one used least so far, so that a window's count is spread over several PFN neurons. Two
-    spikes of one motor neuron are played at least ``WINDOW_GAP_MS`` apart. The aim error reported is then how
+    half a cycle on), ``window_safe_ms`` deep counting as safe: among the safe ones the one used least so far, so
+    that a window's count is spread over several PFN neurons. Two spikes of one motor neuron are played at least
+    ``WINDOW_GAP_MS`` apart. A weight of ``WINDOW_WEIGHT_PA`` (with its ``latency_ms``) keeps one spike per arrival
+    where a fast rate packs a neuron's spikes close (``construct_walk(aim="window")`` passes both). The aim error reported is then how
     far each played spike lies from its desired time, and ``window_margin`` the depth reached (negative: outside
     its window at some rate)."""
     if normalise not in NORMALISE:
@@ -353,9 +354,9 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
 def _window_choice(targets, W, cand, p0, F_c, s_c, ends, last, period, weight_pa, safe_ms):
     """The window choice of :func:`construct_readout` (``window_ends_ms``): ``(W, aim (n,), depth (n,), chosen
     (n,))``, per desired spike its played spike's offset from the desired time, its depth inside its window and
-    its candidate's index. ``p0``
-    ``(n_cand,)``: each candidate's motor spike at the reference rate (ms); ``F_c`` ``(n_features, n_cand)`` its
-    signed moves; ``s_c`` its spread from cycle to cycle; ``last``: the latest motor spike kept in the cycle."""
+    its candidate's index. ``p0`` ``(n_cand,)``: each candidate's motor spike at the reference rate (ms); ``F_c``
+    ``(n_features, n_cand)`` its signed moves; ``s_c`` its spread from cycle to cycle; ``last``: the latest motor
+    spike kept in the cycle."""
     starts = np.append(0.0, ends[:-1])
     late = np.maximum.reduce([s_c, F_c.max(axis=0, initial=0.0), np.zeros_like(s_c)])  # how far it may come later
     early = np.maximum.reduce([s_c, (-F_c).max(axis=0, initial=0.0), np.zeros_like(s_c)])
