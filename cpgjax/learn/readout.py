@@ -211,9 +211,9 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
     half a cycle on), ``window_safe_ms`` deep counting as safe: among the safe ones the one used least so far, so
     that a window's count is spread over several PFN neurons. Two spikes of one motor neuron are played at least
     ``WINDOW_GAP_MS`` apart. A weight of ``WINDOW_WEIGHT_PA`` (with its ``latency_ms``) keeps one spike per arrival
-    where a fast rate packs a neuron's spikes close (``construct_walk(aim="window")`` passes both). The aim error reported is then how
-    far each played spike lies from its desired time, and ``window_margin`` the depth reached (negative: outside
-    its window at some rate)."""
+    where a fast rate packs a neuron's spikes close (``construct_walk(aim="window")`` passes both). The aim error
+    reported is then how far each played spike lies from its desired time, and ``window_margin`` the depth reached
+    (negative: outside its window at some rate)."""
     if normalise not in NORMALISE:
         raise ValueError(f"normalise {normalise!r}: expected one of {NORMALISE}")
     if isinstance(group, bool) or not isinstance(group, (int, np.integer)) or group < 1:
@@ -292,46 +292,48 @@ def construct_readout(ref: Upstream, targets: targets_mod.Targets, pfn_sign, *, 
         W, aim, depth, chosen = _window_choice(targets, W, cand, t_c + latency_ms, F_win[:, cand], s_c, ends,
                                                last, base.period_ms, weight_pa, window_safe_ms)
         used = list(r_c[chosen])
-    for b in range(targets.n_targets if window_ends_ms is None else 0):
-        for i, ts in enumerate(targets.of(b)):
-            taken = np.zeros(cand.size)  # inf where a PFN neuron already plays one of this neuron's spikes
-            for t in ts:
-                tune = tune_latency and np.sum(np.abs(np.asarray(ts) - t) < TUNE_GAP_MS) == 1  # alone near t
-                lo, hi = (lat_lo, lat_hi) if tune else (latency_ms, latency_ms)
-                want = min(t, last) - t_c  # the latency that would aim it exactly
-                late = np.where(t_c + lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
-                off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late + taken
-                near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
-                score = off + residual_weight * r_c
-                k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else int(np.argmin(score))
-                if not np.isfinite(off[k]):
-                    raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike at {t:.1f} ms "
-                                     f"(each of its {len(ts)} spikes needs one of the {cand.size} candidates)")
-                if group > 1:  # the best first member (by score) that has room for a group around it
-                    ks = None
-                    for k in np.argsort(score, kind="stable")[: int(np.isfinite(score).sum())]:
-                        ks, r_g = _grow_group(int(k), group, want - lo, t_c, F_c, s_c, taken + late,
-                                              group_span_ms, residual_weight)
-                        if ks is not None:
-                            break
-                    if ks is None:
-                        raise ValueError(f"target {b}, motor neuron {i}: no {group} PFN neurons left within "
-                                         f"{group_span_ms:g} ms for its spike at {t:.1f} ms")
-                    W[b, cand[ks], i] = weight_pa / group
-                    taken[ks] = np.inf
-                    aim.append(float(np.mean(t_c[ks])) + lo - t)
-                    used.append(r_g)
-                    continue
-                lat = float(np.clip(want[k], lo, hi))
-                if tune:  # the weight whose latency is nearest the one wanted
-                    j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
-                    j = int(j[j.size // 2])  # the middle of the weights that give it: away from both edges
-                    W[b, cand[k], i], lat = curve_w[j], float(curve_lat[j])
-                else:
-                    W[b, cand[k], i] = weight_pa
-                taken[k] = np.inf  # one synapse plays one spike: two spikes on one would merge into one
-                aim.append(t_c[k] + lat - t)
-                used.append(r_c[k])
+    else:  # each desired spike aimed at its time
+        for b in range(targets.n_targets):
+            for i, ts in enumerate(targets.of(b)):
+                taken = np.zeros(cand.size)  # inf where a PFN neuron already plays one of this neuron's spikes
+                for t in ts:
+                    tune = tune_latency and np.sum(np.abs(np.asarray(ts) - t) < TUNE_GAP_MS) == 1  # alone near t
+                    lo, hi = (lat_lo, lat_hi) if tune else (latency_ms, latency_ms)
+                    want = min(t, last) - t_c  # the latency that would aim it exactly
+                    late = np.where(t_c + lo > last, np.inf, 0.0)  # its motor spike would slip into the next cycle
+                    off = np.maximum(np.maximum(lo - want, want - hi), 0.0) + late + taken
+                    near = off <= (aim_window_ms if aim_window_ms is not None else -1.0)
+                    score = off + residual_weight * r_c
+                    k = int(np.argmin(np.where(near, r_c, np.inf))) if near.any() else int(np.argmin(score))
+                    if not np.isfinite(off[k]):
+                        raise ValueError(f"target {b}, motor neuron {i}: no PFN neuron left for its spike at "
+                                         f"{t:.1f} ms "
+                                         f"(each of its {len(ts)} spikes needs one of the {cand.size} candidates)")
+                    if group > 1:  # the best first member (by score) that has room for a group around it
+                        ks = None
+                        for k in np.argsort(score, kind="stable")[: int(np.isfinite(score).sum())]:
+                            ks, r_g = _grow_group(int(k), group, want - lo, t_c, F_c, s_c, taken + late,
+                                                  group_span_ms, residual_weight)
+                            if ks is not None:
+                                break
+                        if ks is None:
+                            raise ValueError(f"target {b}, motor neuron {i}: no {group} PFN neurons left within "
+                                             f"{group_span_ms:g} ms for its spike at {t:.1f} ms")
+                        W[b, cand[ks], i] = weight_pa / group
+                        taken[ks] = np.inf
+                        aim.append(float(np.mean(t_c[ks])) + lo - t)
+                        used.append(r_g)
+                        continue
+                    lat = float(np.clip(want[k], lo, hi))
+                    if tune:  # the weight whose latency is nearest the one wanted
+                        j = np.flatnonzero(np.abs(curve_lat - lat) == np.abs(curve_lat - lat).min())
+                        j = int(j[j.size // 2])  # the middle of the weights that give it: away from both edges
+                        W[b, cand[k], i], lat = curve_w[j], float(curve_lat[j])
+                    else:
+                        W[b, cand[k], i] = weight_pa
+                    taken[k] = np.inf  # one synapse plays one spike: two spikes on one would merge into one
+                    aim.append(t_c[k] + lat - t)
+                    used.append(r_c[k])
     aim, used = np.abs(np.asarray(aim)), np.asarray(used)
 
     def stats(x):
