@@ -37,6 +37,7 @@ VARIANTS = {
     # deepest inside it at every calibration rate
     "mirrored_pfn2500_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                                 "--pfn-size", "2500", "--aim", "window"],
+    "mirrored_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase", "--aim", "window"],
     "mirrored_pfn1000_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                                 "--pfn-size", "1000", "--aim", "window"],
     "mirrored_pfn1500_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
