@@ -636,9 +636,9 @@ def check(claims=CLAIMS, root=ROOT) -> list[str]:
 
 #: the script that writes each results file (a name's prefix stands for every file that starts with it)
 MADE_BY = {"simulate": "simulate.py", "scaling": "scaling.py", "gait_speed": "gait.py --sweep-only",
-           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py", "walk_symmetry_ecea43c": "walk_symmetry.py",
+           "gait": "gait.py", "walk_cpg": "walk_cpg.py", "walk_cpg_shipped": "walk_cpg.py --shipped", "walk_gap": "walk_gap.py", "walk_symmetry": "walk_symmetry.py", "walk_symmetry_ecea43c": "walk_symmetry.py",
            "walk_tolerance": "walk_tolerance.py",
-           "deploy": "deploy.py",
+           "deploy": "deploy.py", "deploy_walking_cpg": "deploy.py --only-walking-cpg",
            "self_sustaining": "self_sustaining.py", "random_targets": "random_targets.py", "vs_nest": "vs_nest.py",
            "speed_modulation": "speed_modulation.py", "speed_lever": "speed_modulation.py --dir", "pfn_timing":
            "pfn_timing.py", "motor_warp": "motor_warp.py", "gpu": "gpu.py", "epoch_profile": "epoch_profile.py",

@@ -3,6 +3,7 @@ real firmware on simavr, and the firmware's pulse-width errors.
 
     python benchmarks/deploy.py           # writes benchmarks/results/deploy.json and prints it
     python benchmarks/deploy.py --tiny    # a few seconds, no file (keeps the script working in the tests)
+    python benchmarks/deploy.py --only-walking-cpg [--weights learned]   # results/deploy_walking_cpg.json
 
 * live CPG: the default CPG (4 phases, 8 x 25 motor neurons) with 150 (the deploy default), 250 and 500
   (the paper's largest) PFN neurons per phase and constructed readout weights, run as ``cpgjax deploy cpg``
@@ -12,6 +13,9 @@ real firmware on simavr, and the firmware's pulse-width errors.
 * streams at 50 Hz: a gait through the Python stand-in on a pty (``--stream-seconds``); the live CPG through
   the stand-in (does the driver keep its schedule?); a gait through the compiled firmware on simavr.
 * pulse widths: the firmware on simavr, 7 poses x 8 servos, error in degrees after flips and offsets.
+* the walking CPG (the shipped export unless ``--weights``), live as ``cpgjax deploy cpg`` runs it, 20 s through
+  the firmware on simavr with ``+`` typed 7 times at half time: frames lost, the pulses against the sent angles,
+  its real-time factor while streaming.
 """
 from __future__ import annotations
 
@@ -161,10 +165,11 @@ def follow_error_deg(pulses: np.ndarray, sent: np.ndarray, arrive_us: np.ndarray
             "pulses_compared": int(e.size), "pulses_over_1deg": int(np.sum(e > 1.0))}
 
 
-def learned_cpg_firmware(seconds: float) -> dict:
-    """``cpgjax deploy cpg`` as shipped (the learned walking CPG, live) streamed through the compiled firmware on
-    simavr, with ``+`` typed 7 times at half time (250 -> 487 Hz tonic): frames lost, how the pulse widths follow
-    the sent angles, and the decoded period before and after the key."""
+def walking_cpg_firmware(seconds: float, weights: str | None = None) -> dict:
+    """``cpgjax deploy cpg`` as shipped (the shipped walking CPG, live; ``weights``: another export or preset)
+    streamed through the compiled firmware on simavr, with ``+`` typed 7 times at half time (250 -> 487 Hz
+    tonic): frames lost, how the pulse widths follow the sent angles, and the decoded period before and after the
+    key."""
     from cpgjax.robot import simavr
     from cpgjax.live.deploy import make_source
     from cpgjax.robot.serial import Driver
@@ -172,7 +177,7 @@ def learned_cpg_firmware(seconds: float) -> dict:
     miss = simavr.missing_tools()
     if miss:
         return {"skipped": f"missing {miss}"}
-    src = make_source("cpg", out=None)
+    src = make_source("cpg", weights=weights, out=None)
     sent, ends = [], []
     n = int(round(seconds / DT))
     rate0, win0 = src.tonic_hz, src.window_ms
@@ -215,17 +220,27 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--stream-seconds", type=float, default=30.0)
     ap.add_argument("--no-firmware", action="store_true")
-    ap.add_argument("--learned-seconds", type=float, default=20.0, help="the learned CPG through the firmware")
-    ap.add_argument("--only-learned", action="store_true", help="only the learned CPG through the firmware; prints")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "deploy.json"))
+    ap.add_argument("--walking-seconds", type=float, default=20.0, help="the walking CPG through the firmware")
+    ap.add_argument("--only-walking-cpg", action="store_true", help="only the walking CPG through the firmware (and "
+                    "its real-time factor), into results/deploy_walking_cpg.json unless --out says otherwise")
+    ap.add_argument("--weights", default=None, help="the walking CPG: an export folder or a preset (default: the "
+                    "shipped one)")
+    ap.add_argument("--out", default=None, help="results file (default: results/deploy.json)")
     a = ap.parse_args(argv)
     if a.tiny:
         a.cpg_seconds, a.runs, a.stream_seconds = 0.2, 1, 1.0
     from cpgjax.robot.emulator import Emulator
     from cpgjax.live.sources import GaitSource
 
-    if a.only_learned:
-        return report({"learned_cpg_firmware_simavr": learned_cpg_firmware(a.learned_seconds)}, a.out, write=False)
+    res = os.path.join(os.path.dirname(__file__), "results")
+    if a.only_walking_cpg:
+        from cpgjax.tasks import walking
+
+        w = walking.load_walk_cpg(a.weights)
+        out = {"walk_cpg": w.meta.get("made_by", "?"), "pfn_size": w.cpg_config.pfn_size,
+               "walking_cpg_firmware_simavr": walking_cpg_firmware(2.0 if a.tiny else a.walking_seconds, a.weights)}
+        return report(out, a.out or os.path.join(res, "deploy_walking_cpg.json"), write=not a.tiny)
+    a.out = a.out or os.path.join(res, "deploy.json")
     out = {}
     sizes = (100,) if a.tiny else (150, 250, 500)  # 150: the deploy default; 500: the paper's largest PFN
     srcs = {n: live_cpg_rtf(n, a.cpg_seconds, a.runs) for n in sizes}
@@ -243,7 +258,7 @@ def main(argv=None):
         src.close()
     if not a.no_firmware:
         out["firmware_simavr"] = firmware_figures(min(a.stream_seconds, 10.0))
-        out["learned_cpg_firmware_simavr"] = learned_cpg_firmware(2.0 if a.tiny else a.learned_seconds)
+        out["walking_cpg_firmware_simavr"] = walking_cpg_firmware(2.0 if a.tiny else a.walking_seconds, a.weights)
     return report(out, a.out, write=not a.tiny)
 
 

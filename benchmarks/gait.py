@@ -4,10 +4,12 @@
     python benchmarks/gait.py --tiny    # 2 s each, no file (keeps the script working in the tests)
     python benchmarks/gait.py --sweep-only [--walk-cpg DIR]   # cpg_rate_sweep + cpg_ramp: results/gait_speed.json
 
-The ``cpg_*`` runs drive the model with the shipped learned walking CPG (``assets/walk_cpg``, made by
-``benchmarks/walk_cpg.py``): the whole network simulated by the engine in one continuous run per object, its
-motor spikes decoded every 20 ms (the window following the CPG's period at the tonic rate), after a 2 s
-warm-up. The replay keys compare them with the gait replayed at the CPG's own measured periods.
+The ``cpg_*`` runs drive the model with the shipped walking CPG (``assets/walk_cpg``, made by
+``benchmarks/walk_cpg.py --shipped``; ``--walk-cpg learned`` for the learned one): the whole network simulated
+by the engine in one continuous run per object, its motor spikes decoded as the export says (its coding windows
+following the CPG's own phases), from a standing start: the walk is counted from the network's first cycle
+(``--warmup-ms`` runs the network that long before it drives the model). The replay keys compare them with the
+gait replayed at the CPG's own measured periods.
 """
 from __future__ import annotations
 
@@ -30,15 +32,17 @@ RAMP_HZ = (250.0, 500.0)  # cpg_ramp: from the first to the second over the walk
 
 def main(argv=None):
     a, T = walk_args(argv, "gait", extra=_extra_args)
+    if not (np.isfinite(a.warmup_ms) and a.warmup_ms >= 0):
+        raise SystemExit(f"--warmup-ms {a.warmup_ms}: expected a time >= 0 ms")
+    try:
+        w = walking.load_walk_cpg(a.walk_cpg)
+    except (OSError, ValueError) as e:  # CheckpointError is a ValueError
+        raise SystemExit(f"--walk-cpg {a.walk_cpg!r}: {e}") from None
     if a.sweep_only:  # the speed-control runs alone, e.g. for a candidate export (--walk-cpg)
         if a.out == walk_args([], "gait")[0].out:
             a.out = a.out.replace("gait.json", "gait_speed.json")
-        w = walking.load_walk_cpg(a.walk_cpg)
         rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
-        if not (np.isfinite(a.warmup_ms) and a.warmup_ms >= 0):
-            raise SystemExit(f"--warmup-ms {a.warmup_ms}: expected a time >= 0 ms")
-        out = {"walk_cpg": w.meta.get("made_by", "?") if a.walk_cpg else "shipped (assets/walk_cpg)",
-               "warmup_ms": a.warmup_ms,
+        out = {"walk_cpg": w.meta.get("made_by", "?"), "warmup_ms": a.warmup_ms,
                "cpg_rate_sweep": cpg_rate_sweep(w, T, rates, a.warmup_ms),
                "cpg_ramp": cpg_ramp(w, T, a.warmup_ms)}
         out["speed_floors"] = speed_floors(out)
@@ -68,23 +72,24 @@ def main(argv=None):
                                               1.4, 1.45, 1.5, 1.6, 1.68, 1.8, 2.0, 2.2, 2.4, 3.0)}
         out["walk_layouts"] = layout_study(T)
         out["trot_1s"] = metrics(gait_rollout("trot", 1.0, T))
-    out.update(cpg_walks(T))
-    w = walking.load_walk_cpg()
-    out["cpg_rate_sweep"] = cpg_rate_sweep(w, T, SWEEP_HZ[::4] if a.tiny else SWEEP_HZ)
-    out["cpg_ramp"] = cpg_ramp(w, T)
+    out["walk_cpg"], out["warmup_ms"] = w.meta.get("made_by", "?"), a.warmup_ms
+    out.update(cpg_walks(w, T, a.warmup_ms))
+    out["cpg_rate_sweep"] = cpg_rate_sweep(w, T, SWEEP_HZ[::4] if a.tiny else SWEEP_HZ, a.warmup_ms)
+    out["cpg_ramp"] = cpg_ramp(w, T, a.warmup_ms)
     out["speed_floors"] = speed_floors(out)
     return report(out, a.out, write=not a.tiny)
 
 
 def _extra_args(ap):
     ap.add_argument("--sweep-only", action="store_true", help="only cpg_rate_sweep and cpg_ramp")
-    ap.add_argument("--walk-cpg", default=None, help="a learned walking CPG's export folder (default: the shipped one)")
-    ap.add_argument("--warmup-ms", type=float, default=walking.WARMUP_MS,
-                    help="--sweep-only: the network runs this long before it drives the robot (0: a standing start, "
+    ap.add_argument("--walk-cpg", default=None, help="a walking CPG's export folder, or a preset's name "
+                    f"({', '.join(walking.WALK_CPG_PRESETS)}; default: the shipped one)")
+    ap.add_argument("--warmup-ms", type=float, default=0.0,
+                    help="the network runs this long before it drives the robot (0, the default: a standing start, "
                     "the walk counted from the network's first cycle)")
 
 
-def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ, warmup_ms: float = walking.WARMUP_MS) -> list:
+def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ, warmup_ms: float = 0.0) -> list:
     """The learned walking CPG at each constant tonic rate (the full network, one continuous run each, driven
     from ``warmup_ms`` into it; 0: from a standing start), and the walk gait replayed at the period the CPG
     measured there: the speed knob over its whole range."""
@@ -101,7 +106,7 @@ def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ, warmup_ms: float = walking.WARMU
     return rows
 
 
-def cpg_ramp(w, T: float, warmup_ms: float = walking.WARMUP_MS) -> dict:
+def cpg_ramp(w, T: float, warmup_ms: float = 0.0) -> dict:
     """The tonic rate ramped from RAMP_HZ[0] to RAMP_HZ[1] over the walk in 0.5 s steps (after the network's
     ``warmup_ms`` at the first rate)."""
     n = max(2, int(round(T / 0.5)))
@@ -160,7 +165,7 @@ def layout_study(T: float) -> dict:
     return out
 
 
-def _cpg_run(w, sched, T, warmup_ms: float = walking.WARMUP_MS):
+def _cpg_run(w, sched, T, warmup_ms: float = 0.0):
     """One walk from the full network, driven from ``warmup_ms`` into the run; ``body_lengths_per_cycle`` at the
     CPG's measured period (as the replayed runs report it at theirs; None for a schedule with a switch, as for
     the replayed switch)."""
@@ -175,20 +180,19 @@ def _cpg_run(w, sched, T, warmup_ms: float = walking.WARMUP_MS):
                  "decoded_rmse_deg": tot, "decoded_rmse_deg_joint": [float(x) for x in per]}
 
 
-def cpg_walks(T: float) -> dict:
-    """The learned walking CPG at 250 Hz, 500 Hz and switched mid-phase, and the replay at the same periods."""
-    w = walking.load_walk_cpg()
+def cpg_walks(w, T: float, warmup_ms: float = 0.0) -> dict:
+    """The walking CPG ``w`` at 250 Hz, 500 Hz and switched mid-phase, and the replay at the same periods."""
     out = {}
-    net250, out["cpg_250"] = _cpg_run(w, RateSchedule.constant(walking.SLOW_HZ), T)
+    net250, out["cpg_250"] = _cpg_run(w, RateSchedule.constant(walking.SLOW_HZ), T, warmup_ms)
     P250 = out["cpg_250"]["cpg_period_s"]
-    _, out["cpg_500"] = _cpg_run(w, RateSchedule.constant(walking.FAST_HZ), T)
+    _, out["cpg_500"] = _cpg_run(w, RateSchedule.constant(walking.FAST_HZ), T, warmup_ms)
     P500 = out["cpg_500"]["cpg_period_s"]
-    # the switch: the middle of phase 1 of the cycle running 8.8 s into the walk (after the warm-up)
+    # the switch: the middle of phase 1 of the cycle running 8.8 s into the walk (after any warm-up)
     iv = net250.phase_intervals[1]
     t_mid = iv.mean(axis=1)
-    t_sw = float(t_mid[np.argmin(np.abs(t_mid - (walking.WARMUP_MS + min(8800.0, 440.0 * T))))])
+    t_sw = float(t_mid[np.argmin(np.abs(t_mid - (warmup_ms + min(8800.0, 440.0 * T))))])
     t_sw = round(t_sw, 1)
-    _, out["cpg_switch"] = _cpg_run(w, RateSchedule((0.0, t_sw), (walking.SLOW_HZ, walking.FAST_HZ)), T)
+    _, out["cpg_switch"] = _cpg_run(w, RateSchedule((0.0, t_sw), (walking.SLOW_HZ, walking.FAST_HZ)), T, warmup_ms)
     out["cpg_switch"]["switch_in_phase"] = 1
     rep250 = metrics(gait_rollout("walk", P250, T)) if P250 else None
     rep500 = metrics(gait_rollout("walk", P500, T)) if P500 else None

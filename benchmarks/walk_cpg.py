@@ -1,11 +1,18 @@
-"""Train the walking CPG (the library walk, learned by ReSuMe) and write the shipped export.
+"""Make the walking CPGs shipped with cpgjax: the constructed one (the default, ``--shipped``) and the learned one.
 
-Two stages: 4 encodings of the walk trained side by side at 250 Hz (the best decoding one kept), then that
+    python benchmarks/walk_cpg.py --shipped       # assets/walk_cpg/: the readout constructed to hold at every rate
+    python benchmarks/walk_cpg.py                 # assets/walk_cpg_learned/ and benchmarks/results/walk_cpg.json
+    python benchmarks/walk_cpg.py --tiny          # a few epochs, small PFN, into a temporary folder (the tests)
+
+``--shipped`` is ``--readout constructed`` with the flags in ``SHIPPED_FLAGS``: the symmetric CPG (phases 2-3
+play phases 0-1's PFN again, each right leg's motor neuron gets its left partner's synapses half a cycle on), the
+cycle in whole coding windows, each phase's time normalised apart, 500 PFN neurons per phase (the default;
+``--pfn-size`` after ``--shipped`` changes it), each desired spike aimed at its coding window (the PFN neuron whose motor spike stays deepest inside it at every calibration
+rate). No epoch is run; it takes a few minutes.
+
+The learned one (the library walk, learned by ReSuMe), two stages: 4 encodings of the walk trained side by side at 250 Hz (the best decoding one kept), then that
 one's weights trained on at 250 and 500 Hz in alternation (the targets time-normalised), which makes the
 pattern hold at both rates (from scratch at both rates it held at neither).
-
-    python benchmarks/walk_cpg.py                 # writes assets/walk_cpg/ and benchmarks/results/walk_cpg.json
-    python benchmarks/walk_cpg.py --tiny          # a few epochs, small PFN, into a temporary folder (the tests)
 
 Seeded end to end (the network instance, the encodings, the trainer): a rerun writes the same weights. The
 walking figures of the result: ``benchmarks/gait.py`` (objects cpg_250, cpg_500, cpg_switch).
@@ -27,6 +34,11 @@ from cpgjax.tasks import walking
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
+#: --shipped: the constructed design shipped as assets/walk_cpg (network seed 0); walk_symmetry.py's
+#: ``mirrored_window`` judges it on three networks (``mirrored_pfn1500_window`` the same on 1500 per phase)
+SHIPPED_FLAGS = ("--readout", "constructed", "--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
+                 "--aim", "window")
+
 
 def _portable(args) -> list:
     """The command line as recorded in the export: paths relative to the checkout, never a machine's own."""
@@ -38,6 +50,8 @@ def _portable(args) -> list:
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--tiny", action="store_true")
+    ap.add_argument("--shipped", action="store_true", help="the shipped walking CPG's design (SHIPPED_FLAGS; "
+                    "further flags after it still apply), written to assets/walk_cpg unless --out says otherwise")
     ap.add_argument("--epochs", type=int, default=600)
     ap.add_argument("--encodings", type=int, default=4)
     ap.add_argument("--rates", default="250", help="tonic rates trained on (Hz, comma separated)")
@@ -87,12 +101,20 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0, help="--readout constructed: the network's seed (CPGConfig.seed)")
     ap.add_argument("--tonic-jitter", type=float, default=0.0, help="--readout constructed: the tonic train's interval "
                     "jitter (a share of its period; CPGConfig(tonic_jitter=...)); 0: clock-regular, as the paper")
-    ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg)")
-    ap.add_argument("--results", default=os.path.join(HERE, "results", "walk_cpg.json"))
-    a = ap.parse_args(argv)
+    ap.add_argument("--out", default=None, help="export folder (default: assets/walk_cpg for a constructed readout, "
+                    "assets/walk_cpg_learned for the learned one)")
+    ap.add_argument("--results", default=None, help="the results file (default: results/walk_cpg.json for the "
+                    "learned readout, results/walk_cpg_shipped.json for a constructed one into assets/walk_cpg, else "
+                    "walk_cpg.json beside the export)")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    a = ap.parse_args(list(SHIPPED_FLAGS) + argv if "--shipped" in argv else argv)
     rates = tuple(float(x) for x in a.rates.split(","))
     if a.readout == "constructed":
+        if a.results is None:
+            a.results = (os.path.join(a.out, "walk_cpg.json") if a.out else
+                         os.path.join(HERE, "results", "walk_cpg_shipped.json"))
         return _constructed(a, argv)
+    a.results = a.results or os.path.join(HERE, "results", "walk_cpg.json")
     if a.tiny:
         cfg = walking.walk_cpg_config(pfn_size=60, w_drive=(200.0, 1100.0))
         tc = walking.train_config(epochs=3, train_cycles=1, skip_cycles=1, tonic_hz=rates)
@@ -101,7 +123,7 @@ def main(argv=None):
     else:
         cfg = walking.walk_cpg_config(pfn_size=500, w_drive=(200.0, 1100.0))
         tc = walking.train_config(epochs=a.epochs, tonic_hz=rates)
-        out = a.out or os.path.join(HERE, "..", "assets", "walk_cpg")
+        out = a.out or os.path.join(HERE, "..", "assets", "walk_cpg_learned")
         encodings = a.encodings
     t0 = time.perf_counter()
     tr = walking.train_walk(cfg, tc, encodings=encodings, margin_ms=a.margin_ms, placement=a.placement,
@@ -122,7 +144,7 @@ def main(argv=None):
              "train_config": config_to_dict(tc), "cycle_ms": tr.cycle_ms,
              "finetune_rates_hz": list(ft_rates), "finetune_train_config": config_to_dict(tc2) if ft_rates else None,
              "decoded_rmse_deg_final": float(tr.final_rmse_deg[tr.best]),
-             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}
+             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(argv))}
     os.makedirs(out, exist_ok=True)
     export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
     res = {"export": _portable([os.path.abspath(out)])[0] if not a.tiny else out, "cycle_ms": tr.cycle_ms, "encodings": encodings,
@@ -177,7 +199,7 @@ def _constructed(a, argv):
              "mirror": a.mirror,
              "construction": info, "encoding_seed": 0, "margin_ms": a.margin_ms, "placement": "random",
              "quantizer": a.quantizer, "cycle_ms": gt.cycle_ms,
-             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(sys.argv[1:] if argv is None else argv))}
+             "made_by": " ".join(["python benchmarks/walk_cpg.py"] + _portable(argv))}
     os.makedirs(out, exist_ok=True)
     export_weights(out, cfg, W[None], [cfg.n_motor], extra=extra)
     res = {"export": _portable([os.path.abspath(out)])[0] if not a.tiny else out, "readout": "constructed",

@@ -4,7 +4,7 @@ would walk, and how much the model's speed moves with small changes of the comma
     python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 3 minutes)
     python benchmarks/walk_gap.py --tiny   # 2 s walks, no file (keeps the script working in the tests)
 
-Every walk is the shipped learned CPG's run at 250 Hz (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
+Every walk is the learned walking CPG's run at 250 Hz (the ``learned`` preset, ``assets/walk_cpg_learned``) (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
 or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 20 s:
 
 * ``cpg``: the network's motor spikes, decoded (smoothed: what drives the robot; and raw);
@@ -80,7 +80,7 @@ def aligned_decode(neurons, times_ms, onsets_ms, window_ms, n_ticks, code: Popul
 
 def main(argv=None):
     a, T = walk_args(argv, "walk_gap")
-    w = walking.load_walk_cpg()
+    w = walking.load_walk_cpg("learned")
     code = PopulationCode.of(w.cpg_config)
     net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(walking.SLOW_HZ), T,
                                **walking.decoding_of(w))

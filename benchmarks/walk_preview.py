@@ -1,4 +1,4 @@
-"""Pictures of the learned walking CPG at several speeds: the paper's Fig. 6 (motor raster, decoded angle of each
+"""Pictures of the shipped walking CPG at several speeds: the paper's Fig. 6 (motor raster, decoded angle of each
 joint beside the gait's) at 250, 375 and 500 Hz, and a video with one labelled row per tonic rate: the replayed
 gait at the CPG's period there (left) and the CPG-driven walk (right).
 
@@ -23,7 +23,7 @@ from cpgjax.sim.inputs import RateSchedule  # noqa: E402
 from cpgjax.tasks import walking  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-#: the tonic rates shown: the two trained ones and one between them
+#: the tonic rates shown: the paper's Fig. 4 pair and one between them
 RATES_HZ = (walking.SLOW_HZ, 0.5 * (walking.SLOW_HZ + walking.FAST_HZ), walking.FAST_HZ)
 
 
@@ -49,7 +49,7 @@ def main(argv=None):
     os.makedirs(out, exist_ok=True)
     size = (120, 90) if a.tiny else (240, 180)
     w = walking.load_walk_cpg()
-    walks = {f"learned CPG, tonic {r:g} Hz": walking.network_walk(w.cpg_config, w.W, w.period_curve,
+    walks = {f"walking CPG, tonic {r:g} Hz": walking.network_walk(w.cpg_config, w.W, w.period_curve,
                                                                    RateSchedule.constant(r), T,
                                                                    **walking.decoding_of(w))
              for r in RATES_HZ}
@@ -63,7 +63,7 @@ def main(argv=None):
         row = []
         for name, text, cmd in ((f"replay_{r:g}hz", f"{r:g} Hz: gait replayed, period {P:.2f} s",
                                  gaits.commands(t, P, "walk")),
-                                (f"cpg_{r:g}hz", f"{r:g} Hz: learned CPG", net.commands)):
+                                (f"cpg_{r:g}hz", f"{r:g} Hz: the CPG", net.commands)):
             rr = preview.render(cmd, DT, tmp, name=name, fps=25, width=size[0], height=size[1],
                                 gif_width=size[0], progress=False)
             row.append([label(f, text) for f in rr["frames"]])

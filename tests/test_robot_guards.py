@@ -195,7 +195,8 @@ def test_preview_refuses_flags_its_mode_would_ignore(tmp_path, capsys, args, msg
     (["walk", "--once"], "--once applies to trajectory sources only"),
     (["cpg", "--once"], "--once applies to trajectory sources only"),
     (["cpg", "--readout-gait", "trot"], "--readout-gait chooses the gait of the constructed readout"),
-    (["cpg", "--readout", "constructed", "--weights", "W"], "--readout constructed builds its own"),
+    (["cpg", "--readout", "constructed", "--weights", "W"], "--readout constructed chooses its own"),
+    (["cpg", "--readout", "learned", "--weights", "W"], "--readout learned chooses its own"),
 ])
 def test_deploy_refuses_flags_its_source_would_ignore(tmp_path, capsys, args, msg):
     traj = tmp_path / "t.npz"
@@ -212,5 +213,5 @@ def test_make_source_refuses_constructed_readout_with_weights(tmp_path):
     """The library call refuses the same contradiction: it used to load the learned CPG from the folder."""
     from cpgjax.live.deploy import make_source
 
-    with pytest.raises(ValueError, match="readout 'constructed' builds its own"):
+    with pytest.raises(ValueError, match="readout 'constructed' chooses its own"):
         make_source("cpg", readout="constructed", weights=str(tmp_path), out=None)

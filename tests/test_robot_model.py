@@ -60,7 +60,7 @@ def test_gait_benchmark_tiny():
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
     import gait
 
-    out = gait.main(["--tiny"])
+    out = gait.main(["--tiny", "--warmup-ms", "2000"])  # 2 s: a period measured after the warm-up
     for k in ("nominal", "fast", "switch", "second_gait", "cpg_250", "cpg_500", "cpg_switch"):
         assert {"forward_cm_20s", "speed_cm_s", "fell", "heading_drift_deg", "max_roll_deg", "max_pitch_deg",
                 "joint_rmse_deg"} <= set(out[k])

@@ -97,7 +97,7 @@ def test_deploy_benchmark_tiny():
     s = out["stream_walk_emulator"]
     assert s["sent"] == 50 and s["lost"] == 0 and out["live_cpg"]["100"]["rtf_median"] > 0
     assert out["stream_live_cpg_100_emulator"]["lost"] == 0
-    fw = out["learned_cpg_firmware_simavr"]  # the shipped learned CPG, live, through the firmware on simavr
+    fw = out["walking_cpg_firmware_simavr"]  # the shipped walking CPG, live, through the firmware on simavr
     if "skipped" in fw:
         assert not os.environ.get("CPGJAX_REQUIRE_FIRMWARE"), fw["skipped"]
         pytest.skip(fw["skipped"])

@@ -140,27 +140,43 @@ def test_walk_cpg_benchmark_tiny_reports_the_decoded_error_per_epoch_and_exports
     assert w.meta["decoded_rmse_deg_final"] == pytest.approx(min(finals))
 
 
-def test_shipped_walking_cpg_loads_and_walks():
-    """The shipped export (assets/walk_cpg): the weights load (digest checked), and 4 s of the whole network
-    at 250 Hz decode to the walk within 18 degrees RMS in raw 20 ms windows (15.7 measured; the untrained pool:
-    ~84; the diffused code's counts alternate by a spike, 7.2 deg, by design) and within 10 smoothed (what
-    drives the robot: 8.1 measured), and move the model forward without a fall, at least half as far as the walk replayed
-    at the CPG's period."""
+def test_shipped_walking_cpg_loads_and_walks_from_a_standing_start():
+    """The shipped export (assets/walk_cpg, ``walk_cpg.py --shipped``): the constructed readout on the symmetric
+    CPG with 500 PFN neurons per phase, decoded by the phase decoder in 72 whole windows a cycle; its weights load
+    (digest checked), one synapse per desired spike. 4 s of the whole network at 250 Hz from a standing start (the
+    start-up cycle included) decode to the walk within 8 deg RMS (MEASURED measured) and move the model forward
+    without a fall, at least as far as the walk replayed at the CPG's period (MEASURED_RATIO x measured)."""
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
 
     w = walking.load_walk_cpg()
-    assert w.W.shape == (w.cpg_config.n_phases * w.cpg_config.pfn_size, 200)
-    assert w.cpg_config.phase_durations == walking.WALK_PHASES_MS
-    assert walking.decoder_of(w) == "sliding"  # the decoder it was made and judged with
-    net = walking.network_walk(w.cpg_config, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0, decoder="sliding")
+    cfg = w.cpg_config
+    assert w.W.shape == (cfg.n_phases * 500, 200) and cfg.pfn_size == 500 and cfg.mirror_halves
+    assert cfg.phase_durations == walking.WALK_PHASES_MS and cfg.w_tonic_pfn == 100.0
+    assert walking.decoding_of(w) == {"decoder": "phase", "window_scale": pytest.approx(1448.0 / 1440.0)}
+    assert w.meta["readout"] == "constructed" and w.meta["made_by"] == "python benchmarks/walk_cpg.py --shipped"
+    nz = w.W[w.W != 0]
+    assert np.all(nz == 1500.0) and 3700 <= nz.size <= 3900  # one 1500 pA synapse per desired spike
+    net = walking.network_walk(cfg, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0, warmup_ms=0.0,
+                               **walking.decoding_of(w))
     tot, per = walking.decoded_error(net)
-    ok = ~np.isnan(net.wanted[:, 0])
-    assert tot < 18.0 and per.shape == (8,) and walking.rmse_deg(net.commands[ok], net.wanted[ok])[0] < 10.0
+    assert tot < 8.0 and per.shape == (8,)
     m = metrics(replay(net.commands, 0.02))
     P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
     ref = metrics(gait_rollout("walk", P, 4.0))
-    assert not m["fell"] and m["forward_cm"] > 0.5 * ref["forward_cm"] > 0
+    assert not m["fell"] and m["forward_cm"] > 1.0 * ref["forward_cm"] > 0
+
+
+def test_the_learned_walking_cpg_is_a_preset():
+    """The earlier shipped export, learned by ReSuMe at 250 and 500 Hz on 500 PFN neurons per phase, stays
+    reachable by name (``load_walk_cpg("learned")``, ``--weights learned``) with the decoder it was judged with;
+    an unknown preset is refused by name."""
+    w = walking.load_walk_cpg("learned")
+    assert w.W.shape == (w.cpg_config.n_phases * 500, 200) and walking.decoder_of(w) == "sliding"
+    assert "readout" not in w.meta and w.meta["finetune_rates_hz"] == [250.0, 500.0]
+    assert walking.shipped_dir("learned").endswith("walk_cpg_learned")
+    with pytest.raises(ValueError, match="preset 'fast'"):
+        walking.shipped_dir("fast")
 
 
 def test_walk_gap_benchmark_tiny_decodes_the_ideal_code_within_a_spike_when_aligned():
@@ -214,14 +230,14 @@ def test_a_period_of_an_odd_number_of_frames_turns_the_model_and_half_frames_do_
 
 
 def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
-    """CPGSource with the shipped CPG's period curve, at 500 Hz: each tick's angles are the spikes of the last
-    20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_tonic moves the
+    """CPGSource with the learned walking CPG's period curve, at 500 Hz: each tick's angles are the spikes of the
+    last 20 ms x P(500)/P(250) (not 20 ms), exactly what decode_sliding gives for a batch run; set_tonic moves the
     window with the rate."""
     from cpgjax import Simulator, build_cpg
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.live.sources import CPGSource
 
-    w = walking.load_walk_cpg()
+    w = walking.load_walk_cpg("learned")
     cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
     src = CPGSource(cpg, tonic_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve)
     win = walking.window_for_rate(w.period_curve, 500.0)
@@ -239,13 +255,14 @@ def test_live_source_window_follows_the_period_and_equals_the_batch_decoder():
 def test_live_cycle_decoder_equals_the_batch_decoder_of_the_same_run():
     """CPGSource(decoder='cycle') at 500 Hz: its cycle onsets seen live (the first H0 spike after a T0 spike) and
     its windows give, tick by tick over 3 s, exactly the commands decode_aligned gives for a batch run of the same
-    network (neutral before the first window); smoothing is refused with it, and an unknown decoder by name."""
+    network (neutral before the first window; the learned walking CPG's network and weights); smoothing is refused
+    with it, and an unknown decoder by name."""
     from cpgjax import Simulator, build_cpg
     from cpgjax.cpg import analysis
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.live.sources import CPGSource
 
-    w = walking.load_walk_cpg()
+    w = walking.load_walk_cpg("learned")
     cpg = build_cpg(w.cpg_config, motor_weights=np.asarray(w.W, np.float64))
     src = CPGSource(cpg, tonic_hz=500.0, smoothing=None, background=False, period_curve=w.period_curve,
                     decoder="cycle")
@@ -272,8 +289,8 @@ def test_live_phase_decoder_equals_the_batch_decoder_through_a_rate_change():
     """CPGSource(decoder='phase'): every phase's onset seen live (its first H spike after its T spike), each
     phase's windows at that phase's duration for the rate in force; 2 s at 250 Hz, then 500 Hz set live, give
     tick by tick exactly the commands network_walk's phase decoder gives for the batch run of the same schedule
-    (the change where it acts live), on the shipped walking CPG's network, with a readout encoded in whole
-    windows (window_scale); neutral before the first window."""
+    (the change where it acts live), on the shipped walking CPG (decoded as it was judged: the phase decoder, in
+    72 whole windows a cycle); neutral before the first window."""
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.live.sources import CPGSource
     from cpgjax import build_cpg
@@ -281,7 +298,8 @@ def test_live_phase_decoder_equals_the_batch_decoder_through_a_rate_change():
     w = walking.load_walk_cpg()
     cfg = w.cpg_config
     pc = walking.phase_curve(cfg, (250.0, 500.0))
-    scale = 1448.0 / (72 * 20.0)
+    scale = walking.window_scale(w)
+    assert walking.decoder_of(w) == "phase" and scale == pytest.approx(1448.0 / (72 * 20.0))
     cpg = build_cpg(cfg, motor_weights=np.asarray(w.W, np.float64))
     src = CPGSource(cpg, tonic_hz=250.0, smoothing=None, background=False, period_curve=w.period_curve,
                     decoder="phase", window_scale=scale, phase_curve=pc)
@@ -304,18 +322,24 @@ def test_live_phase_decoder_equals_the_batch_decoder_through_a_rate_change():
     assert np.abs(cyc - batch[:n1]).max() > 1.0
 
 
-def test_deploy_cpg_streams_the_learned_walk_by_default(tmp_path, capsys):
-    """``cpgjax deploy cpg`` runs the shipped learned CPG (its own PFN size; --pfn-size is refused with it), and
-    the constructed readout is there under --readout constructed, named as not learned."""
+def test_deploy_cpg_streams_the_shipped_walk_by_default(tmp_path, capsys):
+    """``cpgjax deploy cpg`` runs the shipped walking CPG (its own PFN size, its phase decoder; --pfn-size is
+    refused with it), ``--readout learned`` the learned preset (its sliding decoder), and a readout constructed
+    now for the default live CPG is there under --readout constructed, named as not learned."""
     import json
 
     from cpgjax.cli.main import main
 
     rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.4", "--no-keys", "--out", str(tmp_path / "a")])
     err = capsys.readouterr().err
-    assert rc == 0 and "learned walking CPG from" in err and "constructing" not in err
+    assert rc == 0 and "constructed walking CPG from" in err and "500 PFN neurons per phase; phase decoder" in err
+    assert "constructing" not in err
     frames = np.genfromtxt(tmp_path / "a" / "frames.csv", delimiter=",", names=True)
     assert frames.size >= 15
+    rc = main(["deploy", "cpg", "--readout", "learned", "--dry-run", "--seconds", "0.2", "--no-keys",
+               "--out", str(tmp_path / "l")])
+    err = capsys.readouterr().err
+    assert rc == 0 and "learned walking CPG from" in err and "500 PFN neurons per phase; sliding decoder" in err
     rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.1", "--no-keys", "--pfn-size", "150",
                "--out", str(tmp_path / "b")])
     assert rc == 2 and "learned weights belong to their own CPG" in capsys.readouterr().err
@@ -337,7 +361,7 @@ def test_preview_cpg_and_the_pictures_script(tmp_path, capsys):
                "--fps", "5", "--out", str(tmp_path)])
     out = capsys.readouterr()
     assert rc == 0, out.err
-    assert (tmp_path / "preview.mp4").stat().st_size > 0 and "learned walking CPG" in out.err
+    assert (tmp_path / "preview.mp4").stat().st_size > 0 and "constructed walking CPG" in out.err
     assert main(["preview", "--tonic2", "400", "--out", str(tmp_path / "x")]) == 2
     assert "--tonic2 need(s) --cpg" in capsys.readouterr().err
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
@@ -437,11 +461,13 @@ def test_a_mirrored_code_repeats_each_left_leg_on_its_right_partner_half_a_cycle
 
 def test_an_export_names_its_windows_and_decoding():
     """window_scale / decoding_of read an export's windows_per_cycle: 1448 ms in 72 windows -> windows of 1448/1440
-    of the code's; none -> 1; a bad entry is a CheckpointError naming it."""
+    of the code's; none (the learned preset) -> 1; a bad entry is a CheckpointError naming it."""
     from cpgjax.learn.checkpoint import CheckpointError
 
-    w = walking.load_walk_cpg()
+    w = walking.load_walk_cpg("learned")
     assert walking.decoding_of(w) == {"decoder": "sliding", "window_scale": 1.0}
+    assert walking.decoding_of(walking.load_walk_cpg()) == {"decoder": "phase",
+                                                            "window_scale": pytest.approx(1448.0 / 1440.0)}
     w2 = w._replace(meta={**w.meta, "decoder": "cycle", "windows_per_cycle": 72, "cycle_ms": 1448.0})
     assert walking.decoding_of(w2) == {"decoder": "cycle", "window_scale": pytest.approx(1448.0 / 1440.0)}
     with pytest.raises(CheckpointError, match="windows_per_cycle"):

@@ -5,9 +5,9 @@
     cpgjax eval DIR | cpgjax plot DIR
     cpgjax run [--preset default|authors|self-sustaining] [--t-sim MS] [--rate HZ] [--x64] [--out DIR]
     cpgjax preview [--gait walk|trot] [--period S] [--switch-at S --period2 S] [--spikes FILE] [--out DIR]
-    cpgjax preview --cpg [--tonic HZ] [--switch-at S --tonic2 HZ] [--weights DIR]   the learned walking CPG
+    cpgjax preview --cpg [--tonic HZ] [--switch-at S --tonic2 HZ] [--weights DIR|learned]   the walking CPG
     cpgjax deploy SOURCE [--port DEV | --simulate | --dry-run] [--seconds S] [--rate HZ] [--period S]
-                  [--tonic HZ] [--weights FILE|DIR] [--readout learned|constructed] [--pfn-size N] [--out DIR]
+                  [--tonic HZ] [--weights FILE|DIR] [--readout shipped|learned|constructed] [--pfn-size N] [--out DIR]
 
 ``cpgjax run`` simulates a CPG (built-in defaults: the paper's 4-phase [200, 300, 200, 300] ms CPG with 8 x 25
 motor neurons, 3 s at 250 Hz) and writes ``raster.png`` and ``summary.json`` into ``--out``. ``cpgjax`` alone
@@ -130,7 +130,7 @@ def _preview_refusal(a) -> str | None:
     if not a.cpg:
         given = [f for f, v in (("--weights", a.weights), ("--tonic", a.tonic), ("--tonic2", a.tonic2)) if v is not None]
         if given:
-            return f"{' and '.join(given)} need(s) --cpg (the learned CPG drives the model only with --cpg)"
+            return f"{' and '.join(given)} need(s) --cpg (the walking CPG drives the model only with --cpg)"
     a.gait = a.gait or "walk"
     a.period = 1.6 if a.period is None else a.period
     a.tonic = 250.0 if a.tonic is None else a.tonic
@@ -158,7 +158,7 @@ def _preview_refusal(a) -> str | None:
     if refusal:
         return refusal
     if a.cpg and a.spikes:
-        return "--cpg drives the model from the learned CPG: drop --spikes"
+        return "--cpg drives the model from the walking CPG: drop --spikes"
     if a.tonic2 is not None and a.switch_at is None:
         return "--tonic2 needs --switch-at (when the tonic rate changes)"
     from ..util.values import rate_problem
@@ -191,16 +191,17 @@ def _preview(a) -> int:
             try:
                 w = walking.load_walk_cpg(a.weights)
             except CheckpointError as e:
-                return refuse(f"cannot load the learned walking CPG: {e}")
+                return refuse(f"cannot load the walking CPG: {e}")
             warm = walking.WARMUP_MS
             sched = (RateSchedule.constant(a.tonic) if a.switch_at is None else
                      RateSchedule((0.0, round(warm + 1000.0 * a.switch_at, 1)),
                                   (a.tonic, 500.0 if a.tonic2 is None else a.tonic2)))
-            print(f"cpgjax preview: simulating the learned walking CPG ({w.cpg_config.n_phases} phases, "
+            print(f"cpgjax preview: simulating the {w.meta.get('readout', 'learned')} walking CPG "
+                  f"({w.cpg_config.n_phases} phases, "
                   f"{w.cpg_config.pfn_size} PFN neurons per phase) for {a.seconds:g} s ...", file=sys.stderr)
             cmd = walking.network_walk(w.cpg_config, w.W, w.period_curve, sched, a.seconds,
                                        **walking.decoding_of(w)).commands
-            cmd = plausible_commands(cmd, "the learned CPG's decoded motor spikes", need_motion=True)
+            cmd = plausible_commands(cmd, "the walking CPG's decoded motor spikes", need_motion=True)
         elif a.spikes:
             from ..cpg.coding import PopulationCode
 
@@ -227,7 +228,7 @@ def _deploy_flags_fit_the_source(a) -> None:
     kind = "gait" if a.source in GAITS else "cpg" if a.source == "cpg" else "trajectory"
     for_kind = {"--period": (a.period is not None, "gait"), "--tonic": (a.tonic is not None, "cpg"),
                 "--weights": (a.weights is not None, "cpg"), "--x64": (a.x64, "cpg"),
-                "--pfn-size": (a.pfn_size is not None, "cpg"), "--readout": (a.readout != "learned", "cpg"),
+                "--pfn-size": (a.pfn_size is not None, "cpg"), "--readout": (a.readout != "shipped", "cpg"),
                 "--once": (a.once, "trajectory")}
     for flag, (given, kinds) in for_kind.items():
         if given and kind != kinds:
@@ -235,9 +236,9 @@ def _deploy_flags_fit_the_source(a) -> None:
                              f"drop {flag}")
     if a.readout_gait is not None and a.readout != "constructed":
         raise ValueError("--readout-gait chooses the gait of the constructed readout: it needs --readout constructed")
-    if a.readout == "constructed" and a.weights is not None:
-        raise ValueError("--readout constructed builds its own PFN->motor weights: drop --weights (or use "
-                         "--readout learned to load them)")
+    if a.readout != "shipped" and a.weights is not None:
+        raise ValueError(f"--readout {a.readout} chooses its own PFN->motor weights: drop --weights (or drop "
+                         "--readout to load them)")
     a.readout_gait = a.readout_gait or "walk"
 
 
@@ -321,9 +322,10 @@ def main(argv=None) -> int:
     p.add_argument("--switch-at", type=float, default=None, help="change the period at this time (s), mid-cycle too")
     p.add_argument("--period2", type=float, default=None, help="period after --switch-at (default half)")
     p.add_argument("--spikes", default=None, help=".npz with motor spikes 'neurons', 'times' (ms) to decode instead")
-    p.add_argument("--cpg", action="store_true", help="drive the model with the learned walking CPG: the whole "
+    p.add_argument("--cpg", action="store_true", help="drive the model with the shipped walking CPG: the whole "
                    "network simulated, its motor spikes decoded (--tonic sets the speed)")
-    p.add_argument("--weights", default=None, help="--cpg: a learned walking CPG's export folder (default: the shipped one)")
+    p.add_argument("--weights", default=None, help="--cpg: a walking CPG's export folder, or a preset: shipped (the "
+                   "default) or learned (the ReSuMe-trained one)")
     p.add_argument("--tonic", type=float, default=None, help="--cpg: tonic drive rate in Hz (default 250)")
     p.add_argument("--tonic2", type=float, default=None, help="--cpg: rate after --switch-at (default 500)")
     p.add_argument("--seconds", type=float, default=10.0, help="length of the preview (s)")
@@ -345,11 +347,13 @@ def main(argv=None) -> int:
     d.add_argument("--rate", type=float, default=50.0, help="control rate in Hz")
     d.add_argument("--period", type=float, default=None, help="gait period in s (gait sources; default 1.6)")
     d.add_argument("--tonic", type=float, default=None, help="tonic drive rate in Hz (cpg source; default 250)")
-    d.add_argument("--weights", default=None, help="cpg source: a learned walking CPG's export folder (default: "
-                   "the shipped one), or an .npz with 'motor_weights' (n_pfn, n_motor) for the default live CPG")
-    d.add_argument("--readout", default="learned", choices=["learned", "constructed"],
-                   help="cpg source without --weights: learned (the shipped walking CPG) or a constructed readout "
-                        "(not learned) that plays --readout-gait")
+    d.add_argument("--weights", default=None, help="cpg source: a walking CPG's export folder or preset (shipped, "
+                   "learned; default: the shipped one), or an .npz with 'motor_weights' (n_pfn, n_motor) for the "
+                   "default live CPG")
+    d.add_argument("--readout", default="shipped", choices=["shipped", "learned", "constructed"],
+                   help="cpg source without --weights: the shipped walking CPG, the learned one (ReSuMe, trained at "
+                        "250 and 500 Hz), or a readout constructed now for the default live CPG that plays "
+                        "--readout-gait")
     d.add_argument("--readout-gait", default=None, choices=["walk", "creep", "trot"],
                    help="the gait the constructed readout plays")
     d.add_argument("--x64", action="store_true", help="cpg source: float64 engine")

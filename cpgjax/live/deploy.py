@@ -2,9 +2,10 @@
 
 SOURCE is a gait name (``walk``, ``creep``, ``trot``), a trajectory file (``.npz``/``.csv``, see
 :func:`cpgjax.live.sources.load_trajectory`) or ``cpg`` (a CPG simulated live). The ``cpg`` source runs the
-shipped learned walking CPG (:func:`cpgjax.tasks.walking.load_walk_cpg`) unless ``weights`` names another
-export folder (a learned walking CPG) or an ``.npz`` with ``motor_weights`` for the default live CPG, or
-``readout="constructed"`` asks for the readout built to play ``readout_gait`` (not learned).
+shipped walking CPG (:func:`cpgjax.tasks.walking.load_walk_cpg`; ``readout="learned"``: the ReSuMe-trained
+preset) unless ``weights`` names another export folder or preset, or an ``.npz`` with ``motor_weights`` for the
+default live CPG, or ``readout="constructed"`` asks for a readout built now for the default live CPG to play
+``readout_gait``.
 """
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ LIVE_PFN_SIZE = 150
 def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | None = None, weights=None,
                 readout_gait: str = "walk", x64: bool = False, smoothing: float | None = SMOOTHING_WINDOWS,
                 loop: bool = True, warmup_ms: float = 1200.0, pfn_size: int | None = None, out="stderr",
-                readout: str = "learned"):
+                readout: str = "shipped"):
     """The angle source named by ``spec`` (see the module docstring), ready to stream. ``smoothing``: the
     live CPG's angle smoothing time constant in coding windows (1/ln 2: each new window weighs 0.5). ``out``:
     where progress goes ("stderr": ``sys.stderr`` at the time of the call; None: silent)."""
@@ -47,13 +48,16 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             raise ValueError(problem)
         if pfn_size is not None and not (isinstance(pfn_size, (int, np.integer)) and pfn_size >= 1):
             raise ValueError(f"pfn_size {pfn_size!r}: expected an integer >= 1 PFN neuron per phase")
-        if readout not in ("learned", "constructed"):
-            raise ValueError(f"readout {readout!r}: expected 'learned' or 'constructed'")
-        if readout == "constructed" and weights:
-            raise ValueError(f"readout 'constructed' builds its own PFN->motor weights; weights {weights!r} would "
+        if readout not in ("shipped", "learned", "constructed"):
+            raise ValueError(f"readout {readout!r}: expected 'shipped', 'learned' or 'constructed'")
+        if readout != "shipped" and weights:
+            raise ValueError(f"readout {readout!r} chooses its own PFN->motor weights; weights {weights!r} would "
                              "be ignored: pass one or the other")
+        from ..tasks.walking import WALK_CPG_PRESETS
+
         curve, decoding = None, {"decoder": "sliding", "window_scale": 1.0}
-        if weights and os.path.isdir(weights) or (not weights and readout == "learned"):
+        weights = weights or (readout if readout != "constructed" else None)
+        if weights and (os.path.isdir(weights) or weights in WALK_CPG_PRESETS):
             from ..learn.checkpoint import CheckpointError
             from ..tasks.walking import decoding_of, load_walk_cpg, shipped_dir
 
@@ -61,15 +65,16 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
                 raise ValueError(f"--pfn-size {pfn_size}: learned weights belong to their own CPG (its PFN size "
                                  "is fixed); drop --pfn-size, or use --readout constructed")
             try:
-                w = load_walk_cpg(weights or None)
+                where = shipped_dir(weights) if weights in WALK_CPG_PRESETS else weights
+                w = load_walk_cpg(weights)
                 decoding = decoding_of(w)  # the decoder it was judged with
             except CheckpointError as e:
-                raise ValueError(f"cannot load the walking CPG {weights or shipped_dir()!r}: {e}") from None
+                raise ValueError(f"cannot load the walking CPG {where!r}: {e}") from None
             cfg, W, curve = w.cpg_config, np.asarray(w.W, np.float64), w.period_curve
             if decoding["decoder"] != "sliding":
                 smoothing = None  # the line through the windows' angles is the command, as the CPG was judged
             if out:
-                print(f"cpgjax deploy: {w.meta.get('readout', 'learned')} walking CPG from {weights or shipped_dir()} "
+                print(f"cpgjax deploy: {w.meta.get('readout', 'learned')} walking CPG from {where} "
                       f"({cfg.n_phases} phases, {cfg.pfn_size} PFN neurons per phase; {decoding['decoder']} decoder)",
                       file=out, flush=True)
         else:

@@ -1,6 +1,7 @@
-"""The learned walking CPG: a gait encoded with the population code into one CPG cycle of motor targets,
-learned by ReSuMe (:mod:`cpgjax.learn.train`), then decoded back into servo commands from a continuous run of the
-whole network (the engine), at any tonic rate.
+"""The walking CPG: a gait encoded with the population code into one CPG cycle of motor targets, played by a
+readout constructed to hold at every tonic rate (:func:`construct_walk`: the shipped one) or learned by ReSuMe
+(:mod:`cpgjax.learn.train`, :func:`train_walk`: the ``learned`` preset), then decoded back into servo commands from
+a continuous run of the whole network (the engine), at any tonic rate.
 
 The CPG for the walk (:func:`walk_cpg_config`): four phases of 320, 350, 320 and 350 ms (8, 9, 8 and 9 chain
 interneurons), two per diagonal pair of the library's walk. Its cycle is 1.448 s at 250 Hz and 1.035 s at
@@ -13,7 +14,7 @@ frames, within 0.2 frames of a whole number (the replay drifts within 4.5 deg at
 The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms``, 20 ms) encodes the gait at
 phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
 that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
-to the cycle, then count the same). The shipped CPG's counts are error-diffused along the windows
+to the cycle, then count the same). The walking CPGs' counts are error-diffused along the windows
 (``quantizer="diffuse"``, :mod:`cpgjax.cpg.coding`): rounded to the nearest level, the walk's slow stretches sit
 on biased levels (45 deg read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the
 targets themselves; diffused, the same targets walk faster than the gait (``benchmarks/walk_gap.py``).
@@ -717,15 +718,24 @@ def train_walk(cfg: CPGConfig, tc, *, gait="walk", encodings: int = 4, seed: int
     return WalkTraining(Wall[best], best, gts, fr.trainer.state.history, np.asarray(finals), p.cycle_ms, fr)
 
 
-def shipped_dir() -> str:
-    """Folder of the shipped walking CPG (an export: ``weights.npz``, ``cpg_config.json``): ``cpgjax/assets/
-    walk_cpg`` in an installed wheel, else the checkout's ``assets/walk_cpg``. ``benchmarks/walk_cpg.py``
-    regenerates it."""
+#: named walking CPG exports shipped with cpgjax (``load_walk_cpg(name)``, ``--weights NAME`` on the command
+#: line): ``shipped`` the default (a readout constructed to hold at every tonic rate: ``benchmarks/walk_cpg.py
+#: --shipped``), ``learned`` the earlier ReSuMe-trained one (trained at 250 and 500 Hz: ``benchmarks/walk_cpg.py``)
+WALK_CPG_PRESETS = {"shipped": "walk_cpg", "learned": "walk_cpg_learned"}
+
+
+def shipped_dir(preset: str = "shipped") -> str:
+    """Folder of a shipped walking CPG (an export: ``weights.npz``, ``cpg_config.json``; ``preset`` one of
+    :data:`WALK_CPG_PRESETS`): ``cpgjax/assets/walk_cpg`` in an installed wheel, else the checkout's
+    ``assets/walk_cpg`` (``assets/walk_cpg_learned`` for ``learned``). ``benchmarks/walk_cpg.py`` regenerates
+    them."""
     import os
 
     from ..robot.model import asset_dir
 
-    return os.path.join(os.path.dirname(asset_dir()), "walk_cpg")
+    if preset not in WALK_CPG_PRESETS:
+        raise ValueError(f"walking CPG preset {preset!r}: expected one of {', '.join(WALK_CPG_PRESETS)}")
+    return os.path.join(os.path.dirname(asset_dir()), WALK_CPG_PRESETS[preset])
 
 
 class WalkCPG(NamedTuple):
@@ -765,10 +775,11 @@ def decoding_of(w: WalkCPG) -> dict:
 
 
 def load_walk_cpg(path: str | None = None) -> WalkCPG:
-    """The learned walking CPG of an export folder (default: the shipped one), checked (digest, shapes)."""
+    """The walking CPG of an export folder, or of a preset's name (:data:`WALK_CPG_PRESETS`; default: the
+    shipped one), checked (digest, shapes)."""
     from ..learn.checkpoint import CheckpointError, load_export
 
-    path = path or shipped_dir()
+    path = shipped_dir(path or "shipped") if not path or path in WALK_CPG_PRESETS else path
     e = load_export(path)
     meta = e.meta
     if e.W.shape[0] != 1 or int(e.n_motor[0]) != e.cpg_config.n_motor or e.cpg_config.n_joints != allbot.N_SERVOS:
