@@ -3,7 +3,7 @@ real firmware on simavr, and the firmware's pulse-width errors.
 
     python benchmarks/deploy.py           # writes benchmarks/results/deploy.json and prints it
     python benchmarks/deploy.py --tiny    # a few seconds, no file (keeps the script working in the tests)
-    python benchmarks/deploy.py --only-walking-cpg [--weights learned]   # results/deploy_walking_cpg.json
+    python benchmarks/deploy.py --only-walking-cpg --runs 4   # results/deploy_walking_cpg.json: beside the learned one
 
 * live CPG: the default CPG (4 phases, 8 x 25 motor neurons) with 150 (the deploy default), 250 and 500
   (the paper's largest) PFN neurons per phase and constructed readout weights, run as ``cpgjax deploy cpg``
@@ -233,12 +233,20 @@ def main(argv=None):
     from cpgjax.live.sources import GaitSource
 
     res = os.path.join(os.path.dirname(__file__), "results")
-    if a.only_walking_cpg:
+    if a.only_walking_cpg:  # and the learned preset beside it, round by round: the real-time factors side by side
         from cpgjax.tasks import walking
 
         w = walking.load_walk_cpg(a.weights)
+        secs = 2.0 if a.tiny else a.walking_seconds
+        runs = {"walking": [], "learned": []}
+        for _ in range(1 if a.tiny else a.runs // 2):
+            runs["walking"].append(walking_cpg_firmware(secs, a.weights))
+            runs["learned"].append(walking_cpg_firmware(secs, "learned"))
+        rtf = {k: [r.get("rtf") for r in v] for k, v in runs.items()}
         out = {"walk_cpg": w.meta.get("made_by", "?"), "pfn_size": w.cpg_config.pfn_size,
-               "walking_cpg_firmware_simavr": walking_cpg_firmware(2.0 if a.tiny else a.walking_seconds, a.weights)}
+               "walking_cpg_firmware_simavr": runs["walking"][0], "rtf_per_round": rtf,
+               "rtf_over_learned_per_round": [x / y for x, y in zip(rtf["walking"], rtf["learned"]) if x and y],
+               "learned_cpg_firmware_simavr": runs["learned"][0]}
         return report(out, a.out or os.path.join(res, "deploy_walking_cpg.json"), write=not a.tiny)
     a.out = a.out or os.path.join(res, "deploy.json")
     out = {}
