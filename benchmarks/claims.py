@@ -127,6 +127,40 @@ def _fwd_over_replay(d):
     return [r["forward_cm_20s"] / r["replay_forward_cm_20s"] for r in d["cpg_rate_sweep"]]
 
 
+def _all_speed_floors(d) -> bool:
+    """Every speed floor of a gait.py sweep met (no fall, straight, >= 0.8x the replay, rising)."""
+    return all(v for k, v in d["speed_floors"].items() if k != "rates_failing_drift")
+
+
+def _steps(d) -> list:
+    """Each forward distance of a sweep over the one before."""
+    f = [r["forward_cm_20s"] for r in d["cpg_rate_sweep"]]
+    return [b / a for a, b in zip(f, f[1:])]
+
+
+def _sweep_rmse(d, lo, hi) -> list:
+    return [r["decoded_rmse_deg"] for r in d["cpg_rate_sweep"] if lo <= r["rate_hz"] <= hi]
+
+
+def _gain_needed(d) -> float:
+    """The CPG's 250 -> 500 Hz gain that 90% of the replay's asks (gait.json's floor)."""
+    return 1 + 0.9 * (d["replay_speed_ratio_same_periods"] - 1)
+
+
+def _code_gain(d) -> float:
+    """The perfect code's gain from 250 to 500 Hz in a walk_tolerance results file (its zero-offset row)."""
+    f = list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0]
+    rates = d["rates_hz"]
+    return f[rates.index(500)] / f[rates.index(250)]
+
+
+def _sweep_row(r) -> str:
+    return (f"| {r['rate_hz']:.0f} Hz | {r['cpg_period_s']:.3f} s | {r['forward_cm_20s']:.1f} cm "
+            f"({r['forward_cm_20s'] / r['replay_forward_cm_20s']:.2f}x) | {r['heading_drift_deg']:+.1f} deg | "
+            f"{'yes' if r['fell'] else 'no'} | {r['decoded_rmse_deg']:.1f} deg | {r['replay_forward_cm_20s']:.1f} cm, "
+            f"{r['replay_heading_drift_deg']:+.1f} deg |")
+
+
 def _after_cut(d, key):
     return [d[key]["after_cut"][r] for r in ("250.0", "400.0", "500.0")]
 
@@ -252,14 +286,9 @@ CLAIMS = [
       (lambda d: d["old_commit"], "s"), (lambda d: d["rounds"][0]["old"]["process_wall_s"], ".0f")]),
     ("benchmarks/README.md", "; {}x before)", "epoch_profile_before.json",
      [(lambda d: _profile(d, "plain", 256)["over_bare"], ".2f")]),
-    ("README.md", "walks {} cm at 250 Hz and\n  {} cm at 500 Hz", "gait.json",
-     [(lambda d: d["cpg_250"]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_500"]["forward_cm_20s"], ".1f")]),
     ("README.md", "runs at {}-{}x real time with 150 PFN neurons per phase\n  and at {}-{}x with 500, per run", "deploy.json",
      [(lambda d: min(d["live_cpg"]["150"]["rtf_per_run"]), ".1f"), (lambda d: max(d["live_cpg"]["150"]["rtf_per_run"]), ".1f"),
       (lambda d: min(d["live_cpg"]["500"]["rtf_per_run"]), ".2f"), (lambda d: max(d["live_cpg"]["500"]["rtf_per_run"]), ".2f")]),
-    ("README.md", "none of\n  {} servo pulses is off the commanded angle by more than 1 deg (largest {} deg)", "deploy.json",
-     [(lambda d: d["learned_cpg_firmware_simavr"]["pulses_over_1deg"] == 0 and d["learned_cpg_firmware_simavr"]["pulses_compared"], "d"),
-      (lambda d: d["learned_cpg_firmware_simavr"]["follow_error_deg_max"], ".2f")]),
     ("README.md", "every one of {} random patterns holds at\n  200, 300, 400 and 500 Hz", "speed_modulation.json",
      [(lambda d: all(d[f"share_pattern_survives_{r}hz"] == 1.0 for r in (200, 300, 400, 500))
        and all(d["rates"][str(r)]["neurons_same_count_worst_cycle"] >= 0.95 for r in (200, 300, 400, 500))
@@ -380,11 +409,6 @@ CLAIMS = [
      "speed_lever_base.json", [(lambda d: 100 * d["rates"]["300"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: 100 * d["rates"]["500"]["neurons_same_count_worst_cycle"], ".0f"),
                                (lambda d: d["n_targets"], "d")]),
-    ("README.md", "every rate from 200 to 600 Hz at {}-{}x the distance of the gait replayed at the same period, and straight\n"
-     "(|drift| < 15 deg) at every rate but 200 Hz ({} deg)", "gait_speed_constructed.json",
-     [(lambda d: min(_fwd_over_replay(d)), ".2f"), (lambda d: max(_fwd_over_replay(d)), ".2f"),
-      (lambda d: not any(r["fell"] for r in d["cpg_rate_sweep"]) and d["speed_floors"]["rates_failing_drift"] == [200.0]
-       and abs(d["cpg_ramp"]["heading_drift_deg"]) < 15 and d["cpg_rate_sweep"][0]["heading_drift_deg"], ".1f")]),
     ("benchmarks/README.md", "straight (|drift| < 15 deg) at every rate but **200 Hz ({} deg)** and through the ramp",
      "gait_speed_constructed.json", [(lambda d: d["speed_floors"]["rates_failing_drift"] == [200.0]
                                       and d["cpg_rate_sweep"][0]["heading_drift_deg"], ".1f")]),
@@ -455,16 +479,6 @@ CLAIMS = [
      "walk_symmetry_window_9c4a927.json",
      [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"], "d"),
       (lambda d: _slowdown_600(d, "mirrored_pfn2500_window")[2], ".0f")]),
-    ("README.md", "on all three networks: no fall, within 15 deg at every rate and through the ramp, {}-{}x the replay's\ndistance",
-     "walk_symmetry_window.json",
-     [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"] == 3
-       and min(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f"),
-      (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500_window")), ".2f")]),
-    ("README.md", "three networks, at {}-{}x the replay's distance (`walk_symmetry.json`); its speed still drops by {}-{}% from 550 to\n600 Hz",
-     "walk_symmetry.json",
-     [(lambda d: d["variants"]["mirrored_pfn2500"]["summary"]["networks_straight_everywhere"] == 3
-       and min(_fwd_ratios(d, "mirrored_pfn2500")), ".2f"), (lambda d: max(_fwd_ratios(d, "mirrored_pfn2500")), ".2f"),
-      (lambda d: min(_slowdown_600(d)), ".0f"), (lambda d: max(_slowdown_600(d)), ".0f")]),
     ("benchmarks/README.md", "and other rates turn: {}% of its walks within\n  15 deg", "walk_symmetry_ecea43c.json",
      [(lambda d: 100 * d["variants"]["mirrored_jitter_0.05"]["summary"]["share_within_15deg"], ".0f")]),
     *[("benchmarks/README.md", f"| {n} per joint | {m} | {{}} | {{}} | {{}} |", f, [(lambda d, n=n, m=m, g=g: _tol(d, n, m, g), "s")
@@ -475,7 +489,7 @@ CLAIMS = [
      [(lambda d: _tol_ratios(d, "25", True)[0], ".2f"), (lambda d: _tol_ratios(d, "25", True)[1], ".2f"),
       (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[0], ".2f"),
       (lambda d: _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50", True)[1], ".2f")]),
-    ("README.md", "the code tolerates motor spikes off by\nabout {} ms, the same every cycle, and fails at {}", "walk_tolerance.json",
+    ("README.md", "the code tolerates motor spikes off\nby about {} ms, the same every cycle, and fails at {}", "walk_tolerance.json",
      [(lambda d: _tol_edge(d)[0], "g"), (lambda d: _tol_edge(d)[1], "g")]),
     ("benchmarks/README.md", "every draw of every row walks at >= 0.8x the replay at every rate ({}-{}x)", "walk_tolerance.json",
      [(lambda d: min(_tol_ratios(d, "25")[0], _tol_ratios(json_get(RESULTS, "walk_tolerance_n50.json"), "50")[0]), ".2f"),
@@ -602,6 +616,58 @@ CLAIMS = [
       (lambda d: d["calibration"]["per_neuron"]["residual_all"]["p90_abs_ms"], ".2f")]),
     ("benchmarks/README.md", "The stop input (at 6 s) ends it within {} ms", "self_sustaining.json",
      [(lambda d: d["self_sustaining"]["last_npg_spike_with_stop_ms"] - d["self_sustaining"]["stop_input_at_ms"], ".1f")]),
+    # the shipped walking CPG
+    ("README.md", "within {} deg of its heading, at {}-{}x the distance of the gait replayed at the same period, its\n  distance "
+     "rising with the rate (from {} cm at 200 Hz to {} cm at 600 Hz; no step below {}x the one\n  before), the pattern "
+     "decoded within {}-{} deg at 200-550 Hz and {} deg at 600 Hz (`gait.json`)", "gait.json",
+     [(lambda d: _all_speed_floors(d) and d["warmup_ms"] == 0.0 and max(_sweep_drift_max(d), abs(d["cpg_ramp"]["heading_drift_deg"])), ".1f"),
+      (lambda d: min(_fwd_over_replay(d)), ".2f"), (lambda d: max(_fwd_over_replay(d)), ".2f"),
+      (lambda d: d["cpg_rate_sweep"][0]["forward_cm_20s"], ".1f"), (lambda d: d["cpg_rate_sweep"][-1]["forward_cm_20s"], ".1f"),
+      (lambda d: min(_steps(d)), ".2f"), (lambda d: min(_sweep_rmse(d, 200, 550)), ".1f"),
+      (lambda d: max(_sweep_rmse(d, 200, 550)), ".1f"), (lambda d: _sweep_rmse(d, 600, 600)[0], ".1f")]),
+    ("README.md", "loses no frame and none of\n  {} servo pulses is off the commanded angle by more than 1 deg (largest {} deg; "
+     "`deploy_walking_cpg.json`)", "deploy_walking_cpg.json",
+     [(lambda d: d["walking_cpg_firmware_simavr"]["lost"] == 0 and d["walking_cpg_firmware_simavr"]["pulses_over_1deg"] == 0
+       and d["walking_cpg_firmware_simavr"]["pulses_compared"], "d"),
+      (lambda d: d["walking_cpg_firmware_simavr"]["follow_error_deg_max"], ".2f")]),
+    ("README.md", "gain from 250 to 500 Hz is {}x where 90% of the replayed gait's asks\n  {}x (the encoded code itself, played "
+     "perfectly, gains {}x)", "gait.json",
+     [(lambda d: d["speed_ratio_500_over_250"], ".2f"), (lambda d: _gain_needed(d), ".2f"),
+      (lambda d: _code_gain(json_get(RESULTS, "walk_tolerance.json")), ".2f")]),
+    ("README.md", "live at {}-{}x real time\nwhile streaming here, {}-{}x the learned CPG's in the same rounds", "deploy_walking_cpg.json",
+     [(lambda d: min(d["rtf_per_round"]["walking"]), ".2f"), (lambda d: max(d["rtf_per_round"]["walking"]), ".2f"),
+      (lambda d: min(d["rtf_over_learned_per_round"]), ".2f"), (lambda d: max(d["rtf_over_learned_per_round"]), ".2f")]),
+    ("README.md", "every floor of the\nsweep holds on {} of 3 with the default 500 PFN neurons per phase (`walk_symmetry_window_pfn500.json`; "
+     "network 2\nwalks {}% slower at 450 Hz than at 400)", "walk_symmetry_window_pfn500.json",
+     [(lambda d: d["variants"]["mirrored_window"]["summary"]["networks_meeting_every_floor"], "d"),
+      (lambda d: 100 * (1 - d["variants"]["mirrored_window"]["runs"]["2"]["cpg_rate_sweep"][5]["forward_cm_20s"]
+                        / d["variants"]["mirrored_window"]["runs"]["2"]["cpg_rate_sweep"][4]["forward_cm_20s"]), ".0f")]),
+    ("README.md", "on all three with 2500 (`walk_symmetry_window.json`), which decodes\n600 Hz within {} deg", "walk_symmetry_window.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"] == 3
+       and max(run["cpg_rate_sweep"][-1]["decoded_rmse_deg"] for run in d["variants"]["mirrored_pfn2500_window"]["runs"].values()), ".1f")]),
+    ("README.md", "walks straight\nat every rate but drops by {}-{}% from 550 to 600 Hz (`walk_symmetry.json`)", "walk_symmetry.json",
+     [(lambda d: d["variants"]["mirrored_pfn2500"]["summary"]["networks_straight_everywhere"] == 3 and min(_slowdown_600(d)), ".0f"),
+      (lambda d: max(_slowdown_600(d)), ".0f")]),
+    *[("benchmarks/README.md", "{}", "gait.json", [(lambda d, k=k: _sweep_row(d["cpg_rate_sweep"][k]), "s")]) for k in range(9)],
+    ("benchmarks/README.md", "| ramp 250 -> 500 Hz (0.5 s steps) | | {} cm | {} deg | no | {} deg | |", "gait.json",
+     [(lambda d: not d["cpg_ramp"]["fell"] and d["cpg_ramp"]["forward_cm_20s"], ".1f"),
+      (lambda d: d["cpg_ramp"]["heading_drift_deg"], "+.1f"), (lambda d: d["cpg_ramp"]["decoded_rmse_deg"], ".1f")]),
+    ("benchmarks/README.md", "Against the speed floors (`speed_floors` in `gait.json`), **all met**", "gait.json",
+     [(lambda d: _all_speed_floors(d) or None, "")]),
+    ("benchmarks/README.md", "**Not met: the CPG's gain from 250 to 500 Hz, {}x, against the {}x that 90% of the replay's gain asks.**",
+     "gait.json", [(lambda d: not d["floors"]["cpg_gain_ge_0.9_of_replay_gain"] and d["speed_ratio_500_over_250"], ".3f"),
+                   (lambda d: _gain_needed(d), ".3f")]),
+    ("benchmarks/README.md", "walk {} and {} cm (gain\n{}x, `walk_tolerance.json`'s zero-offset row), and with 50 motor neurons per "
+     "joint {} and {} cm ({}x,", "walk_tolerance.json",
+     [(lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][1], ".1f"),
+      (lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][6], ".1f"), (lambda d: _code_gain(d), ".3f"),
+      (lambda d: list(json_get(RESULTS, "walk_tolerance_n50.json")["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][1], ".1f"),
+      (lambda d: list(json_get(RESULTS, "walk_tolerance_n50.json")["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][6], ".1f"),
+      (lambda d: _code_gain(json_get(RESULTS, "walk_tolerance_n50.json")), ".3f")]),
+    ("benchmarks/README.md", "streaming is {}-{}x, {}-{}x the learned CPG's in the same rounds ({}-{}x)", "deploy_walking_cpg.json",
+     [(lambda d: min(d["rtf_per_round"]["walking"]), ".2f"), (lambda d: max(d["rtf_per_round"]["walking"]), ".2f"),
+      (lambda d: min(d["rtf_over_learned_per_round"]), ".2f"), (lambda d: max(d["rtf_over_learned_per_round"]), ".2f"),
+      (lambda d: min(d["rtf_per_round"]["learned"]), ".2f"), (lambda d: max(d["rtf_per_round"]["learned"]), ".2f")]),
 ]
 
 

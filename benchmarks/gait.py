@@ -2,7 +2,7 @@
 
     python benchmarks/gait.py           # writes benchmarks/results/gait.json and prints the table
     python benchmarks/gait.py --tiny    # 2 s each, no file (keeps the script working in the tests)
-    python benchmarks/gait.py --sweep-only [--walk-cpg DIR]   # cpg_rate_sweep + cpg_ramp: results/gait_speed.json
+    python benchmarks/gait.py --sweep-only [--walk-cpg DIR|learned] [--warmup-ms MS]   # results/gait_sweep.json
 
 The ``cpg_*`` runs drive the model with the shipped walking CPG (``assets/walk_cpg``, made by
 ``benchmarks/walk_cpg.py --shipped``; ``--walk-cpg learned`` for the learned one): the whole network simulated
@@ -40,7 +40,7 @@ def main(argv=None):
         raise SystemExit(f"--walk-cpg {a.walk_cpg!r}: {e}") from None
     if a.sweep_only:  # the speed-control runs alone, e.g. for a candidate export (--walk-cpg)
         if a.out == walk_args([], "gait")[0].out:
-            a.out = a.out.replace("gait.json", "gait_speed.json")
+            a.out = a.out.replace("gait.json", "gait_sweep.json")
         rates = SWEEP_HZ[::4] if a.tiny else SWEEP_HZ
         out = {"walk_cpg": w.meta.get("made_by", "?"), "warmup_ms": a.warmup_ms,
                "cpg_rate_sweep": cpg_rate_sweep(w, T, rates, a.warmup_ms),

@@ -15,7 +15,7 @@ one's weights trained on at 250 and 500 Hz in alternation (the targets time-norm
 pattern hold at both rates (from scratch at both rates it held at neither).
 
 Seeded end to end (the network instance, the encodings, the trainer): a rerun writes the same weights. The
-walking figures of the result: ``benchmarks/gait.py`` (objects cpg_250, cpg_500, cpg_switch).
+walking figures of the result: ``benchmarks/gait.py --walk-cpg learned`` (objects cpg_250, cpg_500, cpg_switch).
 """
 from __future__ import annotations
 

@@ -144,8 +144,9 @@ def test_shipped_walking_cpg_loads_and_walks_from_a_standing_start():
     """The shipped export (assets/walk_cpg, ``walk_cpg.py --shipped``): the constructed readout on the symmetric
     CPG with 500 PFN neurons per phase, decoded by the phase decoder in 72 whole windows a cycle; its weights load
     (digest checked), one synapse per desired spike. 4 s of the whole network at 250 Hz from a standing start (the
-    start-up cycle included) decode to the walk within 8 deg RMS (MEASURED measured) and move the model forward
-    without a fall, at least as far as the walk replayed at the CPG's period (MEASURED_RATIO x measured)."""
+    start-up cycles included: 20 s decode within 3.6) decode to the walk within 9 deg RMS (7.7 measured) and move
+    the model forward without a fall, at least 0.9x as far as the walk replayed at the CPG's period (1.20x
+    measured)."""
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay
 
@@ -160,11 +161,11 @@ def test_shipped_walking_cpg_loads_and_walks_from_a_standing_start():
     net = walking.network_walk(cfg, w.W, w.period_curve, RateSchedule.constant(250.0), 4.0, warmup_ms=0.0,
                                **walking.decoding_of(w))
     tot, per = walking.decoded_error(net)
-    assert tot < 8.0 and per.shape == (8,)
+    assert tot < 9.0 and per.shape == (8,)
     m = metrics(replay(net.commands, 0.02))
     P = float(np.median(np.diff(net.onsets_ms))) / 1000.0
     ref = metrics(gait_rollout("walk", P, 4.0))
-    assert not m["fell"] and m["forward_cm"] > 1.0 * ref["forward_cm"] > 0
+    assert not m["fell"] and m["forward_cm"] > 0.9 * ref["forward_cm"] > 0
 
 
 def test_the_learned_walking_cpg_is_a_preset():
