@@ -343,7 +343,7 @@ def test_deploy_cpg_streams_the_shipped_walk_by_default(tmp_path, capsys):
     assert rc == 0 and "learned walking CPG from" in err and "500 PFN neurons per phase; sliding decoder" in err
     rc = main(["deploy", "cpg", "--dry-run", "--seconds", "0.1", "--no-keys", "--pfn-size", "150",
                "--out", str(tmp_path / "b")])
-    assert rc == 2 and "learned weights belong to their own CPG" in capsys.readouterr().err
+    assert rc == 2 and "an export's weights belong to their own CPG" in capsys.readouterr().err
     rc = main(["deploy", "cpg", "--readout", "constructed", "--pfn-size", "60", "--dry-run", "--seconds", "0.1",
                "--no-keys", "--out", str(tmp_path / "c")])
     assert rc == 0 and "not learned" in capsys.readouterr().err

@@ -62,7 +62,7 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
             from ..tasks.walking import decoding_of, load_walk_cpg, shipped_dir
 
             if pfn_size is not None:
-                raise ValueError(f"--pfn-size {pfn_size}: learned weights belong to their own CPG (its PFN size "
+                raise ValueError(f"--pfn-size {pfn_size}: an export's weights belong to their own CPG (its PFN size "
                                  "is fixed); drop --pfn-size, or use --readout constructed")
             try:
                 where = shipped_dir(weights) if weights in WALK_CPG_PRESETS else weights
