@@ -38,7 +38,7 @@ import numpy as np
 from common import replay_stretches, report, walk_args
 from gait import SWEEP_HZ
 
-from cpgjax.cpg.coding import QUANTIZERS, SMOOTHING_WINDOWS, PopulationCode
+from cpgjax.cpg.coding import SMOOTHING_WINDOWS, PopulationCode
 from cpgjax.sim.inputs import RateSchedule
 from cpgjax.robot import allbot, gaits
 from cpgjax.tasks import walking
@@ -96,7 +96,7 @@ def main(argv=None):
     # whole walk (without this their last 1.3 s held no spike: every command 0 deg).
     per = net.period_ms or cyc
     ext = np.append(on, on[-1] + per * np.arange(1, int(np.ceil((n_t * 20.0 - on[-1]) / per)) + 2))
-    for quantizer, placement in [(q, p) for q in QUANTIZERS for p in ("random", "even")]:
+    for quantizer, placement in [(q, p) for q in ("nearest", "diffuse") for p in ("random", "even")]:
         gt = walking.gait_targets("walk", cyc, code=code, seed=int(w.meta["encoding_seed"]), placement=placement,
                                   quantizer=quantizer)  # the default margin (walking.MARGIN_MS), as trained
         nn = np.concatenate([gt.targets.neuron for _ in ext[:-1]])

@@ -38,6 +38,9 @@ VARIANTS = {
     "mirrored_pfn2500_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                                 "--pfn-size", "2500", "--aim", "window"],
     "mirrored_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase", "--aim", "window"],
+    # the same with the leaky error diffusion (cpgjax.cpg.coding: 3/4 of each window's rounding error carried)
+    "mirrored_window_leaky": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase", "--aim", "window",
+                              "--quantizer", "leaky"],
     "mirrored_pfn1000_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
                                 "--pfn-size", "1000", "--aim", "window"],
     "mirrored_pfn1500_window": ["--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",

@@ -16,6 +16,12 @@ The count ``n_i`` of each window comes from a quantizer:
   robot's moving average) has no bias. The walking CPG's targets use it (``benchmarks/README.md``: on the
   MuJoCo model the nearest-level staircase cost up to 36% of the walk's speed; the diffused code walks as
   fast as the gait).
+* ``"leaky"``: the same, carrying only ``LEAKY_CARRY`` (3/4) of each window's rounding error to the next. Error
+  <= (1 + LEAKY_CARRY) pi / (2N) per window. The full carry flips a count between two levels window by window
+  wherever the angle rests between them; on the MuJoCo model that flicker walked 1.18x the gait's speed at
+  the walking CPG's 250 Hz period and 1.13x at its 500 Hz one, so the code sped up less with the rate than the
+  gait does; carrying 3/4 of it walks 1.06x and 1.13x (``benchmarks/README.md``). The shipped walking CPG's
+  targets use it.
 
 Conventions: time-major arrays; ``angles`` ``(n_windows, n_joints)`` in radians in [0, pi]. Spike times are
 NEST stamps in ms; window w holds stamps in ``(t0 + w W, t0 + (w+1) W]``. Motor neuron j of joint i is
@@ -33,7 +39,9 @@ from ..util.values import is_finite, is_int
 #: window weighs 1 - exp(-ln 2) = 0.5. Raw per-window angles flicker by a spike or two (7.2 degrees each).
 SMOOTHING_WINDOWS: float = 1.0 / np.log(2.0)
 #: How a window's angle becomes a spike count (:meth:`PopulationCode.counts_of`).
-QUANTIZERS: tuple[str, ...] = ("nearest", "diffuse")
+QUANTIZERS: tuple[str, ...] = ("nearest", "diffuse", "leaky")
+#: the share of a window's rounding error that ``quantizer="leaky"`` carries to the next window
+LEAKY_CARRY: float = 0.75
 
 
 @dataclass(frozen=True)
@@ -79,8 +87,9 @@ class PopulationCode:
 
     def counts_of(self, angles, quantizer: str = "nearest") -> np.ndarray:
         """Spike counts ``(n_windows, n_joints)`` encoding ``angles`` (validated), by ``quantizer``:
-        ``"nearest"`` (each window rounded to the nearest count) or ``"diffuse"`` (error diffusion along the
-        windows, joint by joint; counts stay in ``[0, N]``)."""
+        ``"nearest"`` (each window rounded to the nearest count), ``"diffuse"`` (error diffusion along the
+        windows, joint by joint; counts stay in ``[0, N]``) or ``"leaky"`` (the same, carrying ``LEAKY_CARRY``
+        of each error)."""
         if quantizer not in QUANTIZERS:
             raise ValueError(f"quantizer = {quantizer!r}: expected one of {list(QUANTIZERS)}")
         a = np.asarray(angles, np.float64)
@@ -93,12 +102,13 @@ class PopulationCode:
         x = a / np.pi * self.neurons_per_joint
         if quantizer == "nearest":
             return np.rint(x).astype(np.int64)
+        carry = 1.0 if quantizer == "diffuse" else LEAKY_CARRY
         out = np.empty(x.shape, np.int64)
         err = np.zeros(self.n_joints)
         for w in range(x.shape[0]):  # the carried error is within +-1/2, so counts stay in [0, N]
             v = x[w] + err
             out[w] = np.clip(np.rint(v), 0, self.neurons_per_joint)
-            err = v - out[w]
+            err = carry * (v - out[w])
         return out
 
     def encode(self, angles, *, seed: int = 0, t0: float = 0.0, margin_ms: float = 0.0,
