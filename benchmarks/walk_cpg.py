@@ -7,7 +7,8 @@
 ``--shipped`` is ``--readout constructed`` with the flags in ``SHIPPED_FLAGS``: the symmetric CPG (phases 2-3
 play phases 0-1's PFN again, each right leg's motor neuron gets its left partner's synapses half a cycle on), the
 cycle in whole coding windows, each phase's time normalised apart, 500 PFN neurons per phase (the default;
-``--pfn-size`` after ``--shipped`` changes it), each desired spike aimed at its coding window (the PFN neuron whose motor spike stays deepest inside it at every calibration
+``--pfn-size`` after ``--shipped`` changes it), the counts by the leaky error diffusion (``--quantizer leaky``),
+each desired spike aimed at its coding window (the PFN neuron whose motor spike stays deepest inside it at every calibration
 rate). No epoch is run; it takes a few minutes.
 
 The learned one (the library walk, learned by ReSuMe), two stages: 4 encodings of the walk trained side by side at 250 Hz (the best decoding one kept), then that
@@ -35,9 +36,9 @@ from cpgjax.tasks import walking
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 #: --shipped: the constructed design shipped as assets/walk_cpg (network seed 0); walk_symmetry.py's
-#: ``mirrored_window`` judges it on three networks (``mirrored_pfn1500_window`` the same on 1500 per phase)
+#: ``mirrored_window_leaky`` judges it on three networks (``mirrored_window``: the full error diffusion)
 SHIPPED_FLAGS = ("--readout", "constructed", "--mirror", "--mirror-halves", "--whole-windows", "--normalise", "phase",
-                 "--aim", "window")
+                 "--aim", "window", "--quantizer", "leaky")
 
 
 def _portable(args) -> list:

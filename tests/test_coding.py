@@ -84,6 +84,30 @@ def test_diffuse_quantizer_tracks_every_running_average_without_bias():
     assert ends.min() == 0 and ends.max() == 25  # the extremes stay exact, inside [0, N]
 
 
+def test_leaky_quantizer_carries_three_quarters_of_each_error():
+    """quantizer='leaky': the counts a plain loop gives for error diffusion carrying LEAKY_CARRY of each window's
+    rounding error; each window within (1 + carry) / 2 spikes of the angle, counts inside [0, N]; a resting angle
+    between two levels still averages to it (45 deg, 6.25 spikes: every fourth window at 7)."""
+    from cpgjax.cpg.coding import LEAKY_CARRY
+
+    code = PopulationCode()
+    rng = np.random.default_rng(0)
+    angles = np.clip(np.pi / 4 + np.cumsum(rng.normal(0, 0.05, (300, 8)), axis=0), 0, np.pi)
+    x = angles / np.pi * 25
+    want, err = np.zeros((300, 8), np.int64), np.zeros(8)
+    for w in range(300):
+        for j in range(8):
+            v = x[w, j] + err[j]
+            want[w, j] = min(max(int(np.floor(v + 0.5)) if v % 1 != 0.5 else int(np.rint(v)), 0), 25)
+            err[j] = LEAKY_CARRY * (v - want[w, j])
+    got = code.counts_of(angles, "leaky")
+    assert LEAKY_CARRY == 0.75 and np.array_equal(got, want)
+    assert np.abs(got - x).max() <= (1 + LEAKY_CARRY) / 2 + 1e-12 and got.min() >= 0 and got.max() <= 25
+    flat = code.counts_of(np.full((40, 8), np.pi / 4), "leaky")[:, 0]
+    assert set(flat) == {6, 7} and flat.mean() == pytest.approx(6.25)
+    assert np.array_equal(np.flatnonzero(flat == 7), np.arange(2, 40, 4))  # every fourth window
+
+
 def test_unknown_quantizer_is_refused_by_name():
     with pytest.raises(ValueError, match="quantizer = 'floor': expected one of"):
         PopulationCode().counts_of(np.zeros((2, 8)), "floor")
