@@ -154,6 +154,12 @@ def _code_gain(d) -> float:
     return f[rates.index(500)] / f[rates.index(250)]
 
 
+def _gain_of(d, v, seed) -> float:
+    """One network's gain from 250 to 500 Hz in a walk_symmetry results file."""
+    sw = {r["rate_hz"]: r["forward_cm_20s"] for r in d["variants"][v]["runs"][seed]["cpg_rate_sweep"]}
+    return sw[500.0] / sw[250.0]
+
+
 def _sweep_row(r) -> str:
     return (f"| {r['rate_hz']:.0f} Hz | {r['cpg_period_s']:.3f} s | {r['forward_cm_20s']:.1f} cm "
             f"({r['forward_cm_20s'] / r['replay_forward_cm_20s']:.2f}x) | {r['heading_drift_deg']:+.1f} deg | "
@@ -630,18 +636,23 @@ CLAIMS = [
      [(lambda d: d["walking_cpg_firmware_simavr"]["lost"] == 0 and d["walking_cpg_firmware_simavr"]["pulses_over_1deg"] == 0
        and d["walking_cpg_firmware_simavr"]["pulses_compared"], "d"),
       (lambda d: d["walking_cpg_firmware_simavr"]["follow_error_deg_max"], ".2f")]),
-    ("README.md", "gain from 250 to 500 Hz is {}x where 90% of the replayed gait's asks\n  {}x (the encoded code itself, played "
-     "perfectly, gains {}x)", "gait.json",
-     [(lambda d: d["speed_ratio_500_over_250"], ".2f"), (lambda d: _gain_needed(d), ".2f"),
-      (lambda d: _code_gain(json_get(RESULTS, "walk_tolerance.json")), ".2f")]),
+    ("README.md", "so even played perfectly it sped up {}x from 250 to\n500 Hz where 90% of the gait's gain is {}x ({}x on "
+     "the network, `walk_symmetry_window_pfn500.json`)", "walk_tolerance.json",
+     [(lambda d: _code_gain(d), ".2f"), (lambda d: _gain_needed(json_get(RESULTS, "gait.json")), ".2f"),
+      (lambda d: _gain_of(json_get(RESULTS, "walk_symmetry_window_pfn500.json"), "mirrored_window", "0"), ".2f")]),
+    ("README.md", "From 250\n  to 500 Hz it speeds up {}x, the replayed gait {}x.", "gait.json",
+     [(lambda d: all(d["floors"].values()) and d["speed_ratio_500_over_250"], ".2f"),
+      (lambda d: d["replay_speed_ratio_same_periods"], ".2f")]),
     ("README.md", "live at {}-{}x real time\nwhile streaming here, {}-{}x the learned CPG's in the same rounds", "deploy_walking_cpg.json",
      [(lambda d: min(d["rtf_per_round"]["walking"]), ".2f"), (lambda d: max(d["rtf_per_round"]["walking"]), ".2f"),
       (lambda d: min(d["rtf_over_learned_per_round"]), ".2f"), (lambda d: max(d["rtf_over_learned_per_round"]), ".2f")]),
-    ("README.md", "every floor of the\nsweep holds on {} of 3 with the default 500 PFN neurons per phase (`walk_symmetry_window_pfn500.json`; "
-     "network 2\nwalks {}% slower at 450 Hz than at 400)", "walk_symmetry_window_pfn500.json",
-     [(lambda d: d["variants"]["mirrored_window"]["summary"]["networks_meeting_every_floor"], "d"),
-      (lambda d: 100 * (1 - d["variants"]["mirrored_window"]["runs"]["2"]["cpg_rate_sweep"][5]["forward_cm_20s"]
-                        / d["variants"]["mirrored_window"]["runs"]["2"]["cpg_rate_sweep"][4]["forward_cm_20s"]), ".0f")]),
+    ("README.md", "every floor of the sweep holds on {} of 3 with the default 500 PFN neurons per phase\n"
+     "(`walk_symmetry_window_leaky.json`; network 2 turns by {} deg at 350 Hz and walks {}% slower at 450 Hz than at\n400)",
+     "walk_symmetry_window_leaky.json",
+     [(lambda d: d["variants"]["mirrored_window_leaky"]["summary"]["networks_meeting_every_floor"], "d"),
+      (lambda d: d["variants"]["mirrored_window_leaky"]["runs"]["2"]["cpg_rate_sweep"][3]["heading_drift_deg"], ".1f"),
+      (lambda d: 100 * (1 - d["variants"]["mirrored_window_leaky"]["runs"]["2"]["cpg_rate_sweep"][5]["forward_cm_20s"]
+                        / d["variants"]["mirrored_window_leaky"]["runs"]["2"]["cpg_rate_sweep"][4]["forward_cm_20s"]), ".0f")]),
     ("README.md", "on all three with 2500 (`walk_symmetry_window.json`), which decodes\n600 Hz within {} deg", "walk_symmetry_window.json",
      [(lambda d: d["variants"]["mirrored_pfn2500_window"]["summary"]["networks_meeting_every_floor"] == 3
        and max(run["cpg_rate_sweep"][-1]["decoded_rmse_deg"] for run in d["variants"]["mirrored_pfn2500_window"]["runs"].values()), ".1f")]),
@@ -654,10 +665,14 @@ CLAIMS = [
       (lambda d: d["cpg_ramp"]["heading_drift_deg"], "+.1f"), (lambda d: d["cpg_ramp"]["decoded_rmse_deg"], ".1f")]),
     ("benchmarks/README.md", "Against the speed floors (`speed_floors` in `gait.json`), **all met**", "gait.json",
      [(lambda d: _all_speed_floors(d) or None, "")]),
-    ("benchmarks/README.md", "**Not met: the CPG's gain from 250 to 500 Hz, {}x, against the {}x that 90% of the replay's gain asks.**",
-     "gait.json", [(lambda d: not d["floors"]["cpg_gain_ge_0.9_of_replay_gain"] and d["speed_ratio_500_over_250"], ".3f"),
-                   (lambda d: _gain_needed(d), ".3f")]),
-    ("benchmarks/README.md", "walk {} and {} cm (gain\n{}x, `walk_tolerance.json`'s zero-offset row), and with 50 motor neurons per "
+    ("benchmarks/README.md", "the CPG at 250 Hz at {}x the replay's speed, the\nreplay's gain {}x (>= 1.25), and the CPG's gain from "
+     "250 to 500 Hz {}x against the {}x that 90% of\nthe replay's gain asks", "gait.json",
+     [(lambda d: all(d["floors"].values()) and d["cpg_speed_over_replay"], ".2f"),
+      (lambda d: d["replay_speed_ratio_same_periods"], ".3f"), (lambda d: d["speed_ratio_500_over_250"], ".3f"),
+      (lambda d: _gain_needed(d), ".3f")]),
+    ("benchmarks/README.md", "missed the gain floor: {}x (`walk_symmetry_window_pfn500.json`, network 0)",
+     "walk_symmetry_window_pfn500.json", [(lambda d: _gain_of(d, "mirrored_window", "0"), ".3f")]),
+    ("benchmarks/README.md", "walk {} and {} cm at 250 and 500 Hz (gain\n{}x, `walk_tolerance.json`'s zero-offset row), and with 50 motor neurons per "
      "joint {} and {} cm ({}x,", "walk_tolerance.json",
      [(lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][1], ".1f"),
       (lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][6], ".1f"), (lambda d: _code_gain(d), ".3f"),

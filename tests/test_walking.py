@@ -145,7 +145,7 @@ def test_shipped_walking_cpg_loads_and_walks_from_a_standing_start():
     CPG with 500 PFN neurons per phase, decoded by the phase decoder in 72 whole windows a cycle; its weights load
     (digest checked), one synapse per desired spike. 4 s of the whole network at 250 Hz from a standing start (the
     start-up cycles included: 20 s decode within 3.6) decode to the walk within 9 deg RMS (7.7 measured) and move
-    the model forward without a fall, at least 0.9x as far as the walk replayed at the CPG's period (1.20x
+    the model forward without a fall, at least 0.9x as far as the walk replayed at the CPG's period (1.06x
     measured)."""
     from cpgjax.sim.inputs import RateSchedule
     from cpgjax.robot.sim import gait_rollout, metrics, replay

@@ -15,9 +15,11 @@ The gait's period is one CPG cycle: window ``w`` of the cycle (``code.window_ms`
 phase ``(w + 1/2) W / cycle``; the cycle's last, shorter window gets spikes in proportion to its length, so
 that every 20 ms of the cycle holds the angle's count (the decoder's windows, aligned to the run's start, not
 to the cycle, then count the same). The walking CPGs' counts are error-diffused along the windows
-(``quantizer="diffuse"``, :mod:`cpgjax.cpg.coding`): rounded to the nearest level, the walk's slow stretches sit
-on biased levels (45 deg read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the
-targets themselves; diffused, the same targets walk faster than the gait (``benchmarks/walk_gap.py``).
+(:mod:`cpgjax.cpg.coding`): rounded to the nearest level, the walk's slow stretches sit on biased levels (45 deg
+read as 43.2) and the model walked 0.64-0.96x the gait's speed even from the targets themselves; fully diffused
+(``quantizer="diffuse"``, the learned CPG's), the same targets walk faster than the gait, by more at slow rates
+(``benchmarks/walk_gap.py``); the shipped CPG carries 3/4 of each error (``quantizer="leaky"``), which walks close
+to the gait's speed at 250 Hz and speeds up with the rate as the gait does (``benchmarks/README.md``).
 
 Conventions: angles in servo degrees (library order, ``theta = n / N * 180``), time-major ``(n_windows, 8)``;
 spike times in ms (NEST stamps); motor neuron ``j`` of joint ``i`` is ``i * N + j``.
