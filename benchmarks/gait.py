@@ -90,7 +90,7 @@ def _extra_args(ap):
 
 
 def cpg_rate_sweep(w, T: float, rates=SWEEP_HZ, warmup_ms: float = 0.0) -> list:
-    """The learned walking CPG at each constant tonic rate (the full network, one continuous run each, driven
+    """The walking CPG at each constant tonic rate (the full network, one continuous run each, driven
     from ``warmup_ms`` into it; 0: from a standing start), and the walk gait replayed at the period the CPG
     measured there: the speed knob over its whole range."""
     rows = []

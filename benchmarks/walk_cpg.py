@@ -8,12 +8,13 @@
 play phases 0-1's PFN again, each right leg's motor neuron gets its left partner's synapses half a cycle on), the
 cycle in whole coding windows, each phase's time normalised apart, 500 PFN neurons per phase (the default;
 ``--pfn-size`` after ``--shipped`` changes it), the counts by the leaky error diffusion (``--quantizer leaky``),
-each desired spike aimed at its coding window (the PFN neuron whose motor spike stays deepest inside it at every calibration
-rate). No epoch is run; it takes a few minutes.
+each desired spike aimed at its coding window (the PFN neuron whose motor spike stays deepest inside it at every
+calibration rate). No epoch is run; it takes a minute or two.
 
-The learned one (the library walk, learned by ReSuMe), two stages: 4 encodings of the walk trained side by side at 250 Hz (the best decoding one kept), then that
-one's weights trained on at 250 and 500 Hz in alternation (the targets time-normalised), which makes the
-pattern hold at both rates (from scratch at both rates it held at neither).
+The learned one (the library walk, learned by ReSuMe), two stages: 4 encodings of the walk trained side by side
+at 250 Hz (the best decoding one kept), then that one's weights trained on at 250 and 500 Hz in alternation (the
+targets time-normalised), which makes the pattern hold at both rates (from scratch at both rates it held at
+neither), and only at those.
 
 Seeded end to end (the network instance, the encodings, the trainer): a rerun writes the same weights. The
 walking figures of the result: ``benchmarks/gait.py --walk-cpg learned`` (objects cpg_250, cpg_500, cpg_switch).
