@@ -663,6 +663,8 @@ CLAIMS = [
     ("benchmarks/README.md", "| ramp 250 -> 500 Hz (0.5 s steps) | | {} cm | {} deg | no | {} deg | |", "gait.json",
      [(lambda d: not d["cpg_ramp"]["fell"] and d["cpg_ramp"]["forward_cm_20s"], ".1f"),
       (lambda d: d["cpg_ramp"]["heading_drift_deg"], "+.1f"), (lambda d: d["cpg_ramp"]["decoded_rmse_deg"], ".1f")]),
+    ("benchmarks/README.md", "seventh round): {}% of the desired spikes\nhave no candidate on this PFN", "walk_cpg_shipped.json",
+     [(lambda d: 100 * d["construction"]["window_margin"]["share_outside"], ".1f")]),
     ("benchmarks/README.md", "Against the speed floors (`speed_floors` in `gait.json`), **all met**", "gait.json",
      [(lambda d: _all_speed_floors(d) or None, "")]),
     ("benchmarks/README.md", "the CPG at 250 Hz at {}x the replay's speed, the\nreplay's gain {}x (>= 1.25), and the CPG's gain from "
