@@ -147,11 +147,14 @@ def _gain_needed(d) -> float:
     return 1 + 0.9 * (d["replay_speed_ratio_same_periods"] - 1)
 
 
+def _code_walk(d, rate: int) -> float:
+    """The perfect code's forward cm in 20 s at ``rate`` (Hz) in a walk_tolerance results file (zero-offset row)."""
+    return list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][d["rates_hz"].index(rate)]
+
+
 def _code_gain(d) -> float:
     """The perfect code's gain from 250 to 500 Hz in a walk_tolerance results file (its zero-offset row)."""
-    f = list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0]
-    rates = d["rates_hz"]
-    return f[rates.index(500)] / f[rates.index(250)]
+    return _code_walk(d, 500) / _code_walk(d, 250)
 
 
 def _gain_of(d, v, seed) -> float:
@@ -676,10 +679,9 @@ CLAIMS = [
      "walk_symmetry_window_pfn500.json", [(lambda d: _gain_of(d, "mirrored_window", "0"), ".3f")]),
     ("benchmarks/README.md", "walk {} and {} cm at 250 and 500 Hz (gain\n{}x, `walk_tolerance.json`'s zero-offset row), and with 50 motor neurons per "
      "joint {} and {} cm ({}x,", "walk_tolerance.json",
-     [(lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][1], ".1f"),
-      (lambda d: list(d["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][6], ".1f"), (lambda d: _code_gain(d), ".3f"),
-      (lambda d: list(json_get(RESULTS, "walk_tolerance_n50.json")["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][1], ".1f"),
-      (lambda d: list(json_get(RESULTS, "walk_tolerance_n50.json")["codes"].values())[0]["sigma_0"]["forward_cm_20s"][0][6], ".1f"),
+     [(lambda d: _code_walk(d, 250), ".1f"), (lambda d: _code_walk(d, 500), ".1f"), (lambda d: _code_gain(d), ".3f"),
+      (lambda d: _code_walk(json_get(RESULTS, "walk_tolerance_n50.json"), 250), ".1f"),
+      (lambda d: _code_walk(json_get(RESULTS, "walk_tolerance_n50.json"), 500), ".1f"),
       (lambda d: _code_gain(json_get(RESULTS, "walk_tolerance_n50.json")), ".3f")]),
     ("benchmarks/README.md", "streaming is {}-{}x, {}-{}x the learned CPG's in the same rounds ({}-{}x)", "deploy_walking_cpg.json",
      [(lambda d: min(d["rtf_per_round"]["walking"]), ".2f"), (lambda d: max(d["rtf_per_round"]["walking"]), ".2f"),

@@ -4,8 +4,9 @@ would walk, and how much the model's speed moves with small changes of the comma
     python benchmarks/walk_gap.py          # writes benchmarks/results/walk_gap.json (about 3 minutes)
     python benchmarks/walk_gap.py --tiny   # 2 s walks, no file (keeps the script working in the tests)
 
-Every walk is the learned walking CPG's run at 250 Hz (the ``learned`` preset, ``assets/walk_cpg_learned``) (``walking.network_walk``, as ``gait.py``'s ``cpg_250``),
-or a stand-in for it on the same cycle onsets, replayed on the MuJoCo model for 20 s:
+Every walk is the learned walking CPG's run at 250 Hz (the ``learned`` preset, ``assets/walk_cpg_learned``;
+``walking.network_walk``, as ``gait.py --walk-cpg learned``'s ``cpg_250``), or a stand-in for it on the same cycle
+onsets, replayed on the MuJoCo model for 20 s:
 
 * ``cpg``: the network's motor spikes, decoded (smoothed: what drives the robot; and raw);
 * ``ideal_code_<quantizer>_<placement>``: the encoded targets themselves (the spikes a perfect ReSuMe would

@@ -59,13 +59,13 @@ def make_source(spec: str, *, period_s: float | None = None, tonic_hz: float | N
         weights = weights or (readout if readout != "constructed" else None)
         if weights and (os.path.isdir(weights) or weights in WALK_CPG_PRESETS):
             from ..learn.checkpoint import CheckpointError
-            from ..tasks.walking import decoding_of, load_walk_cpg, shipped_dir
+            from ..tasks.walking import decoding_of, load_walk_cpg, walk_cpg_dir
 
             if pfn_size is not None:
                 raise ValueError(f"--pfn-size {pfn_size}: an export's weights belong to their own CPG (its PFN size "
                                  "is fixed); drop --pfn-size, or use --readout constructed")
             try:
-                where = shipped_dir(weights) if weights in WALK_CPG_PRESETS else weights
+                where = walk_cpg_dir(weights)
                 w = load_walk_cpg(weights)
                 decoding = decoding_of(w)  # the decoder it was judged with
             except CheckpointError as e:

@@ -740,6 +740,13 @@ def shipped_dir(preset: str = "shipped") -> str:
     return os.path.join(os.path.dirname(asset_dir()), WALK_CPG_PRESETS[preset])
 
 
+def walk_cpg_dir(path: str | None = None) -> str:
+    """The export folder ``path`` names: a preset's folder (:data:`WALK_CPG_PRESETS`; None: the shipped one), else
+    ``path`` itself."""
+    path = path or "shipped"
+    return shipped_dir(path) if path in WALK_CPG_PRESETS else path
+
+
 class WalkCPG(NamedTuple):
     cpg_config: CPGConfig
     W: np.ndarray  # (n_pfn, n_motor) float32
@@ -781,7 +788,7 @@ def load_walk_cpg(path: str | None = None) -> WalkCPG:
     shipped one), checked (digest, shapes)."""
     from ..learn.checkpoint import CheckpointError, load_export
 
-    path = shipped_dir(path or "shipped") if not path or path in WALK_CPG_PRESETS else path
+    path = walk_cpg_dir(path)
     e = load_export(path)
     meta = e.meta
     if e.W.shape[0] != 1 or int(e.n_motor[0]) != e.cpg_config.n_motor or e.cpg_config.n_joints != allbot.N_SERVOS:
